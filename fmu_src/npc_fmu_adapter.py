@@ -1,0 +1,337 @@
+"""The FMI glue shared by every taylor-npc FMU (written once, used by all adapters).
+
+An adapter subclasses :class:`NpcSlave`, declares its variables with
+:meth:`NpcSlave.parameter`, :meth:`NpcSlave.input` and :meth:`NpcSlave.output`, and
+implements three hooks that delegate to the :mod:`taylor_npc` core:
+
+``configure()``
+    build the core objects from the current parameter values (the core validates them
+    and raises a ``ValueError`` that names the offending parameter);
+``advance(t, dt)``
+    advance the core over one communication step and write the outputs;
+``get_core_state()`` / ``set_core_state(state)``
+    the discrete or continuous state the variables do not carry, as JSON-able data.
+
+Why the error handling looks the way it does: with pythonfmu 0.7.0 a Python exception
+that escapes any FMI call becomes ``fmi2Fatal`` and the export library drops the Python
+object, so the next call on that instance dereferences a null pointer and kills the host
+process (verified: ``fmi2DoStep`` raising, then ``fmi2GetReal`` -> SIGSEGV). Nothing may
+escape. The only non-fatal failure status the stock library can return is
+``fmi2Discard`` from ``fmi2DoStep`` (``do_step`` returning False), so a bad value is
+reported as one ``fmi2Error`` log message naming the variable, and the step is
+discarded; the instance stays usable and can be freed, re-parametrised or rolled back.
+"""
+import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
+
+import copy
+import math
+from typing import Any, ClassVar, Dict, List, Optional
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+_CORE_STATE_KEY = "__core_state__"
+
+#: SI base-unit exponents of every unit an adapter may use (FMI 2.0 ``<BaseUnit>``).
+UNITS: Dict[str, Dict[str, int]] = {
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s2": {"m": 1, "s": -2},
+}
+
+
+class NpcFmuError(ValueError):
+    """A value the FMU cannot use; the message names the variable."""
+
+
+class UnitReal(Real):
+    """A pythonfmu ``Real`` that also writes the ``unit`` attribute.
+
+    Parameters
+    ----------
+    name : str
+        Variable name.
+    unit : str or None
+        Unit name; ``build_fmu.py`` adds the matching ``<UnitDefinitions>`` entry.
+    **kwargs
+        Passed to :class:`pythonfmu.Real`.
+    """
+
+    def __init__(self, name: str, unit: Optional[str] = None, **kwargs: Any):
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self):  # noqa: D102 - see pythonfmu.Real.to_xml
+        node = super().to_xml()
+        if self.unit:
+            node.find("Real").set("unit", self.unit)
+        return node
+
+
+class NpcSlave(Fmi2Slave):
+    """Base class of the taylor-npc adapters.
+
+    Attributes
+    ----------
+    DIRECT_FEEDTHROUGH : bool
+        Whether the outputs depend directly on the inputs at the same communication
+        point; ``build_fmu.py`` writes the outputs' ``dependencies`` from it.
+    """
+
+    DIRECT_FEEDTHROUGH: ClassVar[bool] = False
+    author = "taylor-npc"
+    license = "MIT"
+    version = "0.1.0"
+
+    def __init__(self, **kwargs: Any):
+        super().__init__(**kwargs)
+        self._parameter_names: List[str] = []
+        self._input_names: List[str] = []
+        self._output_names: List[str] = []
+        self._flag_names: List[str] = []
+        self._configured = False
+
+    # ----------------------------------------------------------------- declarations
+    def parameter(self, name: str, start: float, unit: Optional[str], description: str,
+                  variability: Fmi2Variability = Fmi2Variability.tunable) -> None:
+        """Declare a Real parameter stored as attribute ``name``.
+
+        Parameters
+        ----------
+        name : str
+            The paper's symbol, e.g. ``"h"`` or ``"Q1_11"``.
+        start : float
+            The paper's value.
+        unit : str or None
+            Unit name (``None`` for dimensionless).
+        description : str
+            What it is, with the equation it enters.
+        variability : pythonfmu.Fmi2Variability
+            ``tunable`` (default) or ``fixed``.
+        """
+        setattr(self, name, float(start))
+        self._parameter_names.append(name)
+        self.register_variable(UnitReal(
+            name, unit=unit, causality=Fmi2Causality.parameter, variability=variability,
+            description=description, setter=self._parameter_setter(name)))
+
+    def flag(self, name: str, start: bool, description: str) -> None:
+        """Declare a Boolean (fixed) parameter stored as attribute ``name``."""
+        setattr(self, name, bool(start))
+        self._flag_names.append(name)
+        self.register_variable(Boolean(
+            name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description=description, setter=self._parameter_setter(name)))
+
+    def input(self, name: str, start: float, unit: Optional[str], description: str) -> None:
+        """Declare a continuous Real input stored as attribute ``name``."""
+        setattr(self, name, float(start))
+        self._input_names.append(name)
+        self.register_variable(UnitReal(
+            name, unit=unit, causality=Fmi2Causality.input,
+            variability=Fmi2Variability.continuous, description=description))
+
+    def output(self, name: str, unit: Optional[str], description: str,
+               variability: Fmi2Variability = Fmi2Variability.continuous) -> None:
+        """Declare a Real output stored as attribute ``name`` (initially NaN-free 0)."""
+        setattr(self, name, 0.0)
+        self._output_names.append(name)
+        self.register_variable(UnitReal(
+            name, unit=unit, causality=Fmi2Causality.output, variability=variability,
+            description=description))
+
+    def _parameter_setter(self, name: str):
+        def setter(value: Any) -> None:
+            setattr(self, name, value)
+            self._configured = False
+        return setter
+
+    # ------------------------------------------------------ model description
+    def to_xml(self, model_options: Optional[Dict[str, str]] = None) -> Element:
+        """Model description with units, output dependencies and InitialUnknowns.
+
+        Stock pythonfmu lists the outputs without ``dependencies`` (read by a master
+        as "depends on every input", i.e. an algebraic loop through every plant) and
+        writes no ``<InitialUnknowns>``. Here the outputs depend on all inputs if
+        :attr:`DIRECT_FEEDTHROUGH` and on none otherwise (``dependencies=""``); the
+        initial values of the outputs depend on the parameters (and the inputs, with
+        feedthrough).
+        """
+        root = super().to_xml({} if model_options is None else model_options)
+        index = {sv.get("name"): i + 1 for i, sv in enumerate(root.find("ModelVariables"))}
+        inputs = sorted(index[n] for n in self._input_names)
+        knowns = sorted(index[n] for n in self._parameter_names + self._flag_names)
+        if self.DIRECT_FEEDTHROUGH:
+            knowns = sorted(knowns + inputs)
+        output_dependencies = " ".join(map(str, inputs)) if self.DIRECT_FEEDTHROUGH else ""
+        outputs = sorted(index[n] for n in self._output_names)
+
+        root.remove(root.find("ModelStructure"))
+        structure = SubElement(root, "ModelStructure")
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for i in outputs:
+                SubElement(node, "Unknown", index=str(i), dependencies=output_dependencies)
+            node = SubElement(structure, "InitialUnknowns")
+            for i in outputs:
+                SubElement(node, "Unknown", index=str(i),
+                           dependencies=" ".join(map(str, knowns)))
+
+        used = sorted({v.unit for v in self.vars.values()
+                       if isinstance(v, UnitReal) and v.unit})
+        if used:
+            units = Element("UnitDefinitions")
+            for name in used:
+                unit = SubElement(units, "Unit", name=name)
+                SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, units)
+        return root
+
+    # ------------------------------------------------------------ adapter hooks
+    def configure(self) -> None:
+        """Build the core objects from the parameters; raise ``ValueError`` if invalid."""
+        raise NotImplementedError
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        """Advance the core over ``[current_time, current_time + step_size]``."""
+        raise NotImplementedError
+
+    def get_core_state(self) -> Any:
+        """Return the core state the variables do not carry, as JSON-able data."""
+        return None
+
+    def set_core_state(self, state: Any) -> None:
+        """Restore what :meth:`get_core_state` returned."""
+
+    def initial_outputs(self) -> None:
+        """Set the outputs at the start time (after ``configure``); default: nothing."""
+
+    # ------------------------------------------------------- FMI entry points
+    def _report(self, where: str, exc: BaseException) -> None:
+        self.log(f"{self.instance_name}: {where}: {exc}", Fmi2Status.error)
+
+    def _ensure_configured(self) -> None:
+        if not self._configured:
+            self.configure()
+            self._configured = True
+
+    def _check_inputs(self) -> None:
+        for name in self._input_names:
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise NpcFmuError(f"input {name} = {value!r} is not finite")
+
+    def exit_initialization_mode(self) -> None:
+        """Validate the parameters and compute the initial outputs.
+
+        An invalid parameter is logged (``fmi2Error`` category) and every following
+        ``fmi2DoStep`` is discarded until it is corrected: pythonfmu 0.7.0 cannot return
+        ``fmi2Error`` from ``fmi2ExitInitializationMode`` without making it fatal.
+        Inputs are not checked here: a master may set them only after initialisation.
+        """
+        try:
+            self._ensure_configured()
+            self.initial_outputs()
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report("exitInitializationMode", exc)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        """Advance one communication step; return False (``fmi2Discard``) on any error."""
+        try:
+            if not step_size > 0.0:
+                raise NpcFmuError(f"communication step size {step_size!r} must be > 0")
+            self._ensure_configured()
+            self._check_inputs()
+            self.advance(current_time, step_size)
+            return True
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report(f"doStep at t={current_time!r}", exc)
+            return False
+
+    def set_real(self, vrs: List[int], values: List[float]) -> None:  # noqa: D102
+        try:
+            super().set_real(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setReal", exc)
+
+    def get_real(self, vrs: List[int]) -> List[float]:  # noqa: D102
+        try:
+            return super().get_real(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getReal", exc)
+            return [math.nan] * len(vrs)
+
+    def set_boolean(self, vrs: List[int], values: List[bool]) -> None:  # noqa: D102
+        try:
+            super().set_boolean(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setBoolean", exc)
+
+    def get_boolean(self, vrs: List[int]) -> List[bool]:  # noqa: D102
+        try:
+            return super().get_boolean(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getBoolean", exc)
+            return [False] * len(vrs)
+
+    def set_integer(self, vrs, values):  # noqa: D102
+        try:
+            super().set_integer(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setInteger", exc)
+
+    def get_integer(self, vrs):  # noqa: D102
+        try:
+            return super().get_integer(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getInteger", exc)
+            return [0] * len(vrs)
+
+    def set_string(self, vrs, values):  # noqa: D102
+        try:
+            super().set_string(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setString", exc)
+
+    def get_string(self, vrs):  # noqa: D102
+        try:
+            return super().get_string(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getString", exc)
+            return [""] * len(vrs)
+
+    # ------------------------------------------------------------- FMU state
+    def _get_fmu_state(self) -> Dict[str, Any]:
+        """Snapshot for ``fmi2GetFMUstate``: every variable plus the core state."""
+        try:
+            state = super()._get_fmu_state()
+            state[_CORE_STATE_KEY] = copy.deepcopy(
+                self.get_core_state() if self._configured else None)
+            return state
+        except Exception as exc:  # FMI boundary
+            self._report("getFMUstate", exc)
+            return {}
+
+    def _set_fmu_state(self, state: Dict[str, Any]) -> None:
+        """Restore a snapshot from :meth:`_get_fmu_state` (or its deserialised copy)."""
+        try:
+            state = dict(state)
+            core_state = state.pop(_CORE_STATE_KEY, None)
+            super()._set_fmu_state(state)
+            self._configured = False
+            if core_state is not None:
+                self._ensure_configured()
+                self.set_core_state(copy.deepcopy(core_state))
+        except Exception as exc:  # FMI boundary
+            self._report("setFMUstate", exc)

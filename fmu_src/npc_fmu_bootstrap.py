@@ -1,0 +1,55 @@
+"""Put the build environment's site-packages on ``sys.path`` inside an FMU.
+
+pythonfmu's export library embeds CPython and starts it with the interpreter's own
+prefix, so a host that is not Python (a C master, libcosim, a Modelica tool) sees the
+base installation's site-packages, not those of the virtual environment the FMU was
+built in (where numpy and scipy live). ``build_fmu.py`` records that environment in
+``npc_fmu_env.json`` beside this file in the FMU's ``resources/``; importing this module
+first thing in an adapter inserts those directories right after ``resources/`` (which
+pythonfmu has put first, so the bundled ``taylor_npc`` core wins over any installed
+copy). ``.pth`` files are deliberately not processed, so an editable install of the
+core in the build environment cannot shadow the bundled one.
+
+Without the JSON file (importing the adapter at build time, or in-process tests) this
+module does nothing.
+"""
+import json
+import sys
+from pathlib import Path
+
+ENV_FILE = Path(__file__).with_name("npc_fmu_env.json")
+
+
+def apply_build_environment(env_file: Path = ENV_FILE) -> None:
+    """Insert the recorded site-packages directories into ``sys.path``.
+
+    Parameters
+    ----------
+    env_file : pathlib.Path
+        JSON file written by ``build_fmu.py`` with keys ``python_version``
+        (``[major, minor]``) and ``site_packages`` (list of directories).
+
+    Raises
+    ------
+    ImportError
+        If the running interpreter is not the version the FMU was built for: its
+        binary is linked against that version's libpython and its site-packages hold
+        extension modules for that ABI only.
+    """
+    if not env_file.is_file():
+        return
+    env = json.loads(env_file.read_text(encoding="utf-8"))
+    built = tuple(env["python_version"])
+    if tuple(sys.version_info[:2]) != built:
+        raise ImportError(
+            f"this FMU was built for Python {built[0]}.{built[1]} but runs in Python "
+            f"{sys.version_info[0]}.{sys.version_info[1]}; rebuild it with build_fmu.py")
+    resources = str(env_file.parent)
+    position = sys.path.index(resources) + 1 if resources in sys.path else 0
+    for directory in env["site_packages"]:
+        if directory not in sys.path:
+            sys.path.insert(position, directory)
+            position += 1
+
+
+apply_build_environment()
