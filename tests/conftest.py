@@ -1,0 +1,38 @@
+"""Shared fixtures: the real FMUs built by the real build, and a compiled C host."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def build_module():
+    """The top-level ``build_fmu`` module."""
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    import build_fmu
+    return build_fmu
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory, build_module):
+    """Every product FMU, built once per session by ``build_fmu.build_all``."""
+    pytest.importorskip("pythonfmu")
+    dest = tmp_path_factory.mktemp("fmus")
+    paths = build_module.build_all(dest)
+    return {path.stem: path for path in paths}
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory):
+    """``tests/c_host/fmi2_host.c`` compiled with gcc against fmpy's FMI 2 headers."""
+    fmpy = pytest.importorskip("fmpy")
+    headers = Path(fmpy.__file__).parent / "c-code"
+    out = tmp_path_factory.mktemp("c_host") / "fmi2_host"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{headers}",
+                    str(ROOT / "tests" / "c_host" / "fmi2_host.c"), "-o", str(out), "-ldl"],
+                   check=True)
+    return out
