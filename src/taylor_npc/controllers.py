@@ -1,0 +1,99 @@
+"""Sampled controllers: a law, its discrete-time state and the observer.
+
+Each controller is called once per sample period ``Ts`` with the
+measurement and the reference and returns the input to hold until the next
+sample (zero-order hold).  The same objects run inside the controller FMUs
+and in the core simulator.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from .errors import require_finite, require_positive
+from .law_arm import ArmLaw
+from .law_unicycle import UnicycleLaw
+from .observer import GauthierObserver
+
+__all__ = ["ArmController", "UnicycleController"]
+
+
+class ArmController:
+    """Law (11)/(23) sampled at ``Ts``, with the observer (33) or measured velocities.
+
+    Discrete-time state: the estimate ``x_hat`` and the integral error ``e0``
+    (rectangle rule ``e0 <- e0 + Ts e1``, docs/derivation.md).
+
+    Parameters
+    ----------
+    law : ArmLaw
+    Ts : float
+        Sample period, s.
+    observer : GauthierObserver or None
+        None: the measurement holds velocities too, ``y = [q, q_dot]``.
+    """
+
+    def __init__(self, law: ArmLaw, Ts: float, observer: GauthierObserver | None = None):
+        self.law = law
+        self.Ts = require_positive("Ts", Ts)
+        self.observer = observer
+        self.reset()
+
+    def reset(self) -> None:
+        self.x_hat = list(self.observer.x_hat0) if self.observer else [0.0, 0.0, 0.0, 0.0]
+        self.e0 = [0.0, 0.0]
+        self.e = [0.0, 0.0, 0.0, 0.0]
+
+    def step(
+        self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
+    ) -> list[float]:
+        """Torque for this sample; then advance ``x_hat`` and ``e0`` by ``Ts``.
+
+        ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]`` without.
+        """
+        require_finite("y", y)
+        require_finite("q_ref", q_ref)
+        require_finite("q_dot_ref", qd_ref)
+        require_finite("q_ddot_ref", qdd_ref)
+        x = self.x_hat if self.observer else [float(v) for v in y[:4]]
+        if not self.observer:
+            self.x_hat = x
+        tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
+        self.e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
+        if self.law.integral:
+            self.e0 = [self.e0[0] + self.Ts * self.e[0], self.e0[1] + self.Ts * self.e[1]]
+        if self.observer:
+            self.x_hat = self.observer.advance(self.x_hat, y[:2], tau, self.Ts)
+        return tau
+
+    def get_state(self) -> tuple:
+        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e))
+
+    def set_state(self, state: tuple) -> None:
+        x_hat, e0, e = state
+        self.x_hat, self.e0, self.e = list(x_hat), list(e0), list(e)
+
+
+class UnicycleController:
+    """Law (30) sampled at ``Ts``; it has no discrete-time state."""
+
+    def __init__(self, law: UnicycleLaw, Ts: float):
+        self.law = law
+        self.Ts = require_positive("Ts", Ts)
+        self.reset()
+
+    def reset(self) -> None:
+        self.e = [0.0, 0.0, 0.0]
+
+    def step(self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]) -> list[float]:
+        require_finite("Z", Z)
+        require_finite("Z_ref", Z_ref)
+        require_finite("Z_ref_dot", Z_ref_dot)
+        self.e = [Z[0] - Z_ref[0], Z[1] - Z_ref[1], Z[2] - Z_ref[2]]
+        return self.law.control(Z, Z_ref, Z_ref_dot)
+
+    def get_state(self) -> tuple:
+        return (tuple(self.e),)
+
+    def set_state(self, state: tuple) -> None:
+        self.e = list(state[0])

@@ -1,0 +1,101 @@
+"""Gauthier's high-gain observer for the arm, eqs. (33)-(34).
+
+Per joint ``z_i = [q_i, q_i_dot]``; the observer is
+
+    z_hat' = A z_hat + H f(x_hat) + H P(q_hat) tau + S^-1 C^T (y - C z_hat)
+
+with the correction sign of erratum 3 (``+`` with ``y - y_hat``; the printed
+``-`` makes the error grow).  ``S_i(theta)`` solves (34),
+``theta S + A^T S + S A = C^T C``, computed here with a Lyapunov solver; its
+closed form gives ``S_i^-1 C_i^T = [2 theta, theta^2]``, so the linear part of
+the error has a double eigenvalue at ``-theta``.
+
+Sampled use: between two samples the observer is integrated with RK4 over
+the period with ``y`` and ``tau`` held (zero-order hold), in enough
+sub-steps that ``theta * dt <= 0.25`` (docs/derivation.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from .arm_model import ArmModel, ArmParameters
+from .errors import SingularMatrixError, require_finite, require_positive
+
+__all__ = ["riccati_S", "observer_gain", "GauthierObserver"]
+
+A_i = np.array([[0.0, 1.0], [0.0, 0.0]])
+C_i = np.array([[1.0, 0.0]])
+
+
+def riccati_S(theta: float) -> np.ndarray:
+    """Solution ``S_i(theta)`` of eq. (34) for one joint."""
+    theta = require_positive("theta", theta)
+    # (A + theta/2 I)^T S + S (A + theta/2 I) = C^T C  <=>  eq. (34)
+    a = (A_i + 0.5 * theta * np.eye(2)).T
+    return solve_continuous_lyapunov(a, C_i.T @ C_i)
+
+
+def observer_gain(theta: float) -> np.ndarray:
+    """``S_i^-1 C_i^T`` (2-vector), the correction gain of (33)."""
+    S = riccati_S(theta)
+    return np.linalg.solve(S, C_i.T).ravel()
+
+
+class GauthierObserver:
+    """Eq. (33) for the two-link arm, on the nominal model.
+
+    Parameters
+    ----------
+    model : ArmParameters
+        Model used by the observer (its nominal part).
+    theta : float
+        High-gain factor of (34), 1/s.  The paper gives no value.
+    x_hat0 : sequence of 4 floats
+        Initial estimate ``[q1, q2, q1_dot, q2_dot]`` (paper: zeros).
+    """
+
+    def __init__(self, model: ArmParameters, theta: float, x_hat0: Sequence[float] = (0.0, 0.0, 0.0, 0.0)):
+        self.theta = require_positive("theta", theta)
+        self.L1, self.L2 = observer_gain(self.theta).tolist()
+        self.model = ArmModel(model.nominal())
+        require_finite("x_hat0", x_hat0)
+        self.x_hat0 = [float(v) for v in x_hat0]
+
+    def rhs(self, x_hat: Sequence[float], y: Sequence[float], tau: Sequence[float]) -> list[float]:
+        """Eq. (33) in the coordinates ``x_hat = [q1, q2, q1_dot, q2_dot]``."""
+        q1, q2, qd1, qd2 = x_hat
+        M11, M12, M22, b1, b2 = self.model.terms(q1, q2, qd1, qd2)
+        det = M11 * M22 - M12 * M12
+        if not det > 0.0:
+            raise SingularMatrixError(f"inertia matrix M(q_hat) is singular (det = {det:g})")
+        r1, r2 = tau[0] - b1, tau[1] - b2  # f + P tau = M^-1 (tau - C q_dot - G)
+        d1, d2 = y[0] - q1, y[1] - q2
+        L1, L2 = self.L1, self.L2
+        return [
+            qd1 + L1 * d1,
+            qd2 + L1 * d2,
+            (M22 * r1 - M12 * r2) / det + L2 * d1,
+            (M11 * r2 - M12 * r1) / det + L2 * d2,
+        ]
+
+    def substeps(self, dt: float) -> int:
+        return max(1, math.ceil(self.theta * dt / 0.25))
+
+    def advance(self, x_hat: Sequence[float], y: Sequence[float], tau: Sequence[float], dt: float) -> list[float]:
+        """Integrate (33) over ``dt`` with ``y`` and ``tau`` held (RK4)."""
+        n = self.substeps(dt)
+        hstep = dt / n
+        x = list(x_hat)
+        f = self.rhs
+        for _ in range(n):
+            k1 = f(x, y, tau)
+            k2 = f([x[i] + 0.5 * hstep * k1[i] for i in range(4)], y, tau)
+            k3 = f([x[i] + 0.5 * hstep * k2[i] for i in range(4)], y, tau)
+            k4 = f([x[i] + hstep * k3[i] for i in range(4)], y, tau)
+            x = [x[i] + hstep / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4)]
+        return x

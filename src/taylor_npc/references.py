@@ -1,0 +1,160 @@
+"""Reference trajectories: the unicycle's circle (29) and the arm's smoothed step.
+
+Arm (Section 3.2): the set-point ``r(t)`` passes through the second-order
+prefilter ``w^2 / (s^2 + 2 xi w s + w^2)``, one per joint.  The printed
+``r(t) = 1.5 (1 - exp(-5t)) (1 + 5t)`` grows without bound (erratum 2); the
+default is the bounded reading ``1.5 (1 - exp(-5t) (1 + 5t))``.  Both are
+sums of ``{1, t, e^{-5t}, t e^{-5t}}``, so the set-point generator and the
+prefilter form one linear system that is evaluated exactly with a matrix
+exponential: q_ref, q_dot_ref and q_ddot_ref are consistent to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import ParameterError, require_nonnegative, require_positive
+
+__all__ = ["UnicycleReference", "ArmReference", "STEP_READINGS"]
+
+#: Coefficients of r(t) on the basis [1, t, exp(-a t), t exp(-a t)], per unit amplitude.
+STEP_READINGS = {
+    "bounded": (1.0, 0.0, -1.0, -1.0),  # 1 - e^{-at}(1 + a t): a t e^{-at} scaled below
+    "printed": (1.0, 1.0, -1.0, -1.0),  # (1 - e^{-at})(1 + a t)
+}
+
+
+@dataclass(frozen=True)
+class UnicycleReference:
+    """The reference unicycle (29): constant ``v_ref``, ``w_ref`` from a pose.
+
+    The paper does not give the reference's initial pose (erratum 7); the
+    default starts it at the origin heading along x.
+    """
+
+    v_ref: float = 15.0  # m/s
+    w_ref: float = 4.0  # rad/s
+    x0: float = 0.0
+    y0: float = 0.0
+    theta0: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("v_ref", "w_ref", "x0", "y0", "theta0"):
+            if not math.isfinite(getattr(self, name)):
+                raise ParameterError(f"{name} must be finite")
+
+    def evaluate(self, t: float) -> tuple[list[float], list[float]]:
+        """``(Z_ref(t), Z_ref_dot(t))`` by integrating (29) in closed form."""
+        v, w = self.v_ref, self.w_ref
+        th = self.theta0 + w * t
+        if w != 0.0:
+            x = self.x0 + v / w * (math.sin(th) - math.sin(self.theta0))
+            y = self.y0 - v / w * (math.cos(th) - math.cos(self.theta0))
+        else:
+            x = self.x0 + v * t * math.cos(th)
+            y = self.y0 + v * t * math.sin(th)
+        return [x, y, th], [v * math.cos(th), v * math.sin(th), w]  # Eq. (29)
+
+
+@dataclass(frozen=True)
+class ArmReference:
+    """Set-point ``r(t)`` through the prefilters of Section 3.2, per joint.
+
+    Parameters
+    ----------
+    amplitude : float
+        Final value of the bounded set-point, rad (paper: 1.5).
+    a : float
+        Rate of the set-point, 1/s (paper: 5).
+    xi : float
+        Damping of both prefilters (paper: 1).
+    w1, w2 : float
+        Natural frequencies of the prefilters, rad/s (paper: 10).
+    reading : {'bounded', 'printed'}
+        Which reading of the printed r(t) (erratum 2).
+    """
+
+    amplitude: float = 1.5
+    a: float = 5.0
+    xi: float = 1.0
+    w1: float = 10.0
+    w2: float = 10.0
+    reading: str = "bounded"
+
+    def __post_init__(self) -> None:
+        require_positive("a", self.a)
+        require_nonnegative("xi", self.xi)
+        require_positive("w1", self.w1)
+        require_positive("w2", self.w2)
+        if not math.isfinite(self.amplitude):
+            raise ParameterError("amplitude must be finite")
+        if self.reading not in STEP_READINGS:
+            raise ParameterError(f"reading must be one of {sorted(STEP_READINGS)}, got {self.reading!r}")
+
+    def _system(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear system ``X' = A X`` with X = [basis(4), q1, q1_dot, q2, q2_dot]."""
+        a = self.a
+        A = np.zeros((8, 8))
+        A[1, 0] = 1.0  # d/dt t = 1
+        A[2, 2] = -a  # d/dt e = -a e
+        A[3, 2], A[3, 3] = 1.0, -a  # d/dt (t e) = e - a t e
+        c0, c1, c2, c3 = STEP_READINGS[self.reading]
+        c = self.amplitude * np.array([c0, c1 * a, c2, c3 * a])  # r = c . basis
+        for j, w in enumerate((self.w1, self.w2)):
+            iq = 4 + 2 * j
+            A[iq, iq + 1] = 1.0
+            # q_ddot = w^2 (r - q) - 2 xi w q_dot
+            A[iq + 1, :4] = w * w * c
+            A[iq + 1, iq] = -w * w
+            A[iq + 1, iq + 1] = -2.0 * self.xi * w
+        X0 = np.zeros(8)
+        X0[0] = 1.0
+        X0[2] = 1.0  # e^{-a 0} = 1, t e^{-a t} = 0 at t = 0
+        return A, X0
+
+    def setpoint(self, t: float) -> float:
+        """r(t) of Section 3.2 in the selected reading."""
+        e = math.exp(-self.a * t)
+        c0, c1, c2, c3 = STEP_READINGS[self.reading]
+        return self.amplitude * (c0 + c1 * self.a * t + c2 * e + c3 * self.a * t * e)
+
+    def evaluate(self, t: float) -> tuple[list[float], list[float], list[float]]:
+        """``(q_ref, q_dot_ref, q_ddot_ref)`` at time ``t``, each of length 2."""
+        A, X0 = self._system()
+        return self._outputs(A, expm(A * t) @ X0)
+
+    def sampler(self, Ts: float) -> "ArmReferenceSampler":
+        """Exact evaluation on the grid ``k Ts``, one 8x8 product a sample."""
+        return ArmReferenceSampler(self, Ts)
+
+    @staticmethod
+    def _outputs(A: np.ndarray, X: np.ndarray):
+        Xd = (A @ X).tolist()
+        X = X.tolist()
+        return [X[4], X[6]], [X[5], X[7]], [Xd[5], Xd[7]]
+
+
+class ArmReferenceSampler:
+    """Evaluates an :class:`ArmReference` at ``t = k Ts`` by exact propagation."""
+
+    def __init__(self, ref: ArmReference, Ts: float):
+        require_positive("Ts", Ts)
+        self.A, self.X0 = ref._system()
+        self.Phi = expm(self.A * Ts)
+        self.Ts = Ts
+        self.k = 0
+        self.X = self.X0.copy()
+
+    def at(self, k: int):
+        """Reference at sample ``k`` (sequential calls are O(1))."""
+        if k != self.k:
+            if k == self.k + 1:
+                self.X = self.Phi @ self.X
+            else:
+                self.X = expm(self.A * (k * self.Ts)) @ self.X0
+            self.k = k
+        return ArmReference._outputs(self.A, self.X)
