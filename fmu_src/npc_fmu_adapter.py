@@ -10,7 +10,10 @@ implements three hooks that delegate to the :mod:`taylor_npc` core:
 ``advance(t, dt)``
     advance the core over one communication step and write the outputs;
 ``get_core_state()`` / ``set_core_state(state)``
-    the discrete or continuous state the variables do not carry, as JSON-able data.
+    the discrete or continuous state the variables do not carry, as JSON-able data;
+``refresh_outputs()`` (adapters with direct feedthrough)
+    recompute the outputs from the inputs now set, without changing any state; it is
+    called lazily by an output getter after an input changed or the state moved.
 
 Why the error handling looks the way it does: with pythonfmu 0.7.0 a Python exception
 that escapes any FMI call becomes ``fmi2Fatal`` and the export library drops the Python
@@ -100,6 +103,8 @@ class NpcSlave(Fmi2Slave):
         self._output_names: List[str] = []
         self._flag_names: List[str] = []
         self._configured = False
+        self._stale = True
+        self.start_time = 0.0
 
     # ----------------------------------------------------------------- declarations
     def parameter(self, name: str, start: float, unit: Optional[str], description: str,
@@ -137,18 +142,40 @@ class NpcSlave(Fmi2Slave):
         """Declare a continuous Real input stored as attribute ``name``."""
         setattr(self, name, float(start))
         self._input_names.append(name)
+
+        def setter(value: float) -> None:
+            setattr(self, name, value)
+            self._stale = True
+
         self.register_variable(UnitReal(
             name, unit=unit, causality=Fmi2Causality.input,
-            variability=Fmi2Variability.continuous, description=description))
+            variability=Fmi2Variability.continuous, description=description, setter=setter))
 
-    def output(self, name: str, unit: Optional[str], description: str,
-               variability: Fmi2Variability = Fmi2Variability.continuous) -> None:
-        """Declare a Real output stored as attribute ``name`` (initially NaN-free 0)."""
+    def output(self, name: str, unit: Optional[str], description: str) -> None:
+        """Declare a continuous Real output stored as attribute ``name``.
+
+        With :attr:`DIRECT_FEEDTHROUGH` its getter first calls
+        :meth:`refresh_outputs` if an input or the state changed since the last call.
+        """
         setattr(self, name, 0.0)
         self._output_names.append(name)
+        getter = None
+        if self.DIRECT_FEEDTHROUGH:
+            def getter() -> float:
+                if self._stale:
+                    self._refresh()
+                return getattr(self, name)
         self.register_variable(UnitReal(
-            name, unit=unit, causality=Fmi2Causality.output, variability=variability,
-            description=description))
+            name, unit=unit, causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous, description=description, getter=getter))
+
+    def _refresh(self) -> None:
+        self._stale = False
+        try:
+            self._ensure_configured()
+            self.refresh_outputs()
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report("output evaluation", exc)
 
     def _parameter_setter(self, name: str):
         def setter(value: Any) -> None:
@@ -217,6 +244,9 @@ class NpcSlave(Fmi2Slave):
     def initial_outputs(self) -> None:
         """Set the outputs at the start time (after ``configure``); default: nothing."""
 
+    def refresh_outputs(self) -> None:
+        """Recompute feedthrough outputs from the current inputs; default: nothing."""
+
     # ------------------------------------------------------- FMI entry points
     def _report(self, where: str, exc: BaseException) -> None:
         self.log(f"{self.instance_name}: {where}: {exc}", Fmi2Status.error)
@@ -225,6 +255,12 @@ class NpcSlave(Fmi2Slave):
         if not self._configured:
             self.configure()
             self._configured = True
+            self._stale = True
+
+    def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
+                         tolerance: Optional[float] = None) -> None:
+        """Record the start time (the controllers' sample grid starts there)."""
+        self.start_time = float(start_time)
 
     def _check_inputs(self) -> None:
         for name in self._input_names:
@@ -254,6 +290,7 @@ class NpcSlave(Fmi2Slave):
             self._ensure_configured()
             self._check_inputs()
             self.advance(current_time, step_size)
+            self._stale = True
             return True
         except Exception as exc:  # FMI boundary: see the module docstring
             self._report(f"doStep at t={current_time!r}", exc)
@@ -333,5 +370,6 @@ class NpcSlave(Fmi2Slave):
             if core_state is not None:
                 self._ensure_configured()
                 self.set_core_state(copy.deepcopy(core_state))
+            self._stale = True
         except Exception as exc:  # FMI boundary
             self._report("setFMUstate", exc)

@@ -44,6 +44,26 @@ class ArmController:
         self.e0 = [0.0, 0.0]
         self.e = [0.0, 0.0, 0.0, 0.0]
 
+    def evaluate(
+        self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
+    ) -> tuple[list[float], list[float], list[float]]:
+        """Torque for a sample now, without changing the state.
+
+        Returns ``(tau, x, e)``: the torque of law (11)/(23), the state it was
+        computed from (``x_hat``, or the measured ``y`` without observer) and the
+        tracking error ``e = [e1, e2]`` (position then velocity errors).  A
+        co-simulation master may ask for the output several times per sample
+        (direct feedthrough from the reference and, without observer, from ``y``).
+        """
+        require_finite("y", y)
+        require_finite("q_ref", q_ref)
+        require_finite("q_dot_ref", qd_ref)
+        require_finite("q_ddot_ref", qdd_ref)
+        x = self.x_hat if self.observer else [float(v) for v in y[:4]]
+        tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
+        e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
+        return tau, x, e
+
     def step(
         self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
     ) -> list[float]:
@@ -51,20 +71,19 @@ class ArmController:
 
         ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]`` without.
         """
-        require_finite("y", y)
-        require_finite("q_ref", q_ref)
-        require_finite("q_dot_ref", qd_ref)
-        require_finite("q_ddot_ref", qdd_ref)
-        x = self.x_hat if self.observer else [float(v) for v in y[:4]]
+        tau, x, e = self.evaluate(y, q_ref, qd_ref, qdd_ref)
+        self.advance(y, tau, x, e)
+        return tau
+
+    def advance(self, y: Sequence[float], tau: Sequence[float], x: Sequence[float], e: Sequence[float]) -> None:
+        """Advance ``x_hat`` and ``e0`` by ``Ts`` after the sample ``(tau, x, e) = evaluate(y, ...)``."""
+        self.e = list(e)
         if not self.observer:
-            self.x_hat = x
-        tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
-        self.e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
+            self.x_hat = list(x)
         if self.law.integral:
             self.e0 = [self.e0[0] + self.Ts * self.e[0], self.e0[1] + self.Ts * self.e[1]]
         if self.observer:
             self.x_hat = self.observer.advance(self.x_hat, y[:2], tau, self.Ts)
-        return tau
 
     def get_state(self) -> tuple:
         return (tuple(self.x_hat), tuple(self.e0), tuple(self.e))
@@ -85,12 +104,19 @@ class UnicycleController:
     def reset(self) -> None:
         self.e = [0.0, 0.0, 0.0]
 
-    def step(self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]) -> list[float]:
+    def evaluate(
+        self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]
+    ) -> tuple[list[float], list[float]]:
+        """``(U, e)`` for a sample now, without changing the state."""
         require_finite("Z", Z)
         require_finite("Z_ref", Z_ref)
         require_finite("Z_ref_dot", Z_ref_dot)
-        self.e = [Z[0] - Z_ref[0], Z[1] - Z_ref[1], Z[2] - Z_ref[2]]
-        return self.law.control(Z, Z_ref, Z_ref_dot)
+        e = [Z[0] - Z_ref[0], Z[1] - Z_ref[1], Z[2] - Z_ref[2]]
+        return self.law.control(Z, Z_ref, Z_ref_dot), e
+
+    def step(self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]) -> list[float]:
+        U, self.e = self.evaluate(Z, Z_ref, Z_ref_dot)
+        return U
 
     def get_state(self) -> tuple:
         return (tuple(self.e),)

@@ -1,0 +1,170 @@
+"""ArmController.fmu: law (11) or (23) for the two-link arm, sampled at Ts.
+
+A thin adapter over :class:`taylor_npc.controllers.ArmController`, built from an
+:class:`taylor_npc.scenarios.ArmScenario` exactly as the core simulator builds it.
+The controller samples at ``t_k = t_start + k Ts``: at a sample instant the outputs are
+computed from the inputs now set (direct feedthrough: a master sets ``q`` and the
+reference at ``t_k``, then reads ``tau``); ``fmi2DoStep`` then takes the sample(s) in
+``[t, t + dt)`` (the observer (33) and the integral state advance over ``Ts``) and holds
+the torque until the next sample (zero-order hold). With ``dt == Ts`` every
+communication step is one sample, as in :func:`taylor_npc.simulate.simulate_arm`.
+"""
+import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
+
+from pythonfmu import DefaultExperiment, Fmi2Variability
+
+from npc_fmu_adapter import NpcSlave
+from taylor_npc.arm_model import ArmParameters
+from taylor_npc.scenarios import ArmScenario
+
+FIXED = Fmi2Variability.fixed
+SAMPLE_TOLERANCE = 1e-9  # relative to Ts: communication points within it are sample instants
+
+
+class ArmController(NpcSlave):
+    """Closed-form predictive controller of the two-link arm (Section 3.2)."""
+
+    DIRECT_FEEDTHROUGH = True
+    description = ("Two-link arm: finite-horizon predictive law (11), or (23) with "
+                   "integral action, Gauthier high-gain observer (33)-(34), sampled at Ts")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        p = self.parameter
+        p("h", 0.01, "s", "Prediction horizon h of costs (10) and (22)")
+        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (1,1)")
+        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (2,2)")
+        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (1,1)")
+        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (2,2)")
+        p("R_11", 1e-8, None, "R (torque weight of (10)/(22)), entry (1,1); printed value, "
+                              "see erratum 6")
+        p("R_22", 1e-8, None, "R (torque weight of (10)/(22)), entry (2,2)")
+        p("Q0_11", 1e4, None, "Q0 (integral error weight of (22)), entry (1,1); used if integral")
+        p("Q0_22", 1e4, None, "Q0 (integral error weight of (22)), entry (2,2); used if integral")
+        p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
+                                "(not given in the paper; the core's default)")
+        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
+        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)")
+        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)")
+        self.flag("integral", False, "Law (23) with integral action instead of law (11)")
+        self.flag("observer", True, "Estimate velocities with the observer (33); false: "
+                                    "use the measured q_dot1, q_dot2")
+        self.flag("printed_alpha", False, "Q0 parts of alpha_0..alpha_3 as printed in (23) "
+                                          "instead of the exact minimiser (erratum 1)")
+        self.flag("ping", False, "Ping's one-step law instead of the horizon integral")
+        m = ArmParameters()
+        p("m1", m.m1, "kg", "Model (Table 1): mass of link 1")
+        p("m2", m.m2, "kg", "Model (Table 1): mass of link 2")
+        p("l1", m.l1, "m", "Model (Table 1): length of link 1")
+        p("l2", m.l2, "m", "Model (Table 1): length of link 2")
+        p("lc1", m.lc1, "m", "Model (Table 1): centre of mass of link 1")
+        p("lc2", m.lc2, "m", "Model (Table 1): centre of mass of link 2")
+        p("I1", m.I1, "kg.m2", "Model (Table 1): inertia of link 1")
+        p("I2", m.I2, "kg.m2", "Model (Table 1): inertia of link 2")
+        p("g", m.g, "m/s2", "Model: gravity")
+        p("q_hat0_1", 0.0, "rad", "Observer initial estimate of q1 (paper: 0)", FIXED)
+        p("q_hat0_2", 0.0, "rad", "Observer initial estimate of q2 (paper: 0)", FIXED)
+        p("q_dot_hat0_1", 0.0, "rad/s", "Observer initial estimate of q_dot1 (paper: 0)", FIXED)
+        p("q_dot_hat0_2", 0.0, "rad/s", "Observer initial estimate of q_dot2 (paper: 0)", FIXED)
+
+        i = self.input
+        i("q1", 0.0, "rad", "Measured joint position q1")
+        i("q2", 0.0, "rad", "Measured joint position q2")
+        i("q_dot1", 0.0, "rad/s", "Measured joint velocity q_dot1 (used without observer)")
+        i("q_dot2", 0.0, "rad/s", "Measured joint velocity q_dot2 (used without observer)")
+        i("q_ref1", 0.0, "rad", "Reference q_ref1")
+        i("q_ref2", 0.0, "rad", "Reference q_ref2")
+        i("q_dot_ref1", 0.0, "rad/s", "Reference velocity q_dot_ref1")
+        i("q_dot_ref2", 0.0, "rad/s", "Reference velocity q_dot_ref2")
+        i("q_ddot_ref1", 0.0, "rad/s2", "Reference acceleration q_ddot_ref1")
+        i("q_ddot_ref2", 0.0, "rad/s2", "Reference acceleration q_ddot_ref2")
+
+        o = self.output
+        o("tau1", "N.m", "Joint torque tau1, law (11)/(23), held over the sample period")
+        o("tau2", "N.m", "Joint torque tau2, law (11)/(23), held over the sample period")
+        o("q_hat1", "rad", "State the law used: estimate of q1 (or the measurement)")
+        o("q_hat2", "rad", "State the law used: estimate of q2 (or the measurement)")
+        o("q_dot_hat1", "rad/s", "State the law used: estimate of q_dot1 (or the measurement)")
+        o("q_dot_hat2", "rad/s", "State the law used: estimate of q_dot2 (or the measurement)")
+        o("e1_1", "rad", "Position tracking error e1 = q_hat - q_ref, joint 1")
+        o("e1_2", "rad", "Position tracking error e1 = q_hat - q_ref, joint 2")
+        o("e2_1", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 1")
+        o("e2_2", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 2")
+        o("e0_1", None, "Integral error state e0 of (23), joint 1 (rad s)")
+        o("e0_2", None, "Integral error state e0 of (23), joint 2 (rad s)")
+
+        self._controller = None
+        self._k_next = 0  # index of the next sample
+        self._time = 0.0  # current communication point
+
+    # ------------------------------------------------------------------ hooks
+    def scenario(self) -> ArmScenario:
+        """The core scenario these parameter values describe."""
+        model = ArmParameters(m1=self.m1, m2=self.m2, l1=self.l1, l2=self.l2, lc1=self.lc1,
+                              lc2=self.lc2, I1=self.I1, I2=self.I2, g=self.g)
+        tau_max = (self.tau_max1, self.tau_max2)
+        return ArmScenario(
+            model=model, h=self.h, Q1=(self.Q1_11, self.Q1_22), Q2=(self.Q2_11, self.Q2_22),
+            R=(self.R_11, self.R_22),
+            Q0=(self.Q0_11, self.Q0_22) if self.integral else None,
+            coefficients="printed" if self.printed_alpha else "exact",
+            method="ping" if self.ping else "horizon",
+            tau_max=None if tau_max == (0.0, 0.0) else tuple(v or None for v in tau_max),
+            observer=bool(self.observer), theta=self.theta,
+            x_hat0=(self.q_hat0_1, self.q_hat0_2, self.q_dot_hat0_1, self.q_dot_hat0_2),
+            Ts=self.Ts)
+
+    def configure(self) -> None:
+        controller = self.scenario().controller()
+        if self._controller is not None and self._k_next > 0:
+            controller.set_state(self._controller.get_state())  # tuning mid-run
+        self._controller = controller
+
+    def initial_outputs(self) -> None:
+        self._controller.reset()
+        self._k_next = 0
+        self._time = self.start_time
+
+    def _signals(self):
+        y = [self.q1, self.q2, self.q_dot1, self.q_dot2]
+        return (y, [self.q_ref1, self.q_ref2], [self.q_dot_ref1, self.q_dot_ref2],
+                [self.q_ddot_ref1, self.q_ddot_ref2])
+
+    def _write(self, tau, x, e, e0) -> None:
+        self.tau1, self.tau2 = tau
+        self.q_hat1, self.q_hat2, self.q_dot_hat1, self.q_dot_hat2 = x
+        self.e1_1, self.e1_2, self.e2_1, self.e2_2 = e
+        self.e0_1, self.e0_2 = e0
+
+    def refresh_outputs(self) -> None:
+        Ts = self._controller.Ts
+        if abs(self._time - (self.start_time + self._k_next * Ts)) <= SAMPLE_TOLERANCE * Ts:
+            self._write(*self._controller.evaluate(*self._signals()), self._controller.e0)
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        controller = self._controller
+        Ts = controller.Ts
+        end = current_time + step_size - SAMPLE_TOLERANCE * Ts
+        before, k_before = controller.get_state(), self._k_next
+        signals = self._signals()
+        try:
+            while self.start_time + self._k_next * Ts < end:
+                tau, x, e = controller.evaluate(*signals)
+                self._write(tau, x, e, controller.e0)  # held until the next sample
+                controller.advance(signals[0], tau, x, e)
+                self._k_next += 1
+        except Exception:
+            controller.set_state(before)  # a failed step leaves no trace
+            self._k_next = k_before
+            raise
+        self._time = current_time + step_size
+
+    def get_core_state(self):
+        return {"controller": self._controller.get_state(), "k_next": self._k_next,
+                "time": self._time}
+
+    def set_core_state(self, state) -> None:
+        self._controller.set_state(state["controller"])
+        self._k_next = state["k_next"]
+        self._time = state["time"]
