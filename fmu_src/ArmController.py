@@ -18,7 +18,9 @@ from taylor_npc.arm_model import ArmParameters
 from taylor_npc.scenarios import ArmScenario
 
 FIXED = Fmi2Variability.fixed
-SAMPLE_TOLERANCE = 1e-9  # relative to Ts: communication points within it are sample instants
+# Relative to Ts: communication points this close to k Ts are sample instants; wide enough
+# for a master's time accumulated as t += dt over 1e6 steps, far below any real step.
+SAMPLE_TOLERANCE = 1e-6
 
 
 class ArmController(NpcSlave):
@@ -97,6 +99,7 @@ class ArmController(NpcSlave):
         self._controller = None
         self._k_next = 0  # index of the next sample
         self._time = 0.0  # current communication point
+        self._evaluated = None  # (k, evaluate(...)) cached by the last output refresh
 
     # ------------------------------------------------------------------ hooks
     def scenario(self) -> ArmScenario:
@@ -138,9 +141,12 @@ class ArmController(NpcSlave):
         self.e0_1, self.e0_2 = e0
 
     def refresh_outputs(self) -> None:
+        self._evaluated = None
         Ts = self._controller.Ts
         if abs(self._time - (self.start_time + self._k_next * Ts)) <= SAMPLE_TOLERANCE * Ts:
-            self._write(*self._controller.evaluate(*self._signals()), self._controller.e0)
+            sample = self._controller.evaluate(*self._signals())
+            self._write(*sample, self._controller.e0)
+            self._evaluated = (self._k_next, sample)
 
     def advance(self, current_time: float, step_size: float) -> None:
         controller = self._controller
@@ -150,7 +156,10 @@ class ArmController(NpcSlave):
         signals = self._signals()
         try:
             while self.start_time + self._k_next * Ts < end:
-                tau, x, e = controller.evaluate(*signals)
+                if not self._stale and self._evaluated and self._evaluated[0] == self._k_next:
+                    tau, x, e = self._evaluated[1]  # outputs already read for these inputs
+                else:
+                    tau, x, e = controller.evaluate(*signals)
                 self._write(tau, x, e, controller.e0)  # held until the next sample
                 controller.advance(signals[0], tau, x, e)
                 self._k_next += 1

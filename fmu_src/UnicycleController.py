@@ -14,7 +14,8 @@ from npc_fmu_adapter import NpcSlave
 from taylor_npc.scenarios import UnicycleScenario
 
 FIXED = Fmi2Variability.fixed
-SAMPLE_TOLERANCE = 1e-9  # relative to Ts: communication points within it are sample instants
+# Relative to Ts: see ArmController.
+SAMPLE_TOLERANCE = 1e-6
 
 
 class UnicycleController(NpcSlave):

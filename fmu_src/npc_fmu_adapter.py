@@ -35,6 +35,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 _CORE_STATE_KEY = "__core_state__"
+_INPUT, _TUNABLE, _FIXED = range(3)
 
 #: SI base-unit exponents of every unit an adapter may use (FMI 2.0 ``<BaseUnit>``).
 UNITS: Dict[str, Dict[str, int]] = {
@@ -104,6 +105,8 @@ class NpcSlave(Fmi2Slave):
         self._flag_names: List[str] = []
         self._configured = False
         self._stale = True
+        self._started = False  # initial outputs computed (end of initialisation)
+        self._access = None
         self.start_time = 0.0
 
     # ----------------------------------------------------------------- declarations
@@ -263,8 +266,10 @@ class NpcSlave(Fmi2Slave):
         self.start_time = float(start_time)
 
     def _check_inputs(self) -> None:
-        for name in self._input_names:
-            value = getattr(self, name)
+        values = [self.__dict__[name] for name in self._input_names]
+        if all(map(math.isfinite, values)):
+            return
+        for name, value in zip(self._input_names, values):
             if not math.isfinite(value):
                 raise NpcFmuError(f"input {name} = {value!r} is not finite")
 
@@ -279,6 +284,7 @@ class NpcSlave(Fmi2Slave):
         try:
             self._ensure_configured()
             self.initial_outputs()
+            self._started = True
         except Exception as exc:  # FMI boundary: see the module docstring
             self._report("exitInitializationMode", exc)
 
@@ -288,6 +294,9 @@ class NpcSlave(Fmi2Slave):
             if not step_size > 0.0:
                 raise NpcFmuError(f"communication step size {step_size!r} must be > 0")
             self._ensure_configured()
+            if not self._started:  # initialisation had failed; parameters now valid
+                self.initial_outputs()
+                self._started = True
             self._check_inputs()
             self.advance(current_time, step_size)
             self._stale = True
@@ -296,18 +305,58 @@ class NpcSlave(Fmi2Slave):
             self._report(f"doStep at t={current_time!r}", exc)
             return False
 
-    def set_real(self, vrs: List[int], values: List[float]) -> None:  # noqa: D102
-        try:
-            super().set_real(vrs, values)
-        except Exception as exc:  # FMI boundary
-            self._report("setReal", exc)
+    def _real_access(self):
+        """``(setters, getters)`` of the Real variables by value reference.
 
-    def get_real(self, vrs: List[int]) -> List[float]:  # noqa: D102
+        Built on first use (after every variable is registered). pythonfmu's generic
+        ``set_real``/``get_real`` run an ABC ``isinstance`` and a closure per value,
+        which costs as much as the controller's law; here ``setters[vr]`` is
+        ``(attribute, kind)`` and the value is stored directly. Only inputs and
+        parameters can be set (fmi2SetReal on an output, or on a fixed parameter after
+        initialisation, is refused as FMI 2.0 requires).
+        """
+        if self._access is None:
+            setters, getters = {}, {}
+            for vr, var in self.vars.items():
+                if not isinstance(var, Real):
+                    continue
+                getters[vr] = var.getter
+                if var.causality == Fmi2Causality.input:
+                    setters[vr] = (var.name, _INPUT)
+                elif var.causality == Fmi2Causality.parameter:
+                    fixed = var.variability == Fmi2Variability.fixed
+                    setters[vr] = (var.name, _FIXED if fixed else _TUNABLE)
+            self._access = (setters, getters)
+        return self._access
+
+    def set_real(self, vrs: List[int], values: List[float]) -> None:
+        """``fmi2SetReal``; a refused or unknown reference is logged and skipped."""
+        setters = self._real_access()[0]
+        for vr, value in zip(vrs, values):
+            entry = setters.get(vr)
+            if entry is None:
+                self._report("setReal", NpcFmuError(
+                    f"valueReference {vr} is not a settable Real variable"))
+                continue
+            name, kind = entry
+            if kind == _INPUT:
+                setattr(self, name, value)
+                self._stale = True
+            elif kind == _FIXED and self._started:
+                self._report("setReal", NpcFmuError(
+                    f"{name} is a fixed parameter: it cannot be changed after initialisation"))
+            else:
+                setattr(self, name, value)
+                self._configured = False
+
+    def get_real(self, vrs: List[int]) -> List[float]:
+        """``fmi2GetReal``; an unknown reference is logged and returned as NaN."""
+        getters = self._real_access()[1]
         try:
-            return super().get_real(vrs)
+            return [getters[vr]() for vr in vrs]
         except Exception as exc:  # FMI boundary
             self._report("getReal", exc)
-            return [math.nan] * len(vrs)
+            return [getters[vr]() if vr in getters else math.nan for vr in vrs]
 
     def set_boolean(self, vrs: List[int], values: List[bool]) -> None:  # noqa: D102
         try:

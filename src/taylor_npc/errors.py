@@ -58,6 +58,8 @@ def require_nonnegative(name: str, value: float) -> float:
 
 def require_finite(name: str, values: Iterable[float]) -> None:
     """Raise NonFiniteError naming ``name`` if any entry is NaN or infinite."""
+    if all(map(math.isfinite, values)):  # fast path: called several times per sample
+        return
     for i, v in enumerate(values):
         if not math.isfinite(v):
             raise NonFiniteError(f"{name}[{i}] is not finite ({v!r})")

@@ -90,12 +90,18 @@ class GauthierObserver:
         """Integrate (33) over ``dt`` with ``y`` and ``tau`` held (RK4)."""
         n = self.substeps(dt)
         hstep = dt / n
-        x = list(x_hat)
+        half, sixth = 0.5 * hstep, hstep / 6.0
+        x0, x1, x2, x3 = x_hat
         f = self.rhs
+        # Classical RK4, unrolled for the 4 states (it runs once per sample inside the
+        # controller FMU's doStep, where list comprehensions cost more than the algebra).
         for _ in range(n):
-            k1 = f(x, y, tau)
-            k2 = f([x[i] + 0.5 * hstep * k1[i] for i in range(4)], y, tau)
-            k3 = f([x[i] + 0.5 * hstep * k2[i] for i in range(4)], y, tau)
-            k4 = f([x[i] + hstep * k3[i] for i in range(4)], y, tau)
-            x = [x[i] + hstep / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4)]
-        return x
+            a0, a1, a2, a3 = f((x0, x1, x2, x3), y, tau)
+            b0, b1, b2, b3 = f((x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3), y, tau)
+            c0, c1, c2, c3 = f((x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3), y, tau)
+            d0, d1, d2, d3 = f((x0 + hstep * c0, x1 + hstep * c1, x2 + hstep * c2, x3 + hstep * c3), y, tau)
+            x0 += sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            x2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x3 += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        return [x0, x1, x2, x3]
