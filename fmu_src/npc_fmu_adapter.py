@@ -28,9 +28,12 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 
 import copy
 import math
+import os
 from typing import Any, ClassVar, Dict, List, Optional
 from xml.etree.ElementTree import Element, SubElement
 
+import numpy
+import taylor_npc
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
@@ -108,6 +111,11 @@ class NpcSlave(Fmi2Slave):
         self._started = False  # initial outputs computed (end of initialisation)
         self._access = None
         self.start_time = 0.0
+        # Where the embedded interpreter found its packages: the first thing to read
+        # when an FMU misbehaves on another machine (README, "What a target needs").
+        self.log(f"taylor_npc from {os.path.dirname(taylor_npc.__file__)}; numpy "
+                 f"{numpy.__version__} from {os.path.dirname(numpy.__file__)}",
+                 Fmi2Status.ok, "logAll")
 
     # ----------------------------------------------------------------- declarations
     def parameter(self, name: str, start: float, unit: Optional[str], description: str,
