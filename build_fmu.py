@@ -13,7 +13,9 @@ pythonfmu FMU gets wrong for hosts that are not Python:
    _Py_NoneStruct`` in a C host). patchelf adds ``libpython3.X.so`` as a needed library
    with an rpath to its directory, plus ``libnpc_pyglobal.so`` (compiled here from
    ``fmu_src/native/npc_pyglobal.c``), which promotes libpython to the global symbol
-   scope so that the interpreter's own extension modules load under ``RTLD_LOCAL``.
+   scope so that the interpreter's own extension modules load under ``RTLD_LOCAL``,
+   and finalises pythonfmu's interpreter at exit before pythonfmu's own exit-time
+   use-after-free can corrupt the heap of a host that exits without ``dlclose``.
 2. The embedded interpreter does not see this virtual environment's site-packages:
    ``resources/npc_fmu_env.json`` records them for ``npc_fmu_bootstrap``.
 3. The model description (units, output dependencies, InitialUnknowns) is written by
@@ -120,7 +122,7 @@ def compile_pyglobal(runtime: PythonRuntime, out_dir: Path) -> Path:
         [_tool("gcc"), "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
          f'-DLIBPYTHON="{runtime.libpython}"', str(SHIM_SOURCE), "-o", str(out),
          f"-L{runtime.libpython.parent}", f"-l:{runtime.libpython.name}", "-ldl",
-         f"-Wl,-rpath,{runtime.libpython.parent}"],
+         f"-Wl,-rpath,{runtime.libpython.parent}", "-Wl,-z,nodelete"],
         check=True)
     return out
 
@@ -193,6 +195,7 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
             "python_version": list(runtime.version),
             "libpython": str(runtime.libpython),
             "site_packages": list(runtime.site_packages),
+            "exit_shim": SHIM_NAME,
         }, indent=2), encoding="utf-8")
         if shim is None:
             shim = compile_pyglobal(runtime, tmp)

@@ -111,6 +111,11 @@ class NpcSlave(Fmi2Slave):
         self._started = False  # initial outputs computed (end of initialisation)
         self._access = None
         self.start_time = 0.0
+        if not npc_fmu_bootstrap.register_clean_exit(self.resources, type(self).__name__) \
+                and self.resources and os.path.isfile(npc_fmu_bootstrap.ENV_FILE):
+            self.log("could not register the exit-time finaliser (libnpc_pyglobal.so not "
+                     "loaded?): a host that exits without dlclose may abort",
+                     Fmi2Status.warning)
         # Where the embedded interpreter found its packages: the first thing to read
         # when an FMU misbehaves on another machine (README, "What a target needs").
         self.log(f"taylor_npc from {os.path.dirname(taylor_npc.__file__)}; numpy "

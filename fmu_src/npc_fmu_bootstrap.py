@@ -13,7 +13,9 @@ core in the build environment cannot shadow the bundled one.
 Without the JSON file (importing the adapter at build time, or in-process tests) this
 module does nothing.
 """
+import ctypes
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -50,6 +52,37 @@ def apply_build_environment(env_file: Path = ENV_FILE) -> None:
         if directory not in sys.path:
             sys.path.insert(position, directory)
             position += 1
+
+
+def register_clean_exit(resources: str, model_identifier: str) -> bool:
+    """Have ``libnpc_pyglobal.so`` finalise this FMU's interpreter at process exit.
+
+    See ``fmu_src/native/npc_pyglobal.c``: without it a host that exits without
+    ``dlclose`` hits a use-after-free in pythonfmu 0.7.0 (heap corruption with scipy).
+
+    Parameters
+    ----------
+    resources : str
+        The FMU's extracted ``resources`` directory (pythonfmu passes it to the slave).
+    model_identifier : str
+        The FMU's model identifier: its binary is ``binaries/linux64/<id>.so``.
+
+    Returns
+    -------
+    bool
+        False outside a built FMU (build time, in-process tests) or if the shim is not
+        loaded; True once registered.
+    """
+    env_file = Path(resources) / ENV_FILE.name if resources else None
+    if env_file is None or not env_file.is_file():
+        return False
+    binary = Path(resources).parent / "binaries" / "linux64" / f"{model_identifier}.so"
+    shim = json.loads(env_file.read_text(encoding="utf-8"))["exit_shim"]
+    try:  # by soname: the copy already loaded as the binary's dependency
+        lib = ctypes.CDLL(shim, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+    except OSError:
+        return False
+    return lib.npc_register_fmu(str(binary.resolve()).encode()) == 0
 
 
 apply_build_environment()
