@@ -22,6 +22,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from .errors import (
+    NonFiniteError,
     ParameterError,
     SingularMatrixError,
     require_nonnegative,
@@ -136,6 +137,9 @@ class ArmModel:
             b2 += self.f_v * qd2 + self.f_c * math.tanh(qd2 / w)
         det = M11 * M22 - M12 * M12
         if not det > 0.0:
+            if math.isnan(det):  # parameters are validated finite: the state is not
+                raise NonFiniteError(f"arm state became non-finite (q = [{q1!r}, {q2!r}]): "
+                                     "the plant diverged")
             raise SingularMatrixError(f"inertia matrix M(q) is singular (det = {det:g})")
         r1 = tau[0] - b1
         r2 = tau[1] - b2

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from .arm_model import ArmModel, ArmParameters
-from .errors import SingularMatrixError, require_finite, require_positive
+from .errors import NonFiniteError, SingularMatrixError, require_finite, require_positive
 
 __all__ = ["riccati_S", "observer_gain", "GauthierObserver"]
 
@@ -72,6 +72,8 @@ class GauthierObserver:
         M11, M12, M22, b1, b2 = self.model.terms(q1, q2, qd1, qd2)
         det = M11 * M22 - M12 * M12
         if not det > 0.0:
+            if math.isnan(det):
+                raise NonFiniteError(f"observer estimate became non-finite (q_hat = [{q1!r}, {q2!r}])")
             raise SingularMatrixError(f"inertia matrix M(q_hat) is singular (det = {det:g})")
         r1, r2 = tau[0] - b1, tau[1] - b2  # f + P tau = M^-1 (tau - C q_dot - G)
         d1, d2 = y[0] - q1, y[1] - q2
