@@ -21,8 +21,11 @@ __all__ = ["ArmController", "UnicycleController"]
 class ArmController:
     """Law (11)/(23) sampled at ``Ts``, with the observer (33) or measured velocities.
 
-    Discrete-time state: the estimate ``x_hat`` and the integral error ``e0``
-    (rectangle rule ``e0 <- e0 + Ts e1``, docs/derivation.md).
+    Discrete-time state: the estimate ``x_hat``, the integral error ``e0``
+    (rectangle rule ``e0 <- e0 + Ts (q - q_ref)`` on the measured position,
+    docs/derivation.md) and, with the
+    observer, the previous measurement and torque, over whose interval the
+    observer is integrated when the next measurement arrives.
 
     Parameters
     ----------
@@ -43,35 +46,48 @@ class ArmController:
         self.x_hat = list(self.observer.x_hat0) if self.observer else [0.0, 0.0, 0.0, 0.0]
         self.e0 = [0.0, 0.0]
         self.e = [0.0, 0.0, 0.0, 0.0]
+        self.y_prev: list[float] | None = None
+        self.tau_prev = [0.0, 0.0]
 
     def step(
         self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
     ) -> list[float]:
-        """Torque for this sample; then advance ``x_hat`` and ``e0`` by ``Ts``.
+        """Torque for this sample, from the estimate at this sample.
 
-        ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]`` without.
+        ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]``
+        without.  The observer first integrates over the last period up to
+        this measurement; ``e0`` then advances by ``Ts`` for the next sample.
         """
         require_finite("y", y)
         require_finite("q_ref", q_ref)
         require_finite("q_dot_ref", qd_ref)
         require_finite("q_ddot_ref", qdd_ref)
-        x = self.x_hat if self.observer else [float(v) for v in y[:4]]
-        if not self.observer:
-            self.x_hat = x
+        if self.observer:
+            y_now = [float(y[0]), float(y[1])]
+            if self.y_prev is not None:
+                self.x_hat = self.observer.advance(self.x_hat, self.y_prev, y_now, self.tau_prev, self.Ts)
+            self.y_prev = y_now
+        else:
+            self.x_hat = [float(v) for v in y[:4]]
+        x = self.x_hat
         tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
         self.e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
         if self.law.integral:
-            self.e0 = [self.e0[0] + self.Ts * self.e[0], self.e0[1] + self.Ts * self.e[1]]
-        if self.observer:
-            self.x_hat = self.observer.advance(self.x_hat, y[:2], tau, self.Ts)
+            # e0 integrates the measured position error: the estimate carries the
+            # observer's model bias under mismatch (docs/derivation.md).
+            self.e0 = [self.e0[0] + self.Ts * (y[0] - q_ref[0]), self.e0[1] + self.Ts * (y[1] - q_ref[1])]
+        self.tau_prev = tau
         return tau
 
     def get_state(self) -> tuple:
-        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e))
+        y_prev = None if self.y_prev is None else tuple(self.y_prev)
+        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e), y_prev, tuple(self.tau_prev))
 
     def set_state(self, state: tuple) -> None:
-        x_hat, e0, e = state
+        x_hat, e0, e, y_prev, tau_prev = state
         self.x_hat, self.e0, self.e = list(x_hat), list(e0), list(e)
+        self.y_prev = None if y_prev is None else list(y_prev)
+        self.tau_prev = list(tau_prev)
 
 
 class UnicycleController:

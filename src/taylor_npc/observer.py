@@ -10,9 +10,12 @@ with the correction sign of erratum 3 (``+`` with ``y - y_hat``; the printed
 closed form gives ``S_i^-1 C_i^T = [2 theta, theta^2]``, so the linear part of
 the error has a double eigenvalue at ``-theta``.
 
-Sampled use: between two samples the observer is integrated with RK4 over
-the period with ``y`` and ``tau`` held (zero-order hold), in enough
-sub-steps that ``theta * dt <= 0.25`` (docs/derivation.md).
+Sampled use: when the measurement ``y_k`` arrives at ``t_k`` the observer is
+integrated over ``[t_(k-1), t_k]`` with RK4, the torque held as it was
+applied (zero-order hold) and ``y`` interpolated linearly between
+``y_(k-1)`` and ``y_k``, in enough sub-steps that ``theta * dt <= 0.25``.
+The estimate at ``t_k`` thus uses ``y_k`` without a one-sample lag
+(docs/derivation.md).
 """
 
 from __future__ import annotations
@@ -86,16 +89,28 @@ class GauthierObserver:
     def substeps(self, dt: float) -> int:
         return max(1, math.ceil(self.theta * dt / 0.25))
 
-    def advance(self, x_hat: Sequence[float], y: Sequence[float], tau: Sequence[float], dt: float) -> list[float]:
-        """Integrate (33) over ``dt`` with ``y`` and ``tau`` held (RK4)."""
+    def advance(
+        self,
+        x_hat: Sequence[float],
+        y_start: Sequence[float],
+        y_end: Sequence[float],
+        tau: Sequence[float],
+        dt: float,
+    ) -> list[float]:
+        """Integrate (33) over ``dt`` (RK4), ``tau`` held, ``y`` linear from ``y_start`` to ``y_end``."""
         n = self.substeps(dt)
         hstep = dt / n
         x = list(x_hat)
         f = self.rhs
-        for _ in range(n):
-            k1 = f(x, y, tau)
-            k2 = f([x[i] + 0.5 * hstep * k1[i] for i in range(4)], y, tau)
-            k3 = f([x[i] + 0.5 * hstep * k2[i] for i in range(4)], y, tau)
-            k4 = f([x[i] + hstep * k3[i] for i in range(4)], y, tau)
+        a1, a2 = y_start[0], y_start[1]
+        s1, s2 = (y_end[0] - a1) / n, (y_end[1] - a2) / n  # change of y per sub-step
+        for j in range(n):
+            y0 = (a1 + j * s1, a2 + j * s2)
+            ym = (y0[0] + 0.5 * s1, y0[1] + 0.5 * s2)
+            y1 = (y0[0] + s1, y0[1] + s2)
+            k1 = f(x, y0, tau)
+            k2 = f([x[i] + 0.5 * hstep * k1[i] for i in range(4)], ym, tau)
+            k3 = f([x[i] + 0.5 * hstep * k2[i] for i in range(4)], ym, tau)
+            k4 = f([x[i] + hstep * k3[i] for i in range(4)], y1, tau)
             x = [x[i] + hstep / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4)]
         return x

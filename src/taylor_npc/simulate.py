@@ -58,9 +58,9 @@ def simulate_arm(sc: ArmScenario) -> SimResult:
             x = plant.x
             q_ref, qd_ref, qdd_ref = ref.at(k)
             y = x[:2] if ctrl.observer else x
-            x_hat_used = list(ctrl.x_hat) if ctrl.observer else list(x)
             e0_used = list(ctrl.e0)
             tau = ctrl.step(y, q_ref, qd_ref, qdd_ref)
+            x_hat_used = list(ctrl.x_hat)
             row = (x[:2], x[2:], q_ref, qd_ref, qdd_ref, tau, x_hat_used, e0_used)
             for col, val in zip(cols.values(), row):
                 col[k] = val
