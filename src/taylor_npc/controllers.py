@@ -49,34 +49,59 @@ class ArmController:
         self.y_prev: list[float] | None = None
         self.tau_prev = [0.0, 0.0]
 
-    def step(
+    def evaluate(
         self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
-    ) -> list[float]:
-        """Torque for this sample, from the estimate at this sample.
+    ) -> tuple[list[float], list[float], list[float]]:
+        """Torque for the sample now, without changing the state.
 
         ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]``
-        without.  The observer first integrates over the last period up to
-        this measurement; ``e0`` then advances by ``Ts`` for the next sample.
+        without.  With the observer, the estimate at this sample is the
+        observer integrated over the last period up to this measurement.
+
+        Returns
+        -------
+        tau : list of 2 floats
+            Torque of law (11)/(23), N m.
+        x : list of 4 floats
+            The state it was computed from (``x_hat``, or ``y``).
+        e : list of 4 floats
+            Tracking error ``[e1, e2]`` of ``x`` (positions, then velocities).
         """
         require_finite("y", y)
         require_finite("q_ref", q_ref)
         require_finite("q_dot_ref", qd_ref)
         require_finite("q_ddot_ref", qdd_ref)
-        if self.observer:
-            y_now = [float(y[0]), float(y[1])]
-            if self.y_prev is not None:
-                self.x_hat = self.observer.advance(self.x_hat, self.y_prev, y_now, self.tau_prev, self.Ts)
-            self.y_prev = y_now
+        if self.observer is None:
+            x = [float(v) for v in y[:4]]
+        elif self.y_prev is None:
+            x = list(self.x_hat)
         else:
-            self.x_hat = [float(v) for v in y[:4]]
-        x = self.x_hat
+            x = self.observer.advance(self.x_hat, self.y_prev, y[:2], self.tau_prev, self.Ts)
         tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
-        self.e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
+        e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
+        return tau, x, e
+
+    def advance(self, y: Sequence[float], tau: Sequence[float], x: Sequence[float], e: Sequence[float]) -> None:
+        """Commit the sample ``(tau, x, e) = evaluate(y, ...)``: the state moves on by ``Ts``."""
+        self.x_hat = list(x)
+        self.e = list(e)
         if self.law.integral:
-            # e0 integrates the measured position error: the estimate carries the
-            # observer's model bias under mismatch (docs/derivation.md).
-            self.e0 = [self.e0[0] + self.Ts * (y[0] - q_ref[0]), self.e0[1] + self.Ts * (y[1] - q_ref[1])]
-        self.tau_prev = tau
+            # e0 integrates the measured position error y - q_ref = (y - x) + e1: the
+            # estimate carries the observer's model bias under mismatch (docs/derivation.md).
+            self.e0 = [
+                self.e0[0] + self.Ts * (y[0] - x[0] + e[0]),
+                self.e0[1] + self.Ts * (y[1] - x[1] + e[1]),
+            ]
+        if self.observer is not None:
+            self.y_prev = [float(y[0]), float(y[1])]
+        self.tau_prev = list(tau)
+
+    def step(
+        self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
+    ) -> list[float]:
+        """:meth:`evaluate`, then :meth:`advance`: the torque to hold for this period."""
+        tau, x, e = self.evaluate(y, q_ref, qd_ref, qdd_ref)
+        self.advance(y, tau, x, e)
         return tau
 
     def get_state(self) -> tuple:
@@ -101,12 +126,19 @@ class UnicycleController:
     def reset(self) -> None:
         self.e = [0.0, 0.0, 0.0]
 
-    def step(self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]) -> list[float]:
+    def evaluate(
+        self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]
+    ) -> tuple[list[float], list[float]]:
+        """``(U, e)`` for the sample now, without changing the state."""
         require_finite("Z", Z)
         require_finite("Z_ref", Z_ref)
         require_finite("Z_ref_dot", Z_ref_dot)
-        self.e = [Z[0] - Z_ref[0], Z[1] - Z_ref[1], Z[2] - Z_ref[2]]
-        return self.law.control(Z, Z_ref, Z_ref_dot)
+        e = [Z[0] - Z_ref[0], Z[1] - Z_ref[1], Z[2] - Z_ref[2]]
+        return self.law.control(Z, Z_ref, Z_ref_dot), e
+
+    def step(self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]) -> list[float]:
+        U, self.e = self.evaluate(Z, Z_ref, Z_ref_dot)
+        return U
 
     def get_state(self) -> tuple:
         return (tuple(self.e),)
