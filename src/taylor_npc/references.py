@@ -139,22 +139,23 @@ class ArmReference:
 
 
 class ArmReferenceSampler:
-    """Evaluates an :class:`ArmReference` at ``t = k Ts`` by exact propagation."""
+    """Evaluates an :class:`ArmReference` at ``t = k Ts`` by exact propagation.
+
+    ``X_k = Phi X_(k-1)`` with ``Phi = expm(A Ts)``; every ``X_k`` is computed
+    once and kept, so the value at sample k does not depend on the order of
+    the calls (a rolled-back co-simulation sees the same reference).
+    """
 
     def __init__(self, ref: ArmReference, Ts: float):
         require_positive("Ts", Ts)
-        self.A, self.X0 = ref._system()
+        self.A, X0 = ref._system()
         self.Phi = expm(self.A * Ts)
         self.Ts = Ts
-        self.k = 0
-        self.X = self.X0.copy()
+        self._X = [X0]
 
     def at(self, k: int):
-        """Reference at sample ``k`` (sequential calls are O(1))."""
-        if k != self.k:
-            if k == self.k + 1:
-                self.X = self.Phi @ self.X
-            else:
-                self.X = expm(self.A * (k * self.Ts)) @ self.X0
-            self.k = k
-        return ArmReference._outputs(self.A, self.X)
+        """Reference at sample ``k >= 0``."""
+        X = self._X
+        while len(X) <= k:
+            X.append(self.Phi @ X[-1])
+        return ArmReference._outputs(self.A, X[k])
