@@ -39,6 +39,10 @@ _E = (
     -1 / 40,
 )
 
+(_A21,), (_A31, _A32), (_A41, _A42, _A43), (_A51, _A52, _A53, _A54), (_A61, _A62, _A63, _A64, _A65) = _A[1:]
+_B1, _, _B3, _B4, _B5, _B6 = _B
+_E1, _, _E3, _E4, _E5, _E6, _E7 = _E
+
 
 def dopri5_interval(
     fun: Callable[[float, Sequence[float]], Sequence[float]],
@@ -56,7 +60,7 @@ def dopri5_interval(
     Parameters
     ----------
     fun : callable
-        Right-hand side, returns a sequence of floats.
+        Right-hand side, returns a list of floats.
     t0, t1 : float
         Interval; the input of ``fun`` is held over it (zero-order hold).
     y0 : sequence of float
@@ -82,7 +86,7 @@ def dopri5_interval(
     t, y = t0, list(y0)
     span = t1 - t0
     h = min(h_try, span) if h_try > 0.0 else span
-    k1 = list(fun(t, y))
+    k1 = fun(t, y)
     steps = 0
     h_next = h
     while t < t1:
@@ -92,18 +96,33 @@ def dopri5_interval(
         last = t + h >= t1 - 1e-12 * span
         if last:
             h = t1 - t
-        k = [k1]
-        for s in range(1, 6):
-            a = _A[s]
-            ys = [y[i] + h * sum(a[j] * k[j][i] for j in range(s)) for i in range(n)]
-            k.append(list(fun(t + _C[s] * h, ys)))
-        y_new = [y[i] + h * sum(_B[j] * k[j][i] for j in range(6)) for i in range(n)]
-        k7 = list(fun(t + h, y_new))
-        kk = k + [k7]
+        # Stages, unrolled (the sum() over stages dominated the cost).
+        k2 = fun(t + _C[1] * h, [a + h * (_A21 * b1) for a, b1 in zip(y, k1)])
+        k3 = fun(t + _C[2] * h, [a + h * (_A31 * b1 + _A32 * b2) for a, b1, b2 in zip(y, k1, k2)])
+        k4 = fun(
+            t + _C[3] * h,
+            [a + h * (_A41 * b1 + _A42 * b2 + _A43 * b3) for a, b1, b2, b3 in zip(y, k1, k2, k3)],
+        )
+        k5 = fun(
+            t + _C[4] * h,
+            [a + h * (_A51 * b1 + _A52 * b2 + _A53 * b3 + _A54 * b4) for a, b1, b2, b3, b4 in zip(y, k1, k2, k3, k4)],
+        )
+        k6 = fun(
+            t + h,
+            [
+                a + h * (_A61 * b1 + _A62 * b2 + _A63 * b3 + _A64 * b4 + _A65 * b5)
+                for a, b1, b2, b3, b4, b5 in zip(y, k1, k2, k3, k4, k5)
+            ],
+        )
+        y_new = [
+            a + h * (_B1 * b1 + _B3 * b3 + _B4 * b4 + _B5 * b5 + _B6 * b6)
+            for a, b1, b3, b4, b5, b6 in zip(y, k1, k3, k4, k5, k6)
+        ]
+        k7 = fun(t + h, y_new)
         err2 = 0.0
-        for i in range(n):
-            e = h * sum(_E[j] * kk[j][i] for j in range(7))
-            sc = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+        for a, an, b1, b3, b4, b5, b6, b7 in zip(y, y_new, k1, k3, k4, k5, k6, k7):
+            e = h * (_E1 * b1 + _E3 * b3 + _E4 * b4 + _E5 * b5 + _E6 * b6 + _E7 * b7)
+            sc = atol + rtol * max(abs(a), abs(an))
             err2 += (e / sc) ** 2
         err = math.sqrt(err2 / n)
         if not math.isfinite(err):
