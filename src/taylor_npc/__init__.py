@@ -1,0 +1,1 @@
+"""Closed-form nonlinear predictive control by Taylor approximation."""
