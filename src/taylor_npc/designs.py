@@ -1,0 +1,180 @@
+"""Designs of experiments: which parameter values a study runs.
+
+A design is a mapping with exactly one key:
+
+``grid: {p: RANGE, ...}``
+    Full factorial over every key, the first key varying slowest.
+``zip: {p: RANGE, ...}``
+    Parameters varied together; every range has the same length.
+``list: [{p: VALUE, ...}, ...]``
+    Explicit cases.
+``random | lhs | sobol: {n: N, seed: S, scramble: B, parameters: {p: {low, high, scale}}}``
+    ``n`` samples, uniform (``scale: log``: log-uniform) on ``[low, high]``: plain
+    pseudo-random, Latin hypercube or Sobol (``scipy.stats.qmc``). ``seed`` defaults to
+    the study's seed, so a sample is the same on every machine.
+``product: [DESIGN, ...]``
+    Cartesian product of designs, e.g. mismatch cases x integral action x h values.
+
+A RANGE is a list of values, a single value, ``{start, stop, num, scale}`` (``num``
+points, ends included, ``scale: log`` for geometric spacing) or ``{start, stop, step}``.
+A key is a parameter, a named group (its VALUE a level name or one number per member
+parameter) or ``seed`` (the run's seed).
+"""
+
+from __future__ import annotations
+
+import inspect
+import itertools
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+from scipy.stats import qmc
+
+from .backends import Group
+
+__all__ = ["Case", "expand_design", "range_values"]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One point of a design.
+
+    Attributes
+    ----------
+    parameters : dict of str to float
+        Values the design sets (group members expanded).
+    labels : dict of str to object
+        What the design said per key, for tables: a group's level name, a number.
+    seed : int or None
+        The run's seed when the design sets one.
+    """
+
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    labels: Mapping[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+
+    def merged(self, other: "Case") -> "Case":
+        """The case setting both this case's and ``other``'s values."""
+        return Case(
+            {**self.parameters, **other.parameters},
+            {**self.labels, **other.labels},
+            other.seed if other.seed is not None else self.seed,
+        )
+
+
+def range_values(spec: Any) -> list[Any]:
+    """Values of a RANGE.
+
+    Parameters
+    ----------
+    spec : list, scalar or mapping
+        ``[v, ...]``, ``v``, ``{start, stop, num[, scale]}`` or ``{start, stop, step}``.
+
+    Returns
+    -------
+    list
+    """
+    if isinstance(spec, list):
+        return list(spec)
+    if isinstance(spec, dict):
+        start, stop = float(spec["start"]), float(spec["stop"])
+        if "step" in spec:
+            step = float(spec["step"])
+            # Tolerance so that 0.005 + 3 * 0.005 reaches a stop of 0.02.
+            n = int(np.floor((stop - start) / step + 1e-9)) + 1
+            return [start + i * step for i in range(n)]
+        num = int(spec["num"])
+        if spec.get("scale", "linear") == "log":
+            return [float(v) for v in np.geomspace(start, stop, num)]
+        return [float(v) for v in np.linspace(start, stop, num)]
+    return [spec]
+
+
+def _point(key: str, value: Any, groups: Mapping[str, Group]) -> Case:
+    if key == "seed":
+        return Case({}, {"seed": int(value)}, int(value))
+    if key in groups:
+        g = groups[key]
+        vec = g.levels[value] if isinstance(value, str) else value
+        label = value if isinstance(value, str) else "[" + ", ".join(map(str, value)) + "]"
+        return Case(dict(zip(g.parameters, map(float, vec))), {key: label})
+    return Case({key: float(value)}, {key: float(value)})
+
+
+def _combine(cases: Iterable[Case]) -> Case:
+    out = Case()
+    for c in cases:
+        out = out.merged(c)
+    return out
+
+
+def _qmc_engine(kind: str, d: int, seed: int, scramble: bool) -> qmc.QMCEngine:
+    cls = qmc.LatinHypercube if kind == "lhs" else qmc.Sobol
+    # scipy 1.15 renamed `seed` to `rng`; both draw the same stream for an int.
+    key = "rng" if "rng" in inspect.signature(cls).parameters else "seed"
+    return cls(d, scramble=scramble, **{key: seed})
+
+
+def _sample(kind: str, body: Mapping[str, Any], default_seed: int) -> list[Case]:
+    names = list(body["parameters"])
+    specs = [body["parameters"][p] for p in names]
+    n = int(body["n"])
+    seed = int(body.get("seed", default_seed))
+    if kind == "random":
+        u = np.random.default_rng(seed).random((n, len(names)))
+    else:
+        engine = _qmc_engine(kind, len(names), seed, bool(body.get("scramble", True)))
+        with warnings.catch_warnings():
+            # Sobol warns when n is not a power of 2 (balance); the study asked for n.
+            warnings.simplefilter("ignore", UserWarning)
+            u = engine.random(n)
+    cases = []
+    for row in u:
+        vals = {}
+        for p, s, ui in zip(names, specs, row):
+            lo, hi = float(s["low"]), float(s["high"])
+            if s.get("scale", "linear") == "log":
+                vals[p] = float(np.exp(np.log(lo) + ui * (np.log(hi) - np.log(lo))))
+            else:
+                vals[p] = float(lo + ui * (hi - lo))
+        cases.append(Case(vals, dict(vals)))
+    return cases
+
+
+def expand_design(
+    design: Mapping[str, Any], groups: Mapping[str, Group], seed: int = 0
+) -> list[Case]:
+    """All cases of a (validated) design, in a deterministic order.
+
+    Parameters
+    ----------
+    design : mapping
+        A design node as described in the module docstring.
+    groups : mapping of str to Group
+        Named parameter groups the design may use.
+    seed : int
+        Default seed of the samplers (the study's seed).
+
+    Returns
+    -------
+    list of Case
+    """
+    (kind, body), = design.items()
+    if kind == "grid":
+        axes = [[_point(k, v, groups) for v in range_values(r)] for k, r in body.items()]
+        return [_combine(combo) for combo in itertools.product(*axes)]
+    if kind == "zip":
+        axes = [[_point(k, v, groups) for v in range_values(r)] for k, r in body.items()]
+        if len({len(a) for a in axes}) > 1:
+            raise ValueError("zip needs ranges of equal length")
+        return [_combine(combo) for combo in zip(*axes)]
+    if kind == "list":
+        return [_combine(_point(k, v, groups) for k, v in case.items()) for case in body]
+    if kind in ("random", "lhs", "sobol"):
+        return _sample(kind, body, seed)
+    if kind == "product":
+        factors = [expand_design(d, groups, seed) for d in body]
+        return [_combine(combo) for combo in itertools.product(*factors)]
+    raise ValueError(f"unknown design kind {kind!r}")
