@@ -37,7 +37,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from .backends import RunResult
+from .backends import RunResult, unjson_float
 
 __all__ = [
     "ArchivedRun",
@@ -154,6 +154,7 @@ def write_run(
                 w.add_attachment(0, 0, name, media_type, bytes(data))
             w.finish()
             f.flush()
+            os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
@@ -225,6 +226,9 @@ def decode_run_record(rec: Mapping[str, str]) -> dict[str, Any]:
     for k in _JSON_FIELDS:
         if k in out:
             out[k] = json.loads(out[k])
+    for k in ("parameters", "metrics"):
+        if isinstance(out.get(k), dict):
+            out[k] = {n: unjson_float(v) for n, v in out[k].items()}
     if "seed" in out:
         out["seed"] = int(out["seed"])
     return out

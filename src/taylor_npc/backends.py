@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,9 +139,11 @@ class System(Protocol):
 
 Loader = Callable[[Mapping[str, Any], Path], System]
 _BACKENDS: dict[str, Loader] = {}
+_SPEC_SCHEMAS: dict[str, dict[str, Any]] = {}
 
 
-def register_backend(name: str, loader: Loader) -> None:
+def register_backend(name: str, loader: Loader,
+                     spec_schema: Mapping[str, Any] | None = None) -> None:
     """Register ``loader(spec, base_dir) -> System`` under ``name``.
 
     Parameters
@@ -150,8 +153,19 @@ def register_backend(name: str, loader: Loader) -> None:
     loader : callable
         Builds the system from the study's ``system`` mapping; ``base_dir`` is the
         study file's folder, against which relative paths resolve.
+    spec_schema : mapping, optional
+        JSON schema of the ``system`` mapping for this backend; the study schema
+        includes it, so that its errors come with file, line and key path.
     """
     _BACKENDS[name] = loader
+    if spec_schema is not None:
+        _SPEC_SCHEMAS[name] = dict(spec_schema)
+
+
+def backend_spec_schemas() -> dict[str, dict[str, Any]]:
+    """JSON schema of the ``system`` mapping, per backend that declared one."""
+    _load_builtin_backends()
+    return dict(_SPEC_SCHEMAS)
 
 
 def backend_names() -> list[str]:
@@ -228,7 +242,16 @@ def _load_python(spec: Mapping[str, Any], base_dir: Path) -> System:
     return system
 
 
-register_backend("python", _load_python)
+register_backend("python", _load_python, {
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["backend", "callable"],
+    "properties": {
+        "backend": {"const": "python"},
+        "callable": {"type": "string", "pattern": r"^[\w.]+:[\w.]+$"},
+        "options": {"type": "object"},
+    },
+})
 
 
 def fmu_sha256(path: Path) -> str:
@@ -246,6 +269,27 @@ def fmu_model_description(path: Path) -> bytes:
         return z.read("modelDescription.xml")
 
 
+def jsonable(obj: Any) -> Any:
+    """``obj`` with tuples as lists and non-finite floats as the strings
+    ``"inf"``, ``"-inf"``, ``"nan"`` (strict JSON has no such numbers)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return repr(obj)
+    if isinstance(obj, np.generic):
+        return jsonable(obj.item())
+    return obj
+
+
+def unjson_float(v: Any) -> Any:
+    """Inverse of :func:`jsonable` for one value: ``"inf"`` -> ``inf``."""
+    if isinstance(v, str) and v in ("inf", "-inf", "nan"):
+        return float(v)
+    return v
+
+
 def canonical_json(obj: Any) -> str:
-    """JSON with sorted keys and no spaces: the form hashed into run ids."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    """Strict JSON with sorted keys and no spaces: the form hashed into run ids."""
+    return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)

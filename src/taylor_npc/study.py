@@ -44,6 +44,7 @@ from .backends import (
     RunFailure,
     RunResult,
     canonical_json,
+    jsonable,
     fmu_model_description,
     fmu_sha256,
     resolve_system,
@@ -223,9 +224,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "error": error,
         "seed": str(run.seed),
         "parameters": canonical_json(run.parameters),
-        "labels": json.dumps(run.labels, sort_keys=True),
-        "metrics": json.dumps(metrics, sort_keys=True),
-        "timings": json.dumps(timings, sort_keys=True),
+        "labels": canonical_json(run.labels),
+        "metrics": canonical_json(metrics),
+        "timings": canonical_json(timings),
         "info": json.dumps(result.info if result is not None else {}, sort_keys=True,
                            default=str),
         "host": os.uname().nodename,
@@ -254,12 +255,13 @@ class Progress:
         self.t0 = time.monotonic()
         self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
         self._last_line = -1.0
+        self._printed_done = False
 
     def update(self, ok: bool, final: bool = False) -> None:
         if not final:
             self.done += 1
             self.failed += 0 if ok else 1
-        if self.stream is None:
+        if self.stream is None or (final and self._printed_done):
             return
         now = time.monotonic()
         todo = self.total - self.already
@@ -276,6 +278,7 @@ class Progress:
         eta_s = "--:--" if not math.isfinite(eta) else f"{int(eta) // 60:d}:{int(eta) % 60:02d}"
         line = (f"[{bar}] {finished}/{self.total} runs done, {self.failed} failed, "
                 f"{rate:.2f} runs/s, ETA {eta_s}")
+        self._printed_done = self.done == todo
         if self.tty:
             self.stream.write("\r" + line + ("\n" if final or self.done == todo else ""))
         else:
@@ -367,8 +370,8 @@ def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]]) -> None
         "counts": {s: sum(r["status"] == s for r in runs) for s in ("ok", "failed", "pending")},
         "runs": runs,
     }
-    _atomic_write_text(out_dir / MANIFEST, json.dumps(manifest, indent=1, default=str,
-                                                      allow_nan=True) + "\n")
+    _atomic_write_text(out_dir / MANIFEST, json.dumps(jsonable(manifest), indent=1,
+                                                      allow_nan=False) + "\n")
     keys, metric_names = _summary_columns(study, runs)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -443,14 +446,14 @@ def _died(task: RunTask, reason: str) -> Outcome:
     """Record a run whose worker died: a file with status failed and no signals."""
     record = {"id": task.run.id, "status": "failed", "error": reason,
               "seed": str(task.run.seed), "parameters": canonical_json(task.run.parameters),
-              "labels": json.dumps(task.run.labels, sort_keys=True),
-              "metrics": json.dumps({k: (0.0 if s["type"] == "met_limits" else math.nan)
-                                     for k, s in task.metrics.items()}),
+              "labels": canonical_json(task.run.labels),
+              "metrics": canonical_json({k: (0.0 if s["type"] == "met_limits" else math.nan)
+                                         for k, s in task.metrics.items()}),
               "timings": "{}", "info": "{}"}
     archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
                                             "provenance": task.provenance}, task.attachments)
     return {"id": task.run.id, "status": "failed", "error": reason,
-            "metrics": json.loads(record["metrics"]), "timings": {},
+            "metrics": archive.decode_run_record(record)["metrics"], "timings": {},
             "file": Path(task.out_path).name}
 
 
@@ -573,11 +576,11 @@ def run_study(
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise StudyDirError(f"{out_dir} exists and is not a folder")
+    plan = plan_runs(study)
     runs_dir = out_dir / RUNS_SUBDIR
     runs_dir.mkdir(parents=True, exist_ok=True)
     lock = _Lock(out_dir)
     try:
-        plan = plan_runs(study)
         study_copy = out_dir / "study.yaml"
         if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
             _atomic_write_text(study_copy, study.text)
@@ -640,8 +643,11 @@ def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[Ru
 def summary_table(study: Study, outcome: StudyOutcome) -> str:
     """The terminal summary: one row per run, then the counts."""
     keys, metric_names = _summary_columns(study, outcome.runs)
-    # Show what varies; fixed values would repeat on every row.
-    varying = [k for k in keys
+    labelled = {k for r in outcome.runs for k in r["labels"]}
+    members = {p for g in labelled if g in study.groups for p in study.groups[g].parameters}
+    # Show what varies (fixed values would repeat on every row), groups by their level.
+    varying = [k for k in keys if k not in members]
+    varying = [k for k in varying
                if len({json.dumps(r["labels"].get(k, r["parameters"].get(k)), default=str)
                        for r in outcome.runs}) > 1]
     rows = []

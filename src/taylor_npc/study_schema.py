@@ -41,7 +41,7 @@ from typing import Any, Mapping
 import jsonschema
 import yaml
 
-from .backends import Group, System, backend_names, resolve_system
+from .backends import Group, System, backend_names, backend_spec_schemas, resolve_system
 
 __all__ = ["StudyError", "Study", "load_study", "load_yaml_with_marks", "build_schema"]
 
@@ -377,6 +377,11 @@ def build_schema(
             "type": "object",
             "required": ["backend"],
             "properties": {"backend": {"enum": backend_names()}},
+            "allOf": [
+                {"if": {"properties": {"backend": {"const": name}}, "required": ["backend"]},
+                 "then": spec}
+                for name, spec in sorted(backend_spec_schemas().items())
+            ],
         },
     }
     return {
