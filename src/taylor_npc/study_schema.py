@@ -757,12 +757,18 @@ def load_study(path: str | Path) -> Study:
         if system is None and e.validator == "enum" and "propertyNames" in e.relative_schema_path:
             continue  # without a system every parameter name is "unknown"
         schema_errors.extend(_schema_messages(e))
+    if system is not None:
+        try:
+            semantic = _semantic_checks(data, groups, set(params))
+        except (KeyError, TypeError, AttributeError, ValueError):
+            # Only reached when the schema already failed on that part: its message
+            # says what is wrong there.
+            semantic = []
+        reported = {p for p, _, _ in schema_errors}
+        schema_errors += [m for m in semantic if m[0] not in reported]
     errors += fmt(schema_errors)
     if errors:
         raise StudyError(errors)
-    semantic = _semantic_checks(data, groups, set(params))
-    if semantic:
-        raise StudyError(fmt(semantic))
 
     assert system is not None
     return Study(
