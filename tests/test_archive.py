@@ -83,8 +83,9 @@ def test_metadata_only_read_and_run_without_signals(tmp_path):
 
 def test_write_is_atomic(tmp_path, result):
     p = tmp_path / "run.mcap"
-    with pytest.raises(TypeError):  # an attachment that is not bytes fails mid-write
-        write_run(p, result, META, {"a": ("text/plain", 42)})  # type: ignore[dict-item]
+    before_zero = RunResult(result.t - 1.0, result.signals)
+    with pytest.raises(ValueError, match="unsigned"):  # fails after the file was opened
+        write_run(p, before_zero, META, ATT)
     assert os.listdir(tmp_path) == []  # neither the file nor its temporary
     write_run(p, result, META)
     assert os.listdir(tmp_path) == ["run.mcap"]
