@@ -519,7 +519,7 @@ def _run_dask(tasks: list[RunTask], scheduler: str) -> Iterator[Outcome]:
             by_key[fut.key] = t
             futures.append(fut)
         try:
-            for fut in as_completed(futures):
+            for fut in as_completed(futures, loop=client.loop):
                 t = by_key[fut.key]
                 if fut.status == "finished":
                     yield fut.result()
