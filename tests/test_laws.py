@@ -22,7 +22,8 @@ def spd(diag, off):
     """A symmetric positive-definite 2x2 weight from two diagonals and a correlation."""
     d = np.sqrt(np.asarray(diag))
     C = np.array([[1.0, off], [off, 1.0]])
-    return d[:, None] * C * d[None, :]
+    W = d[:, None] * C * d[None, :]
+    return 0.5 * (W + W.T)
 
 
 def printed_law_11(p, h, Q1, Q2, R, x, qr, qdr, qddr):

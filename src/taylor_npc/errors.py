@@ -88,7 +88,7 @@ def as_weight(name: str, W, n: int, *, definite: bool) -> np.ndarray:
         raise ParameterError(f"{name} must be {n}x{n}, got shape {W.shape}")
     if not np.all(np.isfinite(W)):
         raise ParameterError(f"{name} has a non-finite entry")
-    if not np.allclose(W, W.T, rtol=1e-12, atol=0.0):
+    if np.abs(W - W.T).max() > 1e-12 * np.abs(W).max():
         raise ParameterError(f"{name} must be symmetric")
     eig = np.linalg.eigvalsh(W)
     if definite and eig.min() <= 0.0:
