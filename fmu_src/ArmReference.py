@@ -10,6 +10,7 @@ from pythonfmu import DefaultExperiment
 
 from npc_fmu_adapter import NpcSlave
 from taylor_npc.references import ArmReference as CoreArmReference
+from taylor_npc.references import ArmReferenceEvaluator
 
 
 class ArmReference(NpcSlave):
@@ -40,16 +41,24 @@ class ArmReference(NpcSlave):
         o("q_ddot_ref1", "rad/s2", "Reference acceleration q_ddot_ref1")
         o("q_ddot_ref2", "rad/s2", "Reference acceleration q_ddot_ref2")
         self._reference = None
+        self._evaluator = None
 
     def configure(self) -> None:
         self._reference = CoreArmReference(
             amplitude=self.amplitude, a=self.a, xi=self.xi, w1=self.w1, w2=self.w2,
             reading="printed" if self.printed_reading else "bounded")
+        self._evaluator = ArmReferenceEvaluator(self._reference)
 
     def _evaluate(self, t: float) -> None:
         (self.q_ref1, self.q_ref2), (self.q_dot_ref1, self.q_dot_ref2), \
-            (self.q_ddot_ref1, self.q_ddot_ref2) = self._reference.evaluate(t)
+            (self.q_ddot_ref1, self.q_ddot_ref2) = self._evaluator.at(t)
         self.r = self._reference.setpoint(t)
+
+    def get_core_state(self):
+        return self._evaluator.get_state()
+
+    def set_core_state(self, state) -> None:
+        self._evaluator.set_state(state)
 
     def initial_outputs(self) -> None:
         self._evaluate(self.start_time)

@@ -19,13 +19,14 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import demo, study_cli
+    from . import cosim_cli, demo, study_cli
 
     parser = argparse.ArgumentParser(prog="taylor-npc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("presets", help="list the named scenarios")
     p.set_defaults(func=_presets)
     demo.add_parser(sub)
+    cosim_cli.add_parser(sub)
     study_cli.add_run_parser(sub)
     return parser
 

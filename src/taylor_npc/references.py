@@ -159,3 +159,43 @@ class ArmReferenceSampler:
         while len(X) <= k:
             X.append(self.Phi @ X[-1])
         return ArmReference._outputs(self.A, X[k])
+
+
+class ArmReferenceEvaluator:
+    """Evaluates an :class:`ArmReference` along increasing times, exactly and fast.
+
+    Moving from ``t`` to ``t + dt`` multiplies the state by ``expm(A dt)``,
+    computed once per distinct ``dt`` (to 1 ps) and kept; any other time is
+    evaluated directly.  The state ``(t, X)`` is exposed so that a caller
+    that rolls back (an FMU's get/set state) reproduces the same values.
+    """
+
+    def __init__(self, ref: ArmReference):
+        self.A, self.X0 = ref._system()
+        self._phi: dict[int, np.ndarray] = {}
+        self.t = 0.0
+        self.X = self.X0.copy()
+
+    def at(self, t: float):
+        """``(q_ref, q_dot_ref, q_ddot_ref)`` at ``t``."""
+        dt = t - self.t
+        if dt != 0.0:
+            if dt > 0.0:
+                key = round(dt * 1e12)
+                phi = self._phi.get(key)
+                if phi is None:
+                    if len(self._phi) > 16:
+                        self._phi.clear()
+                    phi = self._phi[key] = expm(self.A * dt)
+                self.X = phi @ self.X
+            else:
+                self.X = expm(self.A * t) @ self.X0
+            self.t = t
+        return ArmReference._outputs(self.A, self.X)
+
+    def get_state(self) -> tuple:
+        return (self.t, self.X.copy())
+
+    def set_state(self, state: tuple) -> None:
+        self.t, X = state
+        self.X = np.array(X, dtype=float)

@@ -1,0 +1,87 @@
+"""`taylor-npc simulate SYSTEM.yaml --out RUN.mcap`: one co-simulation, archived in MCAP."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "parse_assignments", "simulate_to_mcap"]
+
+
+def parse_assignments(items: list[str]) -> dict[str, Any]:
+    """``["controller.theta=80", "controller.integral=true"]`` -> dict, YAML-typed values."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or "." not in key:
+            raise ValueError(f"--set {item!r}: expected component.parameter=value")
+        out[key.strip()] = yaml.safe_load(text)
+    return out
+
+
+def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None):
+    """Validate, run and archive; returns the :class:`~taylor_npc.cosim.CosimResult`."""
+    from .archive import provenance, write_run
+    from .backends import fmu_model_description, fmu_sha256
+    from .cosim import run_system
+    from .system import load_system
+
+    spec = load_system(system_path, overrides)
+    res = run_system(spec, stop=stop)
+    fmus = {name: c.fmu for name, c in spec.components.items()}
+    meta = {
+        "run": {
+            "system": spec.name,
+            "status": "ok" if res.error is None else "failed",
+            "error": res.error or "",
+            "parameters": json.dumps(overrides, sort_keys=True),
+            "timings": json.dumps({k: v for k, v in res.info.items()}, sort_keys=True, default=float),
+        },
+        "provenance": provenance({name: fmu_sha256(p) for name, p in fmus.items()}),
+    }
+    attachments = {system_path.name: ("application/yaml", system_path.read_bytes())}
+    for name, p in fmus.items():
+        attachments[f"{name}/modelDescription.xml"] = ("application/xml", fmu_model_description(p))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_run(out, res, meta, attachments)
+    return res
+
+
+def _main(args: argparse.Namespace) -> int:
+    from .cosim import AlgebraicLoopError
+    from .system import SystemFileError
+
+    try:
+        overrides = parse_assignments(args.set or [])
+        res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop)
+    except SystemFileError as exc:
+        for line in exc.errors:
+            print(line, file=sys.stderr)
+        return 2
+    except (AlgebraicLoopError, ValueError) as exc:
+        print(f"{args.system}: {exc}", file=sys.stderr)
+        return 2
+    n = len(res.t)
+    if res.error is not None:
+        print(f"{args.system}: run failed: {res.error}; {n} rows up to t = {res.t[-1] if n else float('nan'):g} "
+              f"kept in {args.out}", file=sys.stderr)
+        return 1
+    wall = res.info["wall_s"]
+    print(f"{args.system}: {n} rows to t = {res.t[-1]:g} s in {wall:.2f} s "
+          f"({(res.t[-1] - res.t[0]) / wall:.1f}x real time) -> {args.out}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file")
+    p.add_argument("system", help="system file (YAML)")
+    p.add_argument("--out", required=True, help="MCAP file to write")
+    p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                   help="override a parameter (repeatable)")
+    p.add_argument("--stop", type=float, default=None, help="stop time instead of the file's")
+    p.set_defaults(func=_main)
