@@ -3,6 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,3 +37,13 @@ def c_host(tmp_path_factory):
                     str(ROOT / "tests" / "c_host" / "fmi2_host.c"), "-o", str(out), "-ldl"],
                    check=True)
     return out
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20051)
+
+
+def report(label: str, value) -> None:
+    """Print a measured figure so that `pytest -s` shows what a test measured."""
+    print(f"[measured] {label}: {value}")

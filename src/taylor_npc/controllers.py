@@ -21,8 +21,11 @@ __all__ = ["ArmController", "UnicycleController"]
 class ArmController:
     """Law (11)/(23) sampled at ``Ts``, with the observer (33) or measured velocities.
 
-    Discrete-time state: the estimate ``x_hat`` and the integral error ``e0``
-    (rectangle rule ``e0 <- e0 + Ts e1``, docs/derivation.md).
+    Discrete-time state: the estimate ``x_hat``, the integral error ``e0``
+    (rectangle rule ``e0 <- e0 + Ts (q - q_ref)`` on the measured position,
+    docs/derivation.md) and, with the
+    observer, the previous measurement and torque, over whose interval the
+    observer is integrated when the next measurement arrives.
 
     Parameters
     ----------
@@ -43,54 +46,73 @@ class ArmController:
         self.x_hat = list(self.observer.x_hat0) if self.observer else [0.0, 0.0, 0.0, 0.0]
         self.e0 = [0.0, 0.0]
         self.e = [0.0, 0.0, 0.0, 0.0]
+        self.y_prev: list[float] | None = None
+        self.tau_prev = [0.0, 0.0]
 
     def evaluate(
         self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
     ) -> tuple[list[float], list[float], list[float]]:
-        """Torque for a sample now, without changing the state.
+        """Torque for the sample now, without changing the state.
 
-        Returns ``(tau, x, e)``: the torque of law (11)/(23), the state it was
-        computed from (``x_hat``, or the measured ``y`` without observer) and the
-        tracking error ``e = [e1, e2]`` (position then velocity errors).  A
-        co-simulation master may ask for the output several times per sample
-        (direct feedthrough from the reference and, without observer, from ``y``).
+        ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]``
+        without.  With the observer, the estimate at this sample is the
+        observer integrated over the last period up to this measurement.
+
+        Returns
+        -------
+        tau : list of 2 floats
+            Torque of law (11)/(23), N m.
+        x : list of 4 floats
+            The state it was computed from (``x_hat``, or ``y``).
+        e : list of 4 floats
+            Tracking error ``[e1, e2]`` of ``x`` (positions, then velocities).
         """
         require_finite("y", y)
         require_finite("q_ref", q_ref)
         require_finite("q_dot_ref", qd_ref)
         require_finite("q_ddot_ref", qdd_ref)
-        x = self.x_hat if self.observer else [float(v) for v in y[:4]]
+        if self.observer is None:
+            x = [float(v) for v in y[:4]]
+        elif self.y_prev is None:
+            x = list(self.x_hat)
+        else:
+            x = self.observer.advance(self.x_hat, self.y_prev, y[:2], self.tau_prev, self.Ts)
         tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
         e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
         return tau, x, e
 
+    def advance(self, y: Sequence[float], tau: Sequence[float], x: Sequence[float], e: Sequence[float]) -> None:
+        """Commit the sample ``(tau, x, e) = evaluate(y, ...)``: the state moves on by ``Ts``."""
+        self.x_hat = list(x)
+        self.e = list(e)
+        if self.law.integral:
+            # e0 integrates the measured position error y - q_ref = (y - x) + e1: the
+            # estimate carries the observer's model bias under mismatch (docs/derivation.md).
+            self.e0 = [
+                self.e0[0] + self.Ts * (y[0] - x[0] + e[0]),
+                self.e0[1] + self.Ts * (y[1] - x[1] + e[1]),
+            ]
+        if self.observer is not None:
+            self.y_prev = [float(y[0]), float(y[1])]
+        self.tau_prev = list(tau)
+
     def step(
         self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
     ) -> list[float]:
-        """Torque for this sample; then advance ``x_hat`` and ``e0`` by ``Ts``.
-
-        ``y`` is ``[q1, q2]`` with the observer, ``[q1, q2, q1_dot, q2_dot]`` without.
-        """
+        """:meth:`evaluate`, then :meth:`advance`: the torque to hold for this period."""
         tau, x, e = self.evaluate(y, q_ref, qd_ref, qdd_ref)
         self.advance(y, tau, x, e)
         return tau
 
-    def advance(self, y: Sequence[float], tau: Sequence[float], x: Sequence[float], e: Sequence[float]) -> None:
-        """Advance ``x_hat`` and ``e0`` by ``Ts`` after the sample ``(tau, x, e) = evaluate(y, ...)``."""
-        self.e = list(e)
-        if not self.observer:
-            self.x_hat = list(x)
-        if self.law.integral:
-            self.e0 = [self.e0[0] + self.Ts * self.e[0], self.e0[1] + self.Ts * self.e[1]]
-        if self.observer:
-            self.x_hat = self.observer.advance(self.x_hat, y[:2], tau, self.Ts)
-
     def get_state(self) -> tuple:
-        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e))
+        y_prev = None if self.y_prev is None else tuple(self.y_prev)
+        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e), y_prev, tuple(self.tau_prev))
 
     def set_state(self, state: tuple) -> None:
-        x_hat, e0, e = state
+        x_hat, e0, e, y_prev, tau_prev = state
         self.x_hat, self.e0, self.e = list(x_hat), list(e0), list(e)
+        self.y_prev = None if y_prev is None else list(y_prev)
+        self.tau_prev = list(tau_prev)
 
 
 class UnicycleController:
@@ -107,7 +129,7 @@ class UnicycleController:
     def evaluate(
         self, Z: Sequence[float], Z_ref: Sequence[float], Z_ref_dot: Sequence[float]
     ) -> tuple[list[float], list[float]]:
-        """``(U, e)`` for a sample now, without changing the state."""
+        """``(U, e)`` for the sample now, without changing the state."""
         require_finite("Z", Z)
         require_finite("Z_ref", Z_ref)
         require_finite("Z_ref_dot", Z_ref_dot)

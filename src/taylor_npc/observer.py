@@ -10,9 +10,12 @@ with the correction sign of erratum 3 (``+`` with ``y - y_hat``; the printed
 closed form gives ``S_i^-1 C_i^T = [2 theta, theta^2]``, so the linear part of
 the error has a double eigenvalue at ``-theta``.
 
-Sampled use: between two samples the observer is integrated with RK4 over
-the period with ``y`` and ``tau`` held (zero-order hold), in enough
-sub-steps that ``theta * dt <= 0.25`` (docs/derivation.md).
+Sampled use: when the measurement ``y_k`` arrives at ``t_k`` the observer is
+integrated over ``[t_(k-1), t_k]`` with RK4, the torque held as it was
+applied (zero-order hold) and ``y`` interpolated linearly between
+``y_(k-1)`` and ``y_k``, in enough sub-steps that ``theta * dt <= 0.25``.
+The estimate at ``t_k`` thus uses ``y_k`` without a one-sample lag
+(docs/derivation.md).
 """
 
 from __future__ import annotations
@@ -88,22 +91,34 @@ class GauthierObserver:
     def substeps(self, dt: float) -> int:
         return max(1, math.ceil(self.theta * dt / 0.25))
 
-    def advance(self, x_hat: Sequence[float], y: Sequence[float], tau: Sequence[float], dt: float) -> list[float]:
-        """Integrate (33) over ``dt`` with ``y`` and ``tau`` held (RK4)."""
+    def advance(
+        self,
+        x_hat: Sequence[float],
+        y_start: Sequence[float],
+        y_end: Sequence[float],
+        tau: Sequence[float],
+        dt: float,
+    ) -> list[float]:
+        """Integrate (33) over ``dt`` (RK4), ``tau`` held, ``y`` linear from ``y_start`` to ``y_end``."""
         n = self.substeps(dt)
         hstep = dt / n
         half, sixth = 0.5 * hstep, hstep / 6.0
         x0, x1, x2, x3 = x_hat
         f = self.rhs
+        a1, a2 = y_start[0], y_start[1]
+        s1, s2 = (y_end[0] - a1) / n, (y_end[1] - a2) / n  # change of y per sub-step
         # Classical RK4, unrolled for the 4 states (it runs once per sample inside the
         # controller FMU's doStep, where list comprehensions cost more than the algebra).
-        for _ in range(n):
-            a0, a1, a2, a3 = f((x0, x1, x2, x3), y, tau)
-            b0, b1, b2, b3 = f((x0 + half * a0, x1 + half * a1, x2 + half * a2, x3 + half * a3), y, tau)
-            c0, c1, c2, c3 = f((x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3), y, tau)
-            d0, d1, d2, d3 = f((x0 + hstep * c0, x1 + hstep * c1, x2 + hstep * c2, x3 + hstep * c3), y, tau)
-            x0 += sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-            x1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-            x2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-            x3 += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        for j in range(n):
+            ya = (a1 + j * s1, a2 + j * s2)
+            ym = (ya[0] + 0.5 * s1, ya[1] + 0.5 * s2)
+            yb = (ya[0] + s1, ya[1] + s2)
+            k0, k1, k2, k3 = f((x0, x1, x2, x3), ya, tau)
+            b0, b1, b2, b3 = f((x0 + half * k0, x1 + half * k1, x2 + half * k2, x3 + half * k3), ym, tau)
+            c0, c1, c2, c3 = f((x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3), ym, tau)
+            d0, d1, d2, d3 = f((x0 + hstep * c0, x1 + hstep * c1, x2 + hstep * c2, x3 + hstep * c3), yb, tau)
+            x0 += sixth * (k0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 += sixth * (k1 + 2.0 * b1 + 2.0 * c1 + d1)
+            x2 += sixth * (k2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x3 += sixth * (k3 + 2.0 * b3 + 2.0 * c3 + d3)
         return [x0, x1, x2, x3]
