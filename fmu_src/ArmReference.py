@@ -1,8 +1,9 @@
 """ArmReference.fmu: the smoothed step of Section 3.2 through the prefilters, per joint.
 
-A thin adapter over :class:`taylor_npc.references.ArmReference`: the outputs at a
-communication point ``t`` are ``q_ref(t)``, ``q_dot_ref(t)``, ``q_ddot_ref(t)``, evaluated
-exactly (matrix exponential of the set-point generator and prefilter system).
+A thin adapter over :class:`taylor_npc.references.ArmReference` and its
+:class:`~taylor_npc.references.ArmReferenceEvaluator`: the outputs at a communication
+point ``t`` are ``q_ref(t)``, ``q_dot_ref(t)``, ``q_ddot_ref(t)``, evaluated exactly
+(the set-point generator and prefilter system propagated by ``expm(A dt)``).
 """
 import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
@@ -55,7 +56,8 @@ class ArmReference(NpcSlave):
         self.r = self._reference.setpoint(t)
 
     def get_core_state(self):
-        return self._evaluator.get_state()
+        t, X = self._evaluator.get_state()
+        return (t, X.tolist())  # JSON-able for fmi2SerializeFMUstate
 
     def set_core_state(self, state) -> None:
         self._evaluator.set_state(state)

@@ -10,7 +10,8 @@ pytest.importorskip("fmpy")
 
 from fmpy_tools import DISCARD, ERROR, OK, Instance  # noqa: E402
 from taylor_npc import presets  # noqa: E402
-from taylor_npc.references import ArmReference, UnicycleReference  # noqa: E402
+from taylor_npc.references import (ArmReference, ArmReferenceEvaluator,  # noqa: E402
+                                   UnicycleReference)
 from taylor_npc.simulate import simulate_arm, simulate_unicycle  # noqa: E402
 
 ARM_OUT = ["tau1", "tau2"]
@@ -109,13 +110,19 @@ def test_two_link_arm_fmu_equals_core_plant(fmus, key):
 
 
 def test_arm_reference_fmu_equals_core(fmus):
+    """Bitwise equal to the core's evaluator driven at the same times, and equal to the
+    direct matrix exponential expm(A t) X0 to rounding."""
     ref = Instance(fmus["ArmReference"], "ref")
     assert ref.initialize() == OK
     core = ArmReference()
+    evaluator = ArmReferenceEvaluator(core)
     dt, t = 7e-3, 0.0
     for k in range(200):
-        q, qd, qdd = core.evaluate(t)  # t as the FMU sees it: t_k + dt at the step's end
-        assert ref.get(ARM_REF + ["r"]) == q + qd + qdd + [core.setpoint(t)]
+        q, qd, qdd = evaluator.at(t)  # t as the FMU sees it: t_k + dt at the step's end
+        got = ref.get(ARM_REF + ["r"])
+        assert got == q + qd + qdd + [core.setpoint(t)]
+        direct = sum(core.evaluate(t), [])
+        np.testing.assert_allclose(got[:6], direct, rtol=1e-12, atol=1e-12)
         assert ref.step(k * dt, dt) == OK
         t = k * dt + dt
     ref.free()
@@ -125,10 +132,12 @@ def test_arm_reference_printed_reading(fmus):
     ref = Instance(fmus["ArmReference"], "ref")
     assert ref.initialize(printed_reading=True, amplitude=2.0) == OK
     core = ArmReference(amplitude=2.0, reading="printed")
+    evaluator = ArmReferenceEvaluator(core)
     for k in range(20):
         assert ref.step(k * 0.1, 0.1) == OK
         t = k * 0.1 + 0.1
-        assert ref.get(["r", "q_ref2"]) == [core.setpoint(t), core.evaluate(t)[0][1]]
+        assert ref.get(["r", "q_ref2"]) == [core.setpoint(t), evaluator.at(t)[0][1]]
+        assert evaluator.at(t)[0][1] == pytest.approx(core.evaluate(t)[0][1], rel=1e-12)
     ref.free()
 
 

@@ -165,14 +165,17 @@ class ArmReferenceEvaluator:
     """Evaluates an :class:`ArmReference` along increasing times, exactly and fast.
 
     Moving from ``t`` to ``t + dt`` multiplies the state by ``expm(A dt)``,
-    computed once per distinct ``dt`` (to 1 ps) and kept; any other time is
-    evaluated directly.  The state ``(t, X)`` is exposed so that a caller
-    that rolls back (an FMU's get/set state) reproduces the same values.
+    computed once per distinct ``dt`` and kept; any other time is evaluated
+    directly.  The cache is keyed by the exact float ``dt`` (not a rounded
+    one), so the values depend only on ``(t, X)`` and the requested times, not
+    on which ``dt`` happened to be cached first: a caller that rolls back (an
+    FMU's get/set state, possibly into a fresh evaluator) reproduces the same
+    values bit for bit.
     """
 
     def __init__(self, ref: ArmReference):
         self.A, self.X0 = ref._system()
-        self._phi: dict[int, np.ndarray] = {}
+        self._phi: dict[float, np.ndarray] = {}
         self.t = 0.0
         self.X = self.X0.copy()
 
@@ -181,12 +184,12 @@ class ArmReferenceEvaluator:
         dt = t - self.t
         if dt != 0.0:
             if dt > 0.0:
-                key = round(dt * 1e12)
-                phi = self._phi.get(key)
+                phi = self._phi.get(dt)
                 if phi is None:
-                    if len(self._phi) > 16:
+                    # t += dt in a master gives a few float variants of one dt
+                    if len(self._phi) > 64:
                         self._phi.clear()
-                    phi = self._phi[key] = expm(self.A * dt)
+                    phi = self._phi[dt] = expm(self.A * dt)
                 self.X = phi @ self.X
             else:
                 self.X = expm(self.A * t) @ self.X0
