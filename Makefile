@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench fmus clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,9 @@ test: venv
 
 bench: venv
 	$(PY) benchmarks/run.py
+
+fmus: venv
+	$(PY) build_fmu.py
 
 clean:
 	rm -rf build results

@@ -73,22 +73,33 @@ class Slave:
 
 
 def time_cycles(slave: Slave, in_names, out_names, rows, dt: float, n: int,
-                warmup: int = 200) -> list[int]:
-    """Nanoseconds of each (setReal, doStep, getReal) cycle; ``rows`` are input values."""
+                warmup: int = 200, read_before_step: bool = False) -> list[int]:
+    """Nanoseconds of each (setReal, doStep, getReal) cycle; ``rows`` are input values.
+
+    ``read_before_step``: (setReal, getReal, doStep) instead, the order of a master that
+    honours direct feedthrough (it reads the controller's output at t_k after setting
+    its inputs at t_k, then steps).
+    """
     s = slave.slave
     vin, vout = slave.refs(in_names), slave.refs(out_names)
     set_real, do_step, get_real = s.setReal, s.doStep, s.getReal
     clock = time.perf_counter_ns
     samples = []
-    t = 0.0
     for k in range(warmup + n):
         row = rows[k % len(rows)]
-        t0 = clock()
-        set_real(vin, row)
-        do_step(t, dt)
-        get_real(vout)
-        t1 = clock()
-        t += dt
+        t = k * dt
+        if read_before_step:
+            t0 = clock()
+            set_real(vin, row)
+            get_real(vout)
+            do_step(t, dt)
+            t1 = clock()
+        else:
+            t0 = clock()
+            set_real(vin, row)
+            do_step(t, dt)
+            get_real(vout)
+            t1 = clock()
         if k >= warmup:
             samples.append(t1 - t0)
     return samples
@@ -123,11 +134,14 @@ def main(argv=None) -> int:
         floor.free()
         figures["floor_us"] = floor_us
 
-        for label, observer in (("arm_controller_observer_us", True),
-                                ("arm_controller_measured_us", False)):
+        for label, observer, read_first in (
+                ("arm_controller_observer_us", True, False),
+                ("arm_controller_measured_us", False, False),
+                ("arm_controller_observer_read_first_us", True, True)):
             ctl = Slave(arm_ctl_fmu, {"observer": observer})
             figures[label] = median_us(time_cycles(ctl, ARM_INPUTS, ["tau1", "tau2"],
-                                                   arm_rows, Ts, args.n))
+                                                   arm_rows, Ts, args.n,
+                                                   read_before_step=read_first))
             ctl.free()
 
         plant = Slave(plant_fmu)
@@ -147,9 +161,14 @@ def main(argv=None) -> int:
                         ("arm_controller_measured_us", "ArmController, observer off  ")):
         print(f"  {name} (10 in, 2 out) {figures[label]:8.2f} us  "
               f"{figures[label] / floor_us:5.2f}x")
-    print(f"  TwoLinkArm (2 in, 4 out), rtol={rtol:g} atol={atol:g}  {figures['plant_us']:8.2f} us  "
-          f"{figures['plant_us'] / floor_us:5.2f}x  ({figures['plant_steps_per_doStep']:.2f} "
-          f"DOPRI5 steps per doStep, median over the {n_plant} steps of the closed loop)")
+    label = "arm_controller_observer_read_first_us"
+    print(f"  ArmController, observer on, set+get+doStep  {figures[label]:8.2f} us  "
+          f"{figures[label] / floor_us:5.2f}x  (feedthrough-aware order: one law "
+          f"evaluation per sample instead of two)")
+    print(f"  TwoLinkArm (2 in, 4 out), rtol={rtol:g} atol={atol:g}  "
+          f"{figures['plant_us']:8.2f} us  {figures['plant_us'] / floor_us:5.2f}x  "
+          f"(mean {figures['plant_steps_per_doStep']:.2f} DOPRI5 steps per doStep over "
+          f"the {n_plant} steps of the closed loop)")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
     return 0
