@@ -304,8 +304,11 @@ class NpcSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance one communication step; return False (``fmi2Discard``) on any error."""
         try:
-            if not step_size > 0.0:
-                raise NpcFmuError(f"communication step size {step_size!r} must be > 0")
+            if not (step_size > 0.0 and math.isfinite(step_size)):
+                raise NpcFmuError(f"communication step size {step_size!r} must be finite "
+                                  "and > 0")
+            if not math.isfinite(current_time):
+                raise NpcFmuError(f"communication point {current_time!r} is not finite")
             self._ensure_configured()
             if not self._started:  # initialisation had failed; parameters now valid
                 self.initial_outputs()

@@ -447,3 +447,16 @@ def test_fixed_parameter_and_unknown_reference_are_refused_without_crash(fmus):
     assert ctl.call(ctl.slave.setBoolean, [99999], [True]) == OK
     assert ctl.step(0.0, DT) == OK
     ctl.free()
+
+
+@pytest.mark.parametrize("name", ["ArmController", "UnicycleController", "TwoLinkArm"])
+@pytest.mark.parametrize("dt", [math.inf, math.nan, -1e-3, 0.0])
+def test_bad_step_size_is_discarded_not_looped_on(fmus, name, dt):
+    """An infinite step used to spin the controllers' sample loop forever (found by the
+    in-process property test)."""
+    inst = Instance(fmus[name], name)
+    assert inst.initialize() == OK
+    assert inst.step(0.0, dt) == DISCARD
+    assert any("communication step size" in m for m in inst.errors())
+    assert inst.step(0.0, DT) == OK
+    inst.free()
