@@ -166,15 +166,21 @@ class NpcSlave(Fmi2Slave):
         """Declare a continuous Real output stored as attribute ``name``.
 
         With :attr:`DIRECT_FEEDTHROUGH` its getter first calls
-        :meth:`refresh_outputs` if an input or the state changed since the last call.
+        :meth:`refresh_outputs` if an input or the state changed since the last call;
+        without, in initialisation mode, it first computes the initial outputs
+        from the parameters set so far (see :meth:`_ensure_configured`).
         """
         setattr(self, name, 0.0)
         self._output_names.append(name)
-        getter = None
         if self.DIRECT_FEEDTHROUGH:
             def getter() -> float:
                 if self._stale:
                     self._refresh()
+                return getattr(self, name)
+        else:
+            def getter() -> float:
+                if not self._started:  # initialisation mode: see _ensure_configured
+                    self._initial_preview()
                 return getattr(self, name)
         self.register_variable(UnitReal(
             name, unit=unit, causality=Fmi2Causality.output,
@@ -263,10 +269,26 @@ class NpcSlave(Fmi2Slave):
         self.log(f"{self.instance_name}: {where}: {exc}", Fmi2Status.error)
 
     def _ensure_configured(self) -> None:
+        """Configure from the current parameters if one changed.
+
+        In initialisation mode this also sets the outputs at the start time: FMI 2.0
+        lets a master read outputs there (the ``InitialUnknowns``, which depend on
+        the parameters), and a master that propagates initial values only in
+        initialisation mode (libcosim) would otherwise see 0.0, not, e.g., the
+        plant's initial state.
+        """
         if not self._configured:
             self.configure()
             self._configured = True
             self._stale = True
+            if not self._started:
+                self.initial_outputs()
+
+    def _initial_preview(self) -> None:
+        try:
+            self._ensure_configured()
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report("initial output evaluation", exc)
 
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
                          tolerance: Optional[float] = None) -> None:

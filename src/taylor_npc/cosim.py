@@ -242,7 +242,7 @@ def plan(spec: SystemSpec, descs: dict[str, FmuDescription]) -> Plan:
     return Plan(levels, feeds, list(spec.record))
 
 
-def run_system(spec: SystemSpec, stop: float | None = None) -> CosimResult:
+def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gauss-seidel") -> CosimResult:
     """Co-simulate ``spec``; see the module docstring.
 
     Parameters
@@ -251,6 +251,16 @@ def run_system(spec: SystemSpec, stop: float | None = None) -> CosimResult:
         A validated system (:func:`taylor_npc.system.load_system`).
     stop : float, optional
         Override the experiment's stop time.
+    exchange : {"gauss-seidel", "jacobi"}
+        ``"gauss-seidel"`` (default): the feedthrough-ordered propagation of the
+        module docstring.  ``"jacobi"``: after each step every output is read
+        before any input is written, so a feedthrough output (the controller's
+        torque) is evaluated with the inputs of the previous communication point;
+        this is libcosim's fixed-step algorithm (``slave_simulator::do_step``
+        reads the outputs right after ``fmi2DoStep``, the transfer follows), and
+        is here to cross-check an SSP export against libcosim
+        (``tests/test_ssp.py``).  Initialisation is Gauss-Seidel in both, as
+        libcosim's initialisation iterations converge to it.
 
     Returns
     -------
@@ -258,6 +268,9 @@ def run_system(spec: SystemSpec, stop: float | None = None) -> CosimResult:
         ``t``, ``signals`` (every connected output and every recorded variable as
         ``"component.variable"``), ``info`` (timings) and ``error``.
     """
+    if exchange not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"exchange must be 'gauss-seidel' or 'jacobi', got {exchange!r}")
+    jacobi = exchange == "jacobi"
     t_wall0 = time.perf_counter()
     start, dt = spec.start, spec.step
     stop = spec.stop if stop is None else float(stop)
@@ -324,25 +337,43 @@ def run_system(spec: SystemSpec, stop: float | None = None) -> CosimResult:
             levels_io.append((gets, sets))
         extra_io = [(c, instances[c].real_port(names, "fmi2GetReal"), idx) for c, (names, idx) in extra_by_comp.items()]
 
-        def propagate(active: set[str]) -> None:
+        def read(gets, active: set[str]) -> None:
             nonlocal current
-            t_io = time.perf_counter()
-            for gets, sets in levels_io:
-                for c, port, outs, idx in gets:
-                    if c in active:
-                        current = c
-                        values = port.get()
-                        if not np.isfinite(values).all():
-                            raise _NonFinite(c, outs[int(np.argmin(np.isfinite(values)))])
-                        cache[idx] = values
-                for dst, port, idx in sets:
-                    if dst in active:
-                        current = dst
-                        port.set(cache[idx])
+            for c, port, outs, idx in gets:
+                if c in active:
+                    current = c
+                    values = port.get()
+                    if not np.isfinite(values).all():
+                        raise _NonFinite(c, outs[int(np.argmin(np.isfinite(values)))])
+                    cache[idx] = values
+
+        def write(sets, active: set[str]) -> None:
+            nonlocal current
+            for dst, port, idx in sets:
+                if dst in active:
+                    current = dst
+                    port.set(cache[idx])
+
+        def read_extra(active: set[str]) -> None:
+            nonlocal current
             for c, port, idx in extra_io:
                 if c in active:
                     current = c
                     cache[idx] = port.get()
+
+        def propagate(active: set[str], jacobi: bool = False) -> None:
+            t_io = time.perf_counter()
+            if jacobi:  # every output as the step left it, then every input
+                for gets, _ in levels_io:
+                    read(gets, active)
+                read_extra(active)
+                for _, sets in levels_io:
+                    write(sets, active)
+            else:
+                for gets, sets in levels_io:
+                    read(gets, active)
+                    write(sets, active)
+                read_extra(active)
             info["fmi_io_s"] += time.perf_counter() - t_io
 
         everyone = set(instances)
@@ -357,7 +388,7 @@ def run_system(spec: SystemSpec, stop: float | None = None) -> CosimResult:
             t_now = t
             # due at t_k: every m-th point; at the end every FMU has arrived at stop
             active = everyone if k == last else {c for c in instances if k % steps[c] == 0}
-            propagate(active)
+            propagate(active, jacobi=jacobi and k > 0)
             data[k] = cache
             k_done = k
             if k == last:

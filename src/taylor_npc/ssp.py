@@ -1,0 +1,213 @@
+"""SSP 1.0 export of a system file: the closed loop as a package other tools load.
+
+``taylor-npc export-ssp SYSTEM.yaml --out SYSTEM.ssp`` writes a zip with
+
+* ``SystemStructure.ssd``: one ``ssd:Component`` per component
+  (``type="application/x-fmu-sharedlibrary"``, ``source="resources/X.fmu"``) with its
+  connectors (every input, output and parameter of the FMU, with its FMI type),
+  the system file's parameter values as an inline ``ssv:ParameterSet`` in
+  ``ssd:ParameterBindings``, the connections, and an ``ssd:DefaultExperiment``
+  (start and stop time) carrying OSP's annotation
+  ``<osp:Algorithm><osp:FixedStepAlgorithm baseStepSize=.../></osp:Algorithm>``;
+  a component stepping every m base steps carries ``osp:StepSizeHint``;
+* ``resources/X.fmu``: the FMUs, byte for byte.
+
+libcosim reads the SSD with boost's property tree, which matches element names
+*with their prefixes* (``ssd:``, ``ssc:``, ``ssv:``, ``osp:``) and ignores the
+namespace URIs; the prefixes written here are therefore the standard's own and
+must not change.  The namespaces are those of the SSP 1.0 schemas (as shipped
+with fmpy) and of OSP's annotation (``http://opensimulationplatform.com/SSP/OSPAnnotations``).
+
+References
+----------
+Modelica Association, *System Structure and Parameterization 1.0* (2019).
+libcosim, ``src/cosim/ssp/ssp_parser.cpp`` and ``ssp_loader.cpp``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import zipfile
+from pathlib import Path
+from typing import Any
+from xml.etree import ElementTree as ET
+
+from .fmu_description import FmuDescription, describe_fmu
+from .system import SystemSpec
+
+__all__ = ["NS", "SSD_NAME", "build_ssd", "export_ssp", "add_parser"]
+
+#: The prefixes libcosim's parser matches literally, with the SSP 1.0 namespaces.
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+SSD_NAME = "SystemStructure.ssd"
+FMU_MIME = "application/x-fmu-sharedlibrary"
+OSP_ANNOTATION = "com.opensimulationplatform"
+#: FMI 2.0 type -> SSP connector / parameter type element (local name).
+_TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
+_KINDS = ("input", "output", "parameter")
+
+
+def _q(tag: str) -> str:
+    prefix, _, local = tag.partition(":")
+    return f"{{{NS[prefix]}}}{local}"
+
+
+def _el(parent: ET.Element | None, tag: str, **attrib: str) -> ET.Element:
+    return ET.Element(_q(tag), attrib) if parent is None else ET.SubElement(parent, _q(tag), attrib)
+
+
+def _value_text(fmi_type: str, value: Any) -> str:
+    if fmi_type == "Boolean":
+        return "true" if value else "false"
+    if fmi_type == "Integer":
+        return str(int(value))
+    if fmi_type == "Real":
+        return repr(float(value))  # shortest text that round-trips the double
+    return str(value)
+
+
+def _annotation(parent: ET.Element) -> ET.Element:
+    annotations = _el(parent, "ssd:Annotations")
+    return _el(annotations, "ssc:Annotation", type=OSP_ANNOTATION)
+
+
+def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
+              sources: dict[str, str] | None = None) -> ET.ElementTree:
+    """The ``SystemStructure.ssd`` of ``spec``.
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        A validated system.
+    descs : dict, optional
+        Component -> model description (read from the FMUs if not given).
+    sources : dict, optional
+        Component -> ``source`` attribute (default ``resources/<FMU file name>``).
+
+    Returns
+    -------
+    xml.etree.ElementTree.ElementTree
+
+    Raises
+    ------
+    ValueError
+        If a connected or parametrised variable has a type SSP export does not
+        carry (Enumeration: libcosim cannot handle it).
+    """
+    descs = descs or {name: describe_fmu(c.fmu) for name, c in spec.components.items()}
+    sources = sources or {name: f"resources/{c.fmu.name}" for name, c in spec.components.items()}
+    for name, prefix in NS.items():
+        ET.register_namespace(name, prefix)
+    root = _el(None, "ssd:SystemStructureDescription", name=spec.name, version="1.0")
+    system = _el(root, "ssd:System", name=spec.name)
+    if spec.description:
+        system.set("description", spec.description)
+    elements = _el(system, "ssd:Elements")
+    used = {(c.src, c.output) for c in spec.connections} | {(c.dst, c.input) for c in spec.connections}
+    for name, comp in spec.components.items():
+        desc = descs[name]
+        used |= {(name, p) for p in comp.parameters}
+        element = _el(elements, "ssd:Component", name=name, type=FMU_MIME, source=sources[name])
+        connectors = _el(element, "ssd:Connectors")
+        for var in desc.variables.values():
+            if var.causality not in _KINDS:
+                continue
+            if var.type not in _TYPES:
+                if (name, var.name) in used:
+                    raise ValueError(f"{name}.{var.name}: {var.type} variables cannot be exported to SSP "
+                                     "(libcosim reads Real, Integer, Boolean and String only)")
+                continue
+            connector = _el(connectors, "ssd:Connector", name=var.name, kind=var.causality)
+            _el(connector, f"ssc:{_TYPES[var.type]}")
+        if comp.parameters:
+            values = _el(_el(_el(element, "ssd:ParameterBindings"), "ssd:ParameterBinding"),
+                         "ssd:ParameterValues")
+            pset = _el(values, "ssv:ParameterSet", version="1.0", name=f"{spec.name}.{name}")
+            params = _el(pset, "ssv:Parameters")
+            for pname, value in comp.parameters.items():
+                fmi_type = desc.variables[pname].type
+                p = _el(params, "ssv:Parameter", name=pname)
+                _el(p, f"ssv:{_TYPES[fmi_type]}", value=_value_text(fmi_type, value))
+        # The step as a duration: libcosim divides it by the base step (decimation factor).
+        _el(_annotation(element), "osp:StepSizeHint", value=repr(comp.step * spec.step))
+    if spec.connections:
+        connections = _el(system, "ssd:Connections")
+        for c in spec.connections:
+            _el(connections, "ssd:Connection", startElement=c.src, startConnector=c.output,
+                endElement=c.dst, endConnector=c.input)
+    experiment = _el(root, "ssd:DefaultExperiment", startTime=repr(spec.start), stopTime=repr(spec.stop))
+    algorithm = _el(_annotation(experiment), "osp:Algorithm")
+    _el(algorithm, "osp:FixedStepAlgorithm", baseStepSize=repr(spec.step))
+    tree = ET.ElementTree(root)
+    ET.indent(tree)
+    return tree
+
+
+def export_ssp(spec: SystemSpec, out: str | Path) -> Path:
+    """Write ``spec`` as an SSP 1.0 package (see the module docstring).
+
+    Parameters
+    ----------
+    spec : SystemSpec
+        A validated system (its parameters are the values written).
+    out : str or Path
+        The ``.ssp`` file; its directory is created.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
+    out = Path(out)
+    sources: dict[str, str] = {}
+    archived: dict[str, Path] = {}  # archive name -> FMU; one copy of an FMU used twice
+    for name, comp in spec.components.items():
+        arcname = f"resources/{comp.fmu.name}"
+        if arcname in archived and archived[arcname].resolve() != comp.fmu.resolve():
+            arcname = f"resources/{name}_{comp.fmu.name}"
+        archived[arcname] = comp.fmu
+        sources[name] = arcname
+    tree = build_ssd(spec, sources=sources)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(SSD_NAME, ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
+        for arcname, fmu in archived.items():
+            z.write(fmu, arcname, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
+    tmp.replace(out)
+    return out
+
+
+def _main(args: argparse.Namespace) -> int:
+    from .cosim_cli import parse_assignments
+    from .system import SystemFileError, load_system
+
+    try:
+        overrides = parse_assignments(args.set or [])
+        spec = load_system(args.system, overrides)
+        out = export_ssp(spec, args.out)
+    except SystemFileError as exc:
+        for line in exc.errors:
+            print(line, file=sys.stderr)
+        return 2
+    except (ValueError, OSError) as exc:
+        print(f"{args.system}: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.system}: {len(spec.components)} FMUs, {len(spec.connections)} connections, "
+          f"{sum(len(c.parameters) for c in spec.components.values())} parameter values -> {out}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 package (FMUs, SSD)")
+    p.add_argument("system", help="system file (YAML)")
+    p.add_argument("--out", required=True, help="SSP file to write")
+    p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
+                   help="override a parameter (repeatable); written into the SSD")
+    p.set_defaults(func=_main)
