@@ -2,12 +2,17 @@
 
 Usage::
 
-    python tests/libcosim_runner.py SYSTEM.ssp STEP STOP OUT.npz comp.var [comp.var ...]
+    python tests/libcosim_runner.py [--step-from-ssd] SYSTEM.ssp STEP STOP OUT.npz comp.var [...]
+
+``STEP`` is passed to ``CosimExecution.from_ssp_file(..., step_size=)``; with
+``--step-from-ssd`` it is not, and libcosim takes the base step from the SSD's OSP
+annotation (``STEP`` then only counts the steps to ``STOP``).
 
 Run in a subprocess by the tests: libcosim aborts the process on some malformed
 inputs (seen with libcosimpy 0.0.6 on an SSD without OSP's fixed-step annotation), and
 an abort must fail one test, not take pytest down.  ``OUT.npz`` holds ``t`` (the
-communication points after each step, s) and one array per variable; row k is the value
+communication points after each step, as libcosim's status reports them, s) and one
+array per variable; row k is the value
 libcosim's last-value observer reports after step k + 1 (libcosim's t = 0 values are
 not observable through libcosimpy before the first step).
 """
@@ -22,11 +27,13 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 
 
-def run(ssp: str, step: float, stop: float, names: list[str]) -> dict[str, np.ndarray]:
+def run(ssp: str, step: float, stop: float, names: list[str], step_from_ssd: bool = False) -> dict[str, np.ndarray]:
     log_output_level(CosimLogLevel.WARNING)  # its debug log names every FMI call
-    step_ns = round(step * 1e9)
     n_steps = round(stop / step)
-    execution = CosimExecution.from_ssp_file(ssp, step_size=step_ns)
+    if step_from_ssd:
+        execution = CosimExecution.from_ssp_file(ssp)
+    else:
+        execution = CosimExecution.from_ssp_file(ssp, step_size=round(step * 1e9))
     slaves = {info.name.decode(): info.index for info in execution.slave_infos()}
     refs: dict[int, tuple[list[int], list[str]]] = {}
     for name in names:
@@ -47,7 +54,7 @@ def run(ssp: str, step: float, stop: float, names: list[str]) -> dict[str, np.nd
     for k in range(n_steps):
         if not execution.step(1):
             raise SystemExit(f"libcosim: step {k + 1} failed")
-        t[k] = (k + 1) * step
+        t[k] = execution.status().current_time * 1e-9
         for index, (vrs, keys) in refs.items():
             for key, value in zip(keys, observer.last_real_values(index, vrs)):
                 out[key][k] = value
@@ -55,8 +62,9 @@ def run(ssp: str, step: float, stop: float, names: list[str]) -> dict[str, np.nd
 
 
 def main(argv: list[str]) -> int:
-    ssp, step, stop, out, *names = argv
-    np.savez(out, **run(ssp, float(step), float(stop), names))
+    step_from_ssd = argv[:1] == ["--step-from-ssd"]
+    ssp, step, stop, out, *names = argv[1:] if step_from_ssd else argv
+    np.savez(out, **run(ssp, float(step), float(stop), names, step_from_ssd))
     return 0
 
 

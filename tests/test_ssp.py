@@ -50,6 +50,7 @@ SIGNALS = {
     "arm": ["plant.q1", "plant.q2", "plant.q_dot1", "plant.q_dot2", "controller.tau1", "controller.tau2"],
     "unicycle": ["plant.x", "plant.y", "plant.theta", "controller.v", "controller.w"],
 }
+SIGNALS["arm-multirate"] = SIGNALS["arm"]
 
 
 def system_data(name: str, fmus: dict) -> dict:
@@ -63,9 +64,11 @@ def load(name: str, fmus: dict, overrides: dict | None = None):
     return system_from_dict(system_data(name, fmus), SYSTEMS / f"{name}.yaml", overrides=overrides)
 
 
-def libcosim(ssp: Path, step: float, stop: float, names: list[str], tmp_path: Path) -> dict:
-    out = tmp_path / f"{ssp.stem}-libcosim.npz"
-    proc = subprocess.run([sys.executable, str(RUNNER), str(ssp), repr(step), repr(stop), str(out), *names],
+def libcosim(ssp: Path, step: float, stop: float, names: list[str], tmp_path: Path,
+             step_from_ssd: bool = False) -> dict:
+    out = tmp_path / f"{ssp.stem}-libcosim{'-ssd-step' if step_from_ssd else ''}.npz"
+    flag = ["--step-from-ssd"] if step_from_ssd else []
+    proc = subprocess.run([sys.executable, str(RUNNER), *flag, str(ssp), repr(step), repr(stop), str(out), *names],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"libcosim runner exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     with np.load(out) as z:
@@ -82,12 +85,22 @@ def max_rel_diff(ours, theirs, names):
     return out
 
 
+def multirate_arm(fmus):
+    """The arm with the controller sampling at 2 ms, every second 1 ms base step."""
+    data = system_data("arm", fmus)
+    data["components"]["controller"]["step"] = 2
+    data["components"]["controller"]["parameters"]["Ts"] = 0.002
+    data["experiment"]["stop"] = 1.0
+    return system_from_dict(data, SYSTEMS / "arm.yaml")
+
+
 @pytest.fixture(scope="module")
 def exported(fmus, tmp_path_factory):
-    """The arm and unicycle systems exported once: name -> (spec, ssp path)."""
+    """The shipped systems (and a multirate arm) exported once: name -> (spec, ssp path)."""
     d = tmp_path_factory.mktemp("ssp")
-    return {name: (spec, export_ssp(spec, d / f"{name}.ssp"))
-            for name, spec in ((n, load(n, fmus)) for n in SIGNALS)}
+    specs = {name: load(name, fmus) for name in ("arm", "unicycle")}
+    specs["arm-multirate"] = multirate_arm(fmus)
+    return {name: (spec, export_ssp(spec, d / f"{name}.ssp")) for name, spec in specs.items()}
 
 
 def q(tag: str) -> str:
@@ -197,7 +210,19 @@ def test_libcosim_matches_master_with_its_ordering(exported, name, tmp_path):
         assert d <= RTOL, f"{n}: {d:.3e}"
 
 
-@pytest.mark.parametrize("name", list(SIGNALS))
+def test_libcosim_takes_the_base_step_from_the_ssd(exported, tmp_path):
+    """Without ``step_size``, libcosim reads OSP's FixedStepAlgorithm annotation: same run."""
+    spec, ssp = exported["arm"]
+    names, stop = SIGNALS["arm"][:2], 0.2
+    given = libcosim(ssp, spec.step, stop, names, tmp_path)
+    from_ssd = libcosim(ssp, spec.step, stop, names, tmp_path, step_from_ssd=True)
+    np.testing.assert_allclose(from_ssd["t"], np.arange(1, round(stop / spec.step) + 1) * spec.step,
+                               rtol=0, atol=1e-12)
+    for n in ["t", *names]:
+        np.testing.assert_array_equal(from_ssd[n], given[n])
+
+
+@pytest.mark.parametrize("name", ["arm", "unicycle"])
 def test_gauss_seidel_differs_from_libcosim(exported, name, tmp_path):
     """Our default ordering is not libcosim's: the difference is the one-step-old
     measurement and reference in the torque, a modelling difference, quantified here;
