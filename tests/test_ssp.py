@@ -131,6 +131,8 @@ def test_ssd_valid_against_ssp_schemas(exported, name):
 
 @pytest.mark.parametrize("name", list(SIGNALS))
 def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
+    from fmpy import read_model_description
+
     from taylor_npc.fmu_description import describe_fmu
 
     spec, ssp = exported[name]
@@ -139,16 +141,25 @@ def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
         files = {i.filename: z.read(i.filename) for i in z.infolist()}
     assert root.tag == q("ssd:SystemStructureDescription") and root.get("version") == "1.0"
     comps = {c.get("name"): c for c in root.iter(q("ssd:Component"))}
+    units = {u.get("name"): u.find(q("ssc:BaseUnit")).attrib for u in root.iter(q("ssc:Unit"))}
     assert list(comps) == list(spec.components)
     for cname, comp in spec.components.items():
         el = comps[cname]
         assert el.get("type") == "application/x-fmu-sharedlibrary"
         assert files[el.get("source")] == comp.fmu.read_bytes()  # the FMU, byte for byte
         desc = describe_fmu(comp.fmu)
-        connectors = {c.get("name"): (c.get("kind"), [t.tag for t in c]) for c in el.iter(q("ssd:Connector"))}
-        expected = {v.name: (v.causality, [q(f"ssc:{v.type}")]) for v in desc.variables.values()
+        md = read_model_description(str(comp.fmu))
+        connectors = {c.get("name"): (c.get("kind"), [(t.tag, t.get("unit")) for t in c])
+                      for c in el.iter(q("ssd:Connector"))}
+        expected = {v.name: (v.causality, [(q(f"ssc:{v.type}"), v.unit)]) for v in md.modelVariables
                     if v.causality in ("input", "output", "parameter")}
         assert connectors == expected
+        assert any(unit for _, [(_, unit)] in connectors.values())
+        for u in md.unitDefinitions:  # each unit defined as the FMU defines it
+            if any(unit == u.name for _, [(_, unit)] in connectors.values()):
+                base = units[u.name]
+                assert {k: int(base.get(k, 0)) for k in "kg m s A K mol cd rad".split()} == \
+                    {k: getattr(u.baseUnit, k) for k in "kg m s A K mol cd rad".split()}
         values = {}
         for p in el.iter(q("ssv:Parameter")):
             (typed,) = list(p)

@@ -4,7 +4,8 @@
 
 * ``SystemStructure.ssd``: one ``ssd:Component`` per component
   (``type="application/x-fmu-sharedlibrary"``, ``source="resources/X.fmu"``) with its
-  connectors (every input, output and parameter of the FMU, with its FMI type),
+  connectors (every input, output and parameter of the FMU, with its FMI type and
+  unit; the units are defined once in ``ssd:Units`` from the FMUs' ``UnitDefinitions``),
   the system file's parameter values as an inline ``ssv:ParameterSet`` in
   ``ssd:ParameterBindings``, the connections, and an ``ssd:DefaultExperiment``
   (start and stop time) carrying OSP's annotation
@@ -51,6 +52,29 @@ OSP_ANNOTATION = "com.opensimulationplatform"
 #: FMI 2.0 type -> SSP connector / parameter type element (local name).
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 _KINDS = ("input", "output", "parameter")
+_BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+def _fmu_units(fmu: Path) -> tuple[dict[str, str], dict[str, dict[str, str]]]:
+    """``(variable -> unit name, unit name -> ssc:BaseUnit attributes)`` of an FMU."""
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu), validate=False)
+    definitions = {}
+    for unit in md.unitDefinitions:
+        b = unit.baseUnit
+        attrs = {} if b is None else {k: str(int(getattr(b, k))) for k in _BASE_UNIT if getattr(b, k)}
+        if b is not None and b.factor != 1.0:
+            attrs["factor"] = repr(float(b.factor))
+        if b is not None and b.offset != 0.0:
+            attrs["offset"] = repr(float(b.offset))
+        definitions[unit.name] = attrs
+    units = {}
+    for v in md.modelVariables:
+        unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
+        if unit:
+            units[v.name] = unit
+    return units, definitions
 
 
 def _q(tag: str) -> str:
@@ -109,11 +133,17 @@ def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
     if spec.description:
         system.set("description", spec.description)
     elements = _el(system, "ssd:Elements")
+    unit_defs: dict[str, dict[str, str]] = {}
+    used_units: list[str] = []
     used = {(c.src, c.output) for c in spec.connections} | {(c.dst, c.input) for c in spec.connections}
     for name, comp in spec.components.items():
         desc = descs[name]
         used |= {(name, p) for p in comp.parameters}
         element = _el(elements, "ssd:Component", name=name, type=FMU_MIME, source=sources[name])
+        var_units, definitions = _fmu_units(comp.fmu)
+        for unit, attrs in definitions.items():
+            if unit_defs.setdefault(unit, attrs) != attrs:
+                raise ValueError(f"unit {unit!r} is defined differently in {comp.fmu.name} and another FMU")
         connectors = _el(element, "ssd:Connectors")
         for var in desc.variables.values():
             if var.causality not in _KINDS:
@@ -124,7 +154,15 @@ def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
                                      "(libcosim reads Real, Integer, Boolean and String only)")
                 continue
             connector = _el(connectors, "ssd:Connector", name=var.name, kind=var.causality)
-            _el(connector, f"ssc:{_TYPES[var.type]}")
+            unit = var_units.get(var.name) if var.type == "Real" else None
+            if unit:
+                if unit not in unit_defs:
+                    raise ValueError(f"{comp.fmu.name}: {var.name} has unit {unit!r}, which it does not define")
+                if unit not in used_units:
+                    used_units.append(unit)
+                _el(connector, "ssc:Real", unit=unit)
+            else:
+                _el(connector, f"ssc:{_TYPES[var.type]}")
         if comp.parameters:
             values = _el(_el(_el(element, "ssd:ParameterBindings"), "ssd:ParameterBinding"),
                          "ssd:ParameterValues")
@@ -141,6 +179,10 @@ def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
         for c in spec.connections:
             _el(connections, "ssd:Connection", startElement=c.src, startConnector=c.output,
                 endElement=c.dst, endConnector=c.input)
+    if used_units:
+        units = _el(root, "ssd:Units")
+        for unit in used_units:
+            _el(_el(units, "ssc:Unit", name=unit), "ssc:BaseUnit", **unit_defs[unit])
     experiment = _el(root, "ssd:DefaultExperiment", startTime=repr(spec.start), stopTime=repr(spec.stop))
     algorithm = _el(_annotation(experiment), "osp:Algorithm")
     _el(algorithm, "osp:FixedStepAlgorithm", baseStepSize=repr(spec.step))
