@@ -206,6 +206,32 @@ def test_initialisation_mode_outputs_are_the_initial_values(fmus):
         plant.free()
 
 
+def test_every_fmu_has_its_initial_outputs_in_initialisation_mode(fmus):
+    """Outputs read in initialisation mode are those read right after it (every FMU)."""
+    from fmpy_tools import Instance
+
+    for stem, path in fmus.items():
+        inst = Instance(path, stem)
+        try:
+            outputs = [v.name for v in inst.model_description.modelVariables
+                       if v.causality == "output" and v.type == "Real"]
+            inst.slave.setupExperiment(startTime=0.0)
+            inst.slave.enterInitializationMode()
+            during = inst.get(outputs)
+            inst.slave.exitInitializationMode()
+            after = inst.get(outputs)
+            assert during == after, stem
+            assert not inst.errors(), (stem, inst.errors())
+        finally:
+            inst.free()
+
+
+def test_unknown_exchange_refused(exported):
+    spec, _ = exported["arm"]
+    with pytest.raises(ValueError, match="exchange"):
+        run_system(spec, stop=0.01, exchange="parallel")
+
+
 # ---------------------------------------------------------------------------- libcosim
 @pytest.mark.parametrize("name", list(SIGNALS))
 def test_libcosim_matches_master_with_its_ordering(exported, name, tmp_path):

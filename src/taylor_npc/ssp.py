@@ -218,11 +218,14 @@ def export_ssp(spec: SystemSpec, out: str | Path) -> Path:
     tree = build_ssd(spec, sources=sources)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".part")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr(SSD_NAME, ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
-        for arcname, fmu in archived.items():
-            z.write(fmu, arcname, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
-    tmp.replace(out)
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+            z.writestr(SSD_NAME, ET.tostring(tree.getroot(), encoding="UTF-8", xml_declaration=True))
+            for arcname, fmu in archived.items():
+                z.write(fmu, arcname, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
+        tmp.replace(out)  # a reader never sees a half-written package
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
