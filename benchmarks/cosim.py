@@ -68,7 +68,8 @@ def libcosim_child(ssp: str, step: float, stop: float) -> None:
     t0 = time.perf_counter()
     ok = execution.simulate_until(round(stop * 1e9))
     wall = time.perf_counter() - t0
-    print(wall if ok else "failed")
+    print(wall if ok else "failed", flush=True)
+    os._exit(0)  # skip pythonfmu 0.7.0's exit-time double release (tests/libcosim_runner.py)
 
 
 def libcosim_wall(spec, stop: float, tmp: str) -> float | None:

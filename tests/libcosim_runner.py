@@ -18,6 +18,7 @@ not observable through libcosimpy before the first step).
 """
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -69,4 +70,14 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    status = main(sys.argv[1:])
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # The results are complete on disk. Skip the exit-time destructors: pythonfmu 0.7.0
+    # releases its interpreter twice at exit (a static shared_ptr, then an
+    # __attribute__((destructor))), which corrupts the heap and aborts the process in
+    # about 3 % of these runs ("corrupted double-linked list", exit status -6, seen here
+    # with the npz already written). Branch `fmu` fixes it in the FMUs (commit eb89510,
+    # an atexit shim); until that is merged, a crash *during* the run still fails the
+    # test (no npz), one after it no longer does.
+    os._exit(status)

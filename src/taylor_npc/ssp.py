@@ -126,8 +126,8 @@ def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
     """
     descs = descs or {name: describe_fmu(c.fmu) for name, c in spec.components.items()}
     sources = sources or {name: f"resources/{c.fmu.name}" for name, c in spec.components.items()}
-    for name, prefix in NS.items():
-        ET.register_namespace(name, prefix)
+    for prefix, uri in NS.items():  # the prefixes libcosim matches (module docstring)
+        ET.register_namespace(prefix, uri)
     root = _el(None, "ssd:SystemStructureDescription", name=spec.name, version="1.0")
     system = _el(root, "ssd:System", name=spec.name)
     if spec.description:
