@@ -42,7 +42,10 @@ def test_round_trip_every_channel_metadata_and_attachment(tmp_path, result):
         np.testing.assert_array_equal(back.signals[k], v)  # bit-exact
     assert back.metadata == META
     assert back.attachments == ATT
-    assert set(back.schemas) == {"/plant", "/controller", "/signals"}
+    assert set(back.schemas) == {"/signals"}
+    props = back.schemas["/signals"]["properties"]
+    assert set(props) == {"t", "plant", "controller", "e_r"}
+    assert set(props["plant"]["properties"]) == {"q1", "q2"}
 
 
 def test_messages_follow_their_json_schema_and_log_time_is_sim_time(tmp_path, result):
@@ -56,8 +59,11 @@ def test_messages_follow_their_json_schema_and_log_time_is_sim_time(tmp_path, re
             obj = json.loads(msg.data)
             jsonschema.validate(obj, json.loads(schema.data))
             assert msg.log_time == round(obj["t"] * 1e9) == msg.publish_time
+            assert msg.sequence == counts.get(channel.topic, 0)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    assert counts == {"/plant": 201, "/controller": 201, "/signals": 201}
+            # Foxglove's message path /signals.plant.q1 is this nested field.
+            assert obj["plant"]["q1"] == result.signals["plant.q1"][msg.sequence]
+    assert counts == {"/signals": 201}
 
 
 def test_non_finite_values_are_null_and_read_as_nan(tmp_path):

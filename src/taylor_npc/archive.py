@@ -2,12 +2,14 @@
 
 Layout of a run file
 --------------------
-Channels
-    JSON messages with a JSON schema, one channel per signal prefix: ``"plant.q1"`` goes
-    to topic ``/plant`` as field ``q1``, a name without a dot to ``/signals``. Every
-    message carries ``t`` (s) and one field per signal (a number, or a list of numbers
-    for a vector signal); log and publish time are the simulated time in nanoseconds.
-    Non-finite values, which JSON cannot hold, are written as ``null`` and read as NaN.
+Channel ``/signals``
+    JSON messages with a JSON schema (``taylor_npc.Signals``), one per sample: ``t``
+    (s) and every signal, those of a block nested under its name, so ``"plant.q1"`` is
+    the field ``plant.q1`` that Foxglove plots as ``/signals.plant.q1``. A value is a
+    number, or a list of numbers for a vector signal; log and publish time are the
+    simulated time in nanoseconds. One message per sample (not per block) keeps the
+    writer's per-message cost down. Non-finite values, which JSON cannot hold, are
+    written as ``null`` and read back as NaN.
 Metadata records (MCAP metadata: string to string; structured values are JSON)
     ``study``: name, file, file_sha256, description.
     ``run``: id, status (``ok`` or ``failed``), error, seed, parameters, labels,
@@ -16,8 +18,8 @@ Metadata records (MCAP metadata: string to string; structured values are JSON)
 Attachments
     The study file, and ``<instance>/modelDescription.xml`` of each FMU.
 
-A file is written under a temporary name in the same folder, flushed to disk and then
-renamed, so a file under its final name is always complete.
+A file is written under a temporary name in the same folder and then renamed, so a
+file under its final name is always complete.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ __all__ = [
 ]
 
 TMP_PREFIX = ".tmp-"
-DEFAULT_TOPIC = "/signals"
+TOPIC = "/signals"
 _PACKAGES = ("taylor-npc", "numpy", "scipy", "mcap", "jsonschema", "dask", "distributed",
              "fmpy", "pythonfmu")
 
@@ -80,16 +82,19 @@ def is_temporary(path: Path) -> bool:
     return path.name.startswith(TMP_PREFIX)
 
 
-def _split(name: str) -> tuple[str, str]:
-    topic, dot, field = name.partition(".")
-    return ("/" + topic, field) if dot else (DEFAULT_TOPIC, name)
+def _split(name: str) -> tuple[str | None, str]:
+    block, dot, field = name.partition(".")
+    return (block, field) if dot else (None, name)
 
 
 def _json_number_column(a: np.ndarray) -> list[str]:
-    """Each sample as JSON text; repr of a float round-trips exactly."""
+    """Each sample as JSON text (exact: floats are written with their repr)."""
     if a.ndim == 1:
         if np.isfinite(a).all():
-            return [repr(v) for v in a.tolist()]
+            # %.17g round-trips every double exactly, and one format per column costs
+            # half of a repr per value (the text is longer, zstd takes that back).
+            n = a.size
+            return ("%.17g\n" * n % tuple(a.tolist())).split("\n")[:n]
         return [repr(v) if math.isfinite(v) else "null" for v in a.tolist()]
     return [
         "[" + ",".join(repr(v) if math.isfinite(v) else "null" for v in row) + "]"
@@ -97,20 +102,39 @@ def _json_number_column(a: np.ndarray) -> list[str]:
     ]
 
 
-def _channel_schema(topic: str, fields: Mapping[str, np.ndarray]) -> dict[str, Any]:
+def _field_schema(a: np.ndarray) -> dict[str, Any]:
+    if a.ndim == 1:
+        return {"type": ["number", "null"]}
+    return {"type": "array", "items": {"type": ["number", "null"]},
+            "minItems": a.shape[1], "maxItems": a.shape[1]}
+
+
+def _layout(signals: Mapping[str, np.ndarray]) -> dict[str | None, dict[str, np.ndarray]]:
+    """Signals grouped by block (None: names without a block), in first-seen order."""
+    blocks: dict[str | None, dict[str, np.ndarray]] = {}
+    for name, a in signals.items():
+        block, field = _split(name)
+        blocks.setdefault(block, {})[field] = a
+    return blocks
+
+
+def _signals_schema(blocks: Mapping[str | None, Mapping[str, np.ndarray]]) -> dict[str, Any]:
     props: dict[str, Any] = {"t": {"type": "number", "description": "simulated time, s"}}
-    for f, a in fields.items():
-        if a.ndim == 1:
-            props[f] = {"type": ["number", "null"]}
+    for block, fields in blocks.items():
+        if block is None:
+            props.update({f: _field_schema(a) for f, a in fields.items()})
         else:
-            props[f] = {"type": "array", "items": {"type": ["number", "null"]},
-                        "minItems": a.shape[1], "maxItems": a.shape[1]}
+            props[block] = {"type": "object",
+                            "properties": {f: _field_schema(a) for f, a in fields.items()},
+                            "required": list(fields), "additionalProperties": False}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": topic.lstrip("/"),
+        "title": "taylor_npc.Signals",
+        "description": "One sample of every recorded signal; blocks are nested objects",
         "type": "object",
         "properties": props,
         "required": list(props),
+        "additionalProperties": False,
     }
 
 
@@ -119,6 +143,7 @@ def write_run(
     result: RunResult | None,
     metadata: Mapping[str, Mapping[str, str]],
     attachments: Mapping[str, tuple[str, bytes]] | None = None,
+    fsync: bool = False,
 ) -> float:
     """Write one run's MCAP file atomically.
 
@@ -131,11 +156,22 @@ def write_run(
     metadata : mapping of str to mapping of str to str
         Metadata records by name (``study``, ``run``, ``provenance``).
     attachments : mapping of str to (media type, bytes), optional
+    fsync : bool
+        Flush the file to the disk before the rename. A killed process (kill -9)
+        loses nothing that was written either way, since the data is in the kernel's
+        page cache; only an operating-system crash or power loss can, and then the
+        runner's check on restart (a complete MCAP summary) rejects the damaged file.
+        Off by default: on this machine it takes a third of the write time.
 
     Returns
     -------
     float
         Wall time spent, in seconds.
+
+    Notes
+    -----
+    The file is written under a temporary name in the destination folder and renamed
+    to ``path`` (atomic on POSIX) only after the writer finished.
     """
     import time
 
@@ -155,7 +191,8 @@ def write_run(
             w.finish()
             f.flush()
             os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
-            os.fsync(f.fileno())
+            if fsync:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -167,25 +204,25 @@ def write_run(
 
 
 def _write_signals(w: Writer, result: RunResult) -> None:
-    channels: dict[str, dict[str, np.ndarray]] = {}
-    for name, a in result.signals.items():
-        topic, field = _split(name)
-        channels.setdefault(topic, {})[field] = a
     ns = np.round(result.t * 1e9).astype(np.int64)
     if (ns < 0).any():
         raise ValueError("MCAP log times are unsigned: simulated time must be >= 0")
-    t_text = _json_number_column(result.t)
-    for topic, fields in channels.items():
-        schema = _channel_schema(topic, fields)
-        sid = w.register_schema(topic.lstrip("/"), "jsonschema", json.dumps(schema).encode())
-        cid = w.register_channel(topic, "json", sid)
-        names = list(fields)
-        cols = [t_text] + [_json_number_column(fields[n]) for n in names]
-        template = "{" + ",".join(f"{json.dumps(k)}:%s" for k in ["t"] + names) + "}"
-        for i, row in enumerate(zip(*cols)):
-            stamp = int(ns[i])
-            w.add_message(cid, log_time=stamp, publish_time=stamp, sequence=i,
-                          data=(template % row).encode())
+    blocks = _layout(result.signals)
+    schema = _signals_schema(blocks)
+    sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+    cid = w.register_channel(TOPIC, "json", sid)
+    parts, cols = ['"t":%s'], [_json_number_column(result.t)]
+    for block, fields in blocks.items():
+        inner = [f"{json.dumps(f)}:%s" for f in fields]
+        cols += [_json_number_column(a) for a in fields.values()]
+        if block is None:
+            parts += inner
+        else:
+            parts.append(f"{json.dumps(block)}:{{" + ",".join(inner) + "}")
+    template = "{" + ",".join(parts) + "}"
+    add = w.add_message
+    for i, (stamp, row) in enumerate(zip(ns.tolist(), zip(*cols))):
+        add(cid, log_time=stamp, publish_time=stamp, sequence=i, data=(template % row).encode())
 
 
 @dataclass
@@ -252,6 +289,7 @@ def read_run(path: str | Path) -> ArchivedRun:
     Returns
     -------
     ArchivedRun
+        Signals under the names they were written with (``"plant.q1"``).
     """
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -260,25 +298,18 @@ def read_run(path: str | Path) -> ArchivedRun:
         if summary is not None:
             for ch in summary.channels.values():
                 schemas[ch.topic] = json.loads(summary.schemas[ch.schema_id].data)
-        rows: dict[str, dict[str, list[Any]]] = {}
-        for _schema, channel, message in reader.iter_messages(log_time_order=False):
-            obj = json.loads(message.data)
-            cols = rows.setdefault(channel.topic, {})
-            for k, v in obj.items():
-                cols.setdefault(k, []).append(_null_to_nan(v))
+        cols: dict[str, list[Any]] = {}
+        for _schema, channel, message in reader.iter_messages(topics=[TOPIC]):
+            for k, v in json.loads(message.data).items():
+                if isinstance(v, dict):
+                    for f, x in v.items():
+                        cols.setdefault(f"{k}.{f}", []).append(_null_to_nan(x))
+                else:
+                    cols.setdefault(k, []).append(_null_to_nan(v))
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = {a.name: (a.media_type, bytes(a.data)) for a in reader.iter_attachments()}
-    t = np.zeros(0)
-    signals: dict[str, np.ndarray] = {}
-    for topic, cols in rows.items():
-        t_topic = np.asarray(cols.pop("t"), dtype=float)
-        if not t.size:
-            t = t_topic
-        elif t_topic.shape != t.shape or not np.array_equal(t_topic, t):
-            raise ValueError(f"{path}: topic {topic} has its own time base")
-        for k, v in cols.items():
-            name = k if topic == DEFAULT_TOPIC else topic.lstrip("/") + "." + k
-            signals[name] = np.asarray(v, dtype=float)
+    t = np.asarray(cols.pop("t", []), dtype=float)
+    signals = {k: np.asarray(v, dtype=float) for k, v in cols.items()}
     return ArchivedRun(t, signals, metadata, attachments, schemas)
 
 
