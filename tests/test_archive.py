@@ -52,7 +52,7 @@ def test_messages_follow_their_json_schema_and_log_time_is_sim_time(tmp_path, re
     p = tmp_path / "run.mcap"
     write_run(p, result, META, ATT)
     with open(p, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, validate_crcs=True)
         counts = {}
         for schema, channel, msg in reader.iter_messages():
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
