@@ -293,8 +293,7 @@ def build_schema(
                 "type": "array",
                 "minItems": 1,
                 "items": {
-                    "type": "object",
-                    "minProperties": 1,
+                    "type": "object",  # {} is a case: the system as it is
                     "propertyNames": _keys(case_keys, "parameter"),
                     "additionalProperties": {"$ref": "#/$defs/value"},
                 },
