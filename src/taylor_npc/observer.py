@@ -100,17 +100,23 @@ class GauthierObserver:
         """Integrate (33) over ``dt`` (RK4), ``tau`` held, ``y`` linear from ``y_start`` to ``y_end``."""
         n = self.substeps(dt)
         hstep = dt / n
-        x = list(x_hat)
+        half, sixth = 0.5 * hstep, hstep / 6.0
+        x0, x1, x2, x3 = x_hat
         f = self.rhs
         a1, a2 = y_start[0], y_start[1]
         s1, s2 = (y_end[0] - a1) / n, (y_end[1] - a2) / n  # change of y per sub-step
+        # Classical RK4, unrolled for the 4 states (it runs once per sample inside the
+        # controller FMU's doStep, where list comprehensions cost more than the algebra).
         for j in range(n):
-            y0 = (a1 + j * s1, a2 + j * s2)
-            ym = (y0[0] + 0.5 * s1, y0[1] + 0.5 * s2)
-            y1 = (y0[0] + s1, y0[1] + s2)
-            k1 = f(x, y0, tau)
-            k2 = f([x[i] + 0.5 * hstep * k1[i] for i in range(4)], ym, tau)
-            k3 = f([x[i] + 0.5 * hstep * k2[i] for i in range(4)], ym, tau)
-            k4 = f([x[i] + hstep * k3[i] for i in range(4)], y1, tau)
-            x = [x[i] + hstep / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(4)]
-        return x
+            ya = (a1 + j * s1, a2 + j * s2)
+            ym = (ya[0] + 0.5 * s1, ya[1] + 0.5 * s2)
+            yb = (ya[0] + s1, ya[1] + s2)
+            k0, k1, k2, k3 = f((x0, x1, x2, x3), ya, tau)
+            b0, b1, b2, b3 = f((x0 + half * k0, x1 + half * k1, x2 + half * k2, x3 + half * k3), ym, tau)
+            c0, c1, c2, c3 = f((x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3), ym, tau)
+            d0, d1, d2, d3 = f((x0 + hstep * c0, x1 + hstep * c1, x2 + hstep * c2, x3 + hstep * c3), yb, tau)
+            x0 += sixth * (k0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 += sixth * (k1 + 2.0 * b1 + 2.0 * c1 + d1)
+            x2 += sixth * (k2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x3 += sixth * (k3 + 2.0 * b3 + 2.0 * c3 + d3)
+        return [x0, x1, x2, x3]

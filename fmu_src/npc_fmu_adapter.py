@@ -1,0 +1,432 @@
+"""The FMI glue shared by every taylor-npc FMU (written once, used by all adapters).
+
+An adapter subclasses :class:`NpcSlave`, declares its variables with
+:meth:`NpcSlave.parameter`, :meth:`NpcSlave.input` and :meth:`NpcSlave.output`, and
+implements three hooks that delegate to the :mod:`taylor_npc` core:
+
+``configure()``
+    build the core objects from the current parameter values (the core validates them
+    and raises a ``ValueError`` that names the offending parameter);
+``advance(t, dt)``
+    advance the core over one communication step and write the outputs;
+``get_core_state()`` / ``set_core_state(state)``
+    the discrete or continuous state the variables do not carry, as JSON-able data;
+``refresh_outputs()`` (adapters with direct feedthrough)
+    recompute the outputs from the inputs now set, without changing any state; it is
+    called lazily by an output getter after an input changed or the state moved.
+
+Why the error handling looks the way it does: with pythonfmu 0.7.0 a Python exception
+that escapes any FMI call becomes ``fmi2Fatal`` and the export library drops the Python
+object, so the next call on that instance dereferences a null pointer and kills the host
+process (verified: ``fmi2DoStep`` raising, then ``fmi2GetReal`` -> SIGSEGV). Nothing may
+escape. The only non-fatal failure status the stock library can return is
+``fmi2Discard`` from ``fmi2DoStep`` (``do_step`` returning False), so a bad value is
+reported as one ``fmi2Error`` log message naming the variable, and the step is
+discarded; the instance stays usable and can be freed, re-parametrised or rolled back.
+"""
+import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
+
+import copy
+import math
+import os
+from typing import Any, ClassVar, Dict, List, Optional
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy
+import taylor_npc
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+_CORE_STATE_KEY = "__core_state__"
+_INPUT, _TUNABLE, _FIXED = range(3)
+
+#: SI base-unit exponents of every unit an adapter may use (FMI 2.0 ``<BaseUnit>``).
+UNITS: Dict[str, Dict[str, int]] = {
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s2": {"m": 1, "s": -2},
+}
+
+
+class NpcFmuError(ValueError):
+    """A value the FMU cannot use; the message names the variable."""
+
+
+class UnitReal(Real):
+    """A pythonfmu ``Real`` that also writes the ``unit`` attribute.
+
+    Parameters
+    ----------
+    name : str
+        Variable name.
+    unit : str or None
+        Unit name; ``build_fmu.py`` adds the matching ``<UnitDefinitions>`` entry.
+    **kwargs
+        Passed to :class:`pythonfmu.Real`.
+    """
+
+    def __init__(self, name: str, unit: Optional[str] = None, **kwargs: Any):
+        super().__init__(name, **kwargs)
+        self.unit = unit
+
+    def to_xml(self):  # noqa: D102 - see pythonfmu.Real.to_xml
+        node = super().to_xml()
+        if self.unit:
+            node.find("Real").set("unit", self.unit)
+        return node
+
+
+class NpcSlave(Fmi2Slave):
+    """Base class of the taylor-npc adapters.
+
+    Attributes
+    ----------
+    DIRECT_FEEDTHROUGH : bool
+        Whether the outputs depend directly on the inputs at the same communication
+        point; ``build_fmu.py`` writes the outputs' ``dependencies`` from it.
+    """
+
+    DIRECT_FEEDTHROUGH: ClassVar[bool] = False
+    author = "taylor-npc"
+    license = "MIT"
+    version = "0.1.0"
+
+    def __init__(self, **kwargs: Any):
+        super().__init__(**kwargs)
+        self._parameter_names: List[str] = []
+        self._input_names: List[str] = []
+        self._output_names: List[str] = []
+        self._flag_names: List[str] = []
+        self._configured = False
+        self._stale = True
+        self._started = False  # initial outputs computed (end of initialisation)
+        self._access = None
+        self.start_time = 0.0
+        # Where the embedded interpreter found its packages: the first thing to read
+        # when an FMU misbehaves on another machine (README, "What a target needs").
+        self.log(f"taylor_npc from {os.path.dirname(taylor_npc.__file__)}; numpy "
+                 f"{numpy.__version__} from {os.path.dirname(numpy.__file__)}",
+                 Fmi2Status.ok, "logAll")
+
+    # ----------------------------------------------------------------- declarations
+    def parameter(self, name: str, start: float, unit: Optional[str], description: str,
+                  variability: Fmi2Variability = Fmi2Variability.tunable) -> None:
+        """Declare a Real parameter stored as attribute ``name``.
+
+        Parameters
+        ----------
+        name : str
+            The paper's symbol, e.g. ``"h"`` or ``"Q1_11"``.
+        start : float
+            The paper's value.
+        unit : str or None
+            Unit name (``None`` for dimensionless).
+        description : str
+            What it is, with the equation it enters.
+        variability : pythonfmu.Fmi2Variability
+            ``tunable`` (default) or ``fixed``.
+        """
+        setattr(self, name, float(start))
+        self._parameter_names.append(name)
+        self.register_variable(UnitReal(
+            name, unit=unit, causality=Fmi2Causality.parameter, variability=variability,
+            description=description, setter=self._parameter_setter(name)))
+
+    def flag(self, name: str, start: bool, description: str) -> None:
+        """Declare a Boolean (fixed) parameter stored as attribute ``name``."""
+        setattr(self, name, bool(start))
+        self._flag_names.append(name)
+        self.register_variable(Boolean(
+            name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description=description, setter=self._parameter_setter(name)))
+
+    def input(self, name: str, start: float, unit: Optional[str], description: str) -> None:
+        """Declare a continuous Real input stored as attribute ``name``."""
+        setattr(self, name, float(start))
+        self._input_names.append(name)
+
+        def setter(value: float) -> None:
+            setattr(self, name, value)
+            self._stale = True
+
+        self.register_variable(UnitReal(
+            name, unit=unit, causality=Fmi2Causality.input,
+            variability=Fmi2Variability.continuous, description=description, setter=setter))
+
+    def output(self, name: str, unit: Optional[str], description: str) -> None:
+        """Declare a continuous Real output stored as attribute ``name``.
+
+        With :attr:`DIRECT_FEEDTHROUGH` its getter first calls
+        :meth:`refresh_outputs` if an input or the state changed since the last call.
+        """
+        setattr(self, name, 0.0)
+        self._output_names.append(name)
+        getter = None
+        if self.DIRECT_FEEDTHROUGH:
+            def getter() -> float:
+                if self._stale:
+                    self._refresh()
+                return getattr(self, name)
+        self.register_variable(UnitReal(
+            name, unit=unit, causality=Fmi2Causality.output,
+            variability=Fmi2Variability.continuous, description=description, getter=getter))
+
+    def _refresh(self) -> None:
+        self._stale = False
+        try:
+            self._ensure_configured()
+            self.refresh_outputs()
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report("output evaluation", exc)
+
+    def _parameter_setter(self, name: str):
+        def setter(value: Any) -> None:
+            setattr(self, name, value)
+            self._configured = False
+        return setter
+
+    # ------------------------------------------------------ model description
+    def to_xml(self, model_options: Optional[Dict[str, str]] = None) -> Element:
+        """Model description with units, output dependencies and InitialUnknowns.
+
+        Stock pythonfmu lists the outputs without ``dependencies`` (read by a master
+        as "depends on every input", i.e. an algebraic loop through every plant) and
+        writes no ``<InitialUnknowns>``. Here the outputs depend on all inputs if
+        :attr:`DIRECT_FEEDTHROUGH` and on none otherwise (``dependencies=""``); the
+        initial values of the outputs depend on the parameters (and the inputs, with
+        feedthrough).
+        """
+        root = super().to_xml({} if model_options is None else model_options)
+        index = {sv.get("name"): i + 1 for i, sv in enumerate(root.find("ModelVariables"))}
+        inputs = sorted(index[n] for n in self._input_names)
+        knowns = sorted(index[n] for n in self._parameter_names + self._flag_names)
+        if self.DIRECT_FEEDTHROUGH:
+            knowns = sorted(knowns + inputs)
+        output_dependencies = " ".join(map(str, inputs)) if self.DIRECT_FEEDTHROUGH else ""
+        outputs = sorted(index[n] for n in self._output_names)
+
+        root.remove(root.find("ModelStructure"))
+        structure = SubElement(root, "ModelStructure")
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for i in outputs:
+                SubElement(node, "Unknown", index=str(i), dependencies=output_dependencies)
+            node = SubElement(structure, "InitialUnknowns")
+            for i in outputs:
+                SubElement(node, "Unknown", index=str(i),
+                           dependencies=" ".join(map(str, knowns)))
+
+        used = sorted({v.unit for v in self.vars.values()
+                       if isinstance(v, UnitReal) and v.unit})
+        if used:
+            units = Element("UnitDefinitions")
+            for name in used:
+                unit = SubElement(units, "Unit", name=name)
+                SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, units)
+        return root
+
+    # ------------------------------------------------------------ adapter hooks
+    def configure(self) -> None:
+        """Build the core objects from the parameters; raise ``ValueError`` if invalid."""
+        raise NotImplementedError
+
+    def advance(self, current_time: float, step_size: float) -> None:
+        """Advance the core over ``[current_time, current_time + step_size]``."""
+        raise NotImplementedError
+
+    def get_core_state(self) -> Any:
+        """Return the core state the variables do not carry, as JSON-able data."""
+        return None
+
+    def set_core_state(self, state: Any) -> None:
+        """Restore what :meth:`get_core_state` returned."""
+
+    def initial_outputs(self) -> None:
+        """Set the outputs at the start time (after ``configure``); default: nothing."""
+
+    def refresh_outputs(self) -> None:
+        """Recompute feedthrough outputs from the current inputs; default: nothing."""
+
+    # ------------------------------------------------------- FMI entry points
+    def _report(self, where: str, exc: BaseException) -> None:
+        self.log(f"{self.instance_name}: {where}: {exc}", Fmi2Status.error)
+
+    def _ensure_configured(self) -> None:
+        if not self._configured:
+            self.configure()
+            self._configured = True
+            self._stale = True
+
+    def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
+                         tolerance: Optional[float] = None) -> None:
+        """Record the start time (the controllers' sample grid starts there)."""
+        self.start_time = float(start_time)
+
+    def _check_inputs(self) -> None:
+        values = [self.__dict__[name] for name in self._input_names]
+        if all(map(math.isfinite, values)):
+            return
+        for name, value in zip(self._input_names, values):
+            if not math.isfinite(value):
+                raise NpcFmuError(f"input {name} = {value!r} is not finite")
+
+    def exit_initialization_mode(self) -> None:
+        """Validate the parameters and compute the initial outputs.
+
+        An invalid parameter is logged (``fmi2Error`` category) and every following
+        ``fmi2DoStep`` is discarded until it is corrected: pythonfmu 0.7.0 cannot return
+        ``fmi2Error`` from ``fmi2ExitInitializationMode`` without making it fatal.
+        Inputs are not checked here: a master may set them only after initialisation.
+        """
+        try:
+            self._ensure_configured()
+            self.initial_outputs()
+            self._started = True
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report("exitInitializationMode", exc)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        """Advance one communication step; return False (``fmi2Discard``) on any error."""
+        try:
+            if not step_size > 0.0:
+                raise NpcFmuError(f"communication step size {step_size!r} must be > 0")
+            self._ensure_configured()
+            if not self._started:  # initialisation had failed; parameters now valid
+                self.initial_outputs()
+                self._started = True
+            self._check_inputs()
+            self.advance(current_time, step_size)
+            self._stale = True
+            return True
+        except Exception as exc:  # FMI boundary: see the module docstring
+            self._report(f"doStep at t={current_time!r}", exc)
+            return False
+
+    def _real_access(self):
+        """``(setters, getters)`` of the Real variables by value reference.
+
+        Built on first use (after every variable is registered). pythonfmu's generic
+        ``set_real``/``get_real`` run an ABC ``isinstance`` and a closure per value,
+        which costs as much as the controller's law; here ``setters[vr]`` is
+        ``(attribute, kind)`` and the value is stored directly. Only inputs and
+        parameters can be set (fmi2SetReal on an output, or on a fixed parameter after
+        initialisation, is refused as FMI 2.0 requires).
+        """
+        if self._access is None:
+            setters, getters = {}, {}
+            for vr, var in self.vars.items():
+                if not isinstance(var, Real):
+                    continue
+                getters[vr] = var.getter
+                if var.causality == Fmi2Causality.input:
+                    setters[vr] = (var.name, _INPUT)
+                elif var.causality == Fmi2Causality.parameter:
+                    fixed = var.variability == Fmi2Variability.fixed
+                    setters[vr] = (var.name, _FIXED if fixed else _TUNABLE)
+            self._access = (setters, getters)
+        return self._access
+
+    def set_real(self, vrs: List[int], values: List[float]) -> None:
+        """``fmi2SetReal``; a refused or unknown reference is logged and skipped."""
+        setters = self._real_access()[0]
+        for vr, value in zip(vrs, values):
+            entry = setters.get(vr)
+            if entry is None:
+                self._report("setReal", NpcFmuError(
+                    f"valueReference {vr} is not a settable Real variable"))
+                continue
+            name, kind = entry
+            if kind == _INPUT:
+                setattr(self, name, value)
+                self._stale = True
+            elif kind == _FIXED and self._started:
+                self._report("setReal", NpcFmuError(
+                    f"{name} is a fixed parameter: it cannot be changed after initialisation"))
+            else:
+                setattr(self, name, value)
+                self._configured = False
+
+    def get_real(self, vrs: List[int]) -> List[float]:
+        """``fmi2GetReal``; an unknown reference is logged and returned as NaN."""
+        getters = self._real_access()[1]
+        try:
+            return [getters[vr]() for vr in vrs]
+        except Exception as exc:  # FMI boundary
+            self._report("getReal", exc)
+            return [getters[vr]() if vr in getters else math.nan for vr in vrs]
+
+    def set_boolean(self, vrs: List[int], values: List[bool]) -> None:  # noqa: D102
+        try:
+            super().set_boolean(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setBoolean", exc)
+
+    def get_boolean(self, vrs: List[int]) -> List[bool]:  # noqa: D102
+        try:
+            return super().get_boolean(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getBoolean", exc)
+            return [False] * len(vrs)
+
+    def set_integer(self, vrs, values):  # noqa: D102
+        try:
+            super().set_integer(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setInteger", exc)
+
+    def get_integer(self, vrs):  # noqa: D102
+        try:
+            return super().get_integer(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getInteger", exc)
+            return [0] * len(vrs)
+
+    def set_string(self, vrs, values):  # noqa: D102
+        try:
+            super().set_string(vrs, values)
+        except Exception as exc:  # FMI boundary
+            self._report("setString", exc)
+
+    def get_string(self, vrs):  # noqa: D102
+        try:
+            return super().get_string(vrs)
+        except Exception as exc:  # FMI boundary
+            self._report("getString", exc)
+            return [""] * len(vrs)
+
+    # ------------------------------------------------------------- FMU state
+    def _get_fmu_state(self) -> Dict[str, Any]:
+        """Snapshot for ``fmi2GetFMUstate``: every variable plus the core state."""
+        try:
+            state = super()._get_fmu_state()
+            state[_CORE_STATE_KEY] = copy.deepcopy(
+                self.get_core_state() if self._configured else None)
+            return state
+        except Exception as exc:  # FMI boundary
+            self._report("getFMUstate", exc)
+            return {}
+
+    def _set_fmu_state(self, state: Dict[str, Any]) -> None:
+        """Restore a snapshot from :meth:`_get_fmu_state` (or its deserialised copy)."""
+        try:
+            state = dict(state)
+            core_state = state.pop(_CORE_STATE_KEY, None)
+            super()._set_fmu_state(state)
+            self._configured = False
+            if core_state is not None:
+                self._ensure_configured()
+                self.set_core_state(copy.deepcopy(core_state))
+            self._stale = True
+        except Exception as exc:  # FMI boundary
+            self._report("setFMUstate", exc)
