@@ -458,20 +458,24 @@ def _died(task: RunTask, reason: str) -> Outcome:
 
 
 def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
-    """Process pool with at most ``workers`` runs in flight.
+    """Process pool with at most ``2 workers`` runs in flight.
 
-    Keeping in flight no more runs than workers means a worker that dies (segfault in
-    an FMU, os._exit, out of memory) can only have taken those runs with it; each of
-    them is then run again alone in a fresh process, and the one that kills its
-    process again is recorded as failed.
+    A worker that dies (segfault in an FMU, os._exit, out of memory) breaks the pool and
+    every run in flight with it; keeping few in flight bounds how many that is. Each
+    of them is then run again alone in a fresh process, and a run that kills its
+    process again is recorded as failed. One queued run per worker hides the latency
+    between a result and the next submission.
+
+    Workers come from a fork server that has imported the package once (fork of a
+    single-threaded process: safe, and fast to start); ``spawn`` where there is none.
     """
-    ctx = get_context("spawn")
+    ctx = _mp_context()
     pending = list(reversed(tasks))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     inflight: dict[Future, RunTask] = {}
     try:
         while pending or inflight:
-            while pending and len(inflight) < workers:
+            while pending and len(inflight) < 2 * workers:
                 t = pending.pop()
                 inflight[pool.submit(execute_run, t)] = t
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
@@ -495,6 +499,17 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
                 pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _mp_context() -> Any:
+    import multiprocessing as mp
+
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        # Imported once in the server, inherited by every worker it forks.
+        ctx.set_forkserver_preload(["taylor_npc.study", "taylor_npc.core_backend"])
+        return ctx
+    return get_context("spawn")
 
 
 def _run_isolated(task: RunTask, ctx: Any) -> Outcome:

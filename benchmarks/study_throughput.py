@@ -1,0 +1,84 @@
+"""Study throughput: runs per second with 1 and 2 local workers, and the MCAP share.
+
+A Latin-hypercube study of N arm runs (default 40; payload mass and observer gain
+varied) on the core backend is run into a fresh folder once with 1 worker and once
+with 2. Printed: wall time and runs/s for each (pool start-up included), the speed-up,
+the median per-run times (simulate, write MCAP) and the share of a run's time spent
+writing its MCAP file. No assertion: the figures are for reading.
+
+    python benchmarks/study_throughput.py [--runs 40] [--t-final 3.0] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from taylor_npc.study import run_study
+from taylor_npc.study_schema import load_study
+
+STUDY = """\
+study: bench-throughput
+system: {{backend: core, preset: arm-nominal-tight}}
+seed: 1
+parameters: {{t_final: {t_final}}}
+design:
+  lhs:
+    n: {n}
+    parameters:
+      delta_m2: {{low: 0, high: 5}}
+      theta: {{low: 20, high: 100}}
+metrics:
+  e_rms: {{type: rms_error, signals: [plant.q1, plant.q2],
+          references: [reference.q1_ref, reference.q2_ref]}}
+  tau_max: {{type: max_control, signals: [controller.tau1, controller.tau2]}}
+"""
+
+
+def _median(runs: list[dict], key: str) -> float:
+    return statistics.median(r["timings"][key] for r in runs)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--t-final", type=float, default=3.0, help="simulated s per run")
+    ap.add_argument("--workers", type=int, default=2, help="the parallel case")
+    args = ap.parse_args(argv)
+
+    print(f"study throughput: {args.runs} arm runs of {args.t_final:g} s simulated "
+          f"(Ts = 1 ms, {int(args.t_final * 1000) + 1} samples each), core backend")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.yaml"
+        path.write_text(STUDY.format(n=args.runs, t_final=args.t_final))
+        study = load_study(path)
+        walls = {}
+        for workers in (1, args.workers):
+            out = Path(tmp) / f"out-{workers}"
+            t0 = time.perf_counter()
+            res = run_study(study, out, workers=workers, stream=None)
+            walls[workers] = time.perf_counter() - t0
+            assert res.executed == args.runs and res.n_failed == 0, "benchmark runs failed"
+            runs = res.runs
+            share = [r["timings"]["write_s"] / r["timings"]["total_s"] for r in runs]
+            total_write = sum(r["timings"]["write_s"] for r in runs)
+            total_run = sum(r["timings"]["total_s"] for r in runs)
+            size = statistics.median((out / r["file"]).stat().st_size for r in runs) / 1e6
+            print(f"  {workers} worker(s): wall {walls[workers]:7.2f} s   "
+                  f"{args.runs / walls[workers]:6.2f} runs/s   per run (median): simulate "
+                  f"{_median(runs, 'simulate_s') * 1e3:6.1f} ms, write MCAP "
+                  f"{_median(runs, 'write_s') * 1e3:5.1f} ms, total "
+                  f"{_median(runs, 'total_s') * 1e3:6.1f} ms, file {size:.2f} MB")
+            print(f"               MCAP share of a run's time: median {statistics.median(share):.1%}"
+                  f", overall {total_write / total_run:.1%}")
+        print(f"  speed-up {args.workers} workers vs 1: {walls[1] / walls[args.workers]:.2f}x "
+              f"(aim >= 1.8x on 2 cores)")
+
+
+if __name__ == "__main__":
+    # Run by benchmarks/run.py too, whose own command-line arguments are not ours.
+    main(sys.argv[1:] if Path(sys.argv[0]).name == "study_throughput.py" else [])
