@@ -79,3 +79,27 @@ def test_kill_9_and_resume(tmp_path):
     man = json.loads((out / "manifest.json").read_text())
     assert man["counts"] == {"ok": 12, "failed": 0, "pending": 0}
     assert "12/12 runs done, 0 failed" in err.decode()
+
+
+def test_ctrl_c_stops_cleanly_and_resumes(tmp_path):
+    p = write_study(tmp_path, BODY)
+    out = tmp_path / "out"
+    proc = start(p, out)
+    deadline = time.monotonic() + 60
+    while len(finished(out)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal sends to the whole group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    assert "interrupted: finished runs are kept" in err.decode()
+    kept = finished(out)
+    man = json.loads((out / "manifest.json").read_text())
+    # The index lists what the runner had seen finish; a worker may still have completed
+    # the run it was writing (the files, not the index, say what is finished).
+    listed = {r["file"].split("/")[1] for r in man["runs"] if r["status"] == "ok"}
+    assert 2 <= len(listed) and listed <= set(kept) and len(kept) < 12
+    proc = start(p, out)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err.decode()
+    final = finished(out)
+    assert len(final) == 12 and {k: final[k] for k in kept} == kept

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from study_helpers import cli, cli_env, write_study
-from taylor_npc.archive import read_run
+from taylor_npc.archive import read_index, read_run
 from taylor_npc.study import plan_runs, run_study
 from taylor_npc.study_schema import load_study
 
@@ -57,8 +57,10 @@ def test_local_run_archives_every_run_with_correct_metrics(tmp_path):
     rows = list(csv.DictReader(open(out / "summary.csv")))
     assert [row["run_id"] for row in rows] == [r["id"] for r in res.runs]
     assert {"k", "r", "e_rms", "u_max", "ok", "status"} <= set(rows[0])
-    man = json.load(open(out / "manifest.json"))
+    man = read_index(out)
     assert man["counts"] == {"ok": 6, "failed": 0, "pending": 0}
+    assert [(r["id"], r["metrics"]) for r in man["runs"]] == [
+        (r["id"], r["metrics"]) for r in res.runs]
     assert (out / "study.yaml").read_text() == s.text
 
 
@@ -101,6 +103,7 @@ def test_failed_runs_are_recorded_and_the_others_go_on(tmp_path):
             assert back.run["metrics"]["ok"] == 0.0
     # The failure keeps its partial signals: a quarter of the run.
     assert read_run(out / res.runs[1]["file"]).t.size == 25
+    assert math.isnan(read_index(out)["runs"][3]["metrics"]["e_rms"])
     assert status  # keyed view built without error
 
 

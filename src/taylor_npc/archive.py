@@ -43,6 +43,7 @@ from .backends import RunResult, unjson_float
 
 __all__ = [
     "ArchivedRun",
+    "read_index",
     "write_run",
     "read_run",
     "read_run_metadata",
@@ -326,3 +327,28 @@ def read_run_metadata(path: str | Path) -> dict[str, dict[str, str]]:
         if reader.get_summary() is None:
             raise ValueError(f"{path}: no summary section (incomplete file)")
         return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+
+
+def read_index(out_dir: str | Path) -> dict[str, Any]:
+    """The study index of an output folder (``manifest.json``), values decoded.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        A folder written by ``taylor-npc run``.
+
+    Returns
+    -------
+    dict
+        Keys ``study``, ``description``, ``study_file``, ``study_sha256``, ``system``,
+        ``fmu_sha256``, ``metrics`` (the study's metric definitions), ``counts`` and
+        ``runs``: one entry per planned run in design order with ``id``, ``status``,
+        ``error``, ``seed``, ``labels``, ``parameters`` (what the study set),
+        ``metrics``, ``timings`` and ``file`` (relative to ``out_dir``; read it with
+        :func:`read_run`). Non-finite metric values come back as floats.
+    """
+    manifest = json.loads((Path(out_dir) / "manifest.json").read_text(encoding="utf-8"))
+    for r in manifest.get("runs", []):
+        for k in ("metrics", "parameters", "timings"):
+            r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}
+    return manifest
