@@ -176,3 +176,29 @@ def test_second_runner_on_the_same_folder_is_refused(tmp_path):
             run_study(s, out, workers=1, stream=None)
     finally:
         lock.release()
+
+
+def test_fmu_hashes_and_model_descriptions_are_archived(tmp_path):
+    import zipfile
+
+    fmu = tmp_path / "toy.fmu"
+
+    def make_fmu(text: str) -> str:
+        with zipfile.ZipFile(fmu, "w") as z:
+            z.writestr("modelDescription.xml", text)
+        return hashlib.sha256(fmu.read_bytes()).hexdigest()
+
+    sha = make_fmu('<fmiModelDescription modelName="toy" guid="{1}"/>')
+    header = ("study: toy\nsystem: {backend: python, callable: \"toy_system:make\", "
+              f"options: {{with_fmu: \"{fmu}\"}}}}\n")
+    p = write_study(tmp_path, "design: {grid: {k: [1]}}\n", header=header)
+    s = load_study(p)
+    res = run_study(s, tmp_path / "out", workers=1, stream=None)
+    back = read_run(tmp_path / "out" / res.runs[0]["file"])
+    assert back.attachments["toy/modelDescription.xml"] == (
+        "application/xml", b'<fmiModelDescription modelName="toy" guid="{1}"/>')
+    assert json.loads(back.metadata["provenance"]["fmu_sha256"]) == {"toy": sha}
+    assert read_index(tmp_path / "out")["fmu_sha256"] == {"toy": sha}
+    # Another FMU under the same name is another system: new run ids.
+    make_fmu('<fmiModelDescription modelName="toy" guid="{2}"/>')
+    assert plan_runs(load_study(p))[0].id != res.runs[0]["id"]
