@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+import orjson
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -88,19 +89,17 @@ def _split(name: str) -> tuple[str | None, str]:
     return (block, field) if dot else (None, name)
 
 
-def _json_number_column(a: np.ndarray) -> list[str]:
-    """Each sample as JSON text (exact: floats are written with their repr)."""
+def _json_number_column(a: np.ndarray) -> list[bytes]:
+    """Each sample as JSON text: shortest round-trip repr of each double (exact),
+    ``null`` for NaN and +-inf. orjson formats a whole column in C, several times
+    faster than a Python repr per value, which dominated the writing time."""
+    text = orjson.dumps(np.ascontiguousarray(a, dtype=np.float64),
+                        option=orjson.OPT_SERIALIZE_NUMPY)
     if a.ndim == 1:
-        if np.isfinite(a).all():
-            # %.17g round-trips every double exactly, and one format per column costs
-            # half of a repr per value (the text is longer, zstd takes that back).
-            n = a.size
-            return ("%.17g\n" * n % tuple(a.tolist())).split("\n")[:n]
-        return [repr(v) if math.isfinite(v) else "null" for v in a.tolist()]
-    return [
-        "[" + ",".join(repr(v) if math.isfinite(v) else "null" for v in row) + "]"
-        for row in a.tolist()
-    ]
+        inner = text[1:-1]
+        return inner.split(b",") if inner else []
+    # [[a,b],[c,d]] -> [b"[a,b]", b"[c,d]"]
+    return [b"[" + row + b"]" for row in text[2:-2].split(b"],[")] if a.shape[0] else []
 
 
 def _field_schema(a: np.ndarray) -> dict[str, Any]:
@@ -212,18 +211,18 @@ def _write_signals(w: Writer, result: RunResult) -> None:
     schema = _signals_schema(blocks)
     sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
     cid = w.register_channel(TOPIC, "json", sid)
-    parts, cols = ['"t":%s'], [_json_number_column(result.t)]
+    parts, cols = [b'"t":%b'], [_json_number_column(result.t)]
     for block, fields in blocks.items():
-        inner = [f"{json.dumps(f)}:%s" for f in fields]
+        inner = [json.dumps(f).encode() + b":%b" for f in fields]
         cols += [_json_number_column(a) for a in fields.values()]
         if block is None:
             parts += inner
         else:
-            parts.append(f"{json.dumps(block)}:{{" + ",".join(inner) + "}")
-    template = "{" + ",".join(parts) + "}"
+            parts.append(json.dumps(block).encode() + b":{" + b",".join(inner) + b"}")
+    template = b"{" + b",".join(parts) + b"}"
     add = w.add_message
     for i, (stamp, row) in enumerate(zip(ns.tolist(), zip(*cols))):
-        add(cid, log_time=stamp, publish_time=stamp, sequence=i, data=(template % row).encode())
+        add(cid, log_time=stamp, publish_time=stamp, sequence=i, data=template % row)
 
 
 @dataclass
@@ -301,7 +300,7 @@ def read_run(path: str | Path) -> ArchivedRun:
                 schemas[ch.topic] = json.loads(summary.schemas[ch.schema_id].data)
         cols: dict[str, list[Any]] = {}
         for _schema, channel, message in reader.iter_messages(topics=[TOPIC]):
-            for k, v in json.loads(message.data).items():
+            for k, v in orjson.loads(message.data).items():
                 if isinstance(v, dict):
                     for f, x in v.items():
                         cols.setdefault(f"{k}.{f}", []).append(_null_to_nan(x))
