@@ -202,3 +202,18 @@ def test_fmu_hashes_and_model_descriptions_are_archived(tmp_path):
     # Another FMU under the same name is another system: new run ids.
     make_fmu('<fmiModelDescription modelName="toy" guid="{2}"/>')
     assert plan_runs(load_study(p))[0].id != res.runs[0]["id"]
+
+
+def test_changed_metrics_are_recomputed_from_the_archive_without_rerunning(tmp_path):
+    out = tmp_path / "out"
+    s1 = study(tmp_path, "design: {grid: {k: [1, 2]}}\n", name="s1.yaml")
+    run_study(s1, out, workers=1, stream=None)
+    before = mtimes(out)
+    p2 = write_study(tmp_path, "design: {grid: {k: [1, 2]}}\n" + METRICS
+                     + "  e_max: {type: max_error, signals: [plant.x], references: [reference.r]}\n",
+                     name="s2.yaml")
+    res = run_study(load_study(p2), out, workers=1, stream=None)
+    assert res.executed == 0 and mtimes(out) == before
+    assert [r["metrics"]["e_max"] for r in res.runs] == [1.0, 1.0]  # |x - r| at t = 0
+    rows = list(csv.DictReader(open(out / "summary.csv")))
+    assert [float(row["e_max"]) for row in rows] == [1.0, 1.0]

@@ -13,7 +13,7 @@ Channel ``/signals``
 Metadata records (MCAP metadata: string to string; structured values are JSON)
     ``study``: name, file, file_sha256, description.
     ``run``: id, status (``ok`` or ``failed``), error, seed, parameters, labels,
-    metrics, timings, info.
+    metrics, metric_specs (the definitions they were computed with), timings, info.
     ``provenance``: fmu_sha256, packages (versions), python, platform.
 Attachments
     The study file, and ``<instance>/modelDescription.xml`` of each FMU.

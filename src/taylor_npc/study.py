@@ -226,6 +226,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "parameters": canonical_json(run.parameters),
         "labels": canonical_json(run.labels),
         "metrics": canonical_json(metrics),
+        "metric_specs": canonical_json(task.metrics),
         "timings": canonical_json(timings),
         "info": json.dumps(result.info if result is not None else {}, sort_keys=True,
                            default=str),
@@ -449,6 +450,7 @@ def _died(task: RunTask, reason: str) -> Outcome:
               "labels": canonical_json(task.run.labels),
               "metrics": canonical_json({k: (0.0 if s["type"] == "met_limits" else math.nan)
                                          for k, s in task.metrics.items()}),
+              "metric_specs": canonical_json(task.metrics),
               "timings": "{}", "info": "{}"}
     archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
                                             "provenance": task.provenance}, task.attachments)
@@ -608,8 +610,14 @@ def run_study(
                 entries[r.id] = _entry(r)
                 todo.append(r)
             else:
+                metrics = rec.get("metrics")
+                if rec.get("metric_specs") != canonical_json(study.metrics):
+                    # The study's metrics changed since this run: compute them again
+                    # from its archived signals; the simulation is not repeated.
+                    metrics = _metrics_from_file(study, runs_dir / f"{r.id}.mcap",
+                                                 rec["status"])
                 entries[r.id] = _entry(r, rec["status"], rec.get("error", ""),
-                                       rec.get("metrics"), rec.get("timings"))
+                                       metrics, rec.get("timings"))
         ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
         write_index(study, out_dir, ordered())
 
@@ -636,6 +644,18 @@ def run_study(
         return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
     finally:
         lock.release()
+
+
+def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:
+    arch = archive.read_run(path)
+    result = RunResult(arch.t, arch.signals) if arch.t.size else None
+    try:
+        metrics = compute_metrics(study.metrics, result)
+    except Exception:
+        metrics = {k: math.nan for k in study.metrics}
+    if status != "ok":
+        metrics.update({k: 0.0 for k, s in study.metrics.items() if s["type"] == "met_limits"})
+    return metrics
 
 
 def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[RunTask]:
