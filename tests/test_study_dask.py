@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import dask
 import numpy as np
 import pytest
@@ -64,3 +66,20 @@ def test_dask_and_local_give_identical_results(tmp_path, cluster):
     # Resuming on the cluster recomputes nothing.
     again = run_study(s, tmp_path / "dask", scheduler=cluster.scheduler_address, stream=None)
     assert again.executed == 0
+
+
+def test_cli_scheduler_option(tmp_path, cluster):
+    import subprocess
+
+    from study_helpers import cli, cli_env
+
+    p = write_study(tmp_path, "design: {grid: {k: [1, 2, 3]}}\n")
+    proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
+                              cluster.scheduler_address), env=cli_env(), capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "3 runs: 3 ok, 0 failed; 3 executed now" in proc.stdout
+    pids = {read_run(f).metadata["run"]["pid"] for f in (tmp_path / "out" / "runs").iterdir()}
+    with distributed.Client(cluster) as client:
+        worker_pids = {str(pid) for pid in client.run(os.getpid).values()}
+    assert pids <= worker_pids  # run by the cluster's workers, not by local processes

@@ -217,3 +217,14 @@ def test_changed_metrics_are_recomputed_from_the_archive_without_rerunning(tmp_p
     assert [r["metrics"]["e_max"] for r in res.runs] == [1.0, 1.0]  # |x - r| at t = 0
     rows = list(csv.DictReader(open(out / "summary.csv")))
     assert [float(row["e_max"]) for row in rows] == [1.0, 1.0]
+
+
+def test_out_that_is_a_file_is_refused_before_anything_runs(tmp_path):
+    from taylor_npc.study import StudyDirError
+
+    s = study(tmp_path, "design: {grid: {k: [1]}}\n")
+    f = tmp_path / "out"
+    f.write_text("not a folder")
+    with pytest.raises(StudyDirError, match="not a folder"):
+        run_study(s, f, workers=1, stream=None)
+    assert f.read_text() == "not a folder"
