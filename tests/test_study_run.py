@@ -103,7 +103,9 @@ def test_failed_runs_are_recorded_and_the_others_go_on(tmp_path):
             assert back.run["metrics"]["ok"] == 0.0
     # The failure keeps its partial signals: a quarter of the run.
     assert read_run(out / res.runs[1]["file"]).t.size == 25
-    assert math.isnan(read_index(out)["runs"][3]["metrics"]["e_rms"])
+    index = read_index(out)["runs"]
+    assert all(math.isnan(index[i]["metrics"]["e_rms"]) for i in (1, 2, 3))
+    assert index[0]["metrics"]["e_rms"] > 0
     assert status  # keyed view built without error
 
 

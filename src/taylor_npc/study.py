@@ -167,6 +167,15 @@ def _first_nonfinite(result: RunResult) -> str | None:
     return None
 
 
+def _failed_metrics(specs: Mapping[str, Any]) -> dict[str, float]:
+    """Metrics of a failed run: NaN, and 0 for every met_limits flag.
+
+    A failed run's partial signals are archived, but metrics over them would make a
+    run that diverged at t = 0.5 s look like a good one in a sweep.
+    """
+    return {k: (0.0 if s["type"] == "met_limits" else math.nan) for k, s in specs.items()}
+
+
 def execute_run(task: RunTask) -> dict[str, Any]:
     """Run one case and archive it: the function every executor calls.
 
@@ -209,14 +218,12 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         if tb:
             error += f" ({Path(tb[-1].filename).name}:{tb[-1].lineno})"
     t2 = time.perf_counter()
-    try:
-        metrics = compute_metrics(task.metrics, result)
-    except Exception as exc:
-        metrics = {k: math.nan for k in task.metrics}
-        if status == "ok":
+    metrics = _failed_metrics(task.metrics)
+    if status == "ok":
+        try:
+            metrics = compute_metrics(task.metrics, result)
+        except Exception as exc:
             status, error = "failed", f"metric: {type(exc).__name__}: {exc}"
-    if status != "ok":
-        metrics.update({k: 0.0 for k, s in task.metrics.items() if s["type"] == "met_limits"})
     timings["metrics_s"] = time.perf_counter() - t2
     record = {
         "id": run.id,
@@ -228,8 +235,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "metrics": canonical_json(metrics),
         "metric_specs": canonical_json(task.metrics),
         "timings": canonical_json(timings),
-        "info": json.dumps(result.info if result is not None else {}, sort_keys=True,
-                           default=str),
+        "info": json.dumps(jsonable(result.info if result is not None else {}),
+                           sort_keys=True, default=str),
         "host": os.uname().nodename,
         "pid": str(os.getpid()),
     }
@@ -448,8 +455,7 @@ def _died(task: RunTask, reason: str) -> Outcome:
     record = {"id": task.run.id, "status": "failed", "error": reason,
               "seed": str(task.run.seed), "parameters": canonical_json(task.run.parameters),
               "labels": canonical_json(task.run.labels),
-              "metrics": canonical_json({k: (0.0 if s["type"] == "met_limits" else math.nan)
-                                         for k, s in task.metrics.items()}),
+              "metrics": canonical_json(_failed_metrics(task.metrics)),
               "metric_specs": canonical_json(task.metrics),
               "timings": "{}", "info": "{}"}
     archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
@@ -647,15 +653,13 @@ def run_study(
 
 
 def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:
-    arch = archive.read_run(path)
-    result = RunResult(arch.t, arch.signals) if arch.t.size else None
-    try:
-        metrics = compute_metrics(study.metrics, result)
-    except Exception:
-        metrics = {k: math.nan for k in study.metrics}
     if status != "ok":
-        metrics.update({k: 0.0 for k, s in study.metrics.items() if s["type"] == "met_limits"})
-    return metrics
+        return _failed_metrics(study.metrics)
+    arch = archive.read_run(path)
+    try:
+        return compute_metrics(study.metrics, RunResult(arch.t, arch.signals))
+    except Exception:
+        return _failed_metrics(study.metrics)
 
 
 def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[RunTask]:
