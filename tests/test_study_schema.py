@@ -156,3 +156,11 @@ def test_cli_invalid_study_leaves_existing_results_alone(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "metrics: expected a mapping, got number 3" in proc.stderr
     assert {p.name: p.stat().st_mtime_ns for p in out.rglob("*")} == before
+
+
+def test_system_file_without_cosim_backend_is_one_clear_line(tmp_path):
+    header = "study: s\nsystem: systems/arm.yaml\n"
+    p = write_study(tmp_path, "design: {grid: {h: [0.01]}}\n", header=header)
+    assert errors_of(p) == [
+        f"{p}:2: system: cannot load the system: unknown backend 'cosim' (registered: core, "
+        "python); a system file needs the co-simulation backend"]

@@ -198,7 +198,7 @@ def resolve_system(spec: Mapping[str, Any] | str, base_dir: Path) -> System:
 
     Raises
     ------
-    KeyError
+    ValueError
         If the backend is not registered.
     """
     _load_builtin_backends()
@@ -206,8 +206,9 @@ def resolve_system(spec: Mapping[str, Any] | str, base_dir: Path) -> System:
         spec = {"backend": "cosim", "file": spec}
     name = spec["backend"]
     if name not in _BACKENDS:
-        raise KeyError(
-            f"unknown backend {name!r} (registered: {', '.join(sorted(_BACKENDS))})"
+        hint = "; a system file needs the co-simulation backend" if name == "cosim" else ""
+        raise ValueError(
+            f"unknown backend {name!r} (registered: {', '.join(sorted(_BACKENDS))}){hint}"
         )
     return _BACKENDS[name](spec, Path(base_dir))
 
