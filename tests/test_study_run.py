@@ -230,3 +230,19 @@ def test_out_that_is_a_file_is_refused_before_anything_runs(tmp_path):
     with pytest.raises(StudyDirError, match="not a folder"):
         run_study(s, f, workers=1, stream=None)
     assert f.read_text() == "not a folder"
+
+
+def test_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
+    import socket
+
+    with socket.socket() as sock:  # a local port that nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    p = write_study(tmp_path, "design: {grid: {k: [1]}}\n" + METRICS)
+    env = {**cli_env(), "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
+                              f"tcp://127.0.0.1:{port}"), env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")

@@ -55,7 +55,7 @@ from .metrics import compute_metrics
 from .study_schema import Study
 
 __all__ = ["PlannedRun", "RunTask", "StudyOutcome", "plan_runs", "run_id", "run_study",
-           "execute_run", "StudyDirError"]
+           "execute_run", "StudyDirError", "ExecutorError"]
 
 RUNS_SUBDIR = "runs"
 MANIFEST = "manifest.json"
@@ -64,6 +64,10 @@ SUMMARY = "summary.csv"
 
 class StudyDirError(Exception):
     """The output folder cannot be used (locked by another runner, not a folder)."""
+
+
+class ExecutorError(Exception):
+    """The executor cannot be used (a Dask scheduler that does not answer)."""
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
@@ -533,7 +537,10 @@ def _run_isolated(task: RunTask, ctx: Any) -> Outcome:
 def _run_dask(tasks: list[RunTask], scheduler: str) -> Iterator[Outcome]:
     from distributed import Client, as_completed
 
-    client = Client(scheduler, set_as_default=False)
+    try:
+        client = Client(scheduler, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     try:
         by_key = {}
         futures = []

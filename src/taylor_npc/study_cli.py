@@ -4,8 +4,9 @@
 also runs on its own: ``python -m taylor_npc.study_cli run STUDY.yaml --out DIR``.
 
 Exit status: 0 every run ok; 1 the study finished with failed runs (each recorded with
-its reason); 2 an invalid study file or output folder (nothing written); 130
-interrupted (finished runs are kept, a restart resumes).
+its reason); 2 an invalid study file (nothing written), an unusable output folder or
+an unreachable Dask scheduler; 130 interrupted (finished runs are kept, a restart
+resumes).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Handler of ``run``; returns the exit status."""
-    from .study import StudyDirError, run_study, summary_table
+    from .study import ExecutorError, StudyDirError, run_study, summary_table
     from .study_schema import StudyError, load_study
 
     if args.workers is not None and args.workers < 1:
@@ -58,7 +59,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         outcome = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
                             retry_failed=args.retry_failed,
                             stream=None if args.quiet else sys.stderr)
-    except StudyDirError as exc:
+    except (StudyDirError, ExecutorError) as exc:
         print(f"taylor-npc run: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
