@@ -179,6 +179,8 @@ def _load_builtin_backends() -> None:
     # must not be needed to read an archive.
     if "core" not in _BACKENDS:
         from . import core_backend  # noqa: F401  (registers "core")
+    if "cosim" not in _BACKENDS:
+        from . import cosim_backend  # noqa: F401  (registers "cosim"; fmpy only when a run starts)
 
 
 def resolve_system(spec: Mapping[str, Any] | str, base_dir: Path) -> System:
