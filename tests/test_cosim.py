@@ -111,7 +111,7 @@ def test_multirate_controller_every_second_step(tmp_path):
     """Controller at Ts = 2 ms on a 1 ms base step equals the core with Ts = 2 ms."""
     doc = base_doc()
     del doc["fmu_dir"]
-    doc["components"]["controller"]["step"] = 2
+    doc["components"]["controller"]["step_size"] = 0.002
     r = run_system(load_system(write_system(tmp_path, doc), {"controller.Ts": 0.002}), stop=1.0)
     assert r.error is None
     core = simulate(presets.get("arm-nominal-tight").with_(t_final=1.0, Ts=0.002))
@@ -150,6 +150,8 @@ def base_doc():
         (lambda d: d["connections"].append("plant.q1 to controller.q1"),
          r"connections\[12\]: 'plant.q1 to controller.q1' is not a connection"),
         (lambda d: d["components"]["controller"].update(step=1.5), r"components.controller.step: expected integer"),
+        (lambda d: d["components"]["controller"].update(step_size=0.0015),
+         r"components.controller.step_size: 0.0015 s is not a multiple of the base step 0.001 s"),
         (lambda d: d["experiment"].update(stop=0.0), r"experiment.stop: stop \(0\) must be greater than start"),
         (lambda d: d["experiment"].update(step=-0.001), r"experiment.step: -0.001 is less than or equal to"),
         (lambda d: d["record"].append("controller.nothing"), r"record\[6\]: controller \(ArmController.fmu\) has no variable"),

@@ -10,7 +10,8 @@ Layout::
       reference: {fmu: ArmReference.fmu}
       controller:
         fmu: ArmController.fmu
-        step: 1                        # its step as a multiple of the base step (default 1)
+        step: 1                        # its step as a multiple of the base step (default 1),
+                                       # or step_size: 0.002 in seconds (a multiple of it)
         parameters: {theta: 50.0, observer: true}
       plant: {fmu: TwoLinkArm.fmu, parameters: {delta_m2: 5.0}}
     connections:                       # "from_component.output -> to_component.input"
@@ -136,6 +137,7 @@ SCHEMA: dict[str, Any] = {
                 "properties": {
                     "fmu": {"type": "string", "minLength": 1},
                     "step": {"type": "integer", "minimum": 1},
+                    "step_size": _POS,
                     "parameters": {
                         "type": "object",
                         "additionalProperties": {"type": ["number", "boolean", "string"]},
@@ -239,12 +241,22 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
         except Exception as exc:  # a broken zip or XML: one line, not a traceback
             err(("components", name, "fmu"), f"cannot read {fmu}: {exc}")
             continue
+        multiple = int(c.get("step", 1))
+        if "step_size" in c:
+            ratio = float(c["step_size"]) / step
+            if "step" in c:
+                err(("components", name, "step_size"), "give either step (a multiple) or step_size (seconds), not both")
+            elif abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+                err(("components", name, "step_size"),
+                    f"{c['step_size']:g} s is not a multiple of the base step {step:g} s")
+            else:
+                multiple = int(round(ratio))
         params = dict(c.get("parameters", {}))
         for key, value in (overrides or {}).items():
             comp, _, var = key.partition(".")
             if comp == name:
                 params[var] = value
-        comps[name] = ComponentSpec(name, fmu, int(c.get("step", 1)), params)
+        comps[name] = ComponentSpec(name, fmu, multiple, params)
         for pname, value in params.items():
             p = ("components", name, "parameters", pname)
             v = descs[name].variables.get(pname)
