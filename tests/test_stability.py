@@ -135,3 +135,34 @@ def test_sampled_arm_error_decays_at_the_predicted_rate():
     report("sampled arm fitted (sigma, omega), analytic (-75, 32.27)", (s, w))
     assert s == pytest.approx(-75.0, rel=0.01)  # ZOH: Ts |lambda| = 0.008
     assert w == pytest.approx(np.sqrt(20000 / 3 - 75**2), rel=0.01)
+
+
+def ping_chain_decay(r, h, t_end):
+    law = GeneralLaw(h, 1.0, 0.0, [r], m=1, method="ping")
+
+    def rhs(t, z):
+        c = [np.array([z[k]]) for k in range(1, r)] + [np.array([0.0])]
+        return list(z[1:]) + [law.control(np.array([z[0]]), np.array([[1.0]]), c)[0]]
+
+    sol = solve_ivp(rhs, (0, t_end), [1.0] + [0.0] * (r - 1), rtol=1e-11, atol=1e-14, dense_output=True)
+    t = np.linspace(0, t_end, 400)
+    return t, sol.sol(t)[0]
+
+
+def test_simulated_decay_of_pings_law():
+    h = 0.02
+    t, e = ping_chain_decay(1, h, 5 * h)
+    rate = np.polyfit(t, np.log(np.abs(e)), 1)[0]
+    report("Ping r=1 fitted decay (analytic -1/h = -50)", rate)
+    assert rate == pytest.approx(-1 / h, rel=1e-6)
+    assert abs(rate) < 3 / (2 * h)  # slower than the horizon law: the paper's claim
+
+
+def test_ping_arm_law_gives_minus_one_plus_minus_j_over_h():
+    """Ping's method on the arm (Q2 -> 0, R = 0): e1'' + (2/h) e1' + (2/h^2) e1 = 0."""
+    h = 0.01
+    al = arm_alphas(h, np.eye(2), 1e-12 * np.eye(2), method="ping")
+    kp = al["alpha_1"][0, 0] / al["alpha_3"][0, 0]
+    kd = al["alpha_2"][0, 0] / al["alpha_3"][0, 0]
+    roots = np.sort_complex(np.roots([1.0, kd, kp]))
+    np.testing.assert_allclose(roots, np.sort_complex(-(1 + np.array([-1j, 1j])) / h), rtol=1e-6)
