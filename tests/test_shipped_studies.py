@@ -1,10 +1,12 @@
-"""Every study in studies/ validates against its system and plans the runs it describes."""
+"""Every study in studies/ validates against its co-simulated system, plans the runs it
+describes, and validates unchanged on the core backend (same names)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+import yaml
 
 from taylor_npc.study import plan_runs
 from taylor_npc.study_schema import load_study
@@ -19,6 +21,13 @@ EXPECTED_RUNS = {
     "arm-sweep-theta.yaml": 9,
     "arm-sweep-payload.yaml": 12,
 }
+CORE_TWIN = {"systems/arm.yaml": {"backend": "core", "preset": "arm-nominal-tight"},
+             "systems/unicycle.yaml": {"backend": "core", "preset": "unicycle"}}
+
+
+@pytest.fixture(autouse=True)
+def _fmu_env(fmus, monkeypatch):
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
 
 
 def test_every_shipped_study_is_listed():
@@ -26,17 +35,24 @@ def test_every_shipped_study_is_listed():
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_RUNS))
-def test_shipped_study_validates(name):
+def test_shipped_study_validates_on_cosim_and_core(name, tmp_path):
     s = load_study(STUDIES / name)
+    assert s.system.identity()["backend"] == "cosim" and s.description
     plan = plan_runs(s)
     assert len(plan) == EXPECTED_RUNS[name]
-    assert s.description
+    doc = yaml.safe_load((STUDIES / name).read_text())
+    doc["system"] = CORE_TWIN[doc["system"]]
+    twin = tmp_path / name
+    twin.write_text(yaml.safe_dump(doc))
+    core_plan = plan_runs(load_study(twin))
+    assert [r.parameters for r in core_plan] == [r.parameters for r in plan]
 
 
 def test_mismatch_study_covers_the_papers_cases():
     plan = plan_runs(load_study(STUDIES / "arm-mismatch-integral.yaml"))
-    cases = {(r.labels["mismatch"], r.parameters["integral"], r.parameters["R"]) for r in plan}
+    cases = {(r.labels["mismatch"], r.parameters["controller.integral"],
+              r.parameters["controller.R_11"]) for r in plan}
     assert ("paper", 1.0, 1e-8) in cases and ("paper", 0.0, 1e-12) in cases
     paper = next(r for r in plan if r.labels["mismatch"] == "paper")
-    assert (paper.parameters["delta_m2"], paper.parameters["f_v"], paper.parameters["f_c"]) == (
-        5.0, 10.0, 10.0)
+    assert (paper.parameters["plant.delta_m2"], paper.parameters["plant.f_v"],
+            paper.parameters["plant.f_c"]) == (5.0, 10.0, 10.0)

@@ -109,7 +109,7 @@ def test_single_problem_messages(tmp_path, body, line, path, text):
 
 def test_system_errors_name_the_system_key(tmp_path):
     header = "study: s\nsystem:\n  backend: core\n  preset: no-such-preset\n"
-    p = write_study(tmp_path, "design: {grid: {h: [0.01]}}\n", header=header)
+    p = write_study(tmp_path, "design: {grid: {controller.h: [0.01]}}\n", header=header)
     errs = errors_of(p)
     assert errs[0].startswith(f"{p}:4: system.preset: expected one of: arm-integral-printed")
     header = "study: s\nsystem: {backend: nope}\n"
@@ -120,10 +120,10 @@ def test_system_errors_name_the_system_key(tmp_path):
 
 def test_core_system_knows_its_parameters(tmp_path):
     header = "study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n"
-    p = write_study(tmp_path, "design: {grid: {h: [0.01], payload: [paper], hh: [1]}}\n",
-                    header=header)
+    p = write_study(tmp_path, "design: {grid: {controller.h: [0.01], payload: [paper], "
+                    "controller.hh: [1]}}\n", header=header)
     errs = errors_of(p)
-    assert errs == [f"{p}:3: design.grid.hh: unknown parameter 'hh'"]
+    assert errs == [f"{p}:3: design.grid.controller.hh: unknown parameter 'controller.hh'"]
 
 
 def test_not_yaml(tmp_path):
@@ -158,9 +158,9 @@ def test_cli_invalid_study_leaves_existing_results_alone(tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in out.rglob("*")} == before
 
 
-def test_system_file_without_cosim_backend_is_one_clear_line(tmp_path):
+def test_missing_system_file_is_one_clear_line(tmp_path):
     header = "study: s\nsystem: systems/arm.yaml\n"
     p = write_study(tmp_path, "design: {grid: {h: [0.01]}}\n", header=header)
     assert errors_of(p) == [
-        f"{p}:2: system: cannot load the system: unknown backend 'cosim' (registered: core, "
-        "python); a system file needs the co-simulation backend"]
+        f"{p}:2: system: cannot load the system: {tmp_path}/systems/arm.yaml: "
+        "system file not found"]
