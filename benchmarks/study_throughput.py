@@ -1,18 +1,23 @@
 """Study throughput: runs per second with 1 and 2 local workers, and the MCAP share.
 
 A Latin-hypercube study of N arm runs (default 40; payload mass and observer gain
-varied) on the core backend is run into a fresh folder once with 1 worker and once
-with 2. Printed: wall time and runs/s for each (pool start-up included), the speed-up,
-the median per-run times (simulate, write MCAP) and the share of a run's time spent
-writing its MCAP file. No assertion: the figures are for reading.
+varied) is run into a fresh folder once with 1 worker and once with 2, on the
+co-simulated arm (``studies/systems/arm.yaml``, FMUs built first if missing) or with
+``--backend core`` on the core's simulator. Printed: wall time and runs/s for each
+(pool start-up included), the speed-up, the median per-run times (simulate, write
+MCAP) and the share of a run's time spent writing its MCAP file. No assertion: the
+figures are for reading.
 
-    python benchmarks/study_throughput.py [--runs 40] [--t-final 3.0] [--workers 2]
+    python benchmarks/study_throughput.py [--backend cosim|core] [--runs 40]
+                                          [--t-final 3.0] [--workers 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -21,22 +26,34 @@ from pathlib import Path
 from taylor_npc.study import run_study
 from taylor_npc.study_schema import load_study
 
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = {"cosim": f'"{ROOT / "studies" / "systems" / "arm.yaml"}"',
+           "core": "{backend: core, preset: arm-nominal-tight}"}
 STUDY = """\
 study: bench-throughput
-system: {{backend: core, preset: arm-nominal-tight}}
+system: {system}
 seed: 1
-parameters: {{t_final: {t_final}}}
+parameters: {{experiment.stop: {t_final}}}
 design:
   lhs:
     n: {n}
     parameters:
-      delta_m2: {{low: 0, high: 5}}
-      theta: {{low: 20, high: 100}}
+      plant.delta_m2: {{low: 0, high: 5}}
+      controller.theta: {{low: 20, high: 100}}
 metrics:
   e_rms: {{type: rms_error, signals: [plant.q1, plant.q2],
-          references: [reference.q1_ref, reference.q2_ref]}}
+          references: [reference.q_ref1, reference.q_ref2]}}
   tau_max: {{type: max_control, signals: [controller.tau1, controller.tau2]}}
 """
+
+
+def _ensure_fmus() -> None:
+    fmu_dir = ROOT / "build" / "fmus"
+    if os.environ.get("TAYLOR_NPC_FMU_DIR") or list(fmu_dir.glob("*.fmu")):
+        return
+    print("  building the FMUs (build_fmu.py) ...")
+    subprocess.run([sys.executable, str(ROOT / "build_fmu.py")], check=True,
+                   stdout=subprocess.DEVNULL)
 
 
 def _median(runs: list[dict], key: str) -> float:
@@ -48,13 +65,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--t-final", type=float, default=3.0, help="simulated s per run")
     ap.add_argument("--workers", type=int, default=2, help="the parallel case")
+    ap.add_argument("--backend", choices=sorted(SYSTEMS), default="cosim")
     args = ap.parse_args(argv)
 
     print(f"study throughput: {args.runs} arm runs of {args.t_final:g} s simulated "
-          f"(Ts = 1 ms, {int(args.t_final * 1000) + 1} samples each), core backend")
+          f"(Ts = 1 ms, {int(args.t_final * 1000) + 1} samples each), {args.backend} backend")
+    if args.backend == "cosim":
+        _ensure_fmus()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.yaml"
-        path.write_text(STUDY.format(n=args.runs, t_final=args.t_final))
+        path.write_text(STUDY.format(n=args.runs, t_final=args.t_final,
+                                     system=SYSTEMS[args.backend]))
         study = load_study(path)
         walls = {}
         for workers in (1, args.workers):
