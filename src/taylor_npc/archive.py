@@ -102,10 +102,16 @@ def _json_number_column(a: np.ndarray) -> list[bytes]:
     return [b"[" + row + b"]" for row in text[2:-2].split(b"],[")] if a.shape[0] else []
 
 
+_NULL_NOTE = "null where the value is NaN or infinite"
+
+
 def _field_schema(a: np.ndarray) -> dict[str, Any]:
+    # A plain "number" type (not ["number", "null"]): viewers that derive plot fields
+    # from the schema take one type per field. Non-finite samples, which only failed
+    # runs have, are null and noted in the description.
     if a.ndim == 1:
-        return {"type": ["number", "null"]}
-    return {"type": "array", "items": {"type": ["number", "null"]},
+        return {"type": "number", "description": _NULL_NOTE}
+    return {"type": "array", "items": {"type": "number"}, "description": _NULL_NOTE,
             "minItems": a.shape[1], "maxItems": a.shape[1]}
 
 
