@@ -85,3 +85,25 @@ def test_sampler_seed_defaults_to_study_seed():
     body = {"n": 4, "parameters": {"a": {"low": 0, "high": 1}}}
     assert params(expand_design({"random": body}, {}, seed=9)) == params(
         expand_design({"random": {**body, "seed": 9}}, {}))
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_axes = st.dictionaries(st.sampled_from(["a", "b", "c", "d"]),
+                        st.lists(st.integers(-5, 5), min_size=1, max_size=4, unique=True),
+                        min_size=1, max_size=4)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_axes)
+def test_grid_is_the_cartesian_product(axes):
+    cases = params(expand_design({"grid": axes}, {}))
+    n = 1
+    for v in axes.values():
+        n *= len(v)
+    assert len(cases) == n
+    assert len({tuple(sorted(c.items())) for c in cases}) == n
+    # A product of one-key grids is the same design.
+    prod = params(expand_design({"product": [{"grid": {k: v}} for k, v in axes.items()]}, {}))
+    assert prod == cases
