@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.stats import qmc
 
 from taylor_npc.backends import Group
@@ -86,9 +88,6 @@ def test_sampler_seed_defaults_to_study_seed():
     assert params(expand_design({"random": body}, {}, seed=9)) == params(
         expand_design({"random": {**body, "seed": 9}}, {}))
 
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 _axes = st.dictionaries(st.sampled_from(["a", "b", "c", "d"]),
                         st.lists(st.integers(-5, 5), min_size=1, max_size=4, unique=True),
