@@ -134,8 +134,18 @@ def plan_runs(study: Study) -> list[PlannedRun]:
     return out
 
 
+_HASHES: dict[tuple[str, int, int], str] = {}
+
+
 def _fmu_hashes(study: Study) -> dict[str, str]:
-    return {name: fmu_sha256(p) for name, p in sorted(study.system.fmus().items())}
+    out = {}
+    for name, p in sorted(study.system.fmus().items()):
+        st = os.stat(p)
+        key = (str(Path(p).resolve()), st.st_mtime_ns, st.st_size)
+        if key not in _HASHES:  # the index is rewritten every second: hash each file once
+            _HASHES[key] = fmu_sha256(p)
+        out[name] = _HASHES[key]
+    return out
 
 
 @dataclass
