@@ -164,3 +164,12 @@ def test_missing_system_file_is_one_clear_line(tmp_path):
     assert errors_of(p) == [
         f"{p}:2: system: cannot load the system: {tmp_path}/systems/arm.yaml: "
         "system file not found"]
+
+
+def test_fixed_parameters_may_name_a_group(tmp_path):
+    p = write_study(tmp_path, "parameters: {gains: high, r: 3}\ndesign: {grid: {k: [1]}}\n")
+    assert load_study(p).parameters == {"gain_a": 2.0, "gain_b": 4.0, "r": 3.0}
+    p = write_study(tmp_path, "parameters: {gains: loud, r: x}\ndesign: {grid: {k: [1]}}\n")
+    errs = errors_of(p)
+    assert errs == [f"{p}:3: parameters.gains: group 'gains' has no level 'loud' (levels: high, low)",
+                    f"{p}:3: parameters.r: parameter 'r' takes a number, got string 'x'"]

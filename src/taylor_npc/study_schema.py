@@ -16,7 +16,7 @@ Study file layout
     description: free text
     system: {backend: core, model: arm} # or a path to a co-simulation system file
     seed: 0                             # default seed of every run and every sampler
-    parameters: {h: 0.01}               # fixed overrides of the system's defaults
+    parameters: {controller.h: 0.01, mismatch: paper}  # fixed values (groups too)
     groups:                             # named parameter groups (added to the system's)
       payload:
         parameters: [delta_m2, delta_l2, delta_I2]
@@ -395,8 +395,8 @@ def build_schema(
             "seed": {"type": "integer", "minimum": 0},
             "parameters": {
                 "type": "object",
-                "propertyNames": _keys(list(parameters), "parameter"),
-                "additionalProperties": {"type": ["number", "boolean"]},
+                "propertyNames": _keys(list(parameters) + list(groups), "parameter"),
+                "additionalProperties": {"$ref": "#/$defs/value"},
             },
             "groups": {
                 "type": "object",
@@ -651,6 +651,8 @@ def _semantic_checks(
                 check_design(item, sub + (i,), seen)
 
     check_design(data.get("design"), ("design",), {})
+    for key, v in (data.get("parameters") or {}).items():
+        check_value(v, ("parameters", key), key)
     for gname in data.get("groups", {}):
         if gname in params:
             out.append((("groups", gname), True, f"group {gname!r} has the name of a parameter"))
@@ -675,6 +677,18 @@ def _semantic_checks(
                 out.append((p + ("limits", ref), True, f"no metric named {ref!r} to limit"))
             elif metrics[ref].get("type") == "met_limits":
                 out.append((p + ("limits", ref), True, "a limit on another met_limits metric"))
+    return out
+
+
+def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict[str, float]:
+    """The study's fixed values, groups expanded (``mismatch: paper``)."""
+    out: dict[str, float] = {}
+    for key, v in given.items():
+        if key in groups:
+            vec = groups[key].levels[v] if isinstance(v, str) else v
+            out.update(zip(groups[key].parameters, map(float, vec)))
+        else:
+            out[key] = float(v)
     return out
 
 
@@ -706,7 +720,7 @@ def load_study(path: str | Path) -> Study:
         rows = []
         for p, at_key, msg in items:
             rows.append((marks.line(p, of_key=at_key), f"{format_path(p)}: {msg}"))
-        return [f"{fname}:{line}: {m}" for line, m in sorted(set(rows), key=lambda r: r[0])]
+        return [f"{fname}:{line}: {m}" for line, m in sorted(set(rows))]
 
     if not isinstance(data, dict):
         raise StudyError(errors + [f"{fname}:1: a study file is a mapping with keys "
@@ -778,7 +792,7 @@ def load_study(path: str | Path) -> Study:
         system_spec=sys_spec,
         system=system,
         seed=int(data.get("seed", 0)),
-        parameters={k: float(v) for k, v in (data.get("parameters") or {}).items()},
+        parameters=_fixed_values(data.get("parameters") or {}, groups),
         groups=groups,
         design=data["design"],
         metrics=data.get("metrics") or {},
