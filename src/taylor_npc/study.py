@@ -663,7 +663,12 @@ def run_study(
                         last_index = time.monotonic()
             finally:
                 write_index(study, out_dir, ordered())
-        progress.update(True, final=True)
+        if tasks:
+            progress.update(True, final=True)
+        elif stream is not None:
+            stream.write(f"nothing to run: all {len(plan)} runs of {study.name!r} are in "
+                         f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
+                         " failed; --retry-failed runs those again)\n")
         return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
     finally:
         lock.release()
