@@ -179,6 +179,8 @@ def _load_builtin_backends() -> None:
     # must not be needed to read an archive.
     if "core" not in _BACKENDS:
         from . import core_backend  # noqa: F401  (registers "core")
+    if "cosim" not in _BACKENDS:
+        from . import cosim_backend  # noqa: F401  (registers "cosim"; fmpy only when a run starts)
 
 
 def resolve_system(spec: Mapping[str, Any] | str, base_dir: Path) -> System:
@@ -198,7 +200,7 @@ def resolve_system(spec: Mapping[str, Any] | str, base_dir: Path) -> System:
 
     Raises
     ------
-    KeyError
+    ValueError
         If the backend is not registered.
     """
     _load_builtin_backends()
@@ -206,8 +208,9 @@ def resolve_system(spec: Mapping[str, Any] | str, base_dir: Path) -> System:
         spec = {"backend": "cosim", "file": spec}
     name = spec["backend"]
     if name not in _BACKENDS:
-        raise KeyError(
-            f"unknown backend {name!r} (registered: {', '.join(sorted(_BACKENDS))})"
+        hint = "; a system file needs the co-simulation backend" if name == "cosim" else ""
+        raise ValueError(
+            f"unknown backend {name!r} (registered: {', '.join(sorted(_BACKENDS))}){hint}"
         )
     return _BACKENDS[name](spec, Path(base_dir))
 

@@ -55,7 +55,7 @@ from .metrics import compute_metrics
 from .study_schema import Study
 
 __all__ = ["PlannedRun", "RunTask", "StudyOutcome", "plan_runs", "run_id", "run_study",
-           "execute_run", "StudyDirError"]
+           "execute_run", "StudyDirError", "ExecutorError"]
 
 RUNS_SUBDIR = "runs"
 MANIFEST = "manifest.json"
@@ -64,6 +64,10 @@ SUMMARY = "summary.csv"
 
 class StudyDirError(Exception):
     """The output folder cannot be used (locked by another runner, not a folder)."""
+
+
+class ExecutorError(Exception):
+    """The executor cannot be used (a Dask scheduler that does not answer)."""
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
@@ -130,8 +134,18 @@ def plan_runs(study: Study) -> list[PlannedRun]:
     return out
 
 
+_HASHES: dict[tuple[str, int, int], str] = {}
+
+
 def _fmu_hashes(study: Study) -> dict[str, str]:
-    return {name: fmu_sha256(p) for name, p in sorted(study.system.fmus().items())}
+    out = {}
+    for name, p in sorted(study.system.fmus().items()):
+        st = os.stat(p)
+        key = (str(Path(p).resolve()), st.st_mtime_ns, st.st_size)
+        if key not in _HASHES:  # the index is rewritten every second: hash each file once
+            _HASHES[key] = fmu_sha256(p)
+        out[name] = _HASHES[key]
+    return out
 
 
 @dataclass
@@ -165,6 +179,15 @@ def _first_nonfinite(result: RunResult) -> str | None:
             i = int(np.argmax(bad.reshape(a.shape[0], -1).any(axis=1)))
             return f"diverged: {name} is {a.reshape(a.shape[0], -1)[i].tolist()} at t = {result.t[i]:g} s"
     return None
+
+
+def _failed_metrics(specs: Mapping[str, Any]) -> dict[str, float]:
+    """Metrics of a failed run: NaN, and 0 for every met_limits flag.
+
+    A failed run's partial signals are archived, but metrics over them would make a
+    run that diverged at t = 0.5 s look like a good one in a sweep.
+    """
+    return {k: (0.0 if s["type"] == "met_limits" else math.nan) for k, s in specs.items()}
 
 
 def execute_run(task: RunTask) -> dict[str, Any]:
@@ -209,14 +232,12 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         if tb:
             error += f" ({Path(tb[-1].filename).name}:{tb[-1].lineno})"
     t2 = time.perf_counter()
-    try:
-        metrics = compute_metrics(task.metrics, result)
-    except Exception as exc:
-        metrics = {k: math.nan for k in task.metrics}
-        if status == "ok":
+    metrics = _failed_metrics(task.metrics)
+    if status == "ok":
+        try:
+            metrics = compute_metrics(task.metrics, result)
+        except Exception as exc:
             status, error = "failed", f"metric: {type(exc).__name__}: {exc}"
-    if status != "ok":
-        metrics.update({k: 0.0 for k, s in task.metrics.items() if s["type"] == "met_limits"})
     timings["metrics_s"] = time.perf_counter() - t2
     record = {
         "id": run.id,
@@ -226,9 +247,10 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "parameters": canonical_json(run.parameters),
         "labels": canonical_json(run.labels),
         "metrics": canonical_json(metrics),
+        "metric_specs": canonical_json(task.metrics),
         "timings": canonical_json(timings),
-        "info": json.dumps(result.info if result is not None else {}, sort_keys=True,
-                           default=str),
+        "info": json.dumps(jsonable(result.info if result is not None else {}),
+                           sort_keys=True, default=str),
         "host": os.uname().nodename,
         "pid": str(os.getpid()),
     }
@@ -447,8 +469,8 @@ def _died(task: RunTask, reason: str) -> Outcome:
     record = {"id": task.run.id, "status": "failed", "error": reason,
               "seed": str(task.run.seed), "parameters": canonical_json(task.run.parameters),
               "labels": canonical_json(task.run.labels),
-              "metrics": canonical_json({k: (0.0 if s["type"] == "met_limits" else math.nan)
-                                         for k, s in task.metrics.items()}),
+              "metrics": canonical_json(_failed_metrics(task.metrics)),
+              "metric_specs": canonical_json(task.metrics),
               "timings": "{}", "info": "{}"}
     archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
                                             "provenance": task.provenance}, task.attachments)
@@ -458,20 +480,24 @@ def _died(task: RunTask, reason: str) -> Outcome:
 
 
 def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
-    """Process pool with at most ``workers`` runs in flight.
+    """Process pool with at most ``2 workers`` runs in flight.
 
-    Keeping in flight no more runs than workers means a worker that dies (segfault in
-    an FMU, os._exit, out of memory) can only have taken those runs with it; each of
-    them is then run again alone in a fresh process, and the one that kills its
-    process again is recorded as failed.
+    A worker that dies (segfault in an FMU, os._exit, out of memory) breaks the pool and
+    every run in flight with it; keeping few in flight bounds how many that is. Each
+    of them is then run again alone in a fresh process, and a run that kills its
+    process again is recorded as failed. One queued run per worker hides the latency
+    between a result and the next submission.
+
+    Workers come from a fork server that has imported the package once (fork of a
+    single-threaded process: safe, and fast to start); ``spawn`` where there is none.
     """
-    ctx = get_context("spawn")
+    ctx = _mp_context()
     pending = list(reversed(tasks))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     inflight: dict[Future, RunTask] = {}
     try:
         while pending or inflight:
-            while pending and len(inflight) < workers:
+            while pending and len(inflight) < 2 * workers:
                 t = pending.pop()
                 inflight[pool.submit(execute_run, t)] = t
             done, _ = wait(inflight, return_when=FIRST_COMPLETED)
@@ -497,6 +523,17 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
         pool.shutdown(wait=False, cancel_futures=True)
 
 
+def _mp_context() -> Any:
+    import multiprocessing as mp
+
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        # Imported once in the server, inherited by every worker it forks.
+        ctx.set_forkserver_preload(["taylor_npc.study", "taylor_npc.core_backend"])
+        return ctx
+    return get_context("spawn")
+
+
 def _run_isolated(task: RunTask, ctx: Any) -> Outcome:
     with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as solo:
         try:
@@ -510,7 +547,10 @@ def _run_isolated(task: RunTask, ctx: Any) -> Outcome:
 def _run_dask(tasks: list[RunTask], scheduler: str) -> Iterator[Outcome]:
     from distributed import Client, as_completed
 
-    client = Client(scheduler, set_as_default=False)
+    try:
+        client = Client(scheduler, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     try:
         by_key = {}
         futures = []
@@ -593,8 +633,14 @@ def run_study(
                 entries[r.id] = _entry(r)
                 todo.append(r)
             else:
+                metrics = rec.get("metrics")
+                if rec.get("metric_specs") != canonical_json(study.metrics):
+                    # The study's metrics changed since this run: compute them again
+                    # from its archived signals; the simulation is not repeated.
+                    metrics = _metrics_from_file(study, runs_dir / f"{r.id}.mcap",
+                                                 rec["status"])
                 entries[r.id] = _entry(r, rec["status"], rec.get("error", ""),
-                                       rec.get("metrics"), rec.get("timings"))
+                                       metrics, rec.get("timings"))
         ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
         write_index(study, out_dir, ordered())
 
@@ -617,10 +663,25 @@ def run_study(
                         last_index = time.monotonic()
             finally:
                 write_index(study, out_dir, ordered())
-        progress.update(True, final=True)
+        if tasks:
+            progress.update(True, final=True)
+        elif stream is not None:
+            stream.write(f"nothing to run: all {len(plan)} runs of {study.name!r} are in "
+                         f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
+                         " failed; --retry-failed runs those again)\n")
         return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
     finally:
         lock.release()
+
+
+def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:
+    if status != "ok":
+        return _failed_metrics(study.metrics)
+    arch = archive.read_run(path)
+    try:
+        return compute_metrics(study.metrics, RunResult(arch.t, arch.signals))
+    except Exception:
+        return _failed_metrics(study.metrics)
 
 
 def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[RunTask]:
