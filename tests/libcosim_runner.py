@@ -73,11 +73,11 @@ if __name__ == "__main__":
     status = main(sys.argv[1:])
     sys.stdout.flush()
     sys.stderr.flush()
-    # The results are complete on disk. Skip the exit-time destructors: pythonfmu 0.7.0
+    # The results are complete on disk; skip the exit-time destructors. pythonfmu 0.7.0
     # releases its interpreter twice at exit (a static shared_ptr, then an
-    # __attribute__((destructor))), which corrupts the heap and aborts the process in
-    # about 3 % of these runs ("corrupted double-linked list", exit status -6, seen here
-    # with the npz already written). Branch `fmu` fixes it in the FMUs (commit eb89510,
-    # an atexit shim); until that is merged, a crash *during* the run still fails the
-    # test (no npz), one after it no longer does.
+    # __attribute__((destructor))), which corrupts the heap: with FMUs built before the
+    # fix from branch `fmu` (eb89510, an atexit shim in libnpc_pyglobal.so) this runner
+    # aborted once in about 36 runs ("corrupted double-linked list", status -6, the npz
+    # already written). The exit path has its own test (test_fmu_c_host.py); here a
+    # crash *during* the run still fails (no npz), one after it does not.
     os._exit(status)
