@@ -14,13 +14,14 @@ and reference one step old), and the plant integrates over ``[t_k, t_k+1]`` with
 ``run_system(..., exchange="jacobi")`` makes exactly these FMI calls in this order,
 so the two runs execute the same FMU code on the same values; they can differ only
 through time arithmetic: libcosim holds time in integer nanoseconds and passes
-``k * 1e6 ns`` as a double, our master ``start + k * dt``.  Observed: a few ulps of
-each signal's range (about 1e-15 relative).  ``RTOL = 1e-9`` (of each signal's
-largest magnitude) is six orders above that and six below anything structural: a
-parameter not applied or a connection missing changes the trajectories by more than
-1e-3 relative (``test_parameters_reach_libcosim`` measures it), and our default
-Gauss-Seidel ordering differs from libcosim by about 1e-2 relative on the arm
-(``test_gauss_seidel_differs_from_libcosim`` reports it).
+``k * 1e6 ns`` as a double, our master ``start + k * dt``.  Observed: at most 1.1e-14
+of each signal's largest magnitude (velocities and torques; positions 1e-15).
+``RTOL = 1e-9`` of that magnitude, the tolerance of the master against the core
+(``test_cosim.py``), is five orders above the observed and far below anything
+structural: a parameter not applied changes the trajectories by 2e-2 relative or more
+(``test_parameters_reach_libcosim`` measures it), a missing connection by far more, and
+our default Gauss-Seidel ordering differs from libcosim by about 1e-2 relative on the
+arm and 0.05 to 0.8 on the unicycle (``test_gauss_seidel_differs_from_libcosim``).
 """
 import subprocess
 import sys
