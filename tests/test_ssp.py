@@ -40,6 +40,7 @@ pytest.importorskip("libcosimpy")
 
 from taylor_npc.cli import main as cli_main  # noqa: E402
 from taylor_npc.cosim import run_system  # noqa: E402
+from taylor_npc.fmu_description import describe_fmu  # noqa: E402
 from taylor_npc.ssp import NS, SSD_NAME, export_ssp  # noqa: E402
 from taylor_npc.system import system_from_dict  # noqa: E402
 
@@ -133,8 +134,6 @@ def test_ssd_valid_against_ssp_schemas(exported, name):
 @pytest.mark.parametrize("name", list(SIGNALS))
 def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
     from fmpy import read_model_description
-
-    from taylor_npc.fmu_description import describe_fmu
 
     spec, ssp = exported[name]
     with zipfile.ZipFile(ssp) as z:
@@ -246,6 +245,28 @@ def test_libcosim_matches_master_with_its_ordering(exported, name, tmp_path):
            {k: f"{v:.1e}" for k, v in diffs.items()})
     for n, d in diffs.items():
         assert d <= RTOL, f"{n}: {d:.3e}"
+
+
+def test_one_fmu_two_components(fmus, tmp_path):
+    """An FMU used by two components is packed once; each instance gets its own values."""
+    data = {"system": "two-references", "fmu_dir": str(fmus["ArmReference"].parent),
+            "experiment": {"stop": 0.05, "step": 0.001},
+            "components": {"a": {"fmu": "ArmReference.fmu"},
+                           "b": {"fmu": "ArmReference.fmu", "parameters": {"amplitude": 3.0}}},
+            "record": ["a.q_ref1", "b.q_ref1"]}
+    spec = system_from_dict(data, tmp_path / "two.yaml")
+    ssp = export_ssp(spec, tmp_path / "two.ssp")
+    with zipfile.ZipFile(ssp) as z:
+        assert sorted(z.namelist()) == [SSD_NAME, "resources/ArmReference.fmu"]
+        root = ET.fromstring(z.read(SSD_NAME))
+    assert {c.get("source") for c in root.iter(q("ssd:Component"))} == {"resources/ArmReference.fmu"}
+    names = ["a.q_ref1", "b.q_ref1"]
+    theirs = libcosim(ssp, spec.step, spec.stop, names, tmp_path)
+    ours = run_system(spec)
+    for n, d in max_rel_diff(ours, theirs, names).items():
+        assert d <= RTOL, f"{n}: {d:.3e}"
+    amplitude = describe_fmu(fmus["ArmReference"]).variables["amplitude"].start
+    np.testing.assert_allclose(theirs["b.q_ref1"], theirs["a.q_ref1"] * 3.0 / float(amplitude), rtol=1e-12)
 
 
 def test_libcosim_takes_the_base_step_from_the_ssd(exported, tmp_path):
