@@ -351,3 +351,20 @@ def test_cli_missing_system_file(tmp_path, capsys):
     assert cli_main(["export-ssp", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "x.ssp")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope.yaml" in err[0] and "not found" in err[0]
+
+
+def test_cli_needs_no_fmpy_until_an_export_runs():
+    """Registering export-ssp must not import fmpy: the core's CLI runs without it."""
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('fmpy', 'pythonfmu', 'libcosimpy'):\n"
+        "            raise ImportError('blocked: ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from taylor_npc.cli import main\n"
+        "assert main(['presets']) == 0\n"
+        "assert not any(k.split('.')[0] in ('fmpy', 'pythonfmu') for k in sys.modules)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]

@@ -31,11 +31,12 @@ import argparse
 import sys
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from xml.etree import ElementTree as ET
 
-from .fmu_description import FmuDescription, describe_fmu
-from .system import SystemSpec
+if TYPE_CHECKING:  # fmpy is imported only when an SSD is built: `taylor-npc --help` needs none
+    from .fmu_description import FmuDescription
+    from .system import SystemSpec
 
 __all__ = ["NS", "SSD_NAME", "build_ssd", "export_ssp", "add_parser"]
 
@@ -101,7 +102,7 @@ def _annotation(parent: ET.Element) -> ET.Element:
     return _el(annotations, "ssc:Annotation", type=OSP_ANNOTATION)
 
 
-def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
+def build_ssd(spec: "SystemSpec", descs: "dict[str, FmuDescription] | None" = None,
               sources: dict[str, str] | None = None) -> ET.ElementTree:
     """The ``SystemStructure.ssd`` of ``spec``.
 
@@ -124,6 +125,8 @@ def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
         If a connected or parametrised variable has a type SSP export does not
         carry (Enumeration: libcosim cannot handle it).
     """
+    from .fmu_description import describe_fmu
+
     descs = descs or {name: describe_fmu(c.fmu) for name, c in spec.components.items()}
     sources = sources or {name: f"resources/{c.fmu.name}" for name, c in spec.components.items()}
     for prefix, uri in NS.items():  # the prefixes libcosim matches (module docstring)
@@ -191,7 +194,7 @@ def build_ssd(spec: SystemSpec, descs: dict[str, FmuDescription] | None = None,
     return tree
 
 
-def export_ssp(spec: SystemSpec, out: str | Path) -> Path:
+def export_ssp(spec: "SystemSpec", out: str | Path) -> Path:
     """Write ``spec`` as an SSP 1.0 package (see the module docstring).
 
     Parameters
