@@ -25,10 +25,20 @@ def _fmu_env(fmus, monkeypatch):
     monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
 
 
-def study_file(tmp_path, design, extra=None):
+def system_copy(tmp_path, fmus) -> Path:
+    """arm.yaml with fmu_dir pointing at the built FMUs: worker processes (forked before
+    this test's environment was set) resolve the FMUs from the file alone."""
+    doc = yaml.safe_load(ARM.read_text())
+    doc["fmu_dir"] = str(next(iter(fmus.values())).parent)
+    p = tmp_path / "arm.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+def study_file(tmp_path, design, extra=None, system=ARM):
     doc = {
         "study": "cosim-test",
-        "system": str(ARM),
+        "system": str(system),
         "parameters": {"experiment.stop": 0.3},
         "design": design,
         "metrics": {"e2_max": {"type": "max_error", "signals": ["plant.q2"], "references": ["reference.q_ref2"]}},
@@ -54,9 +64,10 @@ def test_unknown_fmu_parameter_is_a_study_error(tmp_path):
         load_study(p)
 
 
-def test_study_runs_equal_direct_cosimulation(tmp_path):
+def test_study_runs_equal_direct_cosimulation(tmp_path, fmus):
     p = study_file(tmp_path, {"product": [{"grid": {"payload": ["nominal", "paper"]}},
-                                          {"grid": {"controller.integral": [0, 1]}}]})
+                                          {"grid": {"controller.integral": [0, 1]}}]},
+                   system=system_copy(tmp_path, fmus))
     out = tmp_path / "out"
     summary = run_study(load_study(p), out, workers=2)
     runs = list(out.glob("runs/*.mcap"))
