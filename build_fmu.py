@@ -53,6 +53,15 @@ ADAPTERS = {
     "UnicycleReference": FMU_SRC / "UnicycleReference.py",
     "TwoLinkArm": PLANTS / "TwoLinkArm.py",
     "Unicycle": PLANTS / "Unicycle.py",
+    # Peers (issue 7): same inputs and outputs as the controllers above.
+    "ComputedTorqueController": FMU_SRC / "ComputedTorqueController.py",
+    "KanayamaController": FMU_SRC / "KanayamaController.py",
+}
+
+#: Adapters a peer adapter subclasses, bundled beside it.
+ADAPTER_BASES = {
+    "ComputedTorqueController": (FMU_SRC / "ArmController.py",),
+    "KanayamaController": (FMU_SRC / "UnicycleController.py",),
 }
 
 #: Files every adapter imports, bundled beside it in ``resources/``.
@@ -214,7 +223,8 @@ def build_all(dest_dir: Path = ROOT / "build" / "fmus",
         raise ValueError(f"unknown FMU(s) {unknown}; known: {sorted(ADAPTERS)}")
     with tempfile.TemporaryDirectory(prefix="npc_shim_") as tmp:
         shim = compile_pyglobal(runtime, Path(tmp))
-        return [build_fmu(ADAPTERS[name], dest_dir, [*COMMON_FILES, CORE], runtime, shim)
+        return [build_fmu(ADAPTERS[name], dest_dir,
+                          [*COMMON_FILES, *ADAPTER_BASES.get(name, ()), CORE], runtime, shim)
                 for name in names]
 
 

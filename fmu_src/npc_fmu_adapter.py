@@ -44,6 +44,10 @@ _INPUT, _TUNABLE, _FIXED = range(3)
 UNITS: Dict[str, Dict[str, int]] = {
     "s": {"s": 1},
     "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "1/s3": {"s": -3},
+    "1/m": {"m": -1},
+    "1/m2": {"m": -2},
     "kg": {"kg": 1},
     "m": {"m": 1},
     "m/s": {"m": 1, "s": -1},

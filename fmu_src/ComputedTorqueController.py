@@ -1,0 +1,121 @@
+"""ComputedTorqueController.fmu: computed torque for the two-link arm, sampled at Ts.
+
+The peer of ArmController.fmu with the same inputs and outputs, so it drops into the
+same system file in its place. A thin adapter over
+:class:`taylor_npc.peer_controllers.ComputedTorqueController` built from a
+:class:`taylor_npc.peer_scenarios.ComputedTorqueScenario`; sampling, zero-order hold,
+observer (33), integral state and FMU state are ArmController's own (this class only
+declares its variables and says which scenario they describe).
+
+The gains' start values are the limit R = 0, Q2 -> 0 of the paper's law at the paper's
+h = 0.01 s: ``Kp = 10/(3 h^2)``, ``Kd = 5/(2 h)``, and ``Ki`` from (23) with
+Q1 = 2e2 I, Q0 = 1e4 I (:meth:`taylor_npc.law_computed_torque.ComputedTorqueLaw.matching`).
+With integral action, (23) would also move Kp and Kd, by less than 0.1 % at these
+weights; the FMU keeps one Kp and one Kd (the PD values) for both.
+"""
+import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
+
+from pythonfmu import DefaultExperiment, Fmi2Variability
+
+from ArmController import ArmController
+from npc_fmu_adapter import NpcSlave
+from taylor_npc.arm_model import ArmParameters
+from taylor_npc.law_computed_torque import ComputedTorqueLaw
+from taylor_npc.peer_scenarios import ComputedTorqueScenario
+
+FIXED = Fmi2Variability.fixed
+H_PAPER, Q1_PAPER, Q0_PAPER = 0.01, 2e2, 1e4
+
+
+class ComputedTorqueController(ArmController):
+    """Computed torque (feedback linearisation with PD/PID gains) of the two-link arm."""
+
+    DIRECT_FEEDTHROUGH = True
+    description = ("Two-link arm: computed torque M(q)(q_ddot_ref - Ki e0 - Kp e1 - Kd e2) "
+                   "+ C q_dot + G, Gauthier high-gain observer (33)-(34), sampled at Ts")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        NpcSlave.__init__(self, **kwargs)  # ArmController's variables are not all meaningful here
+        pid = ComputedTorqueLaw.matching(ArmParameters(), H_PAPER, Q1_PAPER, Q0_PAPER)
+        pd = ComputedTorqueLaw.matching(ArmParameters(), H_PAPER, Q1_PAPER)
+        p = self.parameter
+        for j in (1, 2):
+            jj = f"{j}{j}"
+            p(f"Kp_{jj}", pd.Kp[j - 1, j - 1], "1/s2",
+              f"Position gain Kp, entry ({j},{j}) (start: 10/(3 h^2) at h = 0.01 s)")
+        for j in (1, 2):
+            jj = f"{j}{j}"
+            p(f"Kd_{jj}", pd.Kd[j - 1, j - 1], "1/s",
+              f"Velocity gain Kd, entry ({j},{j}) (start: 5/(2 h) at h = 0.01 s)")
+        for j in (1, 2):
+            jj = f"{j}{j}"
+            p(f"Ki_{jj}", pid.Ki[j - 1, j - 1], "1/s3",
+              f"Integral gain Ki, entry ({j},{j}); used if integral (start: law (23) at "
+              f"h = 0.01 s, Q1 = 2e2, Q0 = 1e4)")
+        p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
+                                "(not given in the paper; the core's default)")
+        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
+        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)")
+        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)")
+        self.flag("integral", False, "PID (integral action with Ki) instead of PD")
+        self.flag("observer", True, "Estimate velocities with the observer (33); false: "
+                                    "use the measured q_dot1, q_dot2")
+        m = ArmParameters()
+        p("m1", m.m1, "kg", "Model (Table 1): mass of link 1")
+        p("m2", m.m2, "kg", "Model (Table 1): mass of link 2")
+        p("l1", m.l1, "m", "Model (Table 1): length of link 1")
+        p("l2", m.l2, "m", "Model (Table 1): length of link 2")
+        p("lc1", m.lc1, "m", "Model (Table 1): centre of mass of link 1")
+        p("lc2", m.lc2, "m", "Model (Table 1): centre of mass of link 2")
+        p("I1", m.I1, "kg.m2", "Model (Table 1): inertia of link 1")
+        p("I2", m.I2, "kg.m2", "Model (Table 1): inertia of link 2")
+        p("g", m.g, "m/s2", "Model: gravity")
+        p("q_hat0_1", 0.0, "rad", "Observer initial estimate of q1 (paper: 0)", FIXED)
+        p("q_hat0_2", 0.0, "rad", "Observer initial estimate of q2 (paper: 0)", FIXED)
+        p("q_dot_hat0_1", 0.0, "rad/s", "Observer initial estimate of q_dot1 (paper: 0)", FIXED)
+        p("q_dot_hat0_2", 0.0, "rad/s", "Observer initial estimate of q_dot2 (paper: 0)", FIXED)
+
+        i = self.input
+        i("q1", 0.0, "rad", "Measured joint position q1")
+        i("q2", 0.0, "rad", "Measured joint position q2")
+        i("q_dot1", 0.0, "rad/s", "Measured joint velocity q_dot1 (used without observer)")
+        i("q_dot2", 0.0, "rad/s", "Measured joint velocity q_dot2 (used without observer)")
+        i("q_ref1", 0.0, "rad", "Reference q_ref1")
+        i("q_ref2", 0.0, "rad", "Reference q_ref2")
+        i("q_dot_ref1", 0.0, "rad/s", "Reference velocity q_dot_ref1")
+        i("q_dot_ref2", 0.0, "rad/s", "Reference velocity q_dot_ref2")
+        i("q_ddot_ref1", 0.0, "rad/s2", "Reference acceleration q_ddot_ref1")
+        i("q_ddot_ref2", 0.0, "rad/s2", "Reference acceleration q_ddot_ref2")
+
+        o = self.output
+        o("tau1", "N.m", "Joint torque tau1, computed torque, held over the sample period")
+        o("tau2", "N.m", "Joint torque tau2, computed torque, held over the sample period")
+        o("q_hat1", "rad", "State the law used: estimate of q1 (or the measurement)")
+        o("q_hat2", "rad", "State the law used: estimate of q2 (or the measurement)")
+        o("q_dot_hat1", "rad/s", "State the law used: estimate of q_dot1 (or the measurement)")
+        o("q_dot_hat2", "rad/s", "State the law used: estimate of q_dot2 (or the measurement)")
+        o("e1_1", "rad", "Position tracking error e1 = q_hat - q_ref, joint 1")
+        o("e1_2", "rad", "Position tracking error e1 = q_hat - q_ref, joint 2")
+        o("e2_1", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 1")
+        o("e2_2", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 2")
+        o("e0_1", None, "Integral error state e0 = int e1 dt, joint 1 (rad s)")
+        o("e0_2", None, "Integral error state e0 = int e1 dt, joint 2 (rad s)")
+
+        self._controller = None
+        self._k_next = 0
+        self._time = 0.0
+        self._evaluated = None
+
+    def scenario(self) -> ComputedTorqueScenario:
+        """The core scenario these parameter values describe."""
+        model = ArmParameters(m1=self.m1, m2=self.m2, l1=self.l1, l2=self.l2, lc1=self.lc1,
+                              lc2=self.lc2, I1=self.I1, I2=self.I2, g=self.g)
+        tau_max = (self.tau_max1, self.tau_max2)
+        return ComputedTorqueScenario(
+            model=model, Kp=(self.Kp_11, self.Kp_22), Kd=(self.Kd_11, self.Kd_22),
+            Ki=(self.Ki_11, self.Ki_22) if self.integral else None,
+            tau_max=None if tau_max == (0.0, 0.0) else tuple(v or None for v in tau_max),
+            observer=bool(self.observer), theta=self.theta,
+            x_hat0=(self.q_hat0_1, self.q_hat0_2, self.q_dot_hat0_1, self.q_dot_hat0_2),
+            Ts=self.Ts)

@@ -1,0 +1,66 @@
+"""KanayamaController.fmu: Kanayama's tracking law for the unicycle, sampled at Ts.
+
+The peer of UnicycleController.fmu with the same inputs and outputs. A thin adapter
+over :class:`taylor_npc.peer_controllers.KanayamaController` built from a
+:class:`taylor_npc.peer_scenarios.KanayamaScenario`; sampling and zero-order hold are
+UnicycleController's own. Off-axis caveat (``d``): see :mod:`taylor_npc.law_kanayama`.
+"""
+import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
+
+from pythonfmu import DefaultExperiment, Fmi2Variability
+
+from UnicycleController import UnicycleController
+from npc_fmu_adapter import NpcSlave
+from taylor_npc.law_kanayama import KANAYAMA_GAINS
+from taylor_npc.peer_scenarios import KanayamaScenario
+
+FIXED = Fmi2Variability.fixed
+
+
+class KanayamaController(UnicycleController):
+    """Kanayama et al. (1990) tracking controller of the unicycle."""
+
+    DIRECT_FEEDTHROUGH = True
+    description = ("Unicycle: Kanayama tracking law v = v_ref cos e_theta + Kx x_e, "
+                   "w = w_ref + v_ref (Ky y_e + Ktheta sin e_theta), sampled at Ts")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        NpcSlave.__init__(self, **kwargs)  # UnicycleController's weights do not apply
+        d = KanayamaScenario()
+        p = self.parameter
+        p("Kx", KANAYAMA_GAINS[0], "1/s", "Longitudinal gain Kx (Kanayama et al. 1990: 10 1/s)")
+        p("Ky", KANAYAMA_GAINS[1], "1/m2", "Lateral gain Ky (Kanayama et al. 1990: 6.4e-3 1/cm2)")
+        p("Ktheta", KANAYAMA_GAINS[2], "1/m", "Heading gain Ktheta (Kanayama et al. 1990: "
+                                               "0.16 1/cm)")
+        p("d", d.d_law, "m", "Offset of the measured point ahead of the axle used by the law "
+                             "(0: the measured point is taken as the axle centre)")
+        p("Ts", d.Ts, "s", "Sample period of the controller (zero-order hold)", FIXED)
+        p("v_max", 0.0, "m/s", "Saturation of v (0: no limit)")
+        p("w_max", 0.0, "rad/s", "Saturation of w (0: no limit)")
+        i = self.input
+        i("x", 0.0, "m", "Measured position x")
+        i("y", 0.0, "m", "Measured position y")
+        i("theta", 0.0, "rad", "Measured heading theta")
+        i("x_ref", 0.0, "m", "Reference position x_ref")
+        i("y_ref", 0.0, "m", "Reference position y_ref")
+        i("theta_ref", 0.0, "rad", "Reference heading theta_ref")
+        i("x_dot_ref", 0.0, "m/s", "Reference velocity x_dot_ref")
+        i("y_dot_ref", 0.0, "m/s", "Reference velocity y_dot_ref")
+        i("theta_dot_ref", 0.0, "rad/s", "Reference angular velocity theta_dot_ref")
+        o = self.output
+        o("v", "m/s", "Linear speed v, Kanayama's law, held over the sample period")
+        o("w", "rad/s", "Angular speed w, Kanayama's law, held over the sample period")
+        o("e_x", "m", "Tracking error x - x_ref")
+        o("e_y", "m", "Tracking error y - y_ref")
+        o("e_theta", "rad", "Tracking error theta - theta_ref (raw)")
+        self._controller = None
+        self._k_next = 0
+        self._time = 0.0
+
+    def scenario(self) -> KanayamaScenario:
+        """The core scenario these parameter values describe."""
+        u_max = (self.v_max, self.w_max)
+        return KanayamaScenario(
+            Kx=self.Kx, Ky=self.Ky, Ktheta=self.Ktheta, d_law=self.d,
+            u_max=None if u_max == (0.0, 0.0) else tuple(v or None for v in u_max), Ts=self.Ts)
