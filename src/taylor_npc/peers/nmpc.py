@@ -45,6 +45,10 @@ Solvers
     function call), solves that QP with qpOASES and takes the full step. The first
     sample iterates to convergence.
 
+qpOASES hot-starts each QP from its previous working set (state inside the QP
+solver, not the controller's): two evaluations of the same sample agree to rounding
+(measured: 1 ulp), not bitwise. IPOPT's answers are bitwise repeatable.
+
 References
 ----------
 Andersson, J. A. E. et al. (2019), CasADi: a software framework for nonlinear
@@ -175,6 +179,8 @@ class ArmNmpc:
             g.append(X[k + 1] - F(X[k], uk))
         scale = h**5 / 20 * np.linalg.norm(self.Q1 + 4 * self.Q2, 2)  # alpha_3 of (11)
         nlp = {"x": ca.vertcat(*X, *U), "p": p, "f": J / scale, "g": ca.vertcat(*g)}
+        self._F = F
+        self._J = ca.Function("J", [nlp["x"], p], [J])
         self.n_w = 4 * (N + 1) + 2 * m
         self.n_g = 4 * (N + 1)
         lbw = [-math.inf] * (4 * (N + 1)) + [-v for v in self.tau_max] * m
@@ -233,6 +239,15 @@ class ArmNmpc:
         warm_next = (w.tolist(), sol["lam_x"].full().ravel().tolist(),
                      sol["lam_g"].full().ravel().tolist())
         return [min(max(t, -lim), lim) for t, lim in zip(tau, self.tau_max)], warm_next, ok
+
+    def cost(self, x: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float],
+             qdd_ref: Sequence[float], tau: Sequence[float]) -> float:
+        """Cost (10) as transcribed here of holding ``tau`` over the whole horizon."""
+        X = [np.asarray(x, dtype=float)]
+        for _ in range(self.N):
+            X.append(self._F(X[-1], tau).full().ravel())
+        w = np.concatenate([*X, np.tile(np.asarray(tau, dtype=float), self.moves)])
+        return float(self._J(w, [*x, *q_ref, *qd_ref, *qdd_ref]))
 
     def _rti(self, p: list, warm: tuple | None):
         """Gauss-Newton real-time iteration: one QP at the last solution, full step."""
