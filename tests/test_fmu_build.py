@@ -13,8 +13,9 @@ from fmpy.validation import validate_fmu  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ["ArmController", "UnicycleController", "ArmReference", "UnicycleReference",
-         "TwoLinkArm", "Unicycle"]
-CONTROLLERS = {"ArmController", "UnicycleController"}
+         "TwoLinkArm", "Unicycle", "ComputedTorqueController", "KanayamaController"]
+CONTROLLERS = {"ArmController", "UnicycleController", "ComputedTorqueController",
+               "KanayamaController"}
 PLANTS = {"TwoLinkArm", "Unicycle"}
 
 
@@ -109,8 +110,9 @@ def test_core_and_environment_are_bundled(fmus, name, build_module):
     with zipfile.ZipFile(fmus[name]) as zf:
         names = set(zf.namelist())
         env = zf.read(f"resources/{build_module.ENV_FILE_NAME}").decode()
-    core = sorted(p.name for p in (ROOT / "src" / "taylor_npc").glob("*.py"))
-    bundled = sorted(n.rsplit("/", 1)[1] for n in names
+    package = ROOT / "src" / "taylor_npc"
+    core = sorted(p.relative_to(package).as_posix() for p in package.rglob("*.py"))
+    bundled = sorted(n[len("resources/taylor_npc/"):] for n in names
                      if n.startswith("resources/taylor_npc/") and n.endswith(".py"))
     assert bundled == core
     assert "resources/npc_fmu_adapter.py" in names
@@ -134,6 +136,12 @@ PAPER_VALUES = {
                            "R_22": 1e-7, "d": 0.5},
     "UnicycleReference": {"v_ref": 15.0, "w_ref": 4.0},
     "Unicycle": {"d": 0.5, "x_0": 0.0, "y_0": 4.0, "theta_0": -math.pi},
+    # Peers: computed torque matched to law (11) at h = 0.01 s; Kanayama's published gains.
+    "ComputedTorqueController": {"Kp_11": 10 / (3 * 0.01**2), "Kp_22": 10 / (3 * 0.01**2),
+                                 "Kd_11": 5 / (2 * 0.01), "Kd_22": 5 / (2 * 0.01), "m1": 10.0,
+                                 "m2": 5.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5,
+                                 "I1": 10.0 / 12.0, "I2": 5.0 / 12.0, "q_hat0_1": 0.0},
+    "KanayamaController": {"Kx": 10.0, "Ky": 64.0, "Ktheta": 16.0, "d": 0.0},
 }
 UNITS = {"h": "s", "Ts": "s", "m1": "kg", "l1": "m", "I1": "kg.m2",
          "f_v": "N.m.s/rad", "tau1": "N.m", "q1": "rad", "q_dot1": "rad/s", "v_ref": "m/s"}
@@ -151,5 +159,5 @@ def test_parameters_carry_paper_values_units_descriptions(fmus, name):
         if symbol in UNITS:
             assert v.find("Real").get("unit") == UNITS[symbol], symbol
     if "theta" in variables:  # observer gain of (34) in the arm; heading in the unicycle
-        unit = "1/s" if name == "ArmController" else "rad"
+        unit = "1/s" if name in ("ArmController", "ComputedTorqueController") else "rad"
         assert variables["theta"].find("Real").get("unit") == unit
