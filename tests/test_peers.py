@@ -4,6 +4,7 @@ The NMPC tests live in test_peers_nmpc.py (they need the extra taylor-npc[peers]
 """
 
 import math
+from pathlib import Path
 import subprocess
 import sys
 import textwrap
@@ -267,3 +268,55 @@ def test_core_and_classic_peers_run_without_casadi():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+# ------------------------------------------------------------------- shipped studies
+STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("peers-*.yaml"))
+
+
+def test_three_peer_studies_are_shipped():
+    assert [p.name for p in STUDIES] == ["peers-arm-integral.yaml", "peers-arm.yaml",
+                                         "peers-unicycle.yaml"]
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.name)
+def test_shipped_peer_study_is_valid(path):
+    from taylor_npc.study import plan_runs
+    from taylor_npc.study_schema import load_study
+
+    runs = plan_runs(load_study(path))
+    assert len(runs) == {"peers-arm.yaml": 25, "peers-arm-integral.yaml": 2,
+                         "peers-unicycle.yaml": 4}[path.name]
+
+
+def test_peer_study_runs_with_the_study_runner(tmp_path):
+    """The unicycle study, shortened, through the runner: one archived run per case."""
+    import csv
+
+    from taylor_npc.study import run_study
+    from taylor_npc.study_schema import load_study
+
+    text = next(p for p in STUDIES if p.name == "peers-unicycle.yaml").read_text()
+    text = text.replace("design:", "parameters: {t_final: 0.6}\ndesign:").replace(
+        "window: [0.5, 3.0]", "window: [0.5, 0.6]")
+    study_file = tmp_path / "peers-unicycle.yaml"
+    study_file.write_text(text)
+    outcome = run_study(load_study(study_file), tmp_path / "out", workers=1, stream=None)
+    assert outcome.n_failed == 0
+    rows = list(csv.DictReader(open(tmp_path / "out" / "summary.csv")))
+    assert sorted(r["controller"] for r in rows) == ["kanayama", "kanayama", "npc", "npc"]
+    direct = run_case("limited", "unicycle", {"u_max": (30.0, 20.0)}, "kanayama", t_final=0.6)
+    (row,) = [r for r in rows if r["controller"] == "kanayama" and float(r["v_max"]) == 30.0]
+    assert float(row["e_max_settled"]) == pytest.approx(direct["max_error_settled"], rel=1e-12)
+
+
+def test_peer_system_rejects_a_bad_controller_index():
+    from taylor_npc.backends import RunFailure
+    from taylor_npc.peer_study import PeerSystem
+
+    s = PeerSystem("arm-nominal-tight")
+    assert s.groups()["controller"].levels["nmpc-rti"] == (4.0,)
+    with pytest.raises(RunFailure, match="controller must be an index"):
+        s.run({"controller": 7.0, "t_final": 0.01}, 0)
+    with pytest.raises(ValueError, match="controller must be one of"):
+        PeerSystem("unicycle", "computed_torque")
