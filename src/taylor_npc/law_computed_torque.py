@@ -110,9 +110,13 @@ class ComputedTorqueLaw:
             i = self._Ki
             v1 -= i[0] * e0[0] + i[1] * e0[1]
             v2 -= i[2] * e0[0] + i[3] * e0[1]
-        u = [M11 * v1 + M12 * v2 + b1, M12 * v1 + M22 * v2 + b2]  # M v + C q_dot + G
-        require_finite("tau", u)
-        return self.saturation(u)
+        u1 = M11 * v1 + M12 * v2 + b1  # M v + C q_dot + G
+        u2 = M12 * v1 + M22 * v2 + b2
+        if not (u1 - u1 == 0.0 and u2 - u2 == 0.0):  # False for NaN and inf
+            require_finite("tau", (u1, u2))
+        if self.saturation.u_max is None:
+            return [u1, u2]
+        return self.saturation([u1, u2])
 
 
 def _sym(K: np.ndarray) -> np.ndarray:
