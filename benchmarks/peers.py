@@ -40,14 +40,15 @@ def recorded_inputs(sc):
              list(res["q_ddot_ref"][k])) for k in range(res.t.size)]
 
 
-def closed_form_us(torque, inputs, repeat: int = 15) -> float:
+def closed_form_us(torque, inputs, repeat: int = 15) -> tuple[float, float]:
+    """Median and minimum over ``repeat`` passes of the time per sample, us."""
     samples = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         for x, qr, qdr, qddr in inputs:
             torque(x, qr, qdr, qddr, None)
         samples.append((time.perf_counter() - t0) / len(inputs) * 1e6)
-    return statistics.median(samples)
+    return statistics.median(samples), min(samples)
 
 
 def nmpc_us(nmpc, inputs) -> tuple[float, float]:
@@ -67,12 +68,12 @@ def main() -> None:
     inputs = recorded_inputs(sc)
     law = sc.law()
     ct = ComputedTorqueLaw.matching(sc.model, sc.h, sc.Q1)
-    ours = closed_form_us(law.torque, inputs)
+    ours, ours_min = closed_form_us(law.torque, inputs)
     print(f"per-step compute cost, arm ({len(inputs)} samples of the closed loop "
-          f"arm-nominal-tight; ratio = peer / law (11))")
-    print(row("law (11), closed form", ours, "us", 1.0))
-    t_ct = closed_form_us(ct.torque, inputs)
-    print(row("computed torque", t_ct, "us", t_ct / ours))
+          f"arm-nominal-tight; ratio = peer / law (11), medians)")
+    print(row("law (11), closed form", ours, "us", 1.0, f"min {ours_min:.2f} us"))
+    t_ct, t_ct_min = closed_form_us(ct.torque, inputs)
+    print(row("computed torque", t_ct, "us", t_ct / ours, f"min {t_ct_min:.2f} us"))
     nmpc_medians = {}
     if importlib.util.find_spec("casadi") is None:
         print("NMPC: not measured (pip install taylor-npc[peers])")
@@ -115,7 +116,8 @@ def main() -> None:
         ratio = nmpc_medians[cheapest] / ours
         print()
         print(f"cheapest NMPC variant: {cheapest}, {nmpc_medians[cheapest]:.0f} us per step = "
-              f"{ratio:.0f} x law (11); aim >= {AIM:.0f} x: {'met' if ratio >= AIM else 'NOT met'}")
+              f"{ratio:.0f} x law (11) (medians; {nmpc_medians[cheapest] / ours_min:.0f} x its "
+              f"best pass); aim >= {AIM:.0f} x: {'met' if ratio >= AIM else 'NOT met'}")
 
 
 if __name__ == "__main__":

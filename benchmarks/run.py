@@ -11,7 +11,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-ORDER = ["law.py", "simulate.py", "fmu_step.py", "cosim.py", "study_throughput.py"]
+ORDER = ["law.py", "simulate.py", "fmu_step.py", "cosim.py", "study_throughput.py", "peers.py"]
 
 
 def main() -> None:
