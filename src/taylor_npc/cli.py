@@ -19,7 +19,7 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import cosim_cli, demo, study_cli
+    from . import cosim_cli, demo, report, study_cli
 
     parser = argparse.ArgumentParser(prog="taylor-npc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     cosim_cli.add_parser(sub)
     study_cli.add_run_parser(sub)
+    report.add_parser(sub)
     return parser
 
 

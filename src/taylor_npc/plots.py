@@ -21,6 +21,9 @@ __all__ = [
     "fig6_observer_error",
     "fig7_torques",
     "fig8_mismatch",
+    "side_by_side",
+    "ARM_TRACKING_ROWS",
+    "ARM_INTEGRAL_ROWS",
     "save",
 ]
 
@@ -43,8 +46,10 @@ def _fig(nrows: int = 1, title: str = ""):
     return fig, axes[:, 0]
 
 
-def save(fig, path) -> None:
-    fig.tight_layout()
+def save(fig, path, tight: bool = True) -> None:
+    """Write ``fig`` as PNG and close it; ``tight=False`` keeps a layout already set."""
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     _plt().close(fig)
 
@@ -155,4 +160,78 @@ def fig8_mismatch(t, runs: Mapping[str, Signals], title: str = "Fig. 8: q2 in th
         a.legend(loc="best", fontsize=8)
         a.grid(True, alpha=0.3)
     a2.set_ylim(-0.02, 0.06)
+    return fig
+
+
+# --- presets side by side -----------------------------------------------------------------
+
+#: A row of :func:`side_by_side`: y label, y scale, and its series as
+#: (legend label, function of the signals -> array, matplotlib style).
+Row = tuple[str, str, list]
+
+
+def _abs_err(j: int):
+    return lambda s: np.maximum(np.abs(s["q"][:, j] - s["q_ref"][:, j]), 1e-12)
+
+
+ARM_TRACKING_ROWS: list = [
+    ("q1 [rad]", "linear", [("reference q_ref", lambda s: s["q_ref"][:, 0], dict(color="k", ls="--")),
+                            ("joint position q", lambda s: s["q"][:, 0], dict(color="C0"))]),
+    ("q2 [rad]", "linear", [("reference q_ref", lambda s: s["q_ref"][:, 1], dict(color="k", ls="--")),
+                            ("joint position q", lambda s: s["q"][:, 1], dict(color="C0"))]),
+    ("|q - q_ref| [rad]", "log", [("joint 1", _abs_err(0), dict(color="C1")),
+                                  ("joint 2", _abs_err(1), dict(color="C2"))]),
+    ("tau [N m]", "symlog", [("joint 1", lambda s: s["tau"][:, 0], dict(color="C1")),
+                             ("joint 2", lambda s: s["tau"][:, 1], dict(color="C2"))]),
+]
+ARM_INTEGRAL_ROWS: list = [
+    ("q2 [rad]", "linear", [("reference q_ref", lambda s: s["q_ref"][:, 1], dict(color="k", ls="--")),
+                            ("joint position q", lambda s: s["q"][:, 1], dict(color="C0"))]),
+    ("q2 - q_ref2 [rad]", "linear", [("joint 2", lambda s: s["q"][:, 1] - s["q_ref"][:, 1],
+                                      dict(color="C2"))]),
+    ("e0 (integral of e) [rad s]", "linear",
+     [("joint 1", lambda s: s["e0"][:, 0], dict(color="C1")),
+      ("joint 2", lambda s: s["e0"][:, 1], dict(color="C2"))]),
+    ("tau [N m]", "symlog", [("joint 1", lambda s: s["tau"][:, 0], dict(color="C1")),
+                             ("joint 2", lambda s: s["tau"][:, 1], dict(color="C2"))]),
+]
+
+
+def side_by_side(runs: Mapping[str, tuple[np.ndarray, Signals]], rows, title: str = ""):
+    """Runs in columns, the same quantities in rows with a shared y axis.
+
+    Parameters
+    ----------
+    runs : mapping of str to (t, signals)
+        Column title -> time and signals (the figure columns of :mod:`signal_map`).
+    rows : list of (y label, y scale, series)
+        E.g. :data:`ARM_TRACKING_ROWS`; a series whose signals a run lacks is skipped.
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(len(rows), len(runs), figsize=(4.2 * len(runs) + 0.6, 2.1 * len(rows) + 1.0),
+                             sharex="col", sharey="row", squeeze=False)
+    handles: dict[str, object] = {}
+    for c, (label, (t, s)) in enumerate(runs.items()):
+        axes[0, c].set_title(label)
+        for r, (ylabel, scale, series) in enumerate(rows):
+            ax = axes[r, c]
+            for name, fn, style in series:
+                try:
+                    y = fn(s)
+                except KeyError:
+                    continue
+                (h,) = ax.plot(t, y, lw=1.2, **style)
+                handles.setdefault(name, h)
+            if scale == "symlog":
+                ax.set_yscale("symlog", linthresh=100.0)
+            elif scale == "log":
+                ax.set_yscale("log")
+            if c == 0:
+                ax.set_ylabel(ylabel)
+            ax.grid(True, which="both", alpha=0.3)
+        axes[-1, c].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=len(handles),
+               fontsize=8, bbox_to_anchor=(0.5, 0.955), frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     return fig

@@ -1,0 +1,245 @@
+"""Sweep plots: each metric of a study against each swept parameter.
+
+One swept parameter gives line plots, two give heat maps (and line plots against each,
+one line per level of the other), more give line plots against each parameter with one
+line per combination of the others. Failed runs are drawn as red crosses (at their
+metric value when it is finite, on the lower edge otherwise) and infinite values (a
+settling time that never came) as triangles on the upper edge: no run is dropped.
+
+The functions take the study index entries (``labels``, ``status``, ``metrics`` of each
+run) and return matplotlib Figures; they never read files.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .plots import _plt
+
+__all__ = ["swept_keys", "parameter_label", "metric_label", "line_figure", "heatmap_figure"]
+
+#: Units of the core backend's parameters (docs/studies.md), for axis labels.
+PARAMETER_UNITS: dict[str, str] = {
+    "h": "s", "Ts": "s", "t_final": "s", "theta": "1/s", "tau_max": "N m",
+    "delta_m2": "kg", "delta_l2": "m", "delta_I2": "kg m²", "f_v": "N m s/rad",
+    "f_c": "N m", "m1": "kg", "m2": "kg", "l1": "m", "l2": "m", "lc1": "m", "lc2": "m",
+    "I1": "kg m²", "I2": "kg m²", "g": "m/s²", "d": "m", "d_model": "m",
+    "v_ref": "m/s", "w_ref": "rad/s", "v_max": "m/s", "w_max": "rad/s",
+    "amplitude": "rad", "x0": "m", "y0": "m", "theta0": "rad",
+}
+PARAMETER_NAMES: dict[str, str] = {
+    "R": "control weight R (× I)", "Q1": "weight Q1 (× I2)", "Q2": "weight Q2 (× I2)",
+    "Q0": "integral weight Q0 (× I2)", "Q": "weight Q (× I3)", "h": "horizon h",
+    "theta": "observer gain θ", "delta_m2": "payload Δm2", "delta_l2": "Δl2",
+    "integral": "integral action (0/1)", "printed_alpha": "printed α_k (0/1)",
+    "observer": "observer (0/1)", "mismatch": "mismatch (group level)",
+    "payload": "payload (group level)", "friction": "friction (group level)",
+}
+_FAILED = dict(marker="x", color="red", ms=9, mew=2, ls="none", zorder=5)
+_INF = dict(marker="^", color="0.3", ms=8, ls="none", zorder=5)
+
+
+def parameter_label(name: str) -> str:
+    """Axis label of a parameter: its meaning and unit where known."""
+    text = PARAMETER_NAMES.get(name, name)
+    unit = PARAMETER_UNITS.get(name)
+    return f"{text} [{unit}]" if unit else text
+
+
+def metric_label(name: str, spec: Mapping[str, Any], units: Mapping[str, str]) -> str:
+    """Axis label of a metric: name and unit (from its signals' units)."""
+    kind = spec.get("type", "")
+    if kind == "settling_time":
+        unit = "s"
+    elif kind == "met_limits":
+        return f"{name} (met: 1)"
+    else:
+        sig = {units.get(s, "") for s in spec.get("signals", [])}
+        unit = sig.pop() if len(sig) == 1 else "mixed units" if sig else ""
+    return f"{name} [{unit}]" if unit else name
+
+
+def swept_keys(runs: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Design keys that take more than one value, in the order of the first run's labels."""
+    keys: list[str] = []
+    for r in runs:
+        keys += [k for k in r.get("labels", {}) if k not in keys]
+    return [k for k in keys if len({_key(r["labels"].get(k)) for r in runs}) > 1]
+
+
+def _key(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list) else v
+
+
+def _text(v: Any) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def _levels(values: Sequence[Any]) -> tuple[list[Any], bool]:
+    """Distinct values in plotting order; True when all are numbers."""
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    distinct = list(dict.fromkeys(_key(v) for v in values))
+    return (sorted(distinct) if numeric else distinct), numeric
+
+
+def _log_span(vals: np.ndarray) -> bool:
+    vals = vals[np.isfinite(vals)]
+    return vals.size > 1 and (vals > 0).all() and vals.max() / vals.min() >= 100.0
+
+
+def _metric(r: Mapping[str, Any], m: str) -> float:
+    v = r.get("metrics", {}).get(m, math.nan)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
+                metrics: Mapping[str, Mapping[str, Any]], others: Sequence[str],
+                units: Mapping[str, str]):
+    """Every metric against ``param``, one line per combination of ``others``.
+
+    Parameters
+    ----------
+    study : str
+        Study name, for the title.
+    param : str
+        The swept parameter on the x axis.
+    runs : sequence of mapping
+        Index entries with ``labels``, ``status`` and ``metrics``.
+    metrics : mapping
+        The study's metric definitions by name.
+    others : sequence of str
+        The other swept parameters; each combination of their values is one line.
+    units : mapping of str to str
+        Unit of each signal, for the metric labels.
+    """
+    plt = _plt()
+    names = list(metrics)
+    fig, axes = plt.subplots(len(names), 1, figsize=(7.0, 1.9 * len(names) + 1.2),
+                             sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    levels, numeric = _levels([r["labels"].get(param) for r in runs])
+    pos = {v: (v if numeric else i) for i, v in enumerate(levels)}
+    groups: dict[tuple, list] = {}
+    for r in runs:
+        groups.setdefault(tuple(_key(r["labels"].get(o)) for o in others), []).append(r)
+    handles: dict[str, Any] = {}
+    for ax, m in zip(axes, names):
+        for gi, (gkey, members) in enumerate(groups.items()):
+            members = sorted(members, key=lambda r: levels.index(_key(r["labels"].get(param))))
+            x = np.array([pos[_key(r["labels"].get(param))] for r in members], dtype=float)
+            y = np.array([_metric(r, m) for r in members])
+            ok = np.array([r["status"] == "ok" for r in members])
+            label = ", ".join(f"{o} = {_text(v)}" for o, v in zip(others, gkey)) or "runs"
+            yy = np.where(ok & np.isfinite(y), y, np.nan)
+            (h,) = ax.plot(x, yy, "o-", color=f"C{gi % 10}", label=label)
+            handles.setdefault(label, h)
+            inf = ok & np.isinf(y)
+            if inf.any():
+                handles.setdefault("infinite (e.g. never settles)", ax.plot(
+                    x[inf], np.ones(inf.sum()), transform=ax.get_xaxis_transform(),
+                    clip_on=False, **_INF)[0])
+            bad = ~ok
+            if bad.any():
+                fin = bad & np.isfinite(y)
+                hf = ax.plot(x[fin], y[fin], **_FAILED)[0] if fin.any() else None
+                nf = bad & ~np.isfinite(y)
+                if nf.any():
+                    hf = ax.plot(x[nf], np.zeros(nf.sum()), transform=ax.get_xaxis_transform(),
+                                 clip_on=False, **_FAILED)[0]
+                handles.setdefault("failed run", hf)
+        vals = np.array([_metric(r, m) for r in runs if r["status"] == "ok"])
+        if metrics[m].get("type") == "met_limits":
+            ax.set_ylim(-0.15, 1.15)
+            ax.set_yticks([0, 1], ["no", "yes"])
+        elif _log_span(vals):
+            ax.set_yscale("log")
+        ax.set_ylabel(metric_label(m, metrics[m], units), fontsize=8)
+        if metrics[m].get("description"):
+            ax.set_title(metrics[m]["description"], fontsize=8, loc="left")
+        ax.grid(True, which="both", alpha=0.3)
+    if numeric and _log_span(np.array(levels, dtype=float)):
+        axes[-1].set_xscale("log")
+    if not numeric:
+        axes[-1].set_xticks(range(len(levels)), [_text(v) for v in levels])
+    axes[-1].set_xlabel(parameter_label(param))
+    fig.suptitle(f"{study}: metrics against {param}")
+    fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=8,
+               ncol=min(3, len(handles)), bbox_to_anchor=(0.5, 0.965), frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.93 - 0.02 * math.ceil(len(handles) / 3)))
+    return fig
+
+
+def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str, Any]],
+                   metrics: Mapping[str, Mapping[str, Any]], units: Mapping[str, str]):
+    """Every metric over the grid of two swept parameters, values written in the cells.
+
+    Failed runs are hatched grey cells reading "failed"; a run missing from the grid
+    leaves its cell blank.
+    """
+    plt = _plt()
+    from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.patches import Patch
+
+    rlev, _ = _levels([r["labels"].get(rows) for r in runs])
+    clev, cnum = _levels([r["labels"].get(cols) for r in runs])
+    cell: dict[tuple, Mapping[str, Any]] = {}
+    for r in runs:
+        cell.setdefault((_key(r["labels"].get(rows)), _key(r["labels"].get(cols))), r)
+    names = list(metrics)
+    ncol = min(2, len(names))
+    nrow = math.ceil(len(names) / ncol)
+    w = max(3.2, 0.55 * len(clev) + 1.8)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(w * ncol + 0.5, (0.38 * len(rlev) + 1.5) * nrow + 0.8),
+                             squeeze=False)
+    any_failed = False
+    for ax, m in zip(axes.flat, names):
+        z = np.full((len(rlev), len(clev)), np.nan)
+        failed = np.zeros_like(z, dtype=bool)
+        for i, rv in enumerate(rlev):
+            for j, cv in enumerate(clev):
+                r = cell.get((rv, cv))
+                if r is None:
+                    continue
+                failed[i, j] = r["status"] != "ok"
+                z[i, j] = _metric(r, m) if not failed[i, j] else np.nan
+        fin = z[np.isfinite(z)]
+        met = metrics[m].get("type") == "met_limits"
+        norm = (Normalize(0, 1) if met else LogNorm(fin.min(), fin.max()) if _log_span(fin)
+                else Normalize(fin.min(), fin.max()) if fin.size else Normalize(0, 1))
+        im = ax.imshow(np.where(np.isfinite(z), z, np.nan), norm=norm, cmap="viridis",
+                       aspect="auto", origin="lower")
+        for i in range(len(rlev)):
+            for j in range(len(clev)):
+                if failed[i, j]:
+                    any_failed = True
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="0.85",
+                                               hatch="xx", edgecolor="red", lw=0))
+                    ax.text(j, i, "failed", ha="center", va="center", fontsize=7, color="red")
+                elif (rlev[i], clev[j]) in cell:
+                    v = z[i, j]
+                    txt = ("yes" if v == 1 else "no") if met else _text(float(v))
+                    dark = np.isfinite(v) and norm(v) < 0.5
+                    ax.text(j, i, txt, ha="center", va="center", fontsize=7,
+                            color="white" if dark else "black")
+        ax.set_xticks(range(len(clev)), [_text(v) for v in clev], fontsize=7,
+                      rotation=45 if cnum and len(clev) > 4 else 0)
+        ax.set_yticks(range(len(rlev)), [_text(v) for v in rlev], fontsize=7)
+        ax.set_xlabel(parameter_label(cols), fontsize=8)
+        ax.set_ylabel(parameter_label(rows), fontsize=8)
+        ax.set_title(metric_label(m, metrics[m], units), fontsize=9)
+        if not met:
+            fig.colorbar(im, ax=ax, fraction=0.05, pad=0.03)
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    fig.suptitle(f"{study}: metrics over {rows} × {cols}")
+    if any_failed:
+        fig.legend([Patch(facecolor="0.85", hatch="xx", edgecolor="red")], ["failed run"],
+                   loc="upper right", fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig
