@@ -14,11 +14,14 @@ channel with a nested object per block, or one channel per block).
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from .signal_map import LEGACY, UNITS
 
-__all__ = ["message_path", "build_layout", "layout_paths", "PANELS"]
+__all__ = ["message_path", "build_layout", "layout_paths", "read_schemas",
+           "schema_signal_names", "PANELS"]
 
 #: Panels per loop: (id, title, signals, x-axis signal or None for time).
 PANELS: dict[str, list[tuple[str, str, tuple[str, ...], str | None]]] = {
@@ -70,6 +73,34 @@ def message_path(schemas: Mapping[str, Mapping[str, Any]], name: str) -> str | N
             if not block and field in props:
                 return f"{topic}.{field}"
     return None
+
+
+def read_schemas(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Topic -> JSON schema of a run file's channels, from its summary (no messages read)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    if summary is None:
+        return {}
+    return {ch.topic: json.loads(summary.schemas[ch.schema_id].data)
+            for ch in summary.channels.values()}
+
+
+def schema_signal_names(schemas: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The archived signal names that channel schemas describe (``"plant.q1"``)."""
+    names = []
+    for topic, schema in schemas.items():
+        for field, sub in schema.get("properties", {}).items():
+            if field == "t":
+                continue
+            if isinstance(sub, Mapping) and sub.get("type") == "object":
+                names += [f"{field}.{f}" for f in sub.get("properties", {})]
+            elif topic == "/signals":
+                names.append(field)
+            else:
+                names.append(f"{topic.lstrip('/')}.{field}")
+    return names
 
 
 def _plot(title: str, paths: Sequence[tuple[str, str]], x_path: str | None) -> dict[str, Any]:

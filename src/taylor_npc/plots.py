@@ -55,7 +55,9 @@ def save(fig, path, tight: bool = True) -> None:
 
 
 def fig1_unicycle_path(t: np.ndarray, s: Signals, title: str = "Fig. 1: tracking performance"):
-    fig, (ax,) = _fig(1, title)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.6, 5.2))
+    fig.suptitle(title)
     ax.plot(s["Z_ref"][:, 0], s["Z_ref"][:, 1], "k--", label="reference (29)")
     ax.plot(s["Z"][:, 0], s["Z"][:, 1], "C0", label="robot (28)")
     ax.plot(s["Z"][0, 0], s["Z"][0, 1], "C0o", label="robot start")
@@ -63,14 +65,14 @@ def fig1_unicycle_path(t: np.ndarray, s: Signals, title: str = "Fig. 1: tracking
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper right", fontsize=8)
     ax.grid(True, alpha=0.3)
     return fig
 
 
 def fig2_unicycle_error(t: np.ndarray, s: Signals, title: str = "Fig. 2: position tracking error"):
     fig, (ax,) = _fig(1, title)
-    ax.semilogy(t, np.maximum(s["e_r"], 1e-12), label="e_r(t)")
+    ax.semilogy(t, np.maximum(s["e_r"], 1e-12), label="e_r(t) = |(x, y) - (x_ref, y_ref)|")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("e_r [m]")
     ax.legend(loc="best")
@@ -79,28 +81,38 @@ def fig2_unicycle_error(t: np.ndarray, s: Signals, title: str = "Fig. 2: positio
 
 
 def fig3_unicycle_inputs(t: np.ndarray, s: Signals, title: str = "Fig. 3: manipulated variables"):
-    fig, (a1, a2) = _fig(2, title)
-    a1.plot(t, s["U"][:, 0], label="v(t)")
-    a1.set_ylabel("v [m/s]")
-    a2.plot(t, s["U"][:, 1], "C1", label="w(t)")
-    a2.set_ylabel("w [rad/s]")
-    a2.set_xlabel("t [s]")
-    for a in (a1, a2):
-        a.legend(loc="best")
-        a.grid(True, alpha=0.3)
+    """The axes are scaled to the inputs after the first 0.1 s: the first commands are
+    hundreds of times the steady ones and are written as text instead."""
+    fig, axes = _fig(2, title)
+    late = t >= min(0.1, t[-1] / 2)
+    handles = []
+    for j, (ax, name, unit) in enumerate(zip(axes, ("v", "w"), ("m/s", "rad/s"))):
+        u = s["U"][:, j]
+        handles += ax.plot(t, u, f"C{j}", label=f"{name}(t)")
+        lo, hi = np.nanmin(u[late]), np.nanmax(u[late])
+        pad = 0.3 * (hi - lo) or 0.3 * abs(hi) or 1.0
+        ax.set_ylim(min(lo - pad, 0.0), hi + pad)
+        k = int(np.nanargmax(np.abs(u)))
+        if not lo - pad <= u[k] <= hi + pad:
+            ax.annotate(f"off scale: {name} = {u[k]:.4g} {unit} at t = {t[k]:.3g} s",
+                        xy=(0.98, 0.06), xycoords="axes fraction", ha="right", fontsize=8)
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(handles, [h.get_label() for h in handles], loc="center right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
     return fig
 
 
 def _joints(t, runs, key, ref_key, unit, title):
     fig, axes = _fig(2, title)
+    first = next(iter(runs.values()))
     for j, ax in enumerate(axes):
-        first = next(iter(runs.values()))
-        ax.plot(t, first[ref_key][:, j], "k--", label=f"{ref_key}{j + 1}")
+        ax.plot(t, first[ref_key][:, j], "k--", label=f"reference {ref_key}")
         for i, (label, s) in enumerate(runs.items()):
-            ax.plot(t, s[key][:, j], f"C{i}", label=f"{key}{j + 1} ({label})")
+            ax.plot(t, s[key][:, j], f"C{i}", label=f"{key} ({label})")
         ax.set_ylabel(f"{key}{j + 1} [{unit}]")
-        ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     return fig
 
@@ -119,14 +131,14 @@ def fig6_observer_error(t, s: Signals, title: str = "Fig. 6: estimation error"):
     x = np.c_[s["q"], s["q_dot"]]
     err = s["x_hat"] - x
     for j in range(2):
-        a1.plot(t, err[:, j], f"C{j}", label=f"q_hat{j + 1} - q{j + 1}")
-        a2.plot(t, err[:, 2 + j], f"C{j}", label=f"q_dot_hat{j + 1} - q_dot{j + 1}")
-    a1.set_ylabel("position error [rad]")
-    a2.set_ylabel("velocity error [rad/s]")
+        a1.plot(t, err[:, j], f"C{j}", label=f"joint {j + 1}")
+        a2.plot(t, err[:, 2 + j], f"C{j}", label=f"joint {j + 1}")
+    a1.set_ylabel("q_hat - q [rad]")
+    a2.set_ylabel("q_dot_hat - q_dot [rad/s]")
     a2.set_xlabel("t [s]")
+    a1.legend(loc="lower right", fontsize=8)
     for a in (a1, a2):
         a.set_xlim(0, min(t[-1], 0.5))
-        a.legend(loc="best", fontsize=8)
         a.grid(True, alpha=0.3)
     return fig
 
@@ -135,31 +147,40 @@ def fig7_torques(t, runs: Mapping[str, Signals], title: str = "Fig. 7: applied c
     fig, axes = _fig(2, title)
     for j, ax in enumerate(axes):
         for i, (label, s) in enumerate(runs.items()):
-            ax.plot(t, s["tau"][:, j], f"C{i}", label=f"tau{j + 1} ({label})")
+            ax.plot(t, s["tau"][:, j], f"C{i}", label=label)
         ax.set_ylabel(f"tau{j + 1} [N m]")
         ax.set_yscale("symlog", linthresh=100.0)
-        ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
     return fig
 
 
 def fig8_mismatch(t, runs: Mapping[str, Signals], title: str = "Fig. 8: q2 in the mismatched case"):
-    """``runs``: e.g. {'(a) without integral action': ..., '(b) with integral action': ...}."""
+    """``runs``: e.g. {'(a) without integral action': ..., '(b) with integral action': ...}.
+
+    The error axis is scaled to the errors after the first second, so that the steady
+    offset and its decay under integral action stay visible beside the start transient.
+    """
     fig, (a1, a2) = _fig(2, title)
     first = next(iter(runs.values()))
-    a1.plot(t, first["q_ref"][:, 1], "k--", label="q_ref2")
+    a1.plot(t, first["q_ref"][:, 1], "k--", label="reference q_ref2")
+    late = t >= min(1.0, t[-1] / 2)
+    lo, hi = 0.0, 0.0
     for i, (label, s) in enumerate(runs.items()):
+        e2 = (s["q"] - s["q_ref"])[:, 1]
         a1.plot(t, s["q"][:, 1], f"C{i}", label=f"q2 {label}")
-        a2.plot(t, (s["q"] - s["q_ref"])[:, 1], f"C{i}", label=f"e2 {label}")
+        a2.plot(t, e2, f"C{i}")
+        lo, hi = min(lo, np.nanmin(e2[late])), max(hi, np.nanmax(e2[late]))
     a1.set_ylabel("q2 [rad]")
-    a2.set_ylabel("q2 - q_ref2 [rad]")
+    a2.set_ylabel("e2 = q2 - q_ref2 [rad]")
     a2.set_xlabel("t [s]")
     a2.axhline(0.0, color="k", lw=0.5)
+    pad = 0.25 * (hi - lo) or 0.01
+    a2.set_ylim(lo - pad, hi + pad)
+    a1.legend(loc="lower right", fontsize=8)
     for a in (a1, a2):
-        a.legend(loc="best", fontsize=8)
         a.grid(True, alpha=0.3)
-    a2.set_ylim(-0.02, 0.06)
     return fig
 
 

@@ -22,6 +22,7 @@ of all of them are pooled for the paper's figures. Written into ``DIR``:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -153,7 +154,8 @@ def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
 
     Among the ok runs matching the first alternative that any run matches, the one whose
     study set the fewest other parameters wins (the closest to the paper's settings),
-    then the longest; ties go to the first in study and design order.
+    then the one from the study with the fewest runs (the one made for it); ties go to
+    the first in study and design order.
     """
     for criteria in PAPER_RUNS[label]:
         found = []
@@ -162,12 +164,18 @@ def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
                 p = st.parameters.get(r["id"])
                 if r["status"] == "ok" and p is not None and _matches(p, criteria):
                     extra = len(set(r.get("parameters", {})) - set(criteria))
-                    found.append((extra, -p.get("t_final", 0.0), si, ri, st, r))
+                    found.append((extra, len(st.runs), si, ri, st, r))
         if found:
             *_, st, r = min(found, key=lambda x: x[:4])
-            arch = archive.read_run(st.file(r))
-            return Chosen(st, r, arch.t, plot_signals(arch.signals))
+            t, signals = _read(st.file(r))
+            return Chosen(st, r, t, signals)
     return None
+
+
+@functools.lru_cache(maxsize=16)
+def _read(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    arch = archive.read_run(path)
+    return arch.t, plot_signals(arch.signals)
 
 
 def _common(runs: Mapping[str, Chosen]) -> tuple[np.ndarray, dict[str, dict[str, np.ndarray]]]:
@@ -299,7 +307,7 @@ def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
 
 def foxglove_layouts(studies: Sequence[StudyIndex], out: Path) -> list[tuple[str, str]]:
     """One layout per loop (arm, unicycle) from the first run file of that loop."""
-    from .foxglove_layout import build_layout
+    from .foxglove_layout import build_layout, read_schemas, schema_signal_names
 
     written, seen = [], set()
     for st in studies:
@@ -307,13 +315,13 @@ def foxglove_layouts(studies: Sequence[StudyIndex], out: Path) -> list[tuple[str
             path = st.file(r)
             if r["status"] == "pending" or not path.exists():
                 continue
-            arch = archive.read_run(path)
-            kind = kind_of(arch.signals)
+            schemas = read_schemas(path)
+            kind = kind_of(schema_signal_names(schemas))
             if kind is None or kind in seen:
                 continue
             seen.add(kind)
             name = f"foxglove_layout_{kind}.json"
-            layout = build_layout(kind, arch.schemas)
+            layout = build_layout(kind, schemas)
             (out / name).write_text(json.dumps(layout, indent=1) + "\n", encoding="utf-8")
             written.append((name, st.link(r)))
     return written
