@@ -39,7 +39,8 @@ PARAMETER_NAMES: dict[str, str] = {
     "payload": "payload (group level)", "friction": "friction (group level)",
 }
 _FAILED = dict(marker="x", color="red", ms=9, mew=2, ls="none", zorder=5)
-_INF = dict(marker="^", color="0.3", ms=8, ls="none", zorder=5)
+_MARKERS = "osD^vP*X"
+_INF = dict(marker="^", color="0.3", ms=8, ls="none", zorder=5, mec="k")
 
 
 def parameter_label(name: str) -> str:
@@ -98,6 +99,19 @@ def _metric(r: Mapping[str, Any], m: str) -> float:
         return math.nan
 
 
+def _top_legend(fig, handles: Mapping[str, Any], ncol: int = 3) -> None:
+    """One legend for the whole figure, under the title; lays the axes out below it."""
+    height = fig.get_size_inches()[1]
+    if any(len(k) > 28 for k in handles):
+        ncol = 2
+    rows = math.ceil(len(handles) / ncol)
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=8,
+                   ncol=min(ncol, len(handles)), frameon=False,
+                   bbox_to_anchor=(0.5, 1.0 - 0.38 / height))
+    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.3 + 0.19 * rows) / height))
+
+
 def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
                 metrics: Mapping[str, Mapping[str, Any]], others: Sequence[str],
                 units: Mapping[str, str]):
@@ -133,17 +147,21 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         for gi, (gkey, members) in enumerate(groups.items()):
             members = sorted(members, key=lambda r: levels.index(_key(r["labels"].get(param))))
             x = np.array([pos[_key(r["labels"].get(param))] for r in members], dtype=float)
+            if not numeric:  # levels are categories: dodge the lines so none hides another
+                x += 0.06 * (gi - (len(groups) - 1) / 2)
             y = np.array([_metric(r, m) for r in members])
             ok = np.array([r["status"] == "ok" for r in members])
             label = ", ".join(f"{o} = {_text(v)}" for o, v in zip(others, gkey)) or "runs"
             yy = np.where(ok & np.isfinite(y), y, np.nan)
-            (h,) = ax.plot(x, yy, "o-", color=f"C{gi % 10}", label=label)
+            (h,) = ax.plot(x, yy, "-", marker=_MARKERS[gi % len(_MARKERS)], color=f"C{gi % 10}",
+                           label=label)
             handles.setdefault(label, h)
             inf = ok & np.isinf(y)
             if inf.any():
-                handles.setdefault("infinite (e.g. never settles)", ax.plot(
-                    x[inf], np.ones(inf.sum()), transform=ax.get_xaxis_transform(),
-                    clip_on=False, **_INF)[0])
+                ax.plot(x[inf], np.ones(inf.sum()), transform=ax.get_xaxis_transform(),
+                        clip_on=False, **{**_INF, "color": f"C{gi % 10}"})
+                handles.setdefault("infinite (never settles)",
+                                   ax.plot([], [], **_INF)[0])
             bad = ~ok
             if bad.any():
                 fin = bad & np.isfinite(y)
@@ -162,16 +180,16 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         ax.set_ylabel(metric_label(m, metrics[m], units), fontsize=8)
         if metrics[m].get("description"):
             ax.set_title(metrics[m]["description"], fontsize=8, loc="left")
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, alpha=0.3)
     if numeric and _log_span(np.array(levels, dtype=float)):
         axes[-1].set_xscale("log")
     if not numeric:
         axes[-1].set_xticks(range(len(levels)), [_text(v) for v in levels])
     axes[-1].set_xlabel(parameter_label(param))
     fig.suptitle(f"{study}: metrics against {param}")
-    fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=8,
-               ncol=min(3, len(handles)), bbox_to_anchor=(0.5, 0.965), frameon=False)
-    fig.tight_layout(rect=(0, 0, 1, 0.93 - 0.02 * math.ceil(len(handles) / 3)))
+    if len(groups) == 1:
+        handles.pop("runs", None)  # one line: nothing to tell apart
+    _top_legend(fig, handles)
     return fig
 
 
@@ -192,7 +210,7 @@ def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str,
     for r in runs:
         cell.setdefault((_key(r["labels"].get(rows)), _key(r["labels"].get(cols))), r)
     names = list(metrics)
-    ncol = min(2, len(names))
+    ncol = min(3, len(names))
     nrow = math.ceil(len(names) / ncol)
     w = max(3.2, 0.55 * len(clev) + 1.8)
     fig, axes = plt.subplots(nrow, ncol, figsize=(w * ncol + 0.5, (0.38 * len(rlev) + 1.5) * nrow + 0.8),
@@ -223,7 +241,7 @@ def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str,
                     ax.text(j, i, "failed", ha="center", va="center", fontsize=7, color="red")
                 elif (rlev[i], clev[j]) in cell:
                     v = z[i, j]
-                    txt = ("yes" if v == 1 else "no") if met else _text(float(v))
+                    txt = ("yes" if v == 1 else "no") if met else f"{float(v):.4g}"
                     dark = np.isfinite(v) and norm(v) < 0.5
                     ax.text(j, i, txt, ha="center", va="center", fontsize=7,
                             color="white" if dark else "black")
@@ -238,8 +256,6 @@ def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str,
     for ax in list(axes.flat)[len(names):]:
         ax.set_visible(False)
     fig.suptitle(f"{study}: metrics over {rows} × {cols}")
-    if any_failed:
-        fig.legend([Patch(facecolor="0.85", hatch="xx", edgecolor="red")], ["failed run"],
-                   loc="upper right", fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    _top_legend(fig, {"failed run": Patch(facecolor="0.85", hatch="xx", edgecolor="red")}
+                if any_failed else {})
     return fig
