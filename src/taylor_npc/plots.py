@@ -8,7 +8,8 @@ core never needs it.
 
 from __future__ import annotations
 
-from typing import Mapping
+import math
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -24,6 +25,7 @@ __all__ = [
     "side_by_side",
     "ARM_TRACKING_ROWS",
     "ARM_INTEGRAL_ROWS",
+    "legend_under_title",
     "save",
 ]
 
@@ -184,6 +186,20 @@ def fig8_mismatch(t, runs: Mapping[str, Signals], title: str = "Fig. 8: q2 in th
     return fig
 
 
+def legend_under_title(fig, handles: Mapping[str, Any], ncol: int = 3) -> None:
+    """One legend for the whole figure, under the title; lays the axes out below it."""
+    height = fig.get_size_inches()[1]
+    if any(len(k) > 28 for k in handles):
+        ncol = 2
+    rows = math.ceil(len(handles) / ncol)
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=8,
+                   ncol=min(ncol, len(handles)), frameon=False,
+                   bbox_to_anchor=(0.5, 1.0 - 0.32 / height))
+    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.4 + 0.2 * rows) / height))
+
+
+
 # --- presets side by side -----------------------------------------------------------------
 
 #: A row of :func:`side_by_side`: y label, y scale, and its series as
@@ -252,7 +268,5 @@ def side_by_side(runs: Mapping[str, tuple[np.ndarray, Signals]], rows, title: st
             ax.grid(True, which="both", alpha=0.3)
         axes[-1, c].set_xlabel("t [s]")
     fig.suptitle(title)
-    fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=len(handles),
-               fontsize=8, bbox_to_anchor=(0.5, 0.955), frameon=False)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    legend_under_title(fig, handles, ncol=len(handles))
     return fig

@@ -135,10 +135,10 @@ def study_dirs(root: str | Path) -> list[Path]:
 class Chosen:
     """A run picked for a figure, with its signals in the figures' columns."""
 
-    study: StudyIndex
-    run: dict[str, Any]
-    t: np.ndarray
-    signals: dict[str, np.ndarray]
+    study: StudyIndex = field(repr=False)
+    run: dict[str, Any] = field(repr=False)
+    t: np.ndarray = field(repr=False)
+    signals: dict[str, np.ndarray] = field(repr=False)
 
     def cite(self) -> str:
         return f"{self.study.name} / [{self.run['id'][:10]}]({self.study.link(self.run)})"
@@ -272,7 +272,7 @@ def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]
         if a and b:
             fig = plots.side_by_side({left[0]: (a.t, a.signals), right[0]: (b.t, b.signals)},
                                      rows, title)
-            plots.save(fig, out / name)
+            plots.save(fig, out / name, tight=False)
             figs.append(Figure(name, caption, [a, b]))
     return figs
 

@@ -17,7 +17,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .plots import _plt
+from .plots import _plt, legend_under_title
+from .signal_map import canonical
 
 __all__ = ["swept_keys", "parameter_label", "metric_label", "line_figure", "heatmap_figure"]
 
@@ -58,8 +59,8 @@ def metric_label(name: str, spec: Mapping[str, Any], units: Mapping[str, str]) -
     elif kind == "met_limits":
         return f"{name} (met: 1)"
     else:
-        sig = {units.get(s, "") for s in spec.get("signals", [])}
-        unit = sig.pop() if len(sig) == 1 else "mixed units" if sig else ""
+        sig = dict.fromkeys(units.get(canonical(s), "") for s in spec.get("signals", []))
+        unit = ", ".join(u for u in sig if u)
     return f"{name} [{unit}]" if unit else name
 
 
@@ -97,19 +98,6 @@ def _metric(r: Mapping[str, Any], m: str) -> float:
         return float(v)
     except (TypeError, ValueError):
         return math.nan
-
-
-def _top_legend(fig, handles: Mapping[str, Any], ncol: int = 3) -> None:
-    """One legend for the whole figure, under the title; lays the axes out below it."""
-    height = fig.get_size_inches()[1]
-    if any(len(k) > 28 for k in handles):
-        ncol = 2
-    rows = math.ceil(len(handles) / ncol)
-    if handles:
-        fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=8,
-                   ncol=min(ncol, len(handles)), frameon=False,
-                   bbox_to_anchor=(0.5, 1.0 - 0.38 / height))
-    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.3 + 0.19 * rows) / height))
 
 
 def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
@@ -189,7 +177,7 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
     fig.suptitle(f"{study}: metrics against {param}")
     if len(groups) == 1:
         handles.pop("runs", None)  # one line: nothing to tell apart
-    _top_legend(fig, handles)
+    legend_under_title(fig, handles)
     return fig
 
 
@@ -256,6 +244,6 @@ def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str,
     for ax in list(axes.flat)[len(names):]:
         ax.set_visible(False)
     fig.suptitle(f"{study}: metrics over {rows} × {cols}")
-    _top_legend(fig, {"failed run": Patch(facecolor="0.85", hatch="xx", edgecolor="red")}
+    legend_under_title(fig, {"failed run": Patch(facecolor="0.85", hatch="xx", edgecolor="red")}
                 if any_failed else {})
     return fig
