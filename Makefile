@@ -14,8 +14,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
+# Builds the FMUs, runs every study in studies/ into results/<study>/ (the core presets
+# when there is none) and writes results/report.md with the figures.
 demo: venv
-	$(VENV)/bin/taylor-npc demo --out results
+	$(PY) build_fmu.py
+	$(VENV)/bin/taylor-npc demo --out results --studies studies
 
 test: venv
 	$(PY) -m pytest -q

@@ -18,7 +18,7 @@ def png_size(path: Path) -> tuple[int, int]:
 
 def test_demo_writes_eight_figures_and_a_summary(tmp_path):
     pytest.importorskip("matplotlib")
-    assert cli.main(["demo", "--out", str(tmp_path)]) == 0
+    assert cli.main(["demo", "--presets", "--out", str(tmp_path)]) == 0
     figs = sorted(p.name for p in tmp_path.glob("fig*.png"))
     assert len(figs) == 8, figs
     for f in figs:

@@ -1,4 +1,11 @@
-"""`taylor-npc demo`: the paper's scenarios on the core, figures and a summary table."""
+"""`taylor-npc demo`: the paper's studies, archived and reported; or the core presets.
+
+With study files in ``--studies`` (default ``studies/``), each runs into
+``OUT/<study name>/`` (``taylor-npc run``; finished runs are kept, so a second demo only
+reports) and ``taylor-npc report OUT`` writes the figures and ``OUT/report.md``. When
+none is there or none is valid, or with ``--presets``, the core simulator runs the
+named presets directly and writes ``fig1..fig8`` and ``summary.csv`` (no archive).
+"""
 
 from __future__ import annotations
 
@@ -12,7 +19,7 @@ import numpy as np
 from . import presets
 from .simulate import SimResult, simulate
 
-__all__ = ["add_parser", "run_demo", "summarise"]
+__all__ = ["add_parser", "run_demo", "run_studies", "summarise"]
 
 
 def summarise(name: str, r: SimResult, wall: float) -> dict:
@@ -72,8 +79,50 @@ def run_demo(out: Path) -> list[dict]:
     return rows
 
 
+def run_studies(files: list[Path], out: Path, workers: int | None = None) -> list[str]:
+    """Run each study file into ``out/<study name>``; returns the names of those that ran.
+
+    An invalid study file is reported and skipped; failed runs are kept in the archive
+    (the report shows them).
+    """
+    import sys
+
+    from .study import StudyDirError, run_study
+    from .study_schema import StudyError, load_study
+
+    ran = []
+    for f in files:
+        try:
+            study = load_study(f)
+        except StudyError as exc:
+            print(f"  {f.name}: invalid, skipped:\n    " + "\n    ".join(exc.errors))
+            continue
+        t0 = time.perf_counter()
+        try:
+            outcome = run_study(study, out / study.name, workers=workers, stream=sys.stderr)
+        except StudyDirError as exc:
+            print(f"  {f.name}: {exc}, skipped")
+            continue
+        n_ok = sum(r["status"] == "ok" for r in outcome.runs)
+        print(f"  {study.name:28s} {len(outcome.runs):3d} runs, {n_ok} ok, "
+              f"{outcome.n_failed} failed ({time.perf_counter() - t0:.1f} s)")
+        ran.append(study.name)
+    return ran
+
+
 def _main(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    files = [] if args.presets else sorted(Path(args.studies).glob("*.yaml"))
+    if files:
+        print(f"running {len(files)} studies from {args.studies}/ into {out}/")
+        out.mkdir(parents=True, exist_ok=True)
+        if run_studies(files, out, args.workers):
+            from .report import build_report
+
+            path = build_report(out)
+            print(f"report written to {path.resolve()}")
+            return 0
+        print("no study ran; falling back to the core presets")
     print(f"running {len(presets.PRESETS)} paper scenarios on the core simulator")
     run_demo(out)
     print(f"figures and summary.csv written to {out.resolve()}")
@@ -81,6 +130,11 @@ def _main(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("demo", help="run the paper's scenarios and write figures to --out")
+    p = sub.add_parser("demo", help="run the paper's studies and write the report to --out")
     p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--studies", default="studies",
+                   help="folder of study files to run (default: studies)")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes per study")
+    p.add_argument("--presets", action="store_true",
+                   help="run the core presets only (no studies, no archive)")
     p.set_defaults(func=_main)

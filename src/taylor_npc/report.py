@@ -283,6 +283,10 @@ def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
 
     runs = [r for r in st.runs if r["status"] != "pending"]
     keys = sweep_plots.swept_keys(runs)
+    # A list design may set a key in some cases only: the others ran with the default.
+    full = {r["id"]: st.parameters.get(r["id"], {}) for r in runs}
+    runs = [{**r, "labels": {**{k: full[r["id"]][k] for k in keys if k in full[r["id"]]},
+                             **r["labels"]}} for r in runs]
     if not keys or not st.metrics:
         return []
     slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", st.name)
@@ -355,7 +359,7 @@ def _table(st: StudyIndex) -> list[str]:
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in runs:
         cells = [f"[{r['id'][:10]}]({st.link(r)})", r["status"]]
-        cells += [format_value(r["labels"].get(k, "")) for k in keys]
+        cells += [format_value(r["labels"].get(k, r["parameters"].get(k, ""))) for k in keys]
         cells += [format_value(r["metrics"].get(m, "")) for m in metrics]
         if failed:
             cells.append(format_value(r["error"]))
