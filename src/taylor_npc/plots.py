@@ -186,9 +186,10 @@ def fig8_mismatch(t, runs: Mapping[str, Signals], title: str = "Fig. 8: q2 in th
     return fig
 
 
-def legend_under_title(fig, handles: Mapping[str, Any], ncol: int = 3) -> None:
-    """One legend for the whole figure, under the title; lays the axes out below it."""
+def legend_under_title(fig, title: str, handles: Mapping[str, Any], ncol: int = 3) -> None:
+    """The title, one legend for the whole figure under it, the axes laid out below."""
     height = fig.get_size_inches()[1]
+    fig.suptitle(title, y=1.0 - 0.08 / height, va="top")
     if any(len(k) > 28 for k in handles):
         ncol = 2
     rows = math.ceil(len(handles) / ncol)
@@ -267,6 +268,5 @@ def side_by_side(runs: Mapping[str, tuple[np.ndarray, Signals]], rows, title: st
                 ax.set_ylabel(ylabel)
             ax.grid(True, which="both", alpha=0.3)
         axes[-1, c].set_xlabel("t [s]")
-    fig.suptitle(title)
-    legend_under_title(fig, handles, ncol=len(handles))
+    legend_under_title(fig, title, handles, ncol=len(handles))
     return fig

@@ -232,14 +232,14 @@ def paper_figures(studies: Sequence[StudyIndex], out: Path) -> tuple[list[Figure
              "Fig. 4: joint positions against the references.", used)
         save(plots.fig5_arm_velocities(t, s), "fig5_arm_velocities.png",
              "Fig. 5: joint velocities against the references.", used)
+        obs = next((c for c in nominal.values() if "x_hat" in c.signals), None)
+        if obs is not None:
+            save(plots.fig6_observer_error(obs.t, obs.signals), "fig6_observer_error.png",
+                 "Fig. 6: observer estimation error, first 0.5 s.", [obs])
+        else:
+            missing.append("Fig. 6: the nominal arm runs recorded no observer estimates")
         save(plots.fig7_torques(t, s), "fig7_torques.png",
              "Fig. 7: torques (symmetric log scale above 100 N m).", used)
-    obs = next((c for c in nominal.values() if "x_hat" in c.signals), None)
-    if obs is not None:
-        save(plots.fig6_observer_error(obs.t, obs.signals), "fig6_observer_error.png",
-             "Fig. 6: observer estimation error, first 0.5 s.", [obs])
-    elif nominal:
-        missing.append("Fig. 6: the nominal arm runs recorded no observer estimates")
     mis = {k: pick[v] for k, v in (("(a) no integral action", "mismatch"),
                                     ("(b) integral, exact α_k", "integral exact"),
                                     ("(b') integral, printed α_k", "integral printed"))
@@ -420,7 +420,8 @@ def build_report(root: str | Path) -> Path:
     md += ["## Studies", ""]
     for st in studies:
         m = st.manifest
-        md += [f"### {st.name}", "", " ".join(str(m.get("description", "")).split()), "",
+        description = " ".join(str(m.get("description") or "").split())
+        md += [f"### {st.name}", ""] + ([description, ""] if description else []) + [
                f"Folder `{os.path.relpath(st.dir, root)}/`: {len(st.runs)} runs, "
                + ", ".join(f"{v} {k}" for k, v in m.get("counts", {}).items()) + ".", ""]
         if st.metrics:

@@ -171,13 +171,14 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         ax.grid(True, alpha=0.3)
     if numeric and _log_span(np.array(levels, dtype=float)):
         axes[-1].set_xscale("log")
+    elif numeric and len(levels) <= 4:  # a switch or a few cases: tick exactly those
+        axes[-1].set_xticks(levels, [_text(v) for v in levels])
     if not numeric:
         axes[-1].set_xticks(range(len(levels)), [_text(v) for v in levels])
     axes[-1].set_xlabel(parameter_label(param))
-    fig.suptitle(f"{study}: metrics against {param}")
     if len(groups) == 1:
         handles.pop("runs", None)  # one line: nothing to tell apart
-    legend_under_title(fig, handles)
+    legend_under_title(fig, f"{study}: metrics against {param}", handles)
     return fig
 
 
@@ -243,7 +244,6 @@ def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str,
             fig.colorbar(im, ax=ax, fraction=0.05, pad=0.03)
     for ax in list(axes.flat)[len(names):]:
         ax.set_visible(False)
-    fig.suptitle(f"{study}: metrics over {rows} × {cols}")
-    legend_under_title(fig, {"failed run": Patch(facecolor="0.85", hatch="xx", edgecolor="red")}
+    legend_under_title(fig, f"{study}: metrics over {rows} × {cols}", {"failed run": Patch(facecolor="0.85", hatch="xx", edgecolor="red")}
                 if any_failed else {})
     return fig
