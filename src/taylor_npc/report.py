@@ -35,31 +35,40 @@ import numpy as np
 
 from . import archive
 from .backends import unjson_float
-from .signal_map import UNITS, kind_of, plot_signals
+from .signal_map import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
 __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser",
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
 
-_NOMINAL = {"delta_m2": 0.0, "delta_l2": 0.0, "delta_I2": 0.0, "f_v": 0.0, "f_c": 0.0}
-# Section 3.2: payload on link 2 and friction (the core backend's "mismatch: paper").
-_MISMATCH = {"delta_m2": 5.0, "delta_l2": 0.3, "delta_I2": 1.0 / 6.0, "f_v": 10.0, "f_c": 10.0}
-_ARM = {"h": 0.01, "Q1": 200.0, "Q2": 200.0, "observer": 1.0}
-_TIGHT, _PRINTED = {"R": 1e-12}, {"R": 1e-8}
-_UNICYCLE = {"h": 0.01, "Q": 1e4, "R": 1e-7, "d": 0.5, "v_ref": 15.0, "w_ref": 4.0}
+_D = "plant.delta_"
+_NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}
+# Section 3.2: payload on link 2 and friction (the group level "mismatch: paper").
+_MISMATCH = {f"{_D}m2": 5.0, f"{_D}l2": 0.3, f"{_D}I2": 1.0 / 6.0, "plant.f_v": 10.0,
+             "plant.f_c": 10.0}
+_ARM = {"controller.h": 0.01, "controller.Q1_11": 200.0, "controller.Q1_22": 200.0,
+        "controller.Q2_11": 200.0, "controller.Q2_22": 200.0, "controller.observer": 1.0}
+_TIGHT = {"controller.R_11": 1e-12, "controller.R_22": 1e-12}
+_PRINTED = {"controller.R_11": 1e-8, "controller.R_22": 1e-8}
+_INTEGRAL = {"controller.integral": 1.0, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4}
+_UNICYCLE = {"controller.h": 0.01, "controller.Q_11": 1e4, "controller.Q_22": 1e4,
+             "controller.Q_33": 1e4, "controller.R_11": 1e-7, "controller.R_22": 1e-7,
+             "plant.d": 0.5, "reference.v_ref": 15.0, "reference.w_ref": 4.0}
 
-#: The runs each figure needs, by parameter values (the core backend's names): label ->
-#: alternatives, the first one any run matches is used.
+#: The runs each figure needs, by parameter values (the systems' ``component.variable``
+#: names; archives with the older flat names are translated): label -> alternatives,
+#: the first one any run matches is used.
 PAPER_RUNS: dict[str, list[dict[str, float]]] = {
     "unicycle": [_UNICYCLE],
-    "arm tight": [{**_ARM, **_NOMINAL, **_TIGHT, "integral": 0.0}],
-    "arm printed": [{**_ARM, **_NOMINAL, **_PRINTED, "integral": 0.0}],
-    "mismatch": [{**_ARM, **_MISMATCH, **R, "integral": 0.0} for R in (_TIGHT, _PRINTED)],
-    "integral exact": [{**_ARM, **_MISMATCH, **R, "integral": 1.0, "printed_alpha": 0.0,
-                        "Q0": 1e4} for R in (_TIGHT, _PRINTED)],
-    "integral printed": [{**_ARM, **_MISMATCH, **R, "integral": 1.0, "printed_alpha": 1.0,
-                          "Q0": 1e4} for R in (_TIGHT, _PRINTED)],
+    "arm tight": [{**_ARM, **_NOMINAL, **_TIGHT, "controller.integral": 0.0}],
+    "arm printed": [{**_ARM, **_NOMINAL, **_PRINTED, "controller.integral": 0.0}],
+    "mismatch": [{**_ARM, **_MISMATCH, **R, "controller.integral": 0.0}
+                 for R in (_TIGHT, _PRINTED)],
+    "integral exact": [{**_ARM, **_MISMATCH, **R, **_INTEGRAL, "controller.printed_alpha": 0.0}
+                       for R in (_TIGHT, _PRINTED)],
+    "integral printed": [{**_ARM, **_MISMATCH, **R, **_INTEGRAL,
+                          "controller.printed_alpha": 1.0} for R in (_TIGHT, _PRINTED)],
 }
 
 
@@ -76,7 +85,8 @@ class StudyIndex:
     manifest : dict
         ``manifest.json`` with metric, parameter and timing values decoded.
     parameters : dict of str to dict
-        Run id -> every parameter value of the run (from its MCAP ``run`` record).
+        Run id -> every parameter value of the run (from its MCAP ``run`` record), under
+        the systems' names (:func:`~taylor_npc.signal_map.canonical_parameters`).
     """
 
     dir: Path
@@ -116,7 +126,7 @@ def load_index(study_dir: str | Path) -> StudyIndex:
         path = index.file(r)
         if r["status"] != "pending" and path.exists():
             rec = archive.decode_run_record(archive.read_run_metadata(path)["run"])
-            index.parameters[r["id"]] = rec.get("parameters", {})
+            index.parameters[r["id"]] = canonical_parameters(rec.get("parameters", {}))
     return index
 
 
@@ -145,8 +155,13 @@ class Chosen:
 
 
 def _matches(params: Mapping[str, float], criteria: Mapping[str, float]) -> bool:
-    return all(k in params and math.isclose(float(params[k]), v, rel_tol=1e-6)
-               for k, v in criteria.items())
+    def close(x: Any, v: float) -> bool:
+        try:
+            return math.isclose(float(x), v, rel_tol=1e-6)
+        except (TypeError, ValueError):
+            return False
+
+    return all(k in params and close(params[k], v) for k, v in criteria.items())
 
 
 def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
@@ -163,7 +178,8 @@ def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
             for ri, r in enumerate(st.runs):
                 p = st.parameters.get(r["id"])
                 if r["status"] == "ok" and p is not None and _matches(p, criteria):
-                    extra = len(set(r.get("parameters", {})) - set(criteria))
+                    extra = len(set(canonical_parameters(r.get("parameters", {})))
+                                - set(criteria))
                     found.append((extra, len(st.runs), si, ri, st, r))
         if found:
             *_, st, r = min(found, key=lambda x: x[:4])
@@ -277,23 +293,35 @@ def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]
     return figs
 
 
+def _values(full: Mapping[str, float], keys: Sequence[str]) -> dict[str, float]:
+    """The run's value of each key, under its own name or its legacy flat name."""
+    out = {}
+    for k in keys:
+        name = k if k in full else next(iter(LEGACY_PARAMETERS.get(k, ())), None)
+        if name in full:
+            out[k] = full[name]
+    return out
+
+
 def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
     """Each metric against each swept parameter of one study."""
     from . import plots, sweep_plots
 
     runs = [r for r in st.runs if r["status"] != "pending"]
-    keys = sweep_plots.swept_keys(runs)
     # A list design may set a key in some cases only: the others ran with the default.
-    full = {r["id"]: st.parameters.get(r["id"], {}) for r in runs}
-    runs = [{**r, "labels": {**{k: full[r["id"]][k] for k in keys if k in full[r["id"]]},
-                             **r["labels"]}} for r in runs]
+    keys = sweep_plots.swept_keys(runs, together=False)
+    runs = [{**r, "labels": {**_values(st.parameters.get(r["id"], {}), keys), **r["labels"]}}
+            for r in runs]
+    together = sweep_plots.varied_together(runs)
+    keys = sweep_plots.swept_keys(runs)
     if not keys or not st.metrics:
         return []
     slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", st.name)
     figs = []
     for k in keys:
         others = [o for o in keys if o != k]
-        fig = sweep_plots.line_figure(st.name, k, runs, st.metrics, others, UNITS)
+        fig = sweep_plots.line_figure(st.name, k, runs, st.metrics, others, UNITS,
+                                      together.get(k, ()))
         name = f"sweep_{slug}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', k)}.png"
         plots.save(fig, out / name, tight=False)
         figs.append(Figure(name, f"{st.name}: every metric against {k}"

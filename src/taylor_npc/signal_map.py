@@ -1,4 +1,5 @@
-"""Archived signal names -> the arrays the paper's figures take (:mod:`taylor_npc.plots`).
+"""Archived names: signals -> the arrays the paper's figures take (:mod:`taylor_npc.plots`),
+and parameters -> the co-simulated systems' ``component.variable`` names.
 
 A run archive names each signal after the FMU variable of the co-simulated loop, prefixed
 by the block that produces it (``plant.q_dot1``, ``reference.q_ref1``,
@@ -8,7 +9,8 @@ place where those names meet the core simulator's columns (``q``, ``q_ref``, ``t
 
 Archives written before the core backend adopted the FMU names (``plant.q1_dot``,
 ``reference.q1_ref``, ``controller.q1_hat``, ``plant.e_r``) read the same way: their names
-are translated by :data:`LEGACY`.
+are translated by :data:`LEGACY`, and so are that backend's flat parameter names
+(``R``, ``h``, ``delta_m2``) by :data:`LEGACY_PARAMETERS`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from typing import Mapping
 
 import numpy as np
 
-__all__ = ["ARM", "UNICYCLE", "LEGACY", "canonical", "kind_of", "plot_signals", "UNITS"]
+__all__ = ["ARM", "UNICYCLE", "LEGACY", "LEGACY_PARAMETERS", "canonical",
+           "canonical_parameters", "kind_of", "plot_signals", "UNITS"]
 
 #: Figure column -> archived names of its components, for each loop.
 ARM: dict[str, tuple[str, ...]] = {
@@ -104,4 +107,31 @@ def plot_signals(signals: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
            for col, names in table.items() if all(n in s for n in names)}
     if "Z" in out and "Z_ref" in out:
         out["e_r"] = np.hypot(*(out["Z"][:, :2] - out["Z_ref"][:, :2]).T)
+    return out
+
+
+def _diag(name: str, n: int) -> tuple[str, ...]:
+    return tuple(f"controller.{name}_{i}{i}" for i in range(1, n + 1))
+
+
+#: Flat parameter names of the older core backend -> the ``component.variable`` names of
+#: the system files (``studies/systems/*.yaml``) that they set.
+LEGACY_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "h": ("controller.h",), "Ts": ("controller.Ts",), "t_final": ("experiment.stop",),
+    "Q1": _diag("Q1", 2), "Q2": _diag("Q2", 2), "Q0": _diag("Q0", 2), "R": _diag("R", 2),
+    "Q": _diag("Q", 3),
+    **{k: (f"controller.{k}",) for k in ("integral", "printed_alpha", "observer", "theta")},
+    **{k: (f"plant.{k}",) for k in ("delta_m2", "delta_l2", "delta_I2", "f_v", "f_c", "d")},
+    "d_model": ("controller.d",),
+    "v_ref": ("reference.v_ref",), "w_ref": ("reference.w_ref",),
+}
+
+
+def canonical_parameters(parameters: Mapping[str, float]) -> dict[str, float]:
+    """``parameters`` under the systems' names; a legacy flat name sets each name it
+    stands for, unless that name is there itself."""
+    out = {k: v for k, v in parameters.items() if k not in LEGACY_PARAMETERS}
+    for k, v in parameters.items():
+        for name in LEGACY_PARAMETERS.get(k, ()):
+            out.setdefault(name, v)
     return out

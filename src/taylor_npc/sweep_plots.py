@@ -13,6 +13,7 @@ run) and return matplotlib Figures; they never read files.
 from __future__ import annotations
 
 import math
+import re
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -38,6 +39,7 @@ PARAMETER_NAMES: dict[str, str] = {
     "integral": "integral action (0/1)", "printed_alpha": "printed α_k (0/1)",
     "observer": "observer (0/1)", "mismatch": "mismatch (group level)",
     "payload": "payload (group level)", "friction": "friction (group level)",
+    "t_final": "simulated time",
 }
 _FAILED = dict(marker="x", color="red", ms=9, mew=2, ls="none", zorder=5)
 _MARKERS = "osD^vP*X"
@@ -45,10 +47,21 @@ _INF = dict(marker="^", color="0.3", ms=8, ls="none", zorder=5, mec="k")
 
 
 def parameter_label(name: str) -> str:
-    """Axis label of a parameter: its meaning and unit where known."""
-    text = PARAMETER_NAMES.get(name, name)
-    unit = PARAMETER_UNITS.get(name)
-    return f"{text} [{unit}]" if unit else text
+    """Axis label of a parameter: its meaning and unit where known.
+
+    ``component.variable`` names are looked up by their variable, a weight's diagonal
+    entry (``controller.R_11``) by its weight (``R``).
+    """
+    var = name.rpartition(".")[2]
+    root = re.sub(r"_(\d)\1$", "", var)
+    if name == "experiment.stop":
+        root = "t_final"
+    text = PARAMETER_NAMES.get(root)
+    if text is not None and var != root:
+        text = text.split(" (×")[0] + " (diagonal entry)"
+    unit = PARAMETER_UNITS.get(var, PARAMETER_UNITS.get(root))
+    label = name if text is None else text if name == root else f"{name}: {text}"
+    return f"{label} [{unit}]" if unit else label
 
 
 def metric_label(name: str, spec: Mapping[str, Any], units: Mapping[str, str]) -> str:
@@ -64,12 +77,38 @@ def metric_label(name: str, spec: Mapping[str, Any], units: Mapping[str, str]) -
     return f"{name} [{unit}]" if unit else name
 
 
-def swept_keys(runs: Sequence[Mapping[str, Any]]) -> list[str]:
-    """Design keys that take more than one value, in the order of the first run's labels."""
+def swept_keys(runs: Sequence[Mapping[str, Any]], together: bool = True) -> list[str]:
+    """Design keys that take more than one value, in the order they first appear.
+
+    With ``together``, a key varied together with an earlier one (a ``zip`` design:
+    each value of one goes with one value of the other) is left out; see
+    :func:`varied_together`.
+    """
     keys: list[str] = []
     for r in runs:
         keys += [k for k in r.get("labels", {}) if k not in keys]
-    return [k for k in keys if len({_key(r["labels"].get(k)) for r in runs}) > 1]
+    keys = [k for k in keys if len({_key(r["labels"].get(k)) for r in runs}) > 1]
+    if together:
+        dropped = {k for ks in varied_together(runs).values() for k in ks}
+        keys = [k for k in keys if k not in dropped]
+    return keys
+
+
+def varied_together(runs: Sequence[Mapping[str, Any]]) -> dict[str, list[str]]:
+    """Swept key -> the later keys whose values are one-to-one with its values."""
+    keys = swept_keys(runs, together=False)
+    col = {k: [_key(r["labels"].get(k)) for r in runs] for k in keys}
+    out: dict[str, list[str]] = {}
+    taken: set[str] = set()
+    for i, k in enumerate(keys):
+        if k in taken:
+            continue
+        for other in keys[i + 1:]:
+            pairs = set(zip(col[k], col[other]))
+            if len(pairs) == len(set(col[k])) == len(set(col[other])):
+                out.setdefault(k, []).append(other)
+                taken.add(other)
+    return out
 
 
 def _key(v: Any) -> Any:
@@ -102,7 +141,7 @@ def _metric(r: Mapping[str, Any], m: str) -> float:
 
 def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
                 metrics: Mapping[str, Mapping[str, Any]], others: Sequence[str],
-                units: Mapping[str, str]):
+                units: Mapping[str, str], with_: Sequence[str] = ()):
     """Every metric against ``param``, one line per combination of ``others``.
 
     Parameters
@@ -119,6 +158,8 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         The other swept parameters; each combination of their values is one line.
     units : mapping of str to str
         Unit of each signal, for the metric labels.
+    with_ : sequence of str
+        Parameters varied together with ``param`` (named in the axis label).
     """
     plt = _plt()
     names = list(metrics)
@@ -175,7 +216,8 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         axes[-1].set_xticks(levels, [_text(v) for v in levels])
     if not numeric:
         axes[-1].set_xticks(range(len(levels)), [_text(v) for v in levels])
-    axes[-1].set_xlabel(parameter_label(param))
+    axes[-1].set_xlabel(parameter_label(param)
+                        + (f"; with {', '.join(with_)} alike" if with_ else ""))
     if len(groups) == 1:
         handles.pop("runs", None)  # one line: nothing to tell apart
     legend_under_title(fig, f"{study}: metrics against {param}", handles)
