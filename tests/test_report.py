@@ -1,9 +1,9 @@
 """The report: a small archive of short core runs in, figures, report.md and layouts out.
 
 The archive has three studies, as the shipped ones are laid out: the unicycle; the
-nominal arm over R (printed and tight) x theta, with one case sampled too slowly to be
-stable, which fails; and the arm under mismatch without integral action and with it,
-exact and printed alpha_k. Every run lasts 0.3 s.
+nominal arm over R (printed and tight) x theta; and the arm under mismatch without
+integral action and with it, exact and printed alpha_k, plus one case sampled too
+slowly to be stable, which fails. Every run lasts 0.3 s.
 """
 
 from __future__ import annotations
@@ -13,69 +13,83 @@ import json
 import math
 import re
 import struct
-import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from taylor_npc import cli, report, signal_map, sweep_plots
 from taylor_npc.study import run_study
 from taylor_npc.study_schema import load_study
 
-STUDIES = {
-    "unicycle": """\
-        study: uni
-        system: {backend: core, preset: unicycle}
-        parameters: {t_final: 0.3}
-        design: {list: [{d: 0.5}]}
-        metrics:
-          v_max: {type: max_control, signals: [controller.v]}
-        """,
-    "nominal": """\
-        study: nominal
-        description: printed and tight R, two observer gains, one unstable sampling
-        system: {backend: core, preset: arm-nominal-printed}
-        parameters: {t_final: 0.3}
-        design:
-          product:
-            - grid: {R: [1.0e-8, 1.0e-12]}
-            - grid: {theta: [50, 20]}
-        metrics:
-          e_rms: {type: rms_error, signals: [plant.q1, plant.q2],
-                  references: [reference.q1_ref, reference.q2_ref], description: "RMS error, rad"}
-          tau_max: {type: max_control, signals: [controller.tau1, controller.tau2]}
-        """,
-    "mismatch": """\
-        study: mismatch
-        system: {backend: core, preset: arm-mismatch-tight}
-        parameters: {t_final: 0.3}
-        design:
-          list:
-            - {integral: 0}
-            - {integral: 1, printed_alpha: 0}
-            - {integral: 1, printed_alpha: 1}
-            - {integral: 1, printed_alpha: 0, Ts: 0.05}
-        metrics:
-          e2_ss: {type: steady_state_error, signals: [plant.q2], references: [reference.q2_ref],
-                  tail: 0.1}
-        """,
-}
+def _names() -> dict[str, str]:
+    """Parameter and signal names of the core backend: the systems' ``component.variable``
+    names, or the older flat ones (then the signals' older names too)."""
+    from taylor_npc.core_backend import CoreSystem
+
+    params = CoreSystem("arm-nominal-printed").parameters()
+    signals = set(CoreSystem("arm-nominal-printed").signal_names())
+    fmu = "controller.h" in params
+    n = {k: (v[0] if fmu else k) for k, v in signal_map.LEGACY_PARAMETERS.items()}
+    n["R2"] = "controller.R_22" if fmu else None
+    n["ref1"], n["ref2"] = (("reference.q_ref1", "reference.q_ref2")
+                            if "reference.q_ref1" in signals else
+                            ("reference.q1_ref", "reference.q2_ref"))
+    return n
+
+
+def _studies() -> dict[str, dict]:
+    n = _names()
+    stop = {n["t_final"]: 0.3}
+    R = [1.0e-8, 1.0e-12]
+    r_design = {"zip": {n["R"]: R, n["R2"]: R}} if n["R2"] else {"grid": {n["R"]: R}}
+    return {
+        "unicycle": {"study": "uni", "system": {"backend": "core", "preset": "unicycle"},
+                     "parameters": stop, "design": {"list": [{n["d"]: 0.5}]},
+                     "metrics": {"v_max": {"type": "max_control", "signals": ["controller.v"]}}},
+        "nominal": {
+            "study": "nominal", "description": "printed and tight R, two observer gains",
+            "system": {"backend": "core", "preset": "arm-nominal-printed"}, "parameters": stop,
+            "design": {"product": [r_design, {"grid": {n["theta"]: [50, 20]}}]},
+            "metrics": {
+                "e_rms": {"type": "rms_error", "signals": ["plant.q1", "plant.q2"],
+                          "references": [n["ref1"], n["ref2"]], "description": "RMS error, rad"},
+                "tau_max": {"type": "max_control",
+                            "signals": ["controller.tau1", "controller.tau2"]}}},
+        "mismatch": {
+            # the last case is sampled too slowly to be stable: it fails
+            "study": "mismatch", "system": {"backend": "core", "preset": "arm-mismatch-tight"},
+            "parameters": stop,
+            "design": {"list": [{n["integral"]: 0},
+                                {n["integral"]: 1, n["printed_alpha"]: 0},
+                                {n["integral"]: 1, n["printed_alpha"]: 1},
+                                {n["integral"]: 1, n["printed_alpha"]: 0, n["Ts"]: 0.05}]},
+            "metrics": {"e2_ss": {"type": "steady_state_error", "signals": ["plant.q2"],
+                                  "references": [n["ref2"]], "tail": 0.1}}},
+    }
+
+
+def _slug(key: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", key)
+
+
 PAPER = ["fig1_unicycle_path.png", "fig2_unicycle_error.png", "fig3_unicycle_inputs.png",
          "fig4_arm_positions.png", "fig5_arm_velocities.png", "fig6_observer_error.png",
          "fig7_torques.png", "fig8_mismatch.png"]
 COMPARE = ["compare_arm_weights.png", "compare_integral_coefficients.png"]
-SWEEPS = ["sweep_nominal_R.png", "sweep_nominal_theta.png", "heatmap_nominal.png",
-          "sweep_mismatch_integral.png", "sweep_mismatch_printed_alpha.png",
-          "sweep_mismatch_Ts.png"]
+_N = _names()
+SWEEPS = [f"sweep_nominal_{_slug(_N['R'])}.png", f"sweep_nominal_{_slug(_N['theta'])}.png",
+          "heatmap_nominal.png"] + [f"sweep_mismatch_{_slug(_N[k])}.png"
+                                    for k in ("integral", "printed_alpha", "Ts")]
 
 
 @pytest.fixture(scope="module")
 def archive_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("report")
-    for name, text in STUDIES.items():
+    for name, study in _studies().items():
         f = root / f"{name}.yaml"
-        f.write_text(textwrap.dedent(text), encoding="utf-8")
+        f.write_text(yaml.safe_dump(study, sort_keys=False), encoding="utf-8")
         run_study(load_study(f), root / "out" / name, workers=2, stream=None)
     out = root / "out"
     assert cli.main(["report", str(out)]) == 0
@@ -161,19 +175,23 @@ def test_paper_runs_are_chosen_by_their_parameters(archive_dir):
     studies = [report.load_index(d) for d in report.study_dirs(archive_dir)]
     for label, R in (("arm tight", 1e-12), ("arm printed", 1e-8)):
         chosen = report.choose(studies, label)
-        p = chosen.study.parameters[chosen.run["id"]]
-        assert chosen.study.name == "nominal" and p["R"] == R and p["theta"] == 50
+        p = chosen.study.parameters[chosen.run["id"]]  # under the systems' names
+        assert chosen.study.name == "nominal"
+        assert p["controller.R_11"] == p["controller.R_22"] == R
+        assert p["controller.theta"] == 50
     chosen = report.choose(studies, "integral printed")
     p = chosen.study.parameters[chosen.run["id"]]
-    assert (p["integral"], p["printed_alpha"], p["delta_m2"], p["Ts"]) == (1, 1, 5, 0.001)
+    assert (p["controller.integral"], p["controller.printed_alpha"], p["plant.delta_m2"],
+            p["controller.Ts"]) == (1, 1, 5, 0.001)
 
 
 def test_failed_runs_are_marked_in_the_sweep_plot_not_dropped(archive_dir):
     st = report.load_index(archive_dir / "mismatch")
     failed = [r for r in st.runs if r["status"] == "failed"]
     assert len(failed) == 1
-    runs = [{**r, "labels": {"Ts": 0.001, **r["labels"]}} for r in st.runs]
-    fig = sweep_plots.line_figure(st.name, "Ts", runs, st.metrics, ["integral"], signal_map.UNITS)
+    ts, integral = _N["Ts"], _N["integral"]
+    runs = [{**r, "labels": {ts: 0.001, **r["labels"]}} for r in st.runs]
+    fig = sweep_plots.line_figure(st.name, ts, runs, st.metrics, [integral], signal_map.UNITS)
     crosses = [ln for ax in fig.axes for ln in ax.get_lines()
                if ln.get_marker() == "x" and ln.get_color() == "red" and len(ln.get_xdata())]
     assert len(crosses) == 1 and crosses[0].get_xdata()[0] == 0.05
