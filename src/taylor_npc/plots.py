@@ -197,7 +197,7 @@ def legend_under_title(fig, title: str, handles: Mapping[str, Any], ncol: int = 
         fig.legend(list(handles.values()), list(handles), loc="upper center", fontsize=8,
                    ncol=min(ncol, len(handles)), frameon=False,
                    bbox_to_anchor=(0.5, 1.0 - 0.32 / height))
-    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.4 + 0.2 * rows) / height))
+    fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.3 + 0.18 * rows) / height))
 
 
 
