@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from study_helpers import cli, cli_env, write_study
-from taylor_npc.archive import read_run
+from taylor_npc.archive import read_index, read_run
 from taylor_npc.study import plan_runs, run_study
 from taylor_npc.study_schema import load_study
 
@@ -57,8 +57,10 @@ def test_local_run_archives_every_run_with_correct_metrics(tmp_path):
     rows = list(csv.DictReader(open(out / "summary.csv")))
     assert [row["run_id"] for row in rows] == [r["id"] for r in res.runs]
     assert {"k", "r", "e_rms", "u_max", "ok", "status"} <= set(rows[0])
-    man = json.load(open(out / "manifest.json"))
+    man = read_index(out)
     assert man["counts"] == {"ok": 6, "failed": 0, "pending": 0}
+    assert [(r["id"], r["metrics"]) for r in man["runs"]] == [
+        (r["id"], r["metrics"]) for r in res.runs]
     assert (out / "study.yaml").read_text() == s.text
 
 
@@ -101,6 +103,9 @@ def test_failed_runs_are_recorded_and_the_others_go_on(tmp_path):
             assert back.run["metrics"]["ok"] == 0.0
     # The failure keeps its partial signals: a quarter of the run.
     assert read_run(out / res.runs[1]["file"]).t.size == 25
+    index = read_index(out)["runs"]
+    assert all(math.isnan(index[i]["metrics"]["e_rms"]) for i in (1, 2, 3))
+    assert index[0]["metrics"]["e_rms"] > 0
     assert status  # keyed view built without error
 
 
@@ -173,3 +178,71 @@ def test_second_runner_on_the_same_folder_is_refused(tmp_path):
             run_study(s, out, workers=1, stream=None)
     finally:
         lock.release()
+
+
+def test_fmu_hashes_and_model_descriptions_are_archived(tmp_path):
+    import zipfile
+
+    fmu = tmp_path / "toy.fmu"
+
+    def make_fmu(text: str) -> str:
+        with zipfile.ZipFile(fmu, "w") as z:
+            z.writestr("modelDescription.xml", text)
+        return hashlib.sha256(fmu.read_bytes()).hexdigest()
+
+    sha = make_fmu('<fmiModelDescription modelName="toy" guid="{1}"/>')
+    header = ("study: toy\nsystem: {backend: python, callable: \"toy_system:make\", "
+              f"options: {{with_fmu: \"{fmu}\"}}}}\n")
+    p = write_study(tmp_path, "design: {grid: {k: [1]}}\n", header=header)
+    s = load_study(p)
+    res = run_study(s, tmp_path / "out", workers=1, stream=None)
+    back = read_run(tmp_path / "out" / res.runs[0]["file"])
+    assert back.attachments["toy/modelDescription.xml"] == (
+        "application/xml", b'<fmiModelDescription modelName="toy" guid="{1}"/>')
+    assert json.loads(back.metadata["provenance"]["fmu_sha256"]) == {"toy": sha}
+    assert read_index(tmp_path / "out")["fmu_sha256"] == {"toy": sha}
+    # Another FMU under the same name is another system: new run ids.
+    make_fmu('<fmiModelDescription modelName="toy" guid="{2}"/>')
+    assert plan_runs(load_study(p))[0].id != res.runs[0]["id"]
+
+
+def test_changed_metrics_are_recomputed_from_the_archive_without_rerunning(tmp_path):
+    out = tmp_path / "out"
+    s1 = study(tmp_path, "design: {grid: {k: [1, 2]}}\n", name="s1.yaml")
+    run_study(s1, out, workers=1, stream=None)
+    before = mtimes(out)
+    p2 = write_study(tmp_path, "design: {grid: {k: [1, 2]}}\n" + METRICS
+                     + "  e_max: {type: max_error, signals: [plant.x], references: [reference.r]}\n",
+                     name="s2.yaml")
+    res = run_study(load_study(p2), out, workers=1, stream=None)
+    assert res.executed == 0 and mtimes(out) == before
+    assert [r["metrics"]["e_max"] for r in res.runs] == [1.0, 1.0]  # |x - r| at t = 0
+    rows = list(csv.DictReader(open(out / "summary.csv")))
+    assert [float(row["e_max"]) for row in rows] == [1.0, 1.0]
+
+
+def test_out_that_is_a_file_is_refused_before_anything_runs(tmp_path):
+    from taylor_npc.study import StudyDirError
+
+    s = study(tmp_path, "design: {grid: {k: [1]}}\n")
+    f = tmp_path / "out"
+    f.write_text("not a folder")
+    with pytest.raises(StudyDirError, match="not a folder"):
+        run_study(s, f, workers=1, stream=None)
+    assert f.read_text() == "not a folder"
+
+
+def test_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
+    import socket
+
+    with socket.socket() as sock:  # a local port that nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    p = write_study(tmp_path, "design: {grid: {k: [1]}}\n" + METRICS)
+    env = {**cli_env(), "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
+    proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
+                              f"tcp://127.0.0.1:{port}"), env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")

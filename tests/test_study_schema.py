@@ -109,7 +109,7 @@ def test_single_problem_messages(tmp_path, body, line, path, text):
 
 def test_system_errors_name_the_system_key(tmp_path):
     header = "study: s\nsystem:\n  backend: core\n  preset: no-such-preset\n"
-    p = write_study(tmp_path, "design: {grid: {h: [0.01]}}\n", header=header)
+    p = write_study(tmp_path, "design: {grid: {controller.h: [0.01]}}\n", header=header)
     errs = errors_of(p)
     assert errs[0].startswith(f"{p}:4: system.preset: expected one of: arm-integral-printed")
     header = "study: s\nsystem: {backend: nope}\n"
@@ -120,10 +120,10 @@ def test_system_errors_name_the_system_key(tmp_path):
 
 def test_core_system_knows_its_parameters(tmp_path):
     header = "study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n"
-    p = write_study(tmp_path, "design: {grid: {h: [0.01], payload: [paper], hh: [1]}}\n",
-                    header=header)
+    p = write_study(tmp_path, "design: {grid: {controller.h: [0.01], payload: [paper], "
+                    "controller.hh: [1]}}\n", header=header)
     errs = errors_of(p)
-    assert errs == [f"{p}:3: design.grid.hh: unknown parameter 'hh'"]
+    assert errs == [f"{p}:3: design.grid.controller.hh: unknown parameter 'controller.hh'"]
 
 
 def test_not_yaml(tmp_path):
@@ -156,3 +156,20 @@ def test_cli_invalid_study_leaves_existing_results_alone(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "metrics: expected a mapping, got number 3" in proc.stderr
     assert {p.name: p.stat().st_mtime_ns for p in out.rglob("*")} == before
+
+
+def test_missing_system_file_is_one_clear_line(tmp_path):
+    header = "study: s\nsystem: systems/arm.yaml\n"
+    p = write_study(tmp_path, "design: {grid: {h: [0.01]}}\n", header=header)
+    assert errors_of(p) == [
+        f"{p}:2: system: cannot load the system: {tmp_path}/systems/arm.yaml: "
+        "system file not found"]
+
+
+def test_fixed_parameters_may_name_a_group(tmp_path):
+    p = write_study(tmp_path, "parameters: {gains: high, r: 3}\ndesign: {grid: {k: [1]}}\n")
+    assert load_study(p).parameters == {"gain_a": 2.0, "gain_b": 4.0, "r": 3.0}
+    p = write_study(tmp_path, "parameters: {gains: loud, r: x}\ndesign: {grid: {k: [1]}}\n")
+    errs = errors_of(p)
+    assert errs == [f"{p}:3: parameters.gains: group 'gains' has no level 'loud' (levels: high, low)",
+                    f"{p}:3: parameters.r: parameter 'r' takes a number, got string 'x'"]
