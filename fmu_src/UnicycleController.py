@@ -98,8 +98,8 @@ class UnicycleController(NpcSlave):
         signals = self._signals()
         try:
             while self.start_time + self._k_next * Ts < end:
-                self._write(*controller.evaluate(*signals))  # held until the next sample
-                controller.step(*signals)
+                U = controller.step(*signals)
+                self._write(U, controller.e)  # held until the next sample
                 self._k_next += 1
         except Exception:
             self._k_next = k_before
