@@ -116,3 +116,48 @@ def test_host_exiting_without_dlclose_never_aborts(fmus, c_host, tmp_path):
                                     values, outputs, steps=2)
         assert rc == 0, f"run {run}: {out}"
         assert out.rstrip().endswith("FREED"), out
+
+
+def test_two_fmus_in_closed_loop_in_one_c_process(fmus, tmp_path):
+    """ArmController and TwoLinkArm share one non-Python process (one embedded
+    interpreter, two pythonfmu libraries); the loop equals the same exchange in fmpy."""
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    host = tmp_path / "loop_host"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", f"-I{headers}",
+                    str(ROOT / "tests" / "c_host" / "fmi2_loop_host.c"), "-o", str(host),
+                    "-ldl"], check=True)
+    args, vrs = [str(host)], {}
+    for name in ("ArmController", "TwoLinkArm"):
+        unzipped = tmp_path / name
+        with zipfile.ZipFile(fmus[name]) as zf:
+            zf.extractall(unzipped)
+        md = read_model_description(str(fmus[name]))
+        vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
+        args += [str(unzipped / "binaries" / "linux64" / f"{name}.so"),
+                 (unzipped / "resources").as_uri(), md.guid]
+    y, tau = ["q1", "q2", "q_dot1", "q_dot2"], ["tau1", "tau2"]
+    n = 300
+    args += [str(n), repr(DT)]
+    args += [str(vrs["ArmController"][v]) for v in y + tau]
+    args += [str(vrs["TwoLinkArm"][v]) for v in tau + y]
+    for run in range(3):
+        proc = subprocess.run(args, capture_output=True, text=True, env=clean_environment(),
+                              timeout=120)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert proc.stdout.rstrip().endswith("FREED"), proc.stdout
+    result = [float(x) for x in next(line for line in proc.stdout.splitlines()
+                                     if line.startswith("RESULT")).split()[1:]]
+
+    ctl, arm = Instance(fmus["ArmController"], "ctl"), Instance(fmus["TwoLinkArm"], "arm")
+    assert ctl.initialize() == OK and arm.initialize() == OK
+    for k in range(n):
+        x = arm.get(y)
+        ctl.set(**dict(zip(y, x)))
+        u = ctl.get(tau)
+        arm.set(**dict(zip(tau, u)))
+        assert ctl.step(k * DT, DT) == OK and arm.step(k * DT, DT) == OK
+    expected = arm.get(y) + u
+    ctl.free()
+    arm.free()
+    assert result == expected
