@@ -2,7 +2,7 @@
 
 An adapter subclasses :class:`NpcSlave`, declares its variables with
 :meth:`NpcSlave.parameter`, :meth:`NpcSlave.input` and :meth:`NpcSlave.output`, and
-implements three hooks that delegate to the :mod:`taylor_npc` core:
+implements these hooks, which delegate to the :mod:`taylor_npc` core:
 
 ``configure()``
     build the core objects from the current parameter values (the core validates them
