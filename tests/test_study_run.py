@@ -246,3 +246,16 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
     assert proc.returncode == 2
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith(f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")
+
+
+def test_workers_see_the_environment_of_each_study(tmp_path, monkeypatch):
+    # A process that runs several studies (the demo, a notebook) may change its
+    # environment in between (e.g. where the FMUs are): each study's workers see it.
+    s = study(tmp_path, "design: {grid: {k: [1]}}\n")
+    monkeypatch.delenv("TOY_REFERENCE_OFFSET", raising=False)
+    a = run_study(s, tmp_path / "a", workers=1, stream=None)
+    monkeypatch.setenv("TOY_REFERENCE_OFFSET", "10")
+    b = run_study(s, tmp_path / "b", workers=1, stream=None)
+    ra = read_run(tmp_path / "a" / a.runs[0]["file"]).signals["reference.r"]
+    rb = read_run(tmp_path / "b" / b.runs[0]["file"]).signals["reference.r"]
+    assert ra[0] == 1.0 and rb[0] == 11.0

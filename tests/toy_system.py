@@ -50,7 +50,9 @@ class ToySystem:
         x = p["r"] + (p["x0"] - p["r"]) * np.exp(-p["k"] * t)
         if p["noise"]:
             x = x + p["noise"] * np.random.default_rng(seed).standard_normal(t.size)
-        r = np.full_like(t, p["r"])
+        # An environment variable the system reads, for the test that workers see the
+        # runner's environment as it is when a study starts.
+        r = np.full_like(t, p["r"] + float(os.environ.get("TOY_REFERENCE_OFFSET", "0")))
         u = p["k"] * (r - x) * p["gain_a"] * p["gain_b"]
         sig = {"plant.x": x, "reference.r": r, "controller.u": u, "e_abs": np.abs(x - r)}
         if p["blowup"]:

@@ -488,8 +488,6 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
     process again is recorded as failed. One queued run per worker hides the latency
     between a result and the next submission.
 
-    Workers come from a fork server that has imported the package once (fork of a
-    single-threaded process: safe, and fast to start); ``spawn`` where there is none.
     """
     ctx = _mp_context()
     pending = list(reversed(tasks))
@@ -524,13 +522,10 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
 
 
 def _mp_context() -> Any:
-    import multiprocessing as mp
-
-    if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        # Imported once in the server, inherited by every worker it forks.
-        ctx.set_forkserver_preload(["taylor_npc.study", "taylor_npc.core_backend"])
-        return ctx
+    # spawn, not fork or a fork server: each pool's workers start from the runner's
+    # current state (environment, working folder, sys.path), which a long-lived process
+    # running several studies may change between them; fork would also copy the threads
+    # of a process that runs a Dask client. Start-up costs about a second per pool.
     return get_context("spawn")
 
 
