@@ -84,6 +84,13 @@ def test_resume_runs_only_what_is_missing(tmp_path):
     assert more.executed == 1 and more.n_ok == 3
     after = mtimes(out)
     assert {k: after[k] for k in before} == before
+    # A smaller study in the same folder keeps the other runs and says so.
+    s3 = study(tmp_path, "design: {grid: {k: [1]}}\n", name="s3.yaml")
+    buf = io.StringIO()
+    fewer = run_study(s3, out, workers=1, stream=buf)
+    assert fewer.executed == 0 and len(fewer.runs) == 1 and mtimes(out) == after
+    assert "also holds 2 runs that are not part of this study" in buf.getvalue()
+    assert len(read_index(out)["runs"]) == 1
 
 
 def test_failed_runs_are_recorded_and_the_others_go_on(tmp_path):

@@ -620,6 +620,10 @@ def run_study(
         if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
             _atomic_write_text(study_copy, study.text)
         finished = scan_finished(runs_dir)
+        foreign = set(finished) - {r.id for r in plan}
+        if foreign and stream is not None:
+            stream.write(f"note: {runs_dir} also holds {len(foreign)} runs that are not part of "
+                         f"this study; they are kept and left out of its index\n")
         entries: dict[str, dict[str, Any]] = {}
         todo: list[PlannedRun] = []
         for r in plan:
