@@ -96,8 +96,10 @@ def test_ctrl_c_stops_cleanly_and_resumes(tmp_path):
     man = json.loads((out / "manifest.json").read_text())
     # The index lists what the runner had seen finish; a worker may still have completed
     # the run it was writing (the files, not the index, say what is finished).
+    # (Under load the runner may not yet have received the result of a file that is
+    # already complete, so the index can list fewer than the folder holds.)
     listed = {r["file"].split("/")[1] for r in man["runs"] if r["status"] == "ok"}
-    assert 2 <= len(listed) and listed <= set(kept) and len(kept) < 12
+    assert listed <= set(kept) and 2 <= len(kept) < 12
     proc = start(p, out)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err.decode()
