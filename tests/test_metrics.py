@@ -72,6 +72,13 @@ def test_no_result_gives_nan_and_failed_limits():
     assert math.isnan(m["umax"]) and m["ok"] == 0.0
 
 
-def test_empty_window_is_an_error(run):
-    with pytest.raises(ValueError, match="holds no sample"):
-        compute_metrics({"r": spec(type="rms_error", window=[10, 11])}, run)
+def test_window_without_samples_gives_nan_and_fails_limits(run):
+    m = compute_metrics({"r": spec(type="rms_error", window=[10, 11]),
+                         "ok": {"type": "met_limits", "limits": {"r": {"max": 1.0}}}}, run)
+    assert math.isnan(m["r"]) and m["ok"] == 0.0
+
+
+def test_mismatched_widths_are_an_error(run):
+    with pytest.raises(ValueError, match="differ in width"):
+        compute_metrics({"r": {"type": "rms_error", "signals": ["y1", "y2"],
+                               "references": ["r1"]}}, run)

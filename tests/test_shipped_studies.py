@@ -56,3 +56,29 @@ def test_mismatch_study_covers_the_papers_cases():
     paper = next(r for r in plan if r.labels["mismatch"] == "paper")
     assert (paper.parameters["plant.delta_m2"], paper.parameters["plant.f_v"],
             paper.parameters["plant.f_c"]) == (5.0, 10.0, 10.0)
+
+
+def test_a_cosimulated_run_archives_its_fmus(tmp_path):
+    import hashlib
+    import json
+
+    from taylor_npc.archive import read_run
+    from taylor_npc.study import run_study
+
+    doc = yaml.safe_load((STUDIES / "arm-nominal-observer.yaml").read_text())
+    doc["system"] = str(STUDIES / doc["system"])
+    doc["parameters"] = {"experiment.stop": 0.05}
+    p = tmp_path / "short.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    s = load_study(p)
+    res = run_study(s, tmp_path / "out", workers=2, stream=None)
+    assert [r["status"] for r in res.runs] == ["ok", "ok"], [r["error"] for r in res.runs]
+    back = read_run(tmp_path / "out" / res.runs[1]["file"])
+    fmus = s.system.fmus()
+    assert set(fmus) == {"reference", "controller", "plant"}
+    hashes = json.loads(back.metadata["provenance"]["fmu_sha256"])
+    assert hashes == {n: hashlib.sha256(f.read_bytes()).hexdigest() for n, f in fmus.items()}
+    for n in fmus:
+        media, xml = back.attachments[f"{n}/modelDescription.xml"]
+        assert media == "application/xml" and xml.startswith(b"<?xml")
+    assert back.t[-1] == pytest.approx(0.05) and back.signals["controller.tau1"].size == 51

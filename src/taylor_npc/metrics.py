@@ -3,7 +3,8 @@
 Each metric is ``NAME: {type: TYPE, ...}``. Errors are Euclidean norms over the listed
 signals at each instant, e(t) = || y(t) - r(t) ||, with ``signals`` y and
 ``references`` r paired in order. Windows are closed intervals [t0, t1] of simulated
-time in seconds; without one the whole run counts.
+time in seconds; without one the whole run counts. A metric whose window holds no
+sample of a run is NaN for that run.
 
 ``rms_error``
     sqrt( (1/(t1-t0)) int_{t0}^{t1} e(t)^2 dt ), trapezoidal rule.
@@ -54,12 +55,16 @@ def error_norm(result: RunResult, signals: list[str], references: list[str]) -> 
     return np.linalg.norm(y - r, axis=1)
 
 
+class _EmptyWindow(Exception):
+    """A window that holds no sample of this run (e.g. a run shorter than its start)."""
+
+
 def _window(t: np.ndarray, window: list[float] | None) -> np.ndarray:
     if window is None:
         return np.ones_like(t, dtype=bool)
     mask = (t >= window[0]) & (t <= window[1])
     if not mask.any():
-        raise ValueError(f"window {window} holds no sample (run covers {t[0]}..{t[-1]} s)")
+        raise _EmptyWindow()
     return mask
 
 
@@ -123,11 +128,10 @@ def compute_metrics(
             continue
         try:
             out[name] = math.nan if result is None or result.t.size == 0 else _one(spec, result)
-        except ValueError:
-            if result is not None and result.info.get("partial"):
-                out[name] = math.nan
-            else:
-                raise
+        except _EmptyWindow:
+            # Not the run's failure: a sweep of the stop time can make some runs end
+            # before a metric's window starts.
+            out[name] = math.nan
     for name, spec in specs.items():
         if spec["type"] != "met_limits":
             continue
