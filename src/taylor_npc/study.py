@@ -480,14 +480,13 @@ def _died(task: RunTask, reason: str) -> Outcome:
 
 
 def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
-    """Process pool with at most ``2 workers`` runs in flight.
+    """Process pool with at most twice as many runs in flight as workers.
 
     A worker that dies (segfault in an FMU, os._exit, out of memory) breaks the pool and
     every run in flight with it; keeping few in flight bounds how many that is. Each
     of them is then run again alone in a fresh process, and a run that kills its
     process again is recorded as failed. One queued run per worker hides the latency
     between a result and the next submission.
-
     """
     ctx = _mp_context()
     pending = list(reversed(tasks))
