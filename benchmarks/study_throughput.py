@@ -5,11 +5,11 @@ varied) is run into a fresh folder once with 1 worker and once with 2, on the
 co-simulated arm (``studies/systems/arm.yaml``, FMUs built first if missing) or with
 ``--backend core`` on the core's simulator. Printed: wall time and runs/s for each
 (pool start-up included), the speed-up, the median per-run times (simulate, write
-MCAP) and the share of a run's time spent writing its MCAP file. No assertion: the
-figures are for reading.
+MCAP) and the share of a run's time spent writing its MCAP file, as medians over
+``--repeat`` alternating repetitions. No assertion: the figures are for reading.
 
     python benchmarks/study_throughput.py [--backend cosim|core] [--runs 40]
-                                          [--t-final 3.0] [--workers 2]
+                                          [--t-final 3.0] [--workers 2] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -66,6 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--t-final", type=float, default=3.0, help="simulated s per run")
     ap.add_argument("--workers", type=int, default=2, help="the parallel case")
     ap.add_argument("--backend", choices=sorted(SYSTEMS), default="cosim")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each case; medians")
     args = ap.parse_args(argv)
 
     print(f"study throughput: {args.runs} arm runs of {args.t_final:g} s simulated "
@@ -77,27 +78,37 @@ def main(argv: list[str] | None = None) -> None:
         path.write_text(STUDY.format(n=args.runs, t_final=args.t_final,
                                      system=SYSTEMS[args.backend]))
         study = load_study(path)
-        walls = {}
+        walls: dict[int, list[float]] = {1: [], args.workers: []}
+        runs_of: dict[int, list[dict]] = {1: [], args.workers: []}
+        for rep in range(args.repeat):
+            # Alternate the order so that a change of machine load hits both alike.
+            order = (1, args.workers) if rep % 2 == 0 else (args.workers, 1)
+            for workers in order:
+                out = Path(tmp) / f"out-{workers}-{rep}"
+                t0 = time.perf_counter()
+                res = run_study(study, out, workers=workers, stream=None)
+                walls[workers].append(time.perf_counter() - t0)
+                assert res.executed == args.runs and res.n_failed == 0, "benchmark runs failed"
+                runs_of[workers] += res.runs
+                size = statistics.median((out / r["file"]).stat().st_size for r in res.runs)
         for workers in (1, args.workers):
-            out = Path(tmp) / f"out-{workers}"
-            t0 = time.perf_counter()
-            res = run_study(study, out, workers=workers, stream=None)
-            walls[workers] = time.perf_counter() - t0
-            assert res.executed == args.runs and res.n_failed == 0, "benchmark runs failed"
-            runs = res.runs
+            runs = runs_of[workers]
+            wall = statistics.median(walls[workers])
             share = [r["timings"]["write_s"] / r["timings"]["total_s"] for r in runs]
             total_write = sum(r["timings"]["write_s"] for r in runs)
             total_run = sum(r["timings"]["total_s"] for r in runs)
-            size = statistics.median((out / r["file"]).stat().st_size for r in runs) / 1e6
-            print(f"  {workers} worker(s): wall {walls[workers]:7.2f} s   "
-                  f"{args.runs / walls[workers]:6.2f} runs/s   per run (median): simulate "
+            print(f"  {workers} worker(s): wall {wall:7.2f} s (median of {args.repeat}: "
+                  f"{', '.join(f'{w:.2f}' for w in walls[workers])})   "
+                  f"{args.runs / wall:6.2f} runs/s")
+            print(f"               per run (median): simulate "
                   f"{_median(runs, 'simulate_s') * 1e3:6.1f} ms, write MCAP "
                   f"{_median(runs, 'write_s') * 1e3:5.1f} ms, total "
-                  f"{_median(runs, 'total_s') * 1e3:6.1f} ms, file {size:.2f} MB")
+                  f"{_median(runs, 'total_s') * 1e3:6.1f} ms; file {size / 1e6:.2f} MB")
             print(f"               MCAP share of a run's time: median {statistics.median(share):.1%}"
                   f", overall {total_write / total_run:.1%}")
-        print(f"  speed-up {args.workers} workers vs 1: {walls[1] / walls[args.workers]:.2f}x "
-              f"(aim >= 1.8x on 2 cores)")
+        speedup = statistics.median(walls[1]) / statistics.median(walls[args.workers])
+        print(f"  speed-up {args.workers} workers vs 1: {speedup:.2f}x (aim >= 1.8x on 2 cores; "
+              f"{os.cpu_count()} CPUs here)")
 
 
 if __name__ == "__main__":

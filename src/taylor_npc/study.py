@@ -521,10 +521,19 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
 
 
 def _mp_context() -> Any:
-    # spawn, not fork or a fork server: each pool's workers start from the runner's
-    # current state (environment, working folder, sys.path), which a long-lived process
-    # running several studies may change between them; fork would also copy the threads
-    # of a process that runs a Dask client. Start-up costs about a second per pool.
+    """fork when this process has a single thread, else spawn.
+
+    A forked worker starts at once and sees the runner exactly as it is (environment,
+    working folder, sys.path, imported modules); forking a process with other threads
+    (a Dask client, a test's LocalCluster) can deadlock the child, so then the workers
+    are spawned (about a second per pool to import the package). A fork server is not
+    used: it keeps the environment of the first study a process runs.
+    """
+    import multiprocessing as mp
+    import threading
+
+    if "fork" in mp.get_all_start_methods() and threading.active_count() == 1:
+        return get_context("fork")
     return get_context("spawn")
 
 
