@@ -480,16 +480,13 @@ def _died(task: RunTask, reason: str) -> Outcome:
 
 
 def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
-    """Process pool with at most ``2 workers`` runs in flight.
+    """Process pool with at most twice as many runs in flight as workers.
 
     A worker that dies (segfault in an FMU, os._exit, out of memory) breaks the pool and
     every run in flight with it; keeping few in flight bounds how many that is. Each
     of them is then run again alone in a fresh process, and a run that kills its
     process again is recorded as failed. One queued run per worker hides the latency
     between a result and the next submission.
-
-    Workers come from a fork server that has imported the package once (fork of a
-    single-threaded process: safe, and fast to start); ``spawn`` where there is none.
     """
     ctx = _mp_context()
     pending = list(reversed(tasks))
@@ -524,13 +521,19 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
 
 
 def _mp_context() -> Any:
-    import multiprocessing as mp
+    """fork when this process has a single thread, else spawn.
 
-    if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        # Imported once in the server, inherited by every worker it forks.
-        ctx.set_forkserver_preload(["taylor_npc.study", "taylor_npc.core_backend"])
-        return ctx
+    A forked worker starts at once and sees the runner exactly as it is (environment,
+    working folder, sys.path, imported modules); forking a process with other threads
+    (a Dask client, a test's LocalCluster) can deadlock the child, so then the workers
+    are spawned (about a second per pool to import the package). A fork server is not
+    used: it keeps the environment of the first study a process runs.
+    """
+    import multiprocessing as mp
+    import threading
+
+    if "fork" in mp.get_all_start_methods() and threading.active_count() == 1:
+        return get_context("fork")
     return get_context("spawn")
 
 
@@ -625,6 +628,10 @@ def run_study(
         if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
             _atomic_write_text(study_copy, study.text)
         finished = scan_finished(runs_dir)
+        foreign = set(finished) - {r.id for r in plan}
+        if foreign and stream is not None:
+            stream.write(f"note: {runs_dir} also holds {len(foreign)} runs that are not part of "
+                         f"this study; they are kept and left out of its index\n")
         entries: dict[str, dict[str, Any]] = {}
         todo: list[PlannedRun] = []
         for r in plan:
