@@ -36,8 +36,10 @@ AIM = 300.0  # issue 7: law (11) at least 300x cheaper than the cheapest NMPC va
 def recorded_inputs(sc):
     """(x_hat, q_ref, q_dot_ref, q_ddot_ref) of every sample of a closed loop with law (11)."""
     res, _ = simulate_timed(sc.with_(t_final=(SAMPLES - 1) * sc.Ts))
-    return [(list(res["x_hat"][k]), list(res["q_ref"][k]), list(res["q_dot_ref"][k]),
-             list(res["q_ddot_ref"][k])) for k in range(res.t.size)]
+    # .tolist(): Python floats, as the controller gets them in the loop (numpy scalars
+    # would double the cost of the closed forms)
+    return [(res["x_hat"][k].tolist(), res["q_ref"][k].tolist(), res["q_dot_ref"][k].tolist(),
+             res["q_ddot_ref"][k].tolist()) for k in range(res.t.size)]
 
 
 def closed_form_us(torque, inputs, repeat: int = 15) -> tuple[float, float]:
@@ -97,7 +99,7 @@ def main() -> None:
     print()
     uni = presets.get("unicycle")
     res, _ = simulate_timed(uni.with_(t_final=(SAMPLES - 1) * uni.Ts))
-    u_in = [(list(res["Z"][k]), list(res["Z_ref"][k]), list(res["Z_ref_dot"][k]))
+    u_in = [(res["Z"][k].tolist(), res["Z_ref"][k].tolist(), res["Z_ref_dot"][k].tolist())
             for k in range(res.t.size)]
     print("per-step compute cost, unicycle (law only)")
     t30 = None
