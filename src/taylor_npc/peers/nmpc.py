@@ -61,8 +61,11 @@ solution of optimal control problems, IFAC World Congress.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from typing import Sequence
+import os
+import sys
+from typing import Iterator, Sequence
 
 import casadi as ca
 import numpy as np
@@ -95,6 +98,25 @@ def arm_rhs_casadi(model: ArmModel, x: ca.SX, u: ca.SX) -> ca.SX:
     det = M11 * M22 - M12 * M12
     r1, r2 = u[0] - b1, u[1] - b2
     return ca.vertcat(qd1, qd2, (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det)
+
+
+@contextlib.contextmanager
+def _without_stdout() -> Iterator[None]:
+    """Silence file descriptor 1 while qpOASES objects are created.
+
+    qpOASES prints its copyright banner from the constructor, before CasADi applies
+    ``printLevel: none``; every NMPC built would print it. Only stdout, only during
+    construction: errors still raise, and stderr is untouched.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 class ArmNmpc:
@@ -201,16 +223,18 @@ class ArmNmpc:
             self._lin = ca.Function("lin", [w, pp], [ca.gradient(nlp["f"], w), nlp["g"],
                                                      ca.jacobian(nlp["g"], w)]).expand()
             A_sp = ca.jacobian(nlp["g"], w).sparsity()
-            self._qp = ca.conic("rti_qp", "qpoases", {"h": self._H.sparsity(), "a": A_sp},
-                                {"printLevel": "none", "error_on_fail": False})
+            with _without_stdout():
+                self._qp = ca.conic("rti_qp", "qpoases", {"h": self._H.sparsity(), "a": A_sp},
+                                    {"printLevel": "none", "error_on_fail": False})
             self._lbw_np, self._ubw_np = np.array(lbw), -np.array(lbw)
             self._solver = self._cold = None
         else:
             base = {"qpsol": "qpoases", "print_header": False, "print_iteration": False,
                     "print_time": False, "print_status": False, "error_on_fail": False, "expand": True,
                     "qpsol_options": {"printLevel": "none", "error_on_fail": False}}
-            self._solver = ca.nlpsol("nmpc_rti", "sqpmethod", nlp, {**base, "max_iter": 1})
-            self._cold = ca.nlpsol("nmpc_sqp", "sqpmethod", nlp, {**base, "max_iter": 50})
+            with _without_stdout():
+                self._solver = ca.nlpsol("nmpc_rti", "sqpmethod", nlp, {**base, "max_iter": 1})
+                self._cold = ca.nlpsol("nmpc_sqp", "sqpmethod", nlp, {**base, "max_iter": 50})
 
     # ---------------------------------------------------------------------- solve
     def solve(self, x: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float],
