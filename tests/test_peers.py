@@ -3,6 +3,7 @@
 The NMPC tests live in test_peers_nmpc.py (they need the extra taylor-npc[peers]).
 """
 
+import json
 import math
 from pathlib import Path
 import subprocess
@@ -320,3 +321,17 @@ def test_peer_system_rejects_a_bad_controller_index():
         s.run({"controller": 7.0, "t_final": 0.01}, 0)
     with pytest.raises(ValueError, match="controller must be one of"):
         PeerSystem("unicycle", "computed_torque")
+
+
+def test_peers_cli_writes_the_table(tmp_path):
+    from taylor_npc.cli import main
+
+    out = tmp_path / "peers"
+    assert main(["peers", "--out", str(out), "--t-final", "0.6", "--only", "unicycle",
+                 "--quiet"]) == 0
+    md = (out / "peers.md").read_text()
+    rows = json.loads((out / "peers.json").read_text())
+    assert [(r["case"], r["controller"]) for r in rows] == [
+        ("paper", "npc"), ("paper", "kanayama"),
+        ("v_max = 30 m/s, w_max = 20 rad/s", "npc"), ("v_max = 30 m/s, w_max = 20 rad/s", "kanayama")]
+    assert "| paper | kanayama |" in md and "### Two-link arm" not in md
