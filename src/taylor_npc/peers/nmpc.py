@@ -256,7 +256,10 @@ class ArmNmpc:
             args = {"x0": w0, "lam_x0": lam_x, "lam_g0": lam_g}
             solver = self._solver
         sol = solver(p=p, lbx=self._lbw, ubx=self._ubw, lbg=0.0, ubg=0.0, **args)
-        ok = bool(solver.stats()["success"]) or (solver is not self._cold and self.solver_name == "sqp")
+        stats = solver.stats()
+        # one SQP iteration by design ends at the iteration limit; anything else failed
+        ok = bool(stats["success"]) or (solver is not self._cold
+                                        and stats["return_status"] == "Maximum_Iterations_Exceeded")
         w = sol["x"].full().ravel()
         tau = w[4 * (self.N + 1): 4 * (self.N + 1) + 2].tolist()
         require_finite("tau", tau)
