@@ -93,3 +93,99 @@ def test_computed_torque_fmu_reports_a_bad_gain():
     r = run_system(load_system(SYSTEMS / "arm-computed-torque.yaml", {"controller.Kp_11": -1.0}),
                    stop=0.01)
     assert r.error is not None and "Kp" in r.error
+
+
+# ------------------------------------- FMI behaviour, mirrored from the product FMUs' tests
+STEPPING = {  # (parameters at initialisation, inputs as a function of k, outputs)
+    "ComputedTorqueController": ({"integral": True},
+                                 lambda k: {"q1": 0.1 + 0.001 * k, "q2": 0.05, "q_ref1": 0.2,
+                                            "q_ddot_ref2": 0.3},
+                                 ["tau1", "tau2", "q_hat1", "q_dot_hat2", "e0_1"]),
+    "KanayamaController": ({"w_max": 20.0}, lambda k: {"x": 0.01 * k, "y": 4.0, "theta": -3.0,
+                                                       "x_ref": 0.15 * k, "x_dot_ref": 15.0},
+                           ["v", "w", "e_x"]),
+}
+DT = 1e-3
+
+
+def run_steps(inst, name, k0, n):
+    from fmpy_tools import OK
+
+    _, inputs, outputs = STEPPING[name]
+    rows = []
+    for k in range(k0, k0 + n):
+        inst.set(**inputs(k))
+        rows.append(inst.get(outputs))
+        assert inst.step(k * DT, DT) == OK, inst.messages
+        rows.append(inst.get(outputs))
+    return rows
+
+
+@pytest.mark.parametrize("name", sorted(STEPPING))
+def test_peer_fmu_reset_returns_to_the_start(fmus, name):
+    from fmpy_tools import OK, Instance
+
+    params = STEPPING[name][0]
+    inst = Instance(fmus[name], name)
+    assert inst.initialize(**params) == OK
+    first = run_steps(inst, name, 0, 30)
+    assert inst.call(inst.slave.reset) == OK
+    assert inst.initialize(**params) == OK
+    assert run_steps(inst, name, 0, 30) == first
+    inst.free()
+
+
+@pytest.mark.parametrize("name", sorted(STEPPING))
+def test_peer_fmu_state_rollback_and_serialisation(fmus, name):
+    from fmpy_tools import OK, Instance
+
+    params = STEPPING[name][0]
+    inst = Instance(fmus[name], name)
+    assert inst.initialize(**params) == OK
+    run_steps(inst, name, 0, 20)
+    state = inst.slave.getFMUstate()
+    serialized = inst.slave.serializeFMUstate(state)
+    after = run_steps(inst, name, 20, 30)
+    inst.slave.setFMUstate(state)
+    assert run_steps(inst, name, 20, 30) == after
+    inst.slave.freeFMUstate(state)
+    other = Instance(fmus[name], "other")
+    assert other.initialize(**params) == OK
+    restored = other.slave.deSerializeFMUstate(serialized)
+    other.slave.setFMUstate(restored)
+    assert run_steps(other, name, 20, 30) == after
+    other.slave.freeFMUstate(restored)
+    assert inst.errors() == [] and other.errors() == []
+    inst.free()
+    other.free()
+
+
+BAD = [  # (FMU, values set in initialisation, inputs set before the step, message, fix)
+    ("ComputedTorqueController", {"Kd_22": -1.0}, {}, "Kd must be positive definite",
+     {"Kd_22": 250.0}),
+    ("ComputedTorqueController", {"theta": 0.0}, {}, "theta must be a finite number > 0",
+     {"theta": 50.0}),
+    ("ComputedTorqueController", {}, {"q_ref2": float("nan")}, "input q_ref2 = nan is not finite",
+     {"q_ref2": 0.0}),
+    ("KanayamaController", {"Ky": 0.0}, {}, "Ky must be a finite number > 0", {"Ky": 64.0}),
+    ("KanayamaController", {"d": -0.5}, {}, "d must be a finite number >= 0", {"d": 0.0}),
+]
+
+
+@pytest.mark.parametrize("name,init,inputs,message,fix", BAD,
+                         ids=[f"{b[0]}-{b[3][:24]}" for b in BAD])
+def test_peer_fmu_bad_value_discards_the_step_with_one_clear_message(fmus, name, init, inputs,
+                                                                     message, fix):
+    from fmpy_tools import DISCARD, ERROR, OK, Instance
+
+    inst = Instance(fmus[name], name)
+    assert inst.initialize(**init) == OK
+    inst.set(**inputs)
+    logged = len(inst.messages)
+    assert inst.step(0.0, DT) == DISCARD
+    new = inst.messages[logged:]
+    assert [s for s, _, _ in new] == [ERROR], new
+    assert message in new[0][2], new
+    inst.set(**fix)
+    assert inst.step(0.0, DT) == OK, inst.messages[logged:]
+    inst.free()
