@@ -56,12 +56,14 @@ ADAPTERS = {
     # Peers (issue 7): same inputs and outputs as the controllers above.
     "ComputedTorqueController": FMU_SRC / "ComputedTorqueController.py",
     "KanayamaController": FMU_SRC / "KanayamaController.py",
+    "NmpcController": FMU_SRC / "NmpcController.py",  # runs only with casadi installed
 }
 
 #: Adapters a peer adapter subclasses, bundled beside it.
 ADAPTER_BASES = {
     "ComputedTorqueController": (FMU_SRC / "ArmController.py",),
     "KanayamaController": (FMU_SRC / "UnicycleController.py",),
+    "NmpcController": (FMU_SRC / "ArmController.py",),
 }
 
 #: Files every adapter imports, bundled beside it in ``resources/``.

@@ -13,9 +13,10 @@ from fmpy.validation import validate_fmu  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ["ArmController", "UnicycleController", "ArmReference", "UnicycleReference",
-         "TwoLinkArm", "Unicycle", "ComputedTorqueController", "KanayamaController"]
+         "TwoLinkArm", "Unicycle", "ComputedTorqueController", "KanayamaController",
+         "NmpcController"]
 CONTROLLERS = {"ArmController", "UnicycleController", "ComputedTorqueController",
-               "KanayamaController"}
+               "KanayamaController", "NmpcController"}
 PLANTS = {"TwoLinkArm", "Unicycle"}
 
 
@@ -142,6 +143,9 @@ PAPER_VALUES = {
                                  "m2": 5.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5,
                                  "I1": 10.0 / 12.0, "I2": 5.0 / 12.0, "q_hat0_1": 0.0},
     "KanayamaController": {"Kx": 10.0, "Ky": 64.0, "Ktheta": 16.0, "d": 0.0},
+    "NmpcController": {"h": 0.01, "Q1_11": 2e2, "Q1_22": 2e2, "Q2_11": 2e2, "Q2_22": 2e2,
+                       "m1": 10.0, "m2": 5.0, "l1": 1.0, "lc1": 0.5, "lc2": 0.5,
+                       "I1": 10.0 / 12.0, "I2": 5.0 / 12.0, "q_hat0_1": 0.0},
 }
 UNITS = {"h": "s", "Ts": "s", "m1": "kg", "l1": "m", "I1": "kg.m2",
          "f_v": "N.m.s/rad", "tau1": "N.m", "q1": "rad", "q_dot1": "rad/s", "v_ref": "m/s"}
@@ -159,5 +163,6 @@ def test_parameters_carry_paper_values_units_descriptions(fmus, name):
         if symbol in UNITS:
             assert v.find("Real").get("unit") == UNITS[symbol], symbol
     if "theta" in variables:  # observer gain of (34) in the arm; heading in the unicycle
-        unit = "1/s" if name in ("ArmController", "ComputedTorqueController") else "rad"
+        unit = "1/s" if name in ("ArmController", "ComputedTorqueController",
+                                 "NmpcController") else "rad"
         assert variables["theta"].find("Real").get("unit") == unit

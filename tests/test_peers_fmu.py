@@ -41,7 +41,8 @@ def variables(fmu: Path, causality: str) -> list[tuple[str, str | None]]:
 
 
 @pytest.mark.parametrize("peer, product", [("ComputedTorqueController", "ArmController"),
-                                           ("KanayamaController", "UnicycleController")])
+                                           ("KanayamaController", "UnicycleController"),
+                                           ("NmpcController", "ArmController")])
 def test_peer_has_the_inputs_and_outputs_of_the_product(fmus, peer, product):
     for causality in ("input", "output"):
         assert variables(fmus[peer], causality) == variables(fmus[product], causality)
@@ -189,3 +190,58 @@ def test_peer_fmu_bad_value_discards_the_step_with_one_clear_message(fmus, name,
     inst.set(**fix)
     assert inst.step(0.0, DT) == OK, inst.messages[logged:]
     inst.free()
+
+
+# --------------------------------------------------------- NMPC FMU (extra [peers])
+@pytest.mark.parametrize("solver", ["ipopt", "rti"])
+def test_nmpc_fmu_matches_the_core(fmus, solver):
+    """IPOPT is bitwise repeatable; RTI agrees to rounding per sample (qpOASES hot start)."""
+    pytest.importorskip("casadi")
+    overrides = {"controller.ipopt": solver == "ipopt", "controller.tau_max1": 1000.0,
+                 "controller.tau_max2": 1000.0}
+    r = run_system(load_system(SYSTEMS / "arm-nmpc.yaml", overrides), stop=0.3)
+    assert r.error is None
+    sc = presets.get("arm-nominal-tight").with_(t_final=0.3, tau_max=(1000.0, 1000.0))
+    core = simulate(peer_of(sc, f"nmpc-{solver}"))
+    q = np.c_[r.signals["plant.q1"], r.signals["plant.q2"]]
+    tau = np.c_[r.signals["controller.tau1"], r.signals["controller.tau2"]]
+    dq = np.abs(q - core["q"]).max()
+    dtau = np.abs(tau - core["tau"]).max() / np.abs(core["tau"]).max()
+    report(f"NMPC FMU ({solver}) vs core: max |dq| [rad], relative torque difference", (dq, dtau))
+    assert np.abs(tau).max() <= 1000.0 + 1e-6
+    assert dq < TOL and dtau < TOL
+
+
+def test_nmpc_fmu_state_rollback(fmus):
+    pytest.importorskip("casadi")
+    from fmpy_tools import OK, Instance
+
+    inputs = lambda k: {"q1": 0.1 + 0.001 * k, "q2": 0.05, "q_ref1": 0.2, "q_ddot_ref2": 0.3}
+    outputs = ["tau1", "tau2", "q_hat1", "q_dot_hat2"]
+
+    def run(inst, k0, n):
+        rows = []
+        for k in range(k0, k0 + n):
+            inst.set(**inputs(k))
+            rows.append(inst.get(outputs))
+            assert inst.step(k * DT, DT) == OK, inst.messages
+        return rows
+
+    inst = Instance(fmus["NmpcController"], "nmpc")
+    assert inst.initialize(ipopt=True) == OK
+    run(inst, 0, 10)
+    state = inst.slave.getFMUstate()
+    serialized = inst.slave.serializeFMUstate(state)
+    after = run(inst, 10, 10)
+    inst.slave.setFMUstate(state)
+    assert run(inst, 10, 10) == after
+    other = Instance(fmus["NmpcController"], "other")
+    assert other.initialize(ipopt=True) == OK
+    restored = other.slave.deSerializeFMUstate(serialized)
+    other.slave.setFMUstate(restored)
+    assert run(other, 10, 10) == after
+    assert inst.errors() == [] and other.errors() == []
+    inst.slave.freeFMUstate(state)
+    other.slave.freeFMUstate(restored)
+    inst.free()
+    other.free()
