@@ -335,3 +335,15 @@ def test_peers_cli_writes_the_table(tmp_path):
         ("paper", "npc"), ("paper", "kanayama"),
         ("v_max = 30 m/s, w_max = 20 rad/s", "npc"), ("v_max = 30 m/s, w_max = 20 rad/s", "kanayama")]
     assert "| paper | kanayama |" in md and "### Two-link arm" not in md
+
+
+def test_report_says_when_casadi_is_missing(monkeypatch):
+    import importlib.util
+
+    from taylor_npc import peers_report
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(peers_report.importlib.util, "find_spec",
+                        lambda name, *a: None if name == "casadi" else real(name, *a))
+    row = run_case("nominal", "arm-nominal-tight", {}, "nmpc-rti", t_final=0.1)
+    assert row["status"] == "n/a (pip install taylor-npc[peers])"

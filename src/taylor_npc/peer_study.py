@@ -16,7 +16,9 @@ Parameters are those of the core backend (:mod:`taylor_npc.core_backend`) plus
 need the extra ``taylor-npc[peers]``.
 
 Besides the core backend's signals, every run records ``controller.compute_time``,
-the wall time of each controller step in seconds, and its median in ``info``.
+the wall time of each controller step in seconds, and its median in ``info``. That
+signal is a measurement of the machine, not of the model: it differs from run to run
+(every other signal is deterministic).
 """
 
 from __future__ import annotations
