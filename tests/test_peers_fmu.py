@@ -245,3 +245,22 @@ def test_nmpc_fmu_state_rollback(fmus):
     other.slave.freeFMUstate(restored)
     inst.free()
     other.free()
+
+
+@pytest.mark.parametrize("case, preset, changes, fmu, controller", [
+    ("mismatch", "arm-mismatch-tight", {}, MISMATCH, "computed_torque"),
+    ("measured velocities", "arm-nominal-tight", {"observer": False},
+     {"controller.observer": False}, "npc"),
+    ("limited", "unicycle", {"u_max": (30.0, 20.0)},
+     {"controller.v_max": 30.0, "controller.w_max": 20.0}, "kanayama"),
+])
+def test_report_via_master_equals_the_report_via_core(case, preset, changes, fmu, controller):
+    from taylor_npc.peers_report import run_case
+
+    core = run_case(case, preset, changes, controller, t_final=0.8)
+    master = run_case(case, preset, changes, controller, t_final=0.8, fmu_parameters=fmu,
+                      via="master")
+    assert master["status"] == core["status"] == "ok"
+    for key in ("rms_error", "max_error_settled", "max_u"):
+        np.testing.assert_allclose(master[key], core[key], rtol=1e-9, err_msg=key)
+    assert master["steps"] == core["steps"] and master["loop_us"] > 0
