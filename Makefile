@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench fmus clean
 
 venv: $(STAMP)
 
@@ -14,14 +14,20 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
+# Builds the FMUs, runs every study in studies/ into results/<study>/ (the core presets
+# when there is none) and writes results/report.md with the figures.
 demo: venv
-	$(VENV)/bin/taylor-npc demo --out results
+	$(PY) build_fmu.py
+	$(VENV)/bin/taylor-npc demo --out results --studies studies
 
 test: venv
 	$(PY) -m pytest -q
 
 bench: venv
 	$(PY) benchmarks/run.py
+
+fmus: venv
+	$(PY) build_fmu.py
 
 clean:
 	rm -rf build results
