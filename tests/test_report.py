@@ -1,9 +1,10 @@
 """The report: a small archive of short core runs in, figures, report.md and layouts out.
 
-The archive has three studies, as the shipped ones are laid out: the unicycle; the
-nominal arm over R (printed and tight) x theta; and the arm under mismatch without
+The archive has four studies, as the shipped ones are laid out: the unicycle; the
+nominal arm over R (printed and tight) x theta; the arm under mismatch without
 integral action and with it, exact and printed alpha_k, plus one case sampled too
-slowly to be stable, which fails. Every run lasts 0.3 s.
+slowly to be stable, which fails; and a Latin hypercube over theta and h. Every run
+lasts 0.3 s or less.
 """
 
 from __future__ import annotations
@@ -57,6 +58,13 @@ def _studies() -> dict[str, dict]:
                           "references": [n["ref1"], n["ref2"]], "description": "RMS error, rad"},
                 "tau_max": {"type": "max_control",
                             "signals": ["controller.tau1", "controller.tau2"]}}},
+        "sampled": {
+            "study": "sampled", "system": {"backend": "core", "preset": "arm-nominal-tight"},
+            "parameters": {n["t_final"]: 0.2},
+            "design": {"lhs": {"n": 5, "seed": 1, "parameters": {
+                n["theta"]: {"low": 20, "high": 80}, n["h"]: {"low": 0.01, "high": 0.03}}}},
+            "metrics": {"tau_max": {"type": "max_control",
+                                    "signals": ["controller.tau1", "controller.tau2"]}}},
         "mismatch": {
             # the last case is sampled too slowly to be stable: it fails
             "study": "mismatch", "system": {"backend": "core", "preset": "arm-mismatch-tight"},
@@ -80,8 +88,10 @@ PAPER = ["fig1_unicycle_path.png", "fig2_unicycle_error.png", "fig3_unicycle_inp
 COMPARE = ["compare_arm_weights.png", "compare_integral_coefficients.png"]
 _N = _names()
 SWEEPS = [f"sweep_nominal_{_slug(_N['R'])}.png", f"sweep_nominal_{_slug(_N['theta'])}.png",
-          "heatmap_nominal.png"] + [f"sweep_mismatch_{_slug(_N[k])}.png"
-                                    for k in ("integral", "printed_alpha", "Ts")]
+          "heatmap_nominal.png", "scatter_sampled.png"] + [
+              f"sweep_{st}_{_slug(_N[k])}.png" for st, ks in (
+                  ("mismatch", ("integral", "printed_alpha", "Ts")), ("sampled", ("theta", "h")))
+              for k in ks]
 
 
 @pytest.fixture(scope="module")
@@ -146,9 +156,10 @@ def _md_tables(md: str) -> dict[str, list[dict[str, str]]]:
 
 def test_numbers_in_report_md_equal_those_in_summary_csv(archive_dir):
     tables = _md_tables((archive_dir / "report.md").read_text())
-    assert set(tables) == {"uni", "nominal", "mismatch"}
+    assert set(tables) == {"uni", "nominal", "mismatch", "sampled"}
     checked = 0
-    for folder, study in (("unicycle", "uni"), ("nominal", "nominal"), ("mismatch", "mismatch")):
+    for folder, study in (("unicycle", "uni"), ("nominal", "nominal"), ("mismatch", "mismatch"),
+                          ("sampled", "sampled")):
         csv_rows = list(csv.DictReader(open(archive_dir / folder / "summary.csv")))
         md_rows = tables[study]
         assert len(md_rows) == len(csv_rows)

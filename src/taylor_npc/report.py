@@ -326,9 +326,15 @@ def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
         plots.save(fig, out / name, tight=False)
         figs.append(Figure(name, f"{st.name}: every metric against {k}"
                            + (f", one line per {', '.join(others)}" if others else "") + "."))
-    if len(keys) == 2:
+    numeric = all(isinstance(r["labels"].get(k), (int, float)) for r in runs for k in keys)
+    if len(keys) == 2 and sweep_plots.is_grid(keys[0], keys[1], runs):
         fig = sweep_plots.heatmap_figure(st.name, keys[0], keys[1], runs, st.metrics, UNITS)
         name = f"heatmap_{slug}.png"
+        plots.save(fig, out / name, tight=False)
+        figs.append(Figure(name, f"{st.name}: every metric over {keys[0]} × {keys[1]}."))
+    elif len(keys) == 2 and numeric:
+        fig = sweep_plots.scatter_figure(st.name, keys[0], keys[1], runs, st.metrics, UNITS)
+        name = f"scatter_{slug}.png"
         plots.save(fig, out / name, tight=False)
         figs.append(Figure(name, f"{st.name}: every metric over {keys[0]} × {keys[1]}."))
     return figs

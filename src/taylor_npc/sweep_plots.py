@@ -21,7 +21,8 @@ import numpy as np
 from .plots import _plt, legend_under_title
 from .signal_map import canonical
 
-__all__ = ["swept_keys", "parameter_label", "metric_label", "line_figure", "heatmap_figure"]
+__all__ = ["swept_keys", "varied_together", "parameter_label", "metric_label", "line_figure",
+           "heatmap_figure", "scatter_figure", "is_grid"]
 
 #: Units of the core backend's parameters (docs/studies.md), for axis labels.
 PARAMETER_UNITS: dict[str, str] = {
@@ -95,7 +96,13 @@ def swept_keys(runs: Sequence[Mapping[str, Any]], together: bool = True) -> list
 
 
 def varied_together(runs: Sequence[Mapping[str, Any]]) -> dict[str, list[str]]:
-    """Swept key -> the later keys whose values are one-to-one with its values."""
+    """Swept key -> the later keys varied together with it (a ``zip`` design).
+
+    Two keys go together when their values are one-to-one across the runs and either
+    equal on every run (the diagonal entries of a weight) or repeated over runs (a zip
+    inside a product). Sampled designs (LHS, Sobol), whose values are also one-to-one
+    but each used once, are not taken for zips.
+    """
     keys = swept_keys(runs, together=False)
     col = {k: [_key(r["labels"].get(k)) for r in runs] for k in keys}
     out: dict[str, list[str]] = {}
@@ -105,7 +112,8 @@ def varied_together(runs: Sequence[Mapping[str, Any]]) -> dict[str, list[str]]:
             continue
         for other in keys[i + 1:]:
             pairs = set(zip(col[k], col[other]))
-            if len(pairs) == len(set(col[k])) == len(set(col[other])):
+            one_to_one = len(pairs) == len(set(col[k])) == len(set(col[other]))
+            if one_to_one and (col[k] == col[other] or len(set(col[k])) < len(runs)):
                 out.setdefault(k, []).append(other)
                 taken.add(other)
     return out
@@ -171,6 +179,11 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
     groups: dict[tuple, list] = {}
     for r in runs:
         groups.setdefault(tuple(_key(r["labels"].get(o)) for o in others), []).append(r)
+    # Sampled designs (random, LHS, Sobol) have no levels to group by: one cloud of
+    # points, not joined, since the other parameters differ from point to point.
+    sampled = len(groups) > 8 or max(len(g) for g in groups.values()) < 2
+    if sampled:
+        groups = {(): list(runs)}
     handles: dict[str, Any] = {}
     for ax, m in zip(axes, names):
         for gi, (gkey, members) in enumerate(groups.items()):
@@ -180,10 +193,11 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
                 x += 0.06 * (gi - (len(groups) - 1) / 2)
             y = np.array([_metric(r, m) for r in members])
             ok = np.array([r["status"] == "ok" for r in members])
-            label = ", ".join(f"{o} = {_text(v)}" for o, v in zip(others, gkey)) or "runs"
+            label = (", ".join(f"{o} = {_text(v)}" for o, v in zip(others, gkey)) or
+                     (f"runs ({', '.join(others)} sampled too)" if sampled and others else "runs"))
             yy = np.where(ok & np.isfinite(y), y, np.nan)
-            (h,) = ax.plot(x, yy, "-", marker=_MARKERS[gi % len(_MARKERS)], color=f"C{gi % 10}",
-                           label=label)
+            (h,) = ax.plot(x, yy, "none" if sampled else "-", marker=_MARKERS[gi % len(_MARKERS)],
+                           color=f"C{gi % 10}", label=label)
             handles.setdefault(label, h)
             inf = ok & np.isinf(y)
             if inf.any():
@@ -218,7 +232,7 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         axes[-1].set_xticks(range(len(levels)), [_text(v) for v in levels])
     axes[-1].set_xlabel(parameter_label(param)
                         + (f"; with {', '.join(with_)} alike" if with_ else ""))
-    if len(groups) == 1:
+    if len(groups) == 1 and not others:
         handles.pop("runs", None)  # one line: nothing to tell apart
     legend_under_title(fig, f"{study}: metrics against {param}", handles)
     return fig
@@ -288,4 +302,52 @@ def heatmap_figure(study: str, rows: str, cols: str, runs: Sequence[Mapping[str,
         ax.set_visible(False)
     legend_under_title(fig, f"{study}: metrics over {rows} × {cols}", {"failed run": Patch(facecolor="0.85", hatch="xx", edgecolor="red")}
                 if any_failed else {})
+    return fig
+
+
+def is_grid(rows: str, cols: str, runs: Sequence[Mapping[str, Any]]) -> bool:
+    """True when the runs fill most of the grid of the two parameters' levels (a grid
+    design), False for scattered samples, which a heat map would show as blank cells."""
+    rl = {_key(r["labels"].get(rows)) for r in runs}
+    cl = {_key(r["labels"].get(cols)) for r in runs}
+    cells = {(_key(r["labels"].get(rows)), _key(r["labels"].get(cols))) for r in runs}
+    return len(rl) <= 16 and len(cl) <= 16 and len(cells) >= 0.75 * len(rl) * len(cl)
+
+
+def scatter_figure(study: str, xkey: str, ykey: str, runs: Sequence[Mapping[str, Any]],
+                   metrics: Mapping[str, Mapping[str, Any]], units: Mapping[str, str]):
+    """Every metric as the colour of a point per run in the plane of two sampled
+    parameters; failed runs as red crosses."""
+    plt = _plt()
+    from matplotlib.colors import LogNorm, Normalize
+
+    names = list(metrics)
+    ncol = min(3, len(names))
+    nrow = math.ceil(len(names) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow + 0.8), squeeze=False)
+    x = np.array([float(r["labels"].get(xkey, np.nan)) for r in runs])
+    y = np.array([float(r["labels"].get(ykey, np.nan)) for r in runs])
+    ok = np.array([r["status"] == "ok" for r in runs])
+    handles: dict[str, Any] = {}
+    for ax, m in zip(axes.flat, names):
+        z = np.array([_metric(r, m) for r in runs])
+        good = ok & np.isfinite(z)
+        fin = z[good]
+        norm = (LogNorm(fin.min(), fin.max()) if _log_span(fin) else
+                Normalize(fin.min(), fin.max()) if fin.size else Normalize(0, 1))
+        sc = ax.scatter(x[good], y[good], c=z[good], norm=norm, cmap="viridis", s=30)
+        handles.setdefault("run (colour: metric)", sc)
+        if (~ok).any():
+            handles.setdefault("failed run", ax.plot(x[~ok], y[~ok], **_FAILED)[0])
+        fig.colorbar(sc, ax=ax, fraction=0.05, pad=0.03)
+        for key, setter in ((xkey, ax.set_xscale), (ykey, ax.set_yscale)):
+            vals = x if key == xkey else y
+            if _log_span(vals):
+                setter("log")
+        ax.set_xlabel(parameter_label(xkey), fontsize=8)
+        ax.set_ylabel(parameter_label(ykey), fontsize=8)
+        ax.set_title(metric_label(m, metrics[m], units), fontsize=9)
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    legend_under_title(fig, f"{study}: metrics over sampled {xkey} × {ykey}", handles)
     return fig
