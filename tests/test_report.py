@@ -264,3 +264,26 @@ def test_signal_map_reads_fmu_names_and_the_core_backends_older_names_alike():
 def test_report_of_a_folder_without_an_index_exits_2(tmp_path, capsys):
     assert cli.main(["report", str(tmp_path)]) == 2
     assert "no manifest.json" in capsys.readouterr().err
+
+
+def test_demo_runs_the_study_files_and_writes_the_report(tmp_path, capsys):
+    studies = tmp_path / "studies"
+    studies.mkdir()
+    (studies / "uni.yaml").write_text(yaml.safe_dump(_studies()["unicycle"]), encoding="utf-8")
+    (studies / "broken.yaml").write_text("study: broken\nsystem: 3\n", encoding="utf-8")
+    out = tmp_path / "results"
+    assert cli.main(["demo", "--out", str(out), "--studies", str(studies), "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "broken.yaml: invalid, skipped" in printed
+    assert f"report written to {(out / 'report.md').resolve()}" in printed
+    assert (out / "uni" / "summary.csv").is_file() and (out / "fig1_unicycle_path.png").is_file()
+
+
+def test_demo_falls_back_to_the_core_presets_without_study_files(tmp_path, monkeypatch, capsys):
+    from taylor_npc import demo
+
+    called = []
+    monkeypatch.setattr(demo, "run_demo", lambda out: called.append(out) or [])
+    assert cli.main(["demo", "--out", str(tmp_path / "r"), "--studies", str(tmp_path)]) == 0
+    assert called == [tmp_path / "r"]
+    assert "core simulator" in capsys.readouterr().out
