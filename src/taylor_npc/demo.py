@@ -123,6 +123,8 @@ def _main(args: argparse.Namespace) -> int:
             print(f"report written to {path.resolve()}")
             return 0
         print("no study ran; falling back to the core presets")
+    elif not args.presets:
+        print(f"no study files in {args.studies}/; falling back to the core presets")
     print(f"running {len(presets.PRESETS)} paper scenarios on the core simulator")
     run_demo(out)
     print(f"figures and summary.csv written to {out.resolve()}")

@@ -41,6 +41,8 @@ __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
+_OWNED = ("fig[1-8]_*.png", "compare_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
+          "foxglove_layout_*.json")
 
 _D = "plant.delta_"
 _NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}
@@ -429,6 +431,10 @@ def build_report(root: str | Path) -> Path:
     studies = [load_index(d) for d in dirs]
     for st in studies:
         st.root = root
+    # The report owns these names in root: a figure it no longer draws must not linger.
+    for pattern in _OWNED:
+        for stale in root.glob(pattern):
+            stale.unlink()
     out = root
     paper, missing = paper_figures(studies, out)
     compare = comparison_figures(studies, out)
