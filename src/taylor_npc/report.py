@@ -58,6 +58,12 @@ _UNICYCLE = {"controller.h": 0.01, "controller.Q_11": 1e4, "controller.Q_22": 1e
              "controller.Q_33": 1e4, "controller.R_11": 1e-7, "controller.R_22": 1e-7,
              "plant.d": 0.5, "reference.v_ref": 15.0, "reference.w_ref": 4.0}
 
+#: Values the paper prints (Section 3), marked in the sweep plots, by loop.
+PAPER_VALUES: dict[str, dict[str, float]] = {
+    "arm": {**_ARM, **_PRINTED, **_MISMATCH, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4},
+    "unicycle": _UNICYCLE,
+}
+
 #: The runs each figure needs, by parameter values (the systems' ``component.variable``
 #: names; archives with the older flat names are translated): label -> alternatives,
 #: the first one any run matches is used.
@@ -295,6 +301,16 @@ def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]
     return figs
 
 
+def _kind(st: StudyIndex) -> str | None:
+    """The loop (arm, unicycle) of a study, from the channels of its first run file."""
+    from .foxglove_layout import read_schemas, schema_signal_names
+
+    for r in st.runs:
+        if r["status"] != "pending" and st.file(r).exists():
+            return kind_of(schema_signal_names(read_schemas(st.file(r))))
+    return None
+
+
 def _values(full: Mapping[str, float], keys: Sequence[str]) -> dict[str, float]:
     """The run's value of each key, under its own name or its legacy flat name."""
     out = {}
@@ -316,14 +332,16 @@ def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
             for r in runs]
     together = sweep_plots.varied_together(runs)
     keys = sweep_plots.swept_keys(runs)
+    paper = PAPER_VALUES.get(_kind(st), {})
     if not keys or not st.metrics:
         return []
     slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", st.name)
     figs = []
     for k in keys:
         others = [o for o in keys if o != k]
+        name_k = k if k in paper else next(iter(LEGACY_PARAMETERS.get(k, ())), k)
         fig = sweep_plots.line_figure(st.name, k, runs, st.metrics, others, UNITS,
-                                      together.get(k, ()))
+                                      together.get(k, ()), paper.get(name_k))
         name = f"sweep_{slug}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', k)}.png"
         plots.save(fig, out / name, tight=False)
         figs.append(Figure(name, f"{st.name}: every metric against {k}"

@@ -149,7 +149,8 @@ def _metric(r: Mapping[str, Any], m: str) -> float:
 
 def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
                 metrics: Mapping[str, Mapping[str, Any]], others: Sequence[str],
-                units: Mapping[str, str], with_: Sequence[str] = ()):
+                units: Mapping[str, str], with_: Sequence[str] = (),
+                paper_value: float | None = None):
     """Every metric against ``param``, one line per combination of ``others``.
 
     Parameters
@@ -168,6 +169,8 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         Unit of each signal, for the metric labels.
     with_ : sequence of str
         Parameters varied together with ``param`` (named in the axis label).
+    paper_value : float, optional
+        The value the paper prints for ``param``, drawn as a dashed vertical line.
     """
     plt = _plt()
     names = list(metrics)
@@ -224,6 +227,10 @@ def line_figure(study: str, param: str, runs: Sequence[Mapping[str, Any]],
         if metrics[m].get("description"):
             ax.set_title(metrics[m]["description"], fontsize=8, loc="left")
         ax.grid(True, alpha=0.3)
+    if numeric and paper_value is not None:
+        for ax in axes:
+            h = ax.axvline(paper_value, color="0.4", ls="--", lw=1.0, zorder=0)
+        handles[f"the paper's value ({_text(float(paper_value))})"] = h
     if numeric and _log_span(np.array(levels, dtype=float)):
         axes[-1].set_xscale("log")
     elif numeric and len(levels) <= 4:  # a switch or a few cases: tick exactly those
