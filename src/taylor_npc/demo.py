@@ -95,7 +95,8 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None) -> lis
         try:
             study = load_study(f)
         except StudyError as exc:
-            print(f"  {f.name}: invalid, skipped:\n    " + "\n    ".join(exc.errors))
+            more = f"\n    ({len(exc.errors) - 3} more)" if len(exc.errors) > 3 else ""
+            print(f"  {f.name}: invalid, skipped:\n    " + "\n    ".join(exc.errors[:3]) + more)
             continue
         t0 = time.perf_counter()
         try:
