@@ -40,6 +40,7 @@ pytest.importorskip("libcosimpy")
 
 from taylor_npc.cli import main as cli_main  # noqa: E402
 from taylor_npc.cosim import run_system  # noqa: E402
+from taylor_npc.fmu_description import describe_fmu  # noqa: E402
 from taylor_npc.ssp import NS, SSD_NAME, export_ssp  # noqa: E402
 from taylor_npc.system import system_from_dict  # noqa: E402
 
@@ -133,8 +134,6 @@ def test_ssd_valid_against_ssp_schemas(exported, name):
 @pytest.mark.parametrize("name", list(SIGNALS))
 def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
     from fmpy import read_model_description
-
-    from taylor_npc.fmu_description import describe_fmu
 
     spec, ssp = exported[name]
     with zipfile.ZipFile(ssp) as z:
@@ -248,6 +247,28 @@ def test_libcosim_matches_master_with_its_ordering(exported, name, tmp_path):
         assert d <= RTOL, f"{n}: {d:.3e}"
 
 
+def test_one_fmu_two_components(fmus, tmp_path):
+    """An FMU used by two components is packed once; each instance gets its own values."""
+    data = {"system": "two-references", "fmu_dir": str(fmus["ArmReference"].parent),
+            "experiment": {"stop": 0.05, "step": 0.001},
+            "components": {"a": {"fmu": "ArmReference.fmu"},
+                           "b": {"fmu": "ArmReference.fmu", "parameters": {"amplitude": 3.0}}},
+            "record": ["a.q_ref1", "b.q_ref1"]}
+    spec = system_from_dict(data, tmp_path / "two.yaml")
+    ssp = export_ssp(spec, tmp_path / "two.ssp")
+    with zipfile.ZipFile(ssp) as z:
+        assert sorted(z.namelist()) == [SSD_NAME, "resources/ArmReference.fmu"]
+        root = ET.fromstring(z.read(SSD_NAME))
+    assert {c.get("source") for c in root.iter(q("ssd:Component"))} == {"resources/ArmReference.fmu"}
+    names = ["a.q_ref1", "b.q_ref1"]
+    theirs = libcosim(ssp, spec.step, spec.stop, names, tmp_path)
+    ours = run_system(spec)
+    for n, d in max_rel_diff(ours, theirs, names).items():
+        assert d <= RTOL, f"{n}: {d:.3e}"
+    amplitude = describe_fmu(fmus["ArmReference"]).variables["amplitude"].start
+    np.testing.assert_allclose(theirs["b.q_ref1"], theirs["a.q_ref1"] * 3.0 / float(amplitude), rtol=1e-12)
+
+
 def test_libcosim_takes_the_base_step_from_the_ssd(exported, tmp_path):
     """Without ``step_size``, libcosim reads OSP's FixedStepAlgorithm annotation: same run."""
     spec, ssp = exported["arm"]
@@ -330,3 +351,20 @@ def test_cli_missing_system_file(tmp_path, capsys):
     assert cli_main(["export-ssp", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "x.ssp")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope.yaml" in err[0] and "not found" in err[0]
+
+
+def test_cli_needs_no_fmpy_until_an_export_runs():
+    """Registering export-ssp must not import fmpy: the core's CLI runs without it."""
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('fmpy', 'pythonfmu', 'libcosimpy'):\n"
+        "            raise ImportError('blocked: ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "from taylor_npc.cli import main\n"
+        "assert main(['presets']) == 0\n"
+        "assert not any(k.split('.')[0] in ('fmpy', 'pythonfmu') for k in sys.modules)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
