@@ -1,10 +1,14 @@
 """Sweep plots: each metric of a study against each swept parameter.
 
-One swept parameter gives line plots, two give heat maps (and line plots against each,
-one line per level of the other), more give line plots against each parameter with one
-line per combination of the others. Failed runs are drawn as red crosses (at their
-metric value when it is finite, on the lower edge otherwise) and infinite values (a
-settling time that never came) as triangles on the upper edge: no run is dropped.
+One swept parameter gives line plots; two give line plots against each (one line per
+level of the other) and a heat map over their grid, or a scatter coloured by the metric
+when the design sampled them (random, LHS, Sobol); more give line plots against each
+with one line per combination of the others. Parameters varied together (a ``zip``,
+such as the two diagonal entries of R) are plotted once. Failed runs are drawn as red
+crosses (at their metric value when it is finite, on the lower edge otherwise) or
+hatched cells, infinite values (a settling time that never came) as triangles on the
+upper edge: no run is dropped. The value the paper prints for a parameter is a dashed
+line.
 
 The functions take the study index entries (``labels``, ``status``, ``metrics`` of each
 run) and return matplotlib Figures; they never read files.
