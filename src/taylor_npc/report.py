@@ -172,6 +172,12 @@ def _matches(params: Mapping[str, float], criteria: Mapping[str, float]) -> bool
     return all(k in params and close(params[k], v) for k, v in criteria.items())
 
 
+def _is_npc(params: Mapping[str, Any]) -> bool:
+    """False for a run of another law: the peers' study system (issue 7) has a parameter
+    ``controller``, the index of the law in ``peer_scenarios.ARM_PEERS``, 0 for ours."""
+    return float(params.get("controller", 0.0)) == 0.0
+
+
 def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
     """The run for ``label`` of :data:`PAPER_RUNS`, or None.
 
@@ -185,7 +191,8 @@ def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
         for si, st in enumerate(studies):
             for ri, r in enumerate(st.runs):
                 p = st.parameters.get(r["id"])
-                if r["status"] == "ok" and p is not None and _matches(p, criteria):
+                if (r["status"] == "ok" and p is not None and _matches(p, criteria)
+                        and _is_npc(p)):
                     extra = len(set(canonical_parameters(r.get("parameters", {})))
                                 - set(criteria))
                     found.append((extra, len(st.runs), si, ri, st, r))
