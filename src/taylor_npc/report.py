@@ -175,7 +175,8 @@ def _matches(params: Mapping[str, float], criteria: Mapping[str, float]) -> bool
 def _is_npc(params: Mapping[str, Any]) -> bool:
     """False for a run of another law: the peers' study system (issue 7) has a parameter
     ``controller``, the index of the law in ``peer_scenarios.ARM_PEERS``, 0 for ours."""
-    return float(params.get("controller", 0.0)) == 0.0
+    value = params.get("controller", 0.0)
+    return value in (0, 0.0, "npc")
 
 
 def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
