@@ -1,9 +1,10 @@
 """The report: a small archive of short core runs in, figures, report.md and layouts out.
 
-The archive has three studies, as the shipped ones are laid out: the unicycle; the
-nominal arm over R (printed and tight) x theta; and the arm under mismatch without
+The archive has four studies, as the shipped ones are laid out: the unicycle; the
+nominal arm over R (printed and tight) x theta; the arm under mismatch without
 integral action and with it, exact and printed alpha_k, plus one case sampled too
-slowly to be stable, which fails. Every run lasts 0.3 s.
+slowly to be stable, which fails; and a Latin hypercube over theta and h. Every run
+lasts 0.3 s or less.
 """
 
 from __future__ import annotations
@@ -57,6 +58,13 @@ def _studies() -> dict[str, dict]:
                           "references": [n["ref1"], n["ref2"]], "description": "RMS error, rad"},
                 "tau_max": {"type": "max_control",
                             "signals": ["controller.tau1", "controller.tau2"]}}},
+        "sampled": {
+            "study": "sampled", "system": {"backend": "core", "preset": "arm-nominal-tight"},
+            "parameters": {n["t_final"]: 0.2},
+            "design": {"lhs": {"n": 5, "seed": 1, "parameters": {
+                n["theta"]: {"low": 20, "high": 80}, n["h"]: {"low": 0.01, "high": 0.03}}}},
+            "metrics": {"tau_max": {"type": "max_control",
+                                    "signals": ["controller.tau1", "controller.tau2"]}}},
         "mismatch": {
             # the last case is sampled too slowly to be stable: it fails
             "study": "mismatch", "system": {"backend": "core", "preset": "arm-mismatch-tight"},
@@ -80,8 +88,10 @@ PAPER = ["fig1_unicycle_path.png", "fig2_unicycle_error.png", "fig3_unicycle_inp
 COMPARE = ["compare_arm_weights.png", "compare_integral_coefficients.png"]
 _N = _names()
 SWEEPS = [f"sweep_nominal_{_slug(_N['R'])}.png", f"sweep_nominal_{_slug(_N['theta'])}.png",
-          "heatmap_nominal.png"] + [f"sweep_mismatch_{_slug(_N[k])}.png"
-                                    for k in ("integral", "printed_alpha", "Ts")]
+          "heatmap_nominal.png", "scatter_sampled.png"] + [
+              f"sweep_{st}_{_slug(_N[k])}.png" for st, ks in (
+                  ("mismatch", ("integral", "printed_alpha", "Ts")), ("sampled", ("theta", "h")))
+              for k in ks]
 
 
 @pytest.fixture(scope="module")
@@ -146,9 +156,10 @@ def _md_tables(md: str) -> dict[str, list[dict[str, str]]]:
 
 def test_numbers_in_report_md_equal_those_in_summary_csv(archive_dir):
     tables = _md_tables((archive_dir / "report.md").read_text())
-    assert set(tables) == {"uni", "nominal", "mismatch"}
+    assert set(tables) == {"uni", "nominal", "mismatch", "sampled"}
     checked = 0
-    for folder, study in (("unicycle", "uni"), ("nominal", "nominal"), ("mismatch", "mismatch")):
+    for folder, study in (("unicycle", "uni"), ("nominal", "nominal"), ("mismatch", "mismatch"),
+                          ("sampled", "sampled")):
         csv_rows = list(csv.DictReader(open(archive_dir / folder / "summary.csv")))
         md_rows = tables[study]
         assert len(md_rows) == len(csv_rows)
@@ -253,3 +264,26 @@ def test_signal_map_reads_fmu_names_and_the_core_backends_older_names_alike():
 def test_report_of_a_folder_without_an_index_exits_2(tmp_path, capsys):
     assert cli.main(["report", str(tmp_path)]) == 2
     assert "no manifest.json" in capsys.readouterr().err
+
+
+def test_demo_runs_the_study_files_and_writes_the_report(tmp_path, capsys):
+    studies = tmp_path / "studies"
+    studies.mkdir()
+    (studies / "uni.yaml").write_text(yaml.safe_dump(_studies()["unicycle"]), encoding="utf-8")
+    (studies / "broken.yaml").write_text("study: broken\nsystem: 3\n", encoding="utf-8")
+    out = tmp_path / "results"
+    assert cli.main(["demo", "--out", str(out), "--studies", str(studies), "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "broken.yaml: invalid, skipped" in printed
+    assert f"report written to {(out / 'report.md').resolve()}" in printed
+    assert (out / "uni" / "summary.csv").is_file() and (out / "fig1_unicycle_path.png").is_file()
+
+
+def test_demo_falls_back_to_the_core_presets_without_study_files(tmp_path, monkeypatch, capsys):
+    from taylor_npc import demo
+
+    called = []
+    monkeypatch.setattr(demo, "run_demo", lambda out: called.append(out) or [])
+    assert cli.main(["demo", "--out", str(tmp_path / "r"), "--studies", str(tmp_path)]) == 0
+    assert called == [tmp_path / "r"]
+    assert "core simulator" in capsys.readouterr().out

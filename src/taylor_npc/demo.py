@@ -95,7 +95,8 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None) -> lis
         try:
             study = load_study(f)
         except StudyError as exc:
-            print(f"  {f.name}: invalid, skipped:\n    " + "\n    ".join(exc.errors))
+            more = f"\n    ({len(exc.errors) - 3} more)" if len(exc.errors) > 3 else ""
+            print(f"  {f.name}: invalid, skipped:\n    " + "\n    ".join(exc.errors[:3]) + more)
             continue
         t0 = time.perf_counter()
         try:
@@ -123,6 +124,8 @@ def _main(args: argparse.Namespace) -> int:
             print(f"report written to {path.resolve()}")
             return 0
         print("no study ran; falling back to the core presets")
+    elif not args.presets:
+        print(f"no study files in {args.studies}/; falling back to the core presets")
     print(f"running {len(presets.PRESETS)} paper scenarios on the core simulator")
     run_demo(out)
     print(f"figures and summary.csv written to {out.resolve()}")

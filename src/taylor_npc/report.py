@@ -41,6 +41,8 @@ __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
+_OWNED = ("fig[1-8]_*.png", "compare_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
+          "foxglove_layout_*.json")
 
 _D = "plant.delta_"
 _NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}
@@ -55,6 +57,12 @@ _INTEGRAL = {"controller.integral": 1.0, "controller.Q0_11": 1e4, "controller.Q0
 _UNICYCLE = {"controller.h": 0.01, "controller.Q_11": 1e4, "controller.Q_22": 1e4,
              "controller.Q_33": 1e4, "controller.R_11": 1e-7, "controller.R_22": 1e-7,
              "plant.d": 0.5, "reference.v_ref": 15.0, "reference.w_ref": 4.0}
+
+#: Values the paper prints (Section 3), marked in the sweep plots, by loop.
+PAPER_VALUES: dict[str, dict[str, float]] = {
+    "arm": {**_ARM, **_PRINTED, **_MISMATCH, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4},
+    "unicycle": _UNICYCLE,
+}
 
 #: The runs each figure needs, by parameter values (the systems' ``component.variable``
 #: names; archives with the older flat names are translated): label -> alternatives,
@@ -164,6 +172,13 @@ def _matches(params: Mapping[str, float], criteria: Mapping[str, float]) -> bool
     return all(k in params and close(params[k], v) for k, v in criteria.items())
 
 
+def _is_npc(params: Mapping[str, Any]) -> bool:
+    """False for a run of another law: the peers' study system (issue 7) has a parameter
+    ``controller``, the index of the law in ``peer_scenarios.ARM_PEERS``, 0 for ours."""
+    value = params.get("controller", 0.0)
+    return value in (0, 0.0, "npc")
+
+
 def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
     """The run for ``label`` of :data:`PAPER_RUNS`, or None.
 
@@ -177,7 +192,8 @@ def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
         for si, st in enumerate(studies):
             for ri, r in enumerate(st.runs):
                 p = st.parameters.get(r["id"])
-                if r["status"] == "ok" and p is not None and _matches(p, criteria):
+                if (r["status"] == "ok" and p is not None and _matches(p, criteria)
+                        and _is_npc(p)):
                     extra = len(set(canonical_parameters(r.get("parameters", {})))
                                 - set(criteria))
                     found.append((extra, len(st.runs), si, ri, st, r))
@@ -293,6 +309,16 @@ def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]
     return figs
 
 
+def _kind(st: StudyIndex) -> str | None:
+    """The loop (arm, unicycle) of a study, from the channels of its first run file."""
+    from .foxglove_layout import read_schemas, schema_signal_names
+
+    for r in st.runs:
+        if r["status"] != "pending" and st.file(r).exists():
+            return kind_of(schema_signal_names(read_schemas(st.file(r))))
+    return None
+
+
 def _values(full: Mapping[str, float], keys: Sequence[str]) -> dict[str, float]:
     """The run's value of each key, under its own name or its legacy flat name."""
     out = {}
@@ -314,21 +340,29 @@ def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
             for r in runs]
     together = sweep_plots.varied_together(runs)
     keys = sweep_plots.swept_keys(runs)
+    paper = PAPER_VALUES.get(_kind(st), {})
     if not keys or not st.metrics:
         return []
     slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", st.name)
     figs = []
     for k in keys:
         others = [o for o in keys if o != k]
+        name_k = k if k in paper else next(iter(LEGACY_PARAMETERS.get(k, ())), k)
         fig = sweep_plots.line_figure(st.name, k, runs, st.metrics, others, UNITS,
-                                      together.get(k, ()))
+                                      together.get(k, ()), paper.get(name_k))
         name = f"sweep_{slug}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', k)}.png"
         plots.save(fig, out / name, tight=False)
         figs.append(Figure(name, f"{st.name}: every metric against {k}"
                            + (f", one line per {', '.join(others)}" if others else "") + "."))
-    if len(keys) == 2:
+    numeric = all(isinstance(r["labels"].get(k), (int, float)) for r in runs for k in keys)
+    if len(keys) == 2 and sweep_plots.is_grid(keys[0], keys[1], runs):
         fig = sweep_plots.heatmap_figure(st.name, keys[0], keys[1], runs, st.metrics, UNITS)
         name = f"heatmap_{slug}.png"
+        plots.save(fig, out / name, tight=False)
+        figs.append(Figure(name, f"{st.name}: every metric over {keys[0]} × {keys[1]}."))
+    elif len(keys) == 2 and numeric:
+        fig = sweep_plots.scatter_figure(st.name, keys[0], keys[1], runs, st.metrics, UNITS)
+        name = f"scatter_{slug}.png"
         plots.save(fig, out / name, tight=False)
         figs.append(Figure(name, f"{st.name}: every metric over {keys[0]} × {keys[1]}."))
     return figs
@@ -423,6 +457,10 @@ def build_report(root: str | Path) -> Path:
     studies = [load_index(d) for d in dirs]
     for st in studies:
         st.root = root
+    # The report owns these names in root: a figure it no longer draws must not linger.
+    for pattern in _OWNED:
+        for stale in root.glob(pattern):
+            stale.unlink()
     out = root
     paper, missing = paper_figures(studies, out)
     compare = comparison_figures(studies, out)
