@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["add_parser", "parse_assignments", "simulate_to_mcap"]
+__all__ = ["add_parser", "add_system_arguments", "parse_assignments", "print_system_error", "simulate_to_mcap"]
 
 
 def parse_assignments(items: list[str]) -> dict[str, Any]:
@@ -22,6 +22,22 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
             raise ValueError(f"--set {item!r}: expected component.parameter=value")
         out[key.strip()] = yaml.safe_load(text)
     return out
+
+
+def add_system_arguments(p: argparse.ArgumentParser, out_help: str, set_help: str) -> None:
+    """The arguments every system-file subcommand takes: SYSTEM, --out, --set."""
+    p.add_argument("system", help="system file (YAML)")
+    p.add_argument("--out", required=True, help=out_help)
+    p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE", help=set_help)
+
+
+def print_system_error(system: str, exc: Exception) -> int:
+    """One line per problem of a bad system file (or a bad --set) on stderr; exit status 2."""
+    from .system import SystemFileError
+
+    for line in exc.errors if isinstance(exc, SystemFileError) else [f"{system}: {exc}"]:
+        print(line, file=sys.stderr)
+    return 2
 
 
 def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None):
@@ -53,19 +69,11 @@ def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], st
 
 
 def _main(args: argparse.Namespace) -> int:
-    from .cosim import AlgebraicLoopError
-    from .system import SystemFileError
-
     try:
         overrides = parse_assignments(args.set or [])
         res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop)
-    except SystemFileError as exc:
-        for line in exc.errors:
-            print(line, file=sys.stderr)
-        return 2
-    except (AlgebraicLoopError, ValueError) as exc:
-        print(f"{args.system}: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:  # SystemFileError, AlgebraicLoopError, a bad --set
+        return print_system_error(args.system, exc)
     n = len(res.t)
     if res.error is not None:
         print(f"{args.system}: run failed: {res.error}; {n} rows up to t = {res.t[-1] if n else float('nan'):g} "
@@ -79,9 +87,6 @@ def _main(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file")
-    p.add_argument("system", help="system file (YAML)")
-    p.add_argument("--out", required=True, help="MCAP file to write")
-    p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
-                   help="override a parameter (repeatable)")
+    add_system_arguments(p, "MCAP file to write", "override a parameter (repeatable)")
     p.add_argument("--stop", type=float, default=None, help="stop time instead of the file's")
     p.set_defaults(func=_main)

@@ -28,7 +28,6 @@ libcosim, ``src/cosim/ssp/ssp_parser.cpp`` and ``ssp_loader.cpp``.
 from __future__ import annotations
 
 import argparse
-import sys
 import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -233,29 +232,23 @@ def export_ssp(spec: "SystemSpec", out: str | Path) -> Path:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from .cosim_cli import parse_assignments
-    from .system import SystemFileError, load_system
+    from .cosim_cli import parse_assignments, print_system_error
+    from .system import load_system
 
     try:
         overrides = parse_assignments(args.set or [])
         spec = load_system(args.system, overrides)
         out = export_ssp(spec, args.out)
-    except SystemFileError as exc:
-        for line in exc.errors:
-            print(line, file=sys.stderr)
-        return 2
-    except (ValueError, OSError) as exc:
-        print(f"{args.system}: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, OSError) as exc:  # SystemFileError is a ValueError
+        return print_system_error(args.system, exc)
     print(f"{args.system}: {len(spec.components)} FMUs, {len(spec.connections)} connections, "
           f"{sum(len(c.parameters) for c in spec.components.values())} parameter values -> {out}")
     return 0
 
 
 def add_parser(sub) -> None:
+    from .cosim_cli import add_system_arguments
+
     p = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 package (FMUs, SSD)")
-    p.add_argument("system", help="system file (YAML)")
-    p.add_argument("--out", required=True, help="SSP file to write")
-    p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE",
-                   help="override a parameter (repeatable); written into the SSD")
+    add_system_arguments(p, "SSP file to write", "override a parameter (repeatable); written into the SSD")
     p.set_defaults(func=_main)
