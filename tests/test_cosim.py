@@ -10,7 +10,6 @@ up to 4e-10) and would catch any difference in sampling, ordering or a one-step 
 (those are 1e-4 rad and more).
 """
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path

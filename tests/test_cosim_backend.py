@@ -69,7 +69,7 @@ def test_study_runs_equal_direct_cosimulation(tmp_path, fmus):
                                           {"grid": {"controller.integral": [0, 1]}}]},
                    system=system_copy(tmp_path, fmus))
     out = tmp_path / "out"
-    summary = run_study(load_study(p), out, workers=2)
+    run_study(load_study(p), out, workers=2)
     runs = list(out.glob("runs/*.mcap"))
     report("cosim study: runs archived", len(runs))
     assert len(runs) == 4
