@@ -9,9 +9,9 @@ design:
   grid: {controller: [npc, computed_torque]}
 metrics:
   e_rms: {type: rms_error, signals: [plant.q1, plant.q2],
-          references: [reference.q1_ref, reference.q2_ref]}
+          references: [reference.q_ref1, reference.q_ref2]}
   e_max_settled: {type: max_error, signals: [plant.q1, plant.q2],
-                  references: [reference.q1_ref, reference.q2_ref], window: [0.5, 20.0]}
+                  references: [reference.q_ref1, reference.q_ref2], window: [0.5, 20.0]}
   e_steady: {type: steady_state_error, signals: [plant.q1, plant.q2],
-             references: [reference.q1_ref, reference.q2_ref], tail: 2.0}
+             references: [reference.q_ref1, reference.q_ref2], tail: 2.0}
   tau_max_abs: {type: max_control, signals: [controller.tau1, controller.tau2]}

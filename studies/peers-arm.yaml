@@ -8,20 +8,22 @@ study: peers-arm
 description: Law (11)/(23) against computed torque and on-line NMPC (IPOPT, SQP, RTI)
 system: {backend: python, callable: "taylor_npc.peer_study:system",
          options: {preset: arm-nominal-tight}}
-parameters: {t_final: 3.0}
+parameters: {experiment.stop: 3.0}
 design:
   product:
     - list:
-        - {mismatch: nominal, integral: 0, observer: 1}
-        - {mismatch: nominal, integral: 0, observer: 0}
-        - {mismatch: nominal, integral: 0, observer: 1, R: 1.0e-8}
-        - {mismatch: nominal, integral: 0, observer: 1, tau_max: 1000.0}
-        - {mismatch: paper, integral: 0, observer: 1}
+        - {mismatch: nominal, controller.observer: 1}
+        - {mismatch: nominal, controller.observer: 0}
+        - {mismatch: nominal, controller.observer: 1, controller.R_11: 1.0e-8,
+           controller.R_22: 1.0e-8}
+        - {mismatch: nominal, controller.observer: 1, controller.tau_max1: 1000.0,
+           controller.tau_max2: 1000.0}
+        - {mismatch: paper, controller.observer: 1}
     - grid: {controller: [npc, computed_torque, nmpc-ipopt, nmpc-sqp, nmpc-rti]}
 metrics:
   e_rms: {type: rms_error, signals: [plant.q1, plant.q2],
-          references: [reference.q1_ref, reference.q2_ref]}
+          references: [reference.q_ref1, reference.q_ref2]}
   e_max_settled: {type: max_error, signals: [plant.q1, plant.q2],
-                  references: [reference.q1_ref, reference.q2_ref], window: [0.5, 3.0]}
+                  references: [reference.q_ref1, reference.q_ref2], window: [0.5, 3.0]}
   tau_max_abs: {type: max_control, signals: [controller.tau1, controller.tau2]}
   step_time_max: {type: max_control, signals: [controller.compute_time]}

@@ -9,8 +9,8 @@ system: {backend: python, callable: "taylor_npc.peer_study:system",
 design:
   product:
     - list:
-        - {v_max: .inf, w_max: .inf}
-        - {v_max: 30.0, w_max: 20.0}
+        - {controller.v_max: 0.0, controller.w_max: 0.0}   # 0: no limit
+        - {controller.v_max: 30.0, controller.w_max: 20.0}
     - grid: {controller: [npc, kanayama]}
 metrics:
   e_rms: {type: rms_error, signals: [plant.x, plant.y], references: [reference.x_ref, reference.y_ref]}

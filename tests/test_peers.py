@@ -298,7 +298,7 @@ def test_peer_study_runs_with_the_study_runner(tmp_path):
     from taylor_npc.study_schema import load_study
 
     text = next(p for p in STUDIES if p.name == "peers-unicycle.yaml").read_text()
-    text = text.replace("design:", "parameters: {t_final: 0.6}\ndesign:").replace(
+    text = text.replace("design:", "parameters: {experiment.stop: 0.6}\ndesign:").replace(
         "window: [0.5, 3.0]", "window: [0.5, 0.6]")
     study_file = tmp_path / "peers-unicycle.yaml"
     study_file.write_text(text)
@@ -307,7 +307,8 @@ def test_peer_study_runs_with_the_study_runner(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "out" / "summary.csv")))
     assert sorted(r["controller"] for r in rows) == ["kanayama", "kanayama", "npc", "npc"]
     direct = run_case("limited", "unicycle", {"u_max": (30.0, 20.0)}, "kanayama", t_final=0.6)
-    (row,) = [r for r in rows if r["controller"] == "kanayama" and float(r["v_max"]) == 30.0]
+    (row,) = [r for r in rows
+              if r["controller"] == "kanayama" and float(r["controller.v_max"]) == 30.0]
     assert float(row["e_max_settled"]) == pytest.approx(direct["max_error_settled"], rel=1e-12)
 
 
@@ -318,7 +319,7 @@ def test_peer_system_rejects_a_bad_controller_index():
     s = PeerSystem("arm-nominal-tight")
     assert s.groups()["controller"].levels["nmpc-rti"] == (4.0,)
     with pytest.raises(RunFailure, match="controller must be an index"):
-        s.run({"controller": 7.0, "t_final": 0.01}, 0)
+        s.run({"controller.peer": 7.0, "experiment.stop": 0.01}, 0)
     with pytest.raises(ValueError, match="controller must be one of"):
         PeerSystem("unicycle", "computed_torque")
 

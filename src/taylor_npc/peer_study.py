@@ -8,12 +8,15 @@ Study file (``studies/peers.yaml``)::
       list:
         - {controller: computed_torque, mismatch: paper}
 
-Parameters are those of the core backend (:mod:`taylor_npc.core_backend`) plus
-``controller``, the index of the controller in :data:`ARM_PEERS` or
-:data:`UNICYCLE_PEERS`; the group ``controller`` names its levels (``npc``,
-``computed_torque``, ``nmpc-ipopt``, ``nmpc-sqp``, ``nmpc-rti``; ``npc``,
-``kanayama``), so a design writes ``controller: computed_torque``.  The NMPC levels
-need the extra ``taylor-npc[peers]``.
+Parameters are those of the core backend (:mod:`taylor_npc.core_backend`, named like
+the co-simulated system's FMU variables) plus ``controller.peer``, the index of the
+controller in :data:`ARM_PEERS` or :data:`UNICYCLE_PEERS`; the group ``controller``
+names its levels (``npc``, ``computed_torque``, ``nmpc-ipopt``, ``nmpc-sqp``,
+``nmpc-rti``; ``npc``, ``kanayama``), so a design writes
+``controller: computed_torque``.  The NMPC levels need the extra
+``taylor-npc[peers]``.  The peers' own settings are those of
+:func:`taylor_npc.peer_scenarios.peer_of`'s defaults (gains matched to the preset's
+law; Kanayama's published gains).
 
 Besides the core backend's signals, every run records ``controller.compute_time``,
 the wall time of each controller step in seconds, and its median in ``info``. That
@@ -32,7 +35,10 @@ from .core_backend import CoreSystem
 from .peer_scenarios import ARM_PEERS, UNICYCLE_PEERS, peer_of
 from .peers_report import simulate_timed
 
-__all__ = ["PeerSystem", "system"]
+__all__ = ["PEER", "PeerSystem", "system"]
+
+#: The parameter that selects the controller (an index; the group ``controller`` names it).
+PEER = "controller.peer"
 
 
 class PeerSystem(CoreSystem):
@@ -51,18 +57,18 @@ class PeerSystem(CoreSystem):
 
     def parameters(self) -> dict[str, float]:
         return {**super().parameters(),
-                "controller": float(self.names.index(self.default_controller))}
+                PEER: float(self.names.index(self.default_controller))}
 
     def groups(self) -> dict[str, Group]:
         return {**super().groups(),
-                "controller": Group(("controller",), {n: (float(i),) for i, n in enumerate(self.names)})}
+                "controller": Group((PEER,), {n: (float(i),) for i, n in enumerate(self.names)})}
 
     def signal_names(self) -> list[str]:
         return [*super().signal_names(), "controller.compute_time"]
 
     def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
         p = {**self.parameters(), **{k: float(v) for k, v in parameters.items()}}
-        value = p.pop("controller")
+        value = p.pop(PEER)
         index = int(value)
         if index != value or not 0 <= index < len(self.names):
             raise RunFailure(f"controller must be an index 0..{len(self.names) - 1} "
@@ -87,14 +93,18 @@ class PeerSystem(CoreSystem):
         return RunResult(res.t, base, info)
 
     def _signals(self, res) -> dict[str, np.ndarray]:
-        from .core_backend import _ARM_COLUMNS, _UNI_COLUMNS
+        """The core backend's signal names (those of the co-simulated system)."""
+        from .core_backend import _ARM_COLUMNS, _UNI_COLUMNS, _UNI_ERRORS
 
         columns = _ARM_COLUMNS if self.kind == "arm" else _UNI_COLUMNS
         out: dict[str, np.ndarray] = {}
-        for col, (block, names) in columns.items():
+        for col, names in columns.items():
             a = np.asarray(res.signals[col], dtype=float).reshape(res.t.size, -1)
             for i, n in enumerate(names):
-                out[f"{block}.{n}"] = a[:, i]
+                out[n] = a[:, i]
+        if self.kind != "arm":
+            err = np.asarray(res.signals["Z"]) - np.asarray(res.signals["Z_ref"])
+            out.update({n: err[:, i] for i, n in enumerate(_UNI_ERRORS)})
         return out
 
 
