@@ -272,10 +272,11 @@ def test_core_and_classic_peers_run_without_casadi():
 
 
 # ------------------------------------------------------------------- shipped studies
-STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("peers-*.yaml"))
+STUDIES = sorted(p for p in (Path(__file__).resolve().parents[1] / "studies").glob("peers-*.yaml")
+                 if not p.stem.endswith("-fmu"))  # the -fmu ones: test_peers_fmu.py
 
 
-def test_three_peer_studies_are_shipped():
+def test_three_core_peer_studies_are_shipped():
     assert [p.name for p in STUDIES] == ["peers-arm-integral.yaml", "peers-arm.yaml",
                                          "peers-unicycle.yaml"]
 

@@ -264,3 +264,45 @@ def test_report_via_master_equals_the_report_via_core(case, preset, changes, fmu
     for key in ("rms_error", "max_error_settled", "max_u"):
         np.testing.assert_allclose(master[key], core[key], rtol=1e-9, err_msg=key)
     assert master["steps"] == core["steps"] and master["loop_us"] > 0
+
+
+def test_shipped_fmu_peer_study_is_valid():
+    from taylor_npc.study import plan_runs
+    from taylor_npc.study_schema import load_study
+
+    assert len(plan_runs(load_study(ROOT / "studies" / "peers-computed-torque-fmu.yaml"))) == 4
+
+
+def test_computed_torque_fmu_study_equals_the_core_peer_study(fmus, tmp_path):
+    """The shipped cosim study, shortened, gives the core peer study's metrics."""
+    import csv
+
+    import yaml
+
+    from taylor_npc.peer_study import PeerSystem
+    from taylor_npc.study import run_study
+    from taylor_npc.study_schema import load_study
+
+    fmu_dir = str(next(iter(fmus.values())).parent)
+    system = yaml.safe_load((SYSTEMS / "arm-computed-torque.yaml").read_text())
+    system["fmu_dir"] = fmu_dir  # worker processes resolve the FMUs from the file alone
+    (tmp_path / "systems").mkdir()
+    (tmp_path / "systems" / "arm-computed-torque.yaml").write_text(yaml.safe_dump(system))
+    study = yaml.safe_load((ROOT / "studies" / "peers-computed-torque-fmu.yaml").read_text())
+    study["parameters"] = {"experiment.stop": 0.6}
+    study["metrics"]["e_max_settled"]["window"] = [0.5, 0.6]
+    (tmp_path / "study.yaml").write_text(yaml.safe_dump(study, sort_keys=False))
+    outcome = run_study(load_study(tmp_path / "study.yaml"), tmp_path / "out", workers=1,
+                        stream=None)
+    assert outcome.n_failed == 0
+    rows = list(csv.DictReader(open(tmp_path / "out" / "summary.csv")))
+    assert len(rows) == 4
+    core = PeerSystem("arm-nominal-tight", "computed_torque")
+    from taylor_npc.metrics import compute_metrics
+
+    (row,) = [r for r in rows if r["mismatch"] == "paper"]
+    mismatch = dict(zip(core.groups()["mismatch"].parameters, core.groups()["mismatch"].levels["paper"]))
+    result = core.run({**mismatch, "experiment.stop": 0.6}, 0)
+    expected = compute_metrics(study["metrics"], result)
+    for key in ("e_rms", "e_max_settled", "tau_max_abs"):
+        assert float(row[key]) == pytest.approx(expected[key], rel=1e-9), key
