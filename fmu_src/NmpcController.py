@@ -9,7 +9,10 @@ Sampling, zero-order hold, observer (33) and FMU state are ArmController's own.
 Needs casadi in the Python environment the FMU runs in (``pip install
 taylor-npc[peers]``); without it, initialisation reports the ImportError. The NLP is
 built when the FMU is configured (about 0.1 s), again after a parameter change or a
-``fmi2SetFMUstate``. No integral action.
+``fmi2SetFMUstate``. No integral action. The default solver is IPOPT, whose answers are
+bitwise repeatable (an FMU's outputs must not depend on how often they were
+evaluated); the flag ``rti`` selects the faster real-time iteration, whose QP solver
+hot-starts and so repeats its answers to rounding only.
 """
 import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
@@ -53,8 +56,9 @@ class NmpcController(ArmController):
         p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
         p("tau_max1", 0.0, "N.m", "Limit of |tau1|, a constraint of the NLP (0: no limit)")
         p("tau_max2", 0.0, "N.m", "Limit of |tau2|, a constraint of the NLP (0: no limit)")
-        self.flag("ipopt", False, "Solve with IPOPT to convergence at each sample instead "
-                                  "of one Gauss-Newton real-time iteration (qpOASES)")
+        self.flag("rti", False, "One Gauss-Newton real-time iteration (qpOASES) per sample "
+                                "instead of IPOPT to convergence (faster; repeated "
+                                "evaluations then agree to rounding, not bitwise)")
         self.flag("observer", True, "Estimate velocities with the observer (33); false: "
                                     "use the measured q_dot1, q_dot2")
         m = ArmParameters()
@@ -113,7 +117,7 @@ class NmpcController(ArmController):
         tau_max = (self.tau_max1, self.tau_max2)
         return NmpcScenario(
             model=model, h=self.h, Q1=(self.Q1_11, self.Q1_22), Q2=(self.Q2_11, self.Q2_22),
-            R=(self.R_11, self.R_22), solver="ipopt" if self.ipopt else "rti",
+            R=(self.R_11, self.R_22), solver="rti" if self.rti else "ipopt",
             N=int(self.N), moves=int(self.moves),
             tau_max=None if tau_max == (0.0, 0.0) else tuple(v or None for v in tau_max),
             observer=bool(self.observer), theta=self.theta,

@@ -272,13 +272,15 @@ def test_core_and_classic_peers_run_without_casadi():
 
 
 # ------------------------------------------------------------------- shipped studies
-STUDIES = sorted(p for p in (Path(__file__).resolve().parents[1] / "studies").glob("peers-*.yaml")
-                 if not p.stem.endswith("-fmu"))  # the -fmu ones: test_peers_fmu.py
+# studies/peers/, not studies/: they run on the python backend (or, the -fmu one,
+# tested in test_peers_fmu.py, on peer FMUs), which test_shipped_studies.py's cosim/core
+# twin check of studies/*.yaml does not cover.
+STUDIES = sorted(p for p in (Path(__file__).resolve().parents[1] / "studies" / "peers").glob("*.yaml")
+                 if not p.stem.endswith("-fmu"))
 
 
 def test_three_core_peer_studies_are_shipped():
-    assert [p.name for p in STUDIES] == ["peers-arm-integral.yaml", "peers-arm.yaml",
-                                         "peers-unicycle.yaml"]
+    assert [p.name for p in STUDIES] == ["arm-integral.yaml", "arm.yaml", "unicycle.yaml"]
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.name)
@@ -287,8 +289,7 @@ def test_shipped_peer_study_is_valid(path):
     from taylor_npc.study_schema import load_study
 
     runs = plan_runs(load_study(path))
-    assert len(runs) == {"peers-arm.yaml": 25, "peers-arm-integral.yaml": 2,
-                         "peers-unicycle.yaml": 4}[path.name]
+    assert len(runs) == {"arm.yaml": 25, "arm-integral.yaml": 2, "unicycle.yaml": 4}[path.name]
 
 
 def test_peer_study_runs_with_the_study_runner(tmp_path):
@@ -298,7 +299,7 @@ def test_peer_study_runs_with_the_study_runner(tmp_path):
     from taylor_npc.study import run_study
     from taylor_npc.study_schema import load_study
 
-    text = next(p for p in STUDIES if p.name == "peers-unicycle.yaml").read_text()
+    text = next(p for p in STUDIES if p.name == "unicycle.yaml").read_text()
     text = text.replace("design:", "parameters: {experiment.stop: 0.6}\ndesign:").replace(
         "window: [0.5, 3.0]", "window: [0.5, 0.6]")
     study_file = tmp_path / "peers-unicycle.yaml"

@@ -197,7 +197,7 @@ def test_peer_fmu_bad_value_discards_the_step_with_one_clear_message(fmus, name,
 def test_nmpc_fmu_matches_the_core(fmus, solver):
     """IPOPT is bitwise repeatable; RTI agrees to rounding per sample (qpOASES hot start)."""
     pytest.importorskip("casadi")
-    overrides = {"controller.ipopt": solver == "ipopt", "controller.tau_max1": 1000.0,
+    overrides = {"controller.rti": solver == "rti", "controller.tau_max1": 1000.0,
                  "controller.tau_max2": 1000.0}
     r = run_system(load_system(SYSTEMS / "arm-nmpc.yaml", overrides), stop=0.3)
     assert r.error is None
@@ -228,7 +228,7 @@ def test_nmpc_fmu_state_rollback(fmus):
         return rows
 
     inst = Instance(fmus["NmpcController"], "nmpc")
-    assert inst.initialize(ipopt=True) == OK
+    assert inst.initialize() == OK
     run(inst, 0, 10)
     state = inst.slave.getFMUstate()
     serialized = inst.slave.serializeFMUstate(state)
@@ -236,7 +236,7 @@ def test_nmpc_fmu_state_rollback(fmus):
     inst.slave.setFMUstate(state)
     assert run(inst, 10, 10) == after
     other = Instance(fmus["NmpcController"], "other")
-    assert other.initialize(ipopt=True) == OK
+    assert other.initialize() == OK
     restored = other.slave.deSerializeFMUstate(serialized)
     other.slave.setFMUstate(restored)
     assert run(other, 10, 10) == after
@@ -270,7 +270,7 @@ def test_shipped_fmu_peer_study_is_valid():
     from taylor_npc.study import plan_runs
     from taylor_npc.study_schema import load_study
 
-    assert len(plan_runs(load_study(ROOT / "studies" / "peers-computed-torque-fmu.yaml"))) == 4
+    assert len(plan_runs(load_study(ROOT / "studies" / "peers" / "computed-torque-fmu.yaml"))) == 4
 
 
 def test_computed_torque_fmu_study_equals_the_core_peer_study(fmus, tmp_path):
@@ -287,12 +287,13 @@ def test_computed_torque_fmu_study_equals_the_core_peer_study(fmus, tmp_path):
     system = yaml.safe_load((SYSTEMS / "arm-computed-torque.yaml").read_text())
     system["fmu_dir"] = fmu_dir  # worker processes resolve the FMUs from the file alone
     (tmp_path / "systems").mkdir()
+    (tmp_path / "peers").mkdir()
     (tmp_path / "systems" / "arm-computed-torque.yaml").write_text(yaml.safe_dump(system))
-    study = yaml.safe_load((ROOT / "studies" / "peers-computed-torque-fmu.yaml").read_text())
+    study = yaml.safe_load((ROOT / "studies" / "peers" / "computed-torque-fmu.yaml").read_text())
     study["parameters"] = {"experiment.stop": 0.6}
     study["metrics"]["e_max_settled"]["window"] = [0.5, 0.6]
-    (tmp_path / "study.yaml").write_text(yaml.safe_dump(study, sort_keys=False))
-    outcome = run_study(load_study(tmp_path / "study.yaml"), tmp_path / "out", workers=1,
+    (tmp_path / "peers" / "study.yaml").write_text(yaml.safe_dump(study, sort_keys=False))
+    outcome = run_study(load_study(tmp_path / "peers" / "study.yaml"), tmp_path / "out", workers=1,
                         stream=None)
     assert outcome.n_failed == 0
     rows = list(csv.DictReader(open(tmp_path / "out" / "summary.csv")))

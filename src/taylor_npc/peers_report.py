@@ -81,8 +81,8 @@ NMPC = tuple(c for c in ARM_PEERS if c.startswith("nmpc-"))
 #: Controller -> (system file in studies/systems, FMU parameters) for ``--via master``.
 MASTER_SYSTEMS = {
     "arm": {"npc": ("arm.yaml", {}), "computed_torque": ("arm-computed-torque.yaml", {}),
-            "nmpc-ipopt": ("arm-nmpc.yaml", {"controller.ipopt": True}),
-            "nmpc-rti": ("arm-nmpc.yaml", {"controller.ipopt": False})},
+            "nmpc-ipopt": ("arm-nmpc.yaml", {"controller.rti": False}),
+            "nmpc-rti": ("arm-nmpc.yaml", {"controller.rti": True})},
     "unicycle": {"npc": ("unicycle.yaml", {}), "kanayama": ("unicycle-kanayama.yaml", {})},
 }
 SYSTEMS_DIR = Path(__file__).resolve().parents[2] / "studies" / "systems"

@@ -1,6 +1,6 @@
 # Peer of arm.yaml (issue 7): the same loop with on-line NMPC (NmpcController.fmu, needs
 # casadi: pip install taylor-npc[peers]) in place of law (11); same reference, observer,
-# plant and weights (the tight preset: R = 1e-12). Default solver: real-time iteration.
+# plant and weights (the tight preset: R = 1e-12). Default solver: IPOPT (flag rti: RTI).
 system: arm-nmpc
 description: Two-link arm, reference -> NmpcController (observer) -> TwoLinkArm
 fmu_dir: ../../build/fmus
@@ -10,7 +10,7 @@ components:
     fmu: ArmReference.fmu
   controller:
     fmu: NmpcController.fmu
-    parameters: {observer: true, ipopt: false}
+    parameters: {observer: true, rti: false}
   plant:
     fmu: TwoLinkArm.fmu
 connections:

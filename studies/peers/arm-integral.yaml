@@ -1,6 +1,6 @@
 # Issue 7: integral action under the paper's mismatch (Section 3.2): law (23) against
 # computed torque with the Ki of (23) (NMPC has no integral action).
-# Run: taylor-npc run studies/peers-arm-integral.yaml --out results/peers-arm-integral
+# Run: taylor-npc run studies/peers/arm-integral.yaml --out results/peers-arm-integral
 study: peers-arm-integral
 description: Law (23) against PID computed torque under mismatch, with the observer
 system: {backend: python, callable: "taylor_npc.peer_study:system",

@@ -1,7 +1,7 @@
 # Issue 7: the arm's peers on the paper's scenarios (Section 3.2), one study.
 # Every run is the preset arm-nominal-tight with the cases below applied; the
 # controller is a parameter of the python-backend system taylor_npc.peer_study.
-# Run:    taylor-npc run studies/peers-arm.yaml --out results/peers-arm
+# Run:    taylor-npc run studies/peers/arm.yaml --out results/peers-arm
 # Table:  taylor-npc peers --out results/peers   (same cases, plus compute times)
 # NMPC levels need the extra: pip install taylor-npc[peers]
 study: peers-arm

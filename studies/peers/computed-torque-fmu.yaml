@@ -1,11 +1,11 @@
 # Issue 7: computed torque co-simulated from its FMU (ComputedTorqueController.fmu in
-# systems/arm-computed-torque.yaml), on the cases of peers-arm.yaml that apply to it
+# systems/arm-computed-torque.yaml), on the cases of studies/peers/arm.yaml that apply to it
 # (it has no R). Parameter and signal names are the FMUs', as in every cosim study, so
-# the rows compare one to one with peers-arm.yaml's computed_torque rows (core backend).
-# Run: taylor-npc run studies/peers-computed-torque-fmu.yaml --out results/peers-ct-fmu
+# the rows compare one to one with studies/peers/arm.yaml's computed_torque rows (core backend).
+# Run: taylor-npc run studies/peers/computed-torque-fmu.yaml --out results/peers-ct-fmu
 study: peers-computed-torque-fmu
 description: Computed torque (gains matched to law (11)) through the co-simulation master
-system: systems/arm-computed-torque.yaml
+system: ../systems/arm-computed-torque.yaml
 parameters: {experiment.stop: 3.0}
 design:
   list:
