@@ -56,6 +56,33 @@ def _ensure_fmus() -> None:
                    stdout=subprocess.DEVNULL)
 
 
+def _busy(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i * i
+    return s
+
+
+def machine_ceiling(workers: int, n: int = 4_000_000) -> float:
+    """Speed-up this machine gives right now to ``workers`` processes of pure Python.
+
+    The same work once in one process and split over a pool of ``workers``: other
+    load on the machine lowers it, and it bounds what a study can reach.
+    """
+    import multiprocessing as mp
+
+    t0 = time.perf_counter()
+    for _ in range(workers):
+        _busy(n)
+    serial = time.perf_counter() - t0
+    with mp.get_context("fork").Pool(workers) as pool:
+        pool.map(_busy, [1] * workers)  # start the workers first
+        t0 = time.perf_counter()
+        pool.map(_busy, [n] * workers)
+        parallel = time.perf_counter() - t0
+    return serial / parallel
+
+
 def _median(runs: list[dict], key: str) -> float:
     return statistics.median(r["timings"][key] for r in runs)
 
@@ -107,8 +134,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"               MCAP share of a run's time: median {statistics.median(share):.1%}"
                   f", overall {total_write / total_run:.1%}")
         speedup = statistics.median(walls[1]) / statistics.median(walls[args.workers])
+        ceiling = machine_ceiling(args.workers)
         print(f"  speed-up {args.workers} workers vs 1: {speedup:.2f}x (aim >= 1.8x on 2 cores; "
-              f"{os.cpu_count()} CPUs here)")
+              f"{os.cpu_count()} CPUs here, where {args.workers} processes of plain Python "
+              f"get {ceiling:.2f}x right now)")
 
 
 if __name__ == "__main__":
