@@ -29,20 +29,26 @@ from taylor_npc.study_schema import load_study
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = {"cosim": f'"{ROOT / "studies" / "systems" / "arm.yaml"}"',
            "core": "{backend: core, preset: arm-nominal-tight}"}
+# The same study in each backend's names (the core backend's are flat).
+NAMES = {
+    "cosim": {"stop": "experiment.stop", "dm2": "plant.delta_m2", "theta": "controller.theta",
+              "r1": "reference.q_ref1", "r2": "reference.q_ref2"},
+    "core": {"stop": "t_final", "dm2": "delta_m2", "theta": "theta",
+             "r1": "reference.q1_ref", "r2": "reference.q2_ref"},
+}
 STUDY = """\
 study: bench-throughput
 system: {system}
 seed: 1
-parameters: {{experiment.stop: {t_final}}}
+parameters: {{{stop}: {t_final}}}
 design:
   lhs:
     n: {n}
     parameters:
-      plant.delta_m2: {{low: 0, high: 5}}
-      controller.theta: {{low: 20, high: 100}}
+      {dm2}: {{low: 0, high: 5}}
+      {theta}: {{low: 20, high: 100}}
 metrics:
-  e_rms: {{type: rms_error, signals: [plant.q1, plant.q2],
-          references: [reference.q_ref1, reference.q_ref2]}}
+  e_rms: {{type: rms_error, signals: [plant.q1, plant.q2], references: [{r1}, {r2}]}}
   tau_max: {{type: max_control, signals: [controller.tau1, controller.tau2]}}
 """
 
@@ -54,6 +60,33 @@ def _ensure_fmus() -> None:
     print("  building the FMUs (build_fmu.py) ...")
     subprocess.run([sys.executable, str(ROOT / "build_fmu.py")], check=True,
                    stdout=subprocess.DEVNULL)
+
+
+def _busy(n: int) -> int:
+    s = 0
+    for i in range(n):
+        s += i * i
+    return s
+
+
+def machine_ceiling(workers: int, n: int = 4_000_000) -> float:
+    """Speed-up this machine gives right now to ``workers`` processes of pure Python.
+
+    The same work once in one process and split over a pool of ``workers``: other
+    load on the machine lowers it, and it bounds what a study can reach.
+    """
+    import multiprocessing as mp
+
+    t0 = time.perf_counter()
+    for _ in range(workers):
+        _busy(n)
+    serial = time.perf_counter() - t0
+    with mp.get_context("fork").Pool(workers) as pool:
+        pool.map(_busy, [1] * workers)  # start the workers first
+        t0 = time.perf_counter()
+        pool.map(_busy, [n] * workers)
+        parallel = time.perf_counter() - t0
+    return serial / parallel
 
 
 def _median(runs: list[dict], key: str) -> float:
@@ -76,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.yaml"
         path.write_text(STUDY.format(n=args.runs, t_final=args.t_final,
-                                     system=SYSTEMS[args.backend]))
+                                     system=SYSTEMS[args.backend], **NAMES[args.backend]))
         study = load_study(path)
         walls: dict[int, list[float]] = {1: [], args.workers: []}
         runs_of: dict[int, list[dict]] = {1: [], args.workers: []}
@@ -107,8 +140,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"               MCAP share of a run's time: median {statistics.median(share):.1%}"
                   f", overall {total_write / total_run:.1%}")
         speedup = statistics.median(walls[1]) / statistics.median(walls[args.workers])
+        ceiling = machine_ceiling(args.workers)
         print(f"  speed-up {args.workers} workers vs 1: {speedup:.2f}x (aim >= 1.8x on 2 cores; "
-              f"{os.cpu_count()} CPUs here)")
+              f"{os.cpu_count()} CPUs here, where {args.workers} processes of plain Python "
+              f"get {ceiling:.2f}x right now)")
 
 
 if __name__ == "__main__":
