@@ -29,26 +29,20 @@ from taylor_npc.study_schema import load_study
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = {"cosim": f'"{ROOT / "studies" / "systems" / "arm.yaml"}"',
            "core": "{backend: core, preset: arm-nominal-tight}"}
-# The same study in each backend's names (the core backend's are flat).
-NAMES = {
-    "cosim": {"stop": "experiment.stop", "dm2": "plant.delta_m2", "theta": "controller.theta",
-              "r1": "reference.q_ref1", "r2": "reference.q_ref2"},
-    "core": {"stop": "t_final", "dm2": "delta_m2", "theta": "theta",
-             "r1": "reference.q1_ref", "r2": "reference.q2_ref"},
-}
 STUDY = """\
 study: bench-throughput
 system: {system}
 seed: 1
-parameters: {{{stop}: {t_final}}}
+parameters: {{experiment.stop: {t_final}}}
 design:
   lhs:
     n: {n}
     parameters:
-      {dm2}: {{low: 0, high: 5}}
-      {theta}: {{low: 20, high: 100}}
+      plant.delta_m2: {{low: 0, high: 5}}
+      controller.theta: {{low: 20, high: 100}}
 metrics:
-  e_rms: {{type: rms_error, signals: [plant.q1, plant.q2], references: [{r1}, {r2}]}}
+  e_rms: {{type: rms_error, signals: [plant.q1, plant.q2],
+          references: [reference.q_ref1, reference.q_ref2]}}
   tau_max: {{type: max_control, signals: [controller.tau1, controller.tau2]}}
 """
 
@@ -109,7 +103,7 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.yaml"
         path.write_text(STUDY.format(n=args.runs, t_final=args.t_final,
-                                     system=SYSTEMS[args.backend], **NAMES[args.backend]))
+                                     system=SYSTEMS[args.backend]))
         study = load_study(path)
         walls: dict[int, list[float]] = {1: [], args.workers: []}
         runs_of: dict[int, list[dict]] = {1: [], args.workers: []}

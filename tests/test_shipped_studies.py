@@ -1,5 +1,5 @@
-"""Every study in studies/ validates against its co-simulated system and plans the runs
-it describes; a co-simulated run archives its FMUs."""
+"""Every study in studies/ validates against its co-simulated system, plans the runs it
+describes, and validates unchanged on the core backend (same names)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,8 @@ EXPECTED_RUNS = {
     "arm-sweep-theta.yaml": 9,
     "arm-sweep-payload.yaml": 12,
 }
+CORE_TWIN = {"systems/arm.yaml": {"backend": "core", "preset": "arm-nominal-tight"},
+             "systems/unicycle.yaml": {"backend": "core", "preset": "unicycle"}}
 
 
 @pytest.fixture(autouse=True)
@@ -29,16 +31,21 @@ def _fmu_env(fmus, monkeypatch):
 
 
 def test_every_shipped_study_is_listed():
-    # The peers' studies (peers-*.yaml) are tested in test_peers.py.
-    ours = sorted(p.name for p in STUDIES.glob("*.yaml") if not p.name.startswith("peers-"))
-    assert ours == sorted(EXPECTED_RUNS)
+    assert sorted(p.name for p in STUDIES.glob("*.yaml")) == sorted(EXPECTED_RUNS)
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_RUNS))
-def test_shipped_study_validates(name):
+def test_shipped_study_validates_on_cosim_and_core(name, tmp_path):
     s = load_study(STUDIES / name)
     assert s.system.identity()["backend"] == "cosim" and s.description
-    assert len(plan_runs(s)) == EXPECTED_RUNS[name]
+    plan = plan_runs(s)
+    assert len(plan) == EXPECTED_RUNS[name]
+    doc = yaml.safe_load((STUDIES / name).read_text())
+    doc["system"] = CORE_TWIN[doc["system"]]
+    twin = tmp_path / name
+    twin.write_text(yaml.safe_dump(doc))
+    core_plan = plan_runs(load_study(twin))
+    assert [r.parameters for r in core_plan] == [r.parameters for r in plan]
 
 
 def test_mismatch_study_covers_the_papers_cases():

@@ -109,7 +109,7 @@ def test_single_problem_messages(tmp_path, body, line, path, text):
 
 def test_system_errors_name_the_system_key(tmp_path):
     header = "study: s\nsystem:\n  backend: core\n  preset: no-such-preset\n"
-    p = write_study(tmp_path, "design: {grid: {h: [0.01]}}\n", header=header)
+    p = write_study(tmp_path, "design: {grid: {controller.h: [0.01]}}\n", header=header)
     errs = errors_of(p)
     assert errs[0].startswith(f"{p}:4: system.preset: expected one of: arm-integral-printed")
     header = "study: s\nsystem: {backend: nope}\n"
@@ -120,10 +120,10 @@ def test_system_errors_name_the_system_key(tmp_path):
 
 def test_core_system_knows_its_parameters(tmp_path):
     header = "study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n"
-    p = write_study(tmp_path, "design: {grid: {h: [0.01], payload: [paper], hh: [1]}}\n",
-                    header=header)
+    p = write_study(tmp_path, "design: {grid: {controller.h: [0.01], payload: [paper], "
+                    "controller.hh: [1]}}\n", header=header)
     errs = errors_of(p)
-    assert errs == [f"{p}:3: design.grid.hh: unknown parameter 'hh'"]
+    assert errs == [f"{p}:3: design.grid.controller.hh: unknown parameter 'controller.hh'"]
 
 
 def test_not_yaml(tmp_path):
