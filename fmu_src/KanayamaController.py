@@ -38,22 +38,7 @@ class KanayamaController(UnicycleController):
         p("Ts", d.Ts, "s", "Sample period of the controller (zero-order hold)", FIXED)
         p("v_max", 0.0, "m/s", "Saturation of v (0: no limit)")
         p("w_max", 0.0, "rad/s", "Saturation of w (0: no limit)")
-        i = self.input
-        i("x", 0.0, "m", "Measured position x")
-        i("y", 0.0, "m", "Measured position y")
-        i("theta", 0.0, "rad", "Measured heading theta")
-        i("x_ref", 0.0, "m", "Reference position x_ref")
-        i("y_ref", 0.0, "m", "Reference position y_ref")
-        i("theta_ref", 0.0, "rad", "Reference heading theta_ref")
-        i("x_dot_ref", 0.0, "m/s", "Reference velocity x_dot_ref")
-        i("y_dot_ref", 0.0, "m/s", "Reference velocity y_dot_ref")
-        i("theta_dot_ref", 0.0, "rad/s", "Reference angular velocity theta_dot_ref")
-        o = self.output
-        o("v", "m/s", "Linear speed v, Kanayama's law, held over the sample period")
-        o("w", "rad/s", "Angular speed w, Kanayama's law, held over the sample period")
-        o("e_x", "m", "Tracking error x - x_ref")
-        o("e_y", "m", "Tracking error y - y_ref")
-        o("e_theta", "rad", "Tracking error theta - theta_ref (raw)")
+        self.declare_unicycle_controller_io("Kanayama's law")
         self._controller = None
         self._k_next = 0
         self._time = 0.0

@@ -20,7 +20,6 @@ from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from ArmController import ArmController
 from npc_fmu_adapter import NpcSlave
-from taylor_npc.arm_model import ArmParameters
 from taylor_npc.errors import ParameterError
 from taylor_npc.peer_scenarios import NmpcScenario
 
@@ -61,46 +60,9 @@ class NmpcController(ArmController):
                                 "evaluations then agree to rounding, not bitwise)")
         self.flag("observer", True, "Estimate velocities with the observer (33); false: "
                                     "use the measured q_dot1, q_dot2")
-        m = ArmParameters()
-        p("m1", m.m1, "kg", "Model (Table 1): mass of link 1")
-        p("m2", m.m2, "kg", "Model (Table 1): mass of link 2")
-        p("l1", m.l1, "m", "Model (Table 1): length of link 1")
-        p("l2", m.l2, "m", "Model (Table 1): length of link 2")
-        p("lc1", m.lc1, "m", "Model (Table 1): centre of mass of link 1")
-        p("lc2", m.lc2, "m", "Model (Table 1): centre of mass of link 2")
-        p("I1", m.I1, "kg.m2", "Model (Table 1): inertia of link 1")
-        p("I2", m.I2, "kg.m2", "Model (Table 1): inertia of link 2")
-        p("g", m.g, "m/s2", "Model: gravity")
-        p("q_hat0_1", 0.0, "rad", "Observer initial estimate of q1 (paper: 0)", FIXED)
-        p("q_hat0_2", 0.0, "rad", "Observer initial estimate of q2 (paper: 0)", FIXED)
-        p("q_dot_hat0_1", 0.0, "rad/s", "Observer initial estimate of q_dot1 (paper: 0)", FIXED)
-        p("q_dot_hat0_2", 0.0, "rad/s", "Observer initial estimate of q_dot2 (paper: 0)", FIXED)
-
-        i = self.input
-        i("q1", 0.0, "rad", "Measured joint position q1")
-        i("q2", 0.0, "rad", "Measured joint position q2")
-        i("q_dot1", 0.0, "rad/s", "Measured joint velocity q_dot1 (used without observer)")
-        i("q_dot2", 0.0, "rad/s", "Measured joint velocity q_dot2 (used without observer)")
-        i("q_ref1", 0.0, "rad", "Reference q_ref1")
-        i("q_ref2", 0.0, "rad", "Reference q_ref2")
-        i("q_dot_ref1", 0.0, "rad/s", "Reference velocity q_dot_ref1")
-        i("q_dot_ref2", 0.0, "rad/s", "Reference velocity q_dot_ref2")
-        i("q_ddot_ref1", 0.0, "rad/s2", "Reference acceleration q_ddot_ref1")
-        i("q_ddot_ref2", 0.0, "rad/s2", "Reference acceleration q_ddot_ref2")
-
-        o = self.output
-        o("tau1", "N.m", "Joint torque tau1, first move of the NMPC solution, held over Ts")
-        o("tau2", "N.m", "Joint torque tau2, first move of the NMPC solution, held over Ts")
-        o("q_hat1", "rad", "State the NMPC used: estimate of q1 (or the measurement)")
-        o("q_hat2", "rad", "State the NMPC used: estimate of q2 (or the measurement)")
-        o("q_dot_hat1", "rad/s", "State the NMPC used: estimate of q_dot1 (or the measurement)")
-        o("q_dot_hat2", "rad/s", "State the NMPC used: estimate of q_dot2 (or the measurement)")
-        o("e1_1", "rad", "Position tracking error e1 = q_hat - q_ref, joint 1")
-        o("e1_2", "rad", "Position tracking error e1 = q_hat - q_ref, joint 2")
-        o("e2_1", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 1")
-        o("e2_2", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 2")
-        o("e0_1", None, "Integral error state (always 0: NMPC has no integral action)")
-        o("e0_2", None, "Integral error state (always 0: NMPC has no integral action)")
+        self.declare_arm_model()
+        self.declare_arm_controller_io("first move of the NMPC solution",
+                                       "Integral error state (always 0: NMPC has no integral action)")
 
         self._controller = None
         self._k_next = 0
@@ -112,8 +74,7 @@ class NmpcController(ArmController):
         for name in ("N", "moves"):
             if getattr(self, name) != int(getattr(self, name)):
                 raise ParameterError(f"{name} must be an integer, got {getattr(self, name)!r}")
-        model = ArmParameters(m1=self.m1, m2=self.m2, l1=self.l1, l2=self.l2, lc1=self.lc1,
-                              lc2=self.lc2, I1=self.I1, I2=self.I2, g=self.g)
+        model = self.arm_model()
         tau_max = (self.tau_max1, self.tau_max2)
         return NmpcScenario(
             model=model, h=self.h, Q1=(self.Q1_11, self.Q1_22), Q2=(self.Q2_11, self.Q2_22),
@@ -121,5 +82,5 @@ class NmpcController(ArmController):
             N=int(self.N), moves=int(self.moves),
             tau_max=None if tau_max == (0.0, 0.0) else tuple(v or None for v in tau_max),
             observer=bool(self.observer), theta=self.theta,
-            x_hat0=(self.q_hat0_1, self.q_hat0_2, self.q_dot_hat0_1, self.q_dot_hat0_2),
+            x_hat0=self.observer_start(),
             Ts=self.Ts)

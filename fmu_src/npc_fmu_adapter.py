@@ -171,6 +171,83 @@ class NpcSlave(Fmi2Slave):
             name, unit=unit, causality=Fmi2Causality.input,
             variability=Fmi2Variability.continuous, description=description, setter=setter))
 
+    # -- declarations shared by every controller of one plant (ours and the peers') --------
+    def declare_arm_model(self) -> None:
+        """The model the arm controller knows (Table 1), and its observer's start."""
+        from taylor_npc.arm_model import ArmParameters
+
+        m = ArmParameters()
+        p, fixed = self.parameter, Fmi2Variability.fixed
+        p("m1", m.m1, "kg", "Model (Table 1): mass of link 1")
+        p("m2", m.m2, "kg", "Model (Table 1): mass of link 2")
+        p("l1", m.l1, "m", "Model (Table 1): length of link 1")
+        p("l2", m.l2, "m", "Model (Table 1): length of link 2")
+        p("lc1", m.lc1, "m", "Model (Table 1): centre of mass of link 1")
+        p("lc2", m.lc2, "m", "Model (Table 1): centre of mass of link 2")
+        p("I1", m.I1, "kg.m2", "Model (Table 1): inertia of link 1")
+        p("I2", m.I2, "kg.m2", "Model (Table 1): inertia of link 2")
+        p("g", m.g, "m/s2", "Model: gravity")
+        p("q_hat0_1", 0.0, "rad", "Observer initial estimate of q1 (paper: 0)", fixed)
+        p("q_hat0_2", 0.0, "rad", "Observer initial estimate of q2 (paper: 0)", fixed)
+        p("q_dot_hat0_1", 0.0, "rad/s", "Observer initial estimate of q_dot1 (paper: 0)", fixed)
+        p("q_dot_hat0_2", 0.0, "rad/s", "Observer initial estimate of q_dot2 (paper: 0)", fixed)
+
+    def arm_model(self):
+        """:class:`taylor_npc.arm_model.ArmParameters` from :meth:`declare_arm_model`'s values."""
+        from taylor_npc.arm_model import ArmParameters
+
+        return ArmParameters(m1=self.m1, m2=self.m2, l1=self.l1, l2=self.l2, lc1=self.lc1,
+                             lc2=self.lc2, I1=self.I1, I2=self.I2, g=self.g)
+
+    def observer_start(self) -> tuple:
+        return (self.q_hat0_1, self.q_hat0_2, self.q_dot_hat0_1, self.q_dot_hat0_2)
+
+    def declare_arm_controller_io(self, law: str, e0: str) -> None:
+        """Inputs and outputs of every arm controller FMU; ``law`` and ``e0`` describe them."""
+        i = self.input
+        i("q1", 0.0, "rad", "Measured joint position q1")
+        i("q2", 0.0, "rad", "Measured joint position q2")
+        i("q_dot1", 0.0, "rad/s", "Measured joint velocity q_dot1 (used without observer)")
+        i("q_dot2", 0.0, "rad/s", "Measured joint velocity q_dot2 (used without observer)")
+        i("q_ref1", 0.0, "rad", "Reference q_ref1")
+        i("q_ref2", 0.0, "rad", "Reference q_ref2")
+        i("q_dot_ref1", 0.0, "rad/s", "Reference velocity q_dot_ref1")
+        i("q_dot_ref2", 0.0, "rad/s", "Reference velocity q_dot_ref2")
+        i("q_ddot_ref1", 0.0, "rad/s2", "Reference acceleration q_ddot_ref1")
+        i("q_ddot_ref2", 0.0, "rad/s2", "Reference acceleration q_ddot_ref2")
+        o = self.output
+        o("tau1", "N.m", f"Joint torque tau1, {law}, held over the sample period")
+        o("tau2", "N.m", f"Joint torque tau2, {law}, held over the sample period")
+        o("q_hat1", "rad", "State the law used: estimate of q1 (or the measurement)")
+        o("q_hat2", "rad", "State the law used: estimate of q2 (or the measurement)")
+        o("q_dot_hat1", "rad/s", "State the law used: estimate of q_dot1 (or the measurement)")
+        o("q_dot_hat2", "rad/s", "State the law used: estimate of q_dot2 (or the measurement)")
+        o("e1_1", "rad", "Position tracking error e1 = q_hat - q_ref, joint 1")
+        o("e1_2", "rad", "Position tracking error e1 = q_hat - q_ref, joint 2")
+        o("e2_1", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 1")
+        o("e2_2", "rad/s", "Velocity tracking error e2 = q_dot_hat - q_dot_ref, joint 2")
+        o("e0_1", None, f"{e0}, joint 1 (rad s)")
+        o("e0_2", None, f"{e0}, joint 2 (rad s)")
+
+    def declare_unicycle_controller_io(self, law: str) -> None:
+        """Inputs and outputs of every unicycle controller FMU."""
+        i = self.input
+        i("x", 0.0, "m", "Measured position x")
+        i("y", 0.0, "m", "Measured position y")
+        i("theta", 0.0, "rad", "Measured heading theta")
+        i("x_ref", 0.0, "m", "Reference position x_ref")
+        i("y_ref", 0.0, "m", "Reference position y_ref")
+        i("theta_ref", 0.0, "rad", "Reference heading theta_ref")
+        i("x_dot_ref", 0.0, "m/s", "Reference velocity x_dot_ref")
+        i("y_dot_ref", 0.0, "m/s", "Reference velocity y_dot_ref")
+        i("theta_dot_ref", 0.0, "rad/s", "Reference angular velocity theta_dot_ref")
+        o = self.output
+        o("v", "m/s", f"Linear speed v, {law}, held over the sample period")
+        o("w", "rad/s", f"Angular speed w, {law}, held over the sample period")
+        o("e_x", "m", "Tracking error x - x_ref")
+        o("e_y", "m", "Tracking error y - y_ref")
+        o("e_theta", "rad", "Tracking error theta - theta_ref (raw)")
+
     def output(self, name: str, unit: Optional[str], description: str) -> None:
         """Declare a continuous Real output stored as attribute ``name``.
 

@@ -19,7 +19,7 @@ Layout::
     record: [controller.e1_2]          # extra variables to record (connections always are)
 
 An FMU named in ``fmu:`` is looked up, in order, relative to the system file,
-in ``fmu_dir`` (relative to the system file), in ``$TAYLOR_NPC_FMU_DIR`` and in
+in ``$TAYLOR_NPC_FMU_DIR``, in ``fmu_dir`` (relative to the system file) and in
 ``./build/fmus``.  The file is validated completely before anything runs:
 structure by a JSON schema, then every name against the FMUs' model
 descriptions.  Each problem is one line ``FILE:LINE: KEY.PATH: message``.
@@ -154,11 +154,11 @@ SCHEMA: dict[str, Any] = {
 def find_fmu(name: str, base_dir: Path, fmu_dir: str | None = None) -> Path | None:
     """Resolve an FMU file name by the search order of the module docstring."""
     candidates = [base_dir / name]
+    env = os.environ.get("TAYLOR_NPC_FMU_DIR")
+    if env:  # an explicit choice for this run wins over the file's default folder
+        candidates.append(Path(env) / name)
     if fmu_dir:
         candidates.append(base_dir / fmu_dir / name)
-    env = os.environ.get("TAYLOR_NPC_FMU_DIR")
-    if env:
-        candidates.append(Path(env) / name)
     candidates.append(Path.cwd() / "build" / "fmus" / name)
     for c in candidates:
         if c.is_file():
@@ -233,8 +233,8 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
     for name, c in data["components"].items():
         fmu = find_fmu(c["fmu"], base, data.get("fmu_dir"))
         if fmu is None:
-            err(("components", name, "fmu"), f"FMU {c['fmu']!r} not found (looked next to the file, in fmu_dir, "
-                "$TAYLOR_NPC_FMU_DIR and ./build/fmus; run `python build_fmu.py`)")
+            err(("components", name, "fmu"), f"FMU {c['fmu']!r} not found (looked next to the file, in "
+                "$TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; run `python build_fmu.py`)")
             continue
         try:
             descs[name] = describe_fmu(fmu)
