@@ -20,6 +20,7 @@ EXPECTED_RUNS = {
     "arm-sweep-R.yaml": 9,
     "arm-sweep-theta.yaml": 9,
     "arm-sweep-payload.yaml": 12,
+    "arm-integral-coefficients.yaml": 2,
 }
 CORE_TWIN = {"systems/arm.yaml": {"backend": "core", "preset": "arm-nominal-tight"},
              "systems/unicycle.yaml": {"backend": "core", "preset": "unicycle"}}
