@@ -13,19 +13,15 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
-from npc_fmu_adapter import NpcSlave
+from npc_fmu_adapter import SampledSlave
 from taylor_npc.scenarios import ArmScenario
 
 FIXED = Fmi2Variability.fixed
-# Relative to Ts: communication points this close to k Ts are sample instants; wide enough
-# for a master's time accumulated as t += dt over 1e6 steps, far below any real step.
-SAMPLE_TOLERANCE = 1e-6
 
 
-class ArmController(NpcSlave):
+class ArmController(SampledSlave):
     """Closed-form predictive controller of the two-link arm (Section 3.2)."""
 
-    DIRECT_FEEDTHROUGH = True
     description = ("Two-link arm: finite-horizon predictive law (11), or (23) with "
                    "integral action, Gauthier high-gain observer (33)-(34), sampled at Ts")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
@@ -57,9 +53,6 @@ class ArmController(NpcSlave):
         self.declare_arm_model()
         self.declare_arm_controller_io("law (11)/(23)", "Integral error state e0 of (23)")
 
-        self._controller = None
-        self._k_next = 0  # index of the next sample
-        self._time = 0.0  # current communication point
         self._evaluated = None  # (k, evaluate(...)) cached by the last output refresh
 
     # ------------------------------------------------------------------ hooks
@@ -84,11 +77,6 @@ class ArmController(NpcSlave):
             controller.set_state(self._controller.get_state())  # tuning mid-run
         self._controller = controller
 
-    def initial_outputs(self) -> None:
-        self._controller.reset()
-        self._k_next = 0
-        self._time = self.start_time
-
     def _signals(self):
         y = [self.q1, self.q2, self.q_dot1, self.q_dot2]
         return (y, [self.q_ref1, self.q_ref2], [self.q_dot_ref1, self.q_dot_ref2],
@@ -102,8 +90,7 @@ class ArmController(NpcSlave):
 
     def refresh_outputs(self) -> None:
         self._evaluated = None
-        Ts = self._controller.Ts
-        if abs(self._time - (self.start_time + self._k_next * Ts)) <= SAMPLE_TOLERANCE * Ts:
+        if self.at_sample():
             sample = self._controller.evaluate(*self._signals())
             self._write(*sample, self._controller.e0)
             self._evaluated = (self._k_next, sample)
@@ -111,7 +98,7 @@ class ArmController(NpcSlave):
     def advance(self, current_time: float, step_size: float) -> None:
         controller = self._controller
         Ts = controller.Ts
-        end = current_time + step_size - SAMPLE_TOLERANCE * Ts
+        end = self.sample_end(current_time, step_size)
         before, k_before = controller.get_state(), self._k_next
         signals = self._signals()
         try:
@@ -128,12 +115,3 @@ class ArmController(NpcSlave):
             self._k_next = k_before
             raise
         self._time = current_time + step_size
-
-    def get_core_state(self):
-        return {"controller": self._controller.get_state(), "k_next": self._k_next,
-                "time": self._time}
-
-    def set_core_state(self, state) -> None:
-        self._controller.set_state(state["controller"])
-        self._k_next = state["k_next"]
-        self._time = state["time"]

@@ -18,7 +18,7 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from ArmController import ArmController
-from npc_fmu_adapter import NpcSlave
+from npc_fmu_adapter import SampledSlave
 from taylor_npc.arm_model import ArmParameters
 from taylor_npc.law_computed_torque import ComputedTorqueLaw
 from taylor_npc.peer_scenarios import ComputedTorqueScenario
@@ -30,13 +30,12 @@ H_PAPER, Q1_PAPER, Q0_PAPER = 0.01, 2e2, 1e4
 class ComputedTorqueController(ArmController):
     """Computed torque (feedback linearisation with PD/PID gains) of the two-link arm."""
 
-    DIRECT_FEEDTHROUGH = True
     description = ("Two-link arm: computed torque M(q)(q_ddot_ref - Ki e0 - Kp e1 - Kd e2) "
                    "+ C q_dot + G, Gauthier high-gain observer (33)-(34), sampled at Ts")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
-        NpcSlave.__init__(self, **kwargs)  # ArmController's variables are not all meaningful here
+        SampledSlave.__init__(self, **kwargs)  # ArmController's variables are not all meaningful here
         pid = ComputedTorqueLaw.matching(ArmParameters(), H_PAPER, Q1_PAPER, Q0_PAPER)
         pd = ComputedTorqueLaw.matching(ArmParameters(), H_PAPER, Q1_PAPER)
         p = self.parameter
@@ -64,9 +63,6 @@ class ComputedTorqueController(ArmController):
         self.declare_arm_model()
         self.declare_arm_controller_io("computed torque", "Integral error state e0 = int e1 dt")
 
-        self._controller = None
-        self._k_next = 0
-        self._time = 0.0
         self._evaluated = None
 
     def scenario(self) -> ComputedTorqueScenario:

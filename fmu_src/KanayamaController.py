@@ -10,7 +10,7 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from UnicycleController import UnicycleController
-from npc_fmu_adapter import NpcSlave
+from npc_fmu_adapter import SampledSlave
 from taylor_npc.law_kanayama import KANAYAMA_GAINS
 from taylor_npc.peer_scenarios import KanayamaScenario
 
@@ -20,13 +20,12 @@ FIXED = Fmi2Variability.fixed
 class KanayamaController(UnicycleController):
     """Kanayama et al. (1990) tracking controller of the unicycle."""
 
-    DIRECT_FEEDTHROUGH = True
     description = ("Unicycle: Kanayama tracking law v = v_ref cos e_theta + Kx x_e, "
                    "w = w_ref + v_ref (Ky y_e + Ktheta sin e_theta), sampled at Ts")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
-        NpcSlave.__init__(self, **kwargs)  # UnicycleController's weights do not apply
+        SampledSlave.__init__(self, **kwargs)  # UnicycleController's weights do not apply
         d = KanayamaScenario()
         p = self.parameter
         p("Kx", KANAYAMA_GAINS[0], "1/s", "Longitudinal gain Kx (Kanayama et al. 1990: 10 1/s)")
@@ -39,9 +38,6 @@ class KanayamaController(UnicycleController):
         p("v_max", 0.0, "m/s", "Saturation of v (0: no limit)")
         p("w_max", 0.0, "rad/s", "Saturation of w (0: no limit)")
         self.declare_unicycle_controller_io("Kanayama's law")
-        self._controller = None
-        self._k_next = 0
-        self._time = 0.0
 
     def scenario(self) -> KanayamaScenario:
         """The core scenario these parameter values describe."""

@@ -19,7 +19,7 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from ArmController import ArmController
-from npc_fmu_adapter import NpcSlave
+from npc_fmu_adapter import SampledSlave
 from taylor_npc.errors import ParameterError
 from taylor_npc.peer_scenarios import NmpcScenario
 
@@ -29,14 +29,13 @@ FIXED = Fmi2Variability.fixed
 class NmpcController(ArmController):
     """Multiple-shooting NMPC of the two-link arm, IPOPT or real-time iteration."""
 
-    DIRECT_FEEDTHROUGH = True
     description = ("Two-link arm: on-line NMPC of cost (10) (CasADi, multiple shooting, "
                    "IPOPT or Gauss-Newton real-time iteration), Gauthier observer (33)-(34), "
                    "sampled at Ts")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
-        NpcSlave.__init__(self, **kwargs)
+        SampledSlave.__init__(self, **kwargs)
         d = NmpcScenario()
         p = self.parameter
         p("h", d.h, "s", "Prediction horizon h of cost (10)")
@@ -64,9 +63,6 @@ class NmpcController(ArmController):
         self.declare_arm_controller_io("first move of the NMPC solution",
                                        "Integral error state (always 0: NMPC has no integral action)")
 
-        self._controller = None
-        self._k_next = 0
-        self._time = 0.0
         self._evaluated = None
 
     def scenario(self) -> NmpcScenario:

@@ -10,18 +10,16 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
-from npc_fmu_adapter import NpcSlave
+from npc_fmu_adapter import SampledSlave
 from taylor_npc.scenarios import UnicycleScenario
 
 FIXED = Fmi2Variability.fixed
 # Relative to Ts: see ArmController.
-SAMPLE_TOLERANCE = 1e-6
 
 
-class UnicycleController(NpcSlave):
+class UnicycleController(SampledSlave):
     """Closed-form predictive controller (30) of the unicycle (Section 3.1)."""
 
-    DIRECT_FEEDTHROUGH = True
     description = "Unicycle: finite-horizon predictive law (30), sampled at Ts"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=3.0, step_size=1e-3)
 
@@ -42,9 +40,6 @@ class UnicycleController(NpcSlave):
         self.flag("wrap_angle", d.wrap_angle, "Wrap the heading error into (-pi, pi] "
                                                "(the paper uses the raw error)")
         self.declare_unicycle_controller_io("law (30)")
-        self._controller = None
-        self._k_next = 0
-        self._time = 0.0
 
     def scenario(self) -> UnicycleScenario:
         """The core scenario these parameter values describe."""
@@ -57,11 +52,6 @@ class UnicycleController(NpcSlave):
     def configure(self) -> None:
         self._controller = self.scenario().controller()  # law (30) has no memory
 
-    def initial_outputs(self) -> None:
-        self._controller.reset()
-        self._k_next = 0
-        self._time = self.start_time
-
     def _signals(self):
         return ([self.x, self.y, self.theta], [self.x_ref, self.y_ref, self.theta_ref],
                 [self.x_dot_ref, self.y_dot_ref, self.theta_dot_ref])
@@ -71,14 +61,13 @@ class UnicycleController(NpcSlave):
         self.e_x, self.e_y, self.e_theta = e
 
     def refresh_outputs(self) -> None:
-        Ts = self._controller.Ts
-        if abs(self._time - (self.start_time + self._k_next * Ts)) <= SAMPLE_TOLERANCE * Ts:
+        if self.at_sample():
             self._write(*self._controller.evaluate(*self._signals()))
 
     def advance(self, current_time: float, step_size: float) -> None:
         controller = self._controller
         Ts = controller.Ts
-        end = current_time + step_size - SAMPLE_TOLERANCE * Ts
+        end = self.sample_end(current_time, step_size)
         k_before = self._k_next
         signals = self._signals()
         try:
@@ -90,12 +79,3 @@ class UnicycleController(NpcSlave):
             self._k_next = k_before
             raise
         self._time = current_time + step_size
-
-    def get_core_state(self):
-        return {"controller": self._controller.get_state(), "k_next": self._k_next,
-                "time": self._time}
-
-    def set_core_state(self, state) -> None:
-        self._controller.set_state(state["controller"])
-        self._k_next = state["k_next"]
-        self._time = state["time"]

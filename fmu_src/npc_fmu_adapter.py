@@ -541,3 +541,49 @@ class NpcSlave(Fmi2Slave):
             self._stale = True
         except Exception as exc:  # FMI boundary
             self._report("setFMUstate", exc)
+
+
+#: Relative to Ts: communication points this close to k Ts are sample instants; wide enough
+#: for a master's time accumulated as t += dt over 1e6 steps, far below any real step.
+SAMPLE_TOLERANCE = 1e-6
+
+
+class SampledSlave(NpcSlave):
+    """A controller sampled at ``t_k = t_start + k Ts`` (zero-order hold between samples).
+
+    Subclasses create ``self._controller`` (a core sampled controller with ``reset``,
+    ``get_state``, ``set_state`` and ``Ts``) in :meth:`configure` and implement
+    :meth:`refresh_outputs` and :meth:`advance` with :meth:`at_sample` and
+    :meth:`sample_end`; the sample counter, the time and the FMU state live here.
+    """
+
+    DIRECT_FEEDTHROUGH = True
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._controller = None
+        self._k_next = 0  # index of the next sample
+        self._time = 0.0  # current communication point
+
+    def initial_outputs(self) -> None:
+        self._controller.reset()
+        self._k_next = 0
+        self._time = self.start_time
+
+    def at_sample(self) -> bool:
+        """Whether the current communication point is the next sample instant."""
+        Ts = self._controller.Ts
+        return abs(self._time - (self.start_time + self._k_next * Ts)) <= SAMPLE_TOLERANCE * Ts
+
+    def sample_end(self, current_time: float, step_size: float) -> float:
+        """Samples ``k`` with ``t_start + k Ts`` below this are taken in the step."""
+        return current_time + step_size - SAMPLE_TOLERANCE * self._controller.Ts
+
+    def get_core_state(self):
+        return {"controller": self._controller.get_state(), "k_next": self._k_next,
+                "time": self._time}
+
+    def set_core_state(self, state) -> None:
+        self._controller.set_state(state["controller"])
+        self._k_next = state["k_next"]
+        self._time = state["time"]
