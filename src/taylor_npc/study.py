@@ -490,7 +490,7 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
     """
     ctx = _mp_context()
     pending = list(reversed(tasks))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_one_blas_thread)
     inflight: dict[Future, RunTask] = {}
     try:
         while pending or inflight:
@@ -515,9 +515,27 @@ def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
                 pool.shutdown(wait=True, cancel_futures=True)
                 for t in suspects:
                     yield _run_isolated(t, ctx)
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_one_blas_thread)
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
+
+
+_BLAS_LIMIT: Any = None
+
+
+def _one_blas_thread() -> None:
+    """Worker initializer: one BLAS thread per worker process.
+
+    The runs multiply 8 x 8 matrices at most; with OpenBLAS's default of one thread
+    per core, N workers on N cores oversubscribe the machine and a co-simulated run
+    took 1.7 times as long with two workers as alone (benchmarks/study_throughput.py:
+    speed-up 1.19x, 1.87x with this limit). Dask's nanny sets the same limit for its
+    workers through the environment.
+    """
+    global _BLAS_LIMIT
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMIT = threadpool_limits(limits=1)
 
 
 def _mp_context() -> Any:
@@ -538,7 +556,7 @@ def _mp_context() -> Any:
 
 
 def _run_isolated(task: RunTask, ctx: Any) -> Outcome:
-    with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as solo:
+    with ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_one_blas_thread) as solo:
         try:
             return solo.submit(execute_run, task).result()
         except BrokenProcessPool:
