@@ -15,7 +15,12 @@ from .law_arm import ArmLaw
 from .law_unicycle import UnicycleLaw
 from .observer import GauthierObserver
 
-__all__ = ["ArmController", "UnicycleController"]
+__all__ = ["ArmController", "UnicycleController", "tracking_error"]
+
+
+def tracking_error(x: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float]) -> list[float]:
+    """``[e1, e2] = [q - q_ref, q_dot - q_dot_ref]`` of a state ``x = [q, q_dot]``."""
+    return [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
 
 
 class ArmController:
@@ -67,19 +72,26 @@ class ArmController:
         e : list of 4 floats
             Tracking error ``[e1, e2]`` of ``x`` (positions, then velocities).
         """
+        x = self.estimate(y, q_ref, qd_ref, qdd_ref)
+        tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
+        return tau, x, tracking_error(x, q_ref, qd_ref)
+
+    def estimate(
+        self, y: Sequence[float], q_ref: Sequence[float], qd_ref: Sequence[float], qdd_ref: Sequence[float]
+    ) -> list[float]:
+        """The state the law uses at this sample (checks every input; changes nothing).
+
+        With the observer: (33) integrated over the last period up to ``y``; without: ``y``.
+        """
         require_finite("y", y)
         require_finite("q_ref", q_ref)
         require_finite("q_dot_ref", qd_ref)
         require_finite("q_ddot_ref", qdd_ref)
         if self.observer is None:
-            x = [float(v) for v in y[:4]]
-        elif self.y_prev is None:
-            x = list(self.x_hat)
-        else:
-            x = self.observer.advance(self.x_hat, self.y_prev, y[:2], self.tau_prev, self.Ts)
-        tau = self.law.torque(x, q_ref, qd_ref, qdd_ref, self.e0 if self.law.integral else None)
-        e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
-        return tau, x, e
+            return [float(v) for v in y[:4]]
+        if self.y_prev is None:
+            return list(self.x_hat)
+        return self.observer.advance(self.x_hat, self.y_prev, y[:2], self.tau_prev, self.Ts)
 
     def advance(self, y: Sequence[float], tau: Sequence[float], x: Sequence[float], e: Sequence[float]) -> None:
         """Commit the sample ``(tau, x, e) = evaluate(y, ...)``: the state moves on by ``Ts``."""

@@ -71,7 +71,7 @@ import casadi as ca
 import numpy as np
 
 from ..arm_model import ArmModel, ArmParameters
-from ..controllers import ArmController
+from ..controllers import ArmController, tracking_error
 from ..errors import ParameterError, as_weight, require_finite, require_positive
 from ..observer import GauthierObserver
 
@@ -317,20 +317,10 @@ class NmpcController(ArmController):
         self._pending: tuple | None = None
 
     def evaluate(self, y, q_ref, qd_ref, qdd_ref):
-        require_finite("y", y)
-        require_finite("q_ref", q_ref)
-        require_finite("q_dot_ref", qd_ref)
-        require_finite("q_ddot_ref", qdd_ref)
-        if self.observer is None:
-            x = [float(v) for v in y[:4]]
-        elif self.y_prev is None:
-            x = list(self.x_hat)
-        else:
-            x = self.observer.advance(self.x_hat, self.y_prev, y[:2], self.tau_prev, self.Ts)
+        x = self.estimate(y, q_ref, qd_ref, qdd_ref)
         tau, warm, ok = self.nmpc.solve(x, q_ref, qd_ref, qdd_ref, self.warm)
         self._pending = (tau, warm, ok)
-        e = [x[0] - q_ref[0], x[1] - q_ref[1], x[2] - qd_ref[0], x[3] - qd_ref[1]]
-        return tau, x, e
+        return tau, x, tracking_error(x, q_ref, qd_ref)
 
     def advance(self, y, tau, x, e) -> None:
         super().advance(y, tau, x, e)
