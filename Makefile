@@ -20,7 +20,9 @@ demo: venv
 	$(PY) build_fmu.py
 	$(VENV)/bin/taylor-npc demo --out results --studies studies
 
+# The import-linter contracts of pyproject.toml (the package's layers), then the suite.
 test: venv
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q
 
 bench: venv

@@ -6,7 +6,7 @@ Usage::
 
 Runs ``studies/systems/arm.yaml`` (reference, ArmController with the observer, TwoLinkArm;
 the parameters of preset ``arm-nominal-tight``) for ``--t-final`` s of simulated time at
-its 1 ms communication step with :func:`taylor_npc.cosim.run_system`, and, in the same
+its 1 ms communication step with :func:`taylor_npc.cosim.master.run_system`, and, in the same
 process, the core's own closed-loop simulator on the same scenario
 (``simulate(presets.get("arm-nominal-tight").with_(t_final=...))``).  Prints medians over
 ``--repeat`` runs of: the wall time, the real-time factor, the ratio master / core, and
@@ -37,9 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from taylor_npc import presets  # noqa: E402
-from taylor_npc.cosim import run_system  # noqa: E402
-from taylor_npc.simulate import simulate  # noqa: E402
-from taylor_npc.system import load_system  # noqa: E402
+from taylor_npc.cosim.master import run_system  # noqa: E402
+from taylor_npc.control.simulate import simulate  # noqa: E402
+from taylor_npc.cosim.system import load_system  # noqa: E402
 
 SYSTEM = ROOT / "studies" / "systems" / "arm.yaml"
 FMUS = ("ArmReference", "ArmController", "TwoLinkArm")
@@ -75,7 +75,7 @@ def libcosim_child(ssp: str, step: float, stop: float) -> None:
 def libcosim_wall(spec, stop: float, tmp: str) -> float | None:
     import subprocess
 
-    from taylor_npc.ssp import export_ssp
+    from taylor_npc.cosim.ssp import export_ssp
 
     ssp = export_ssp(spec, Path(tmp) / "arm.ssp")
     proc = subprocess.run([sys.executable, __file__, "--libcosim-child", str(ssp), repr(spec.step), repr(stop)],

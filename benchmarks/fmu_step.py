@@ -38,7 +38,7 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 from taylor_npc import presets  # noqa: E402
-from taylor_npc.simulate import simulate_arm  # noqa: E402
+from taylor_npc.control.simulate import simulate_arm  # noqa: E402
 
 ARM_INPUTS = ("q1", "q2", "q_dot1", "q_dot2", "q_ref1", "q_ref2", "q_dot_ref1", "q_dot_ref2",
               "q_ddot_ref1", "q_ddot_ref2")

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from _timing import per_call_us, row
-from taylor_npc.arm_model import ArmParameters
-from taylor_npc.law_arm import ArmLaw
-from taylor_npc.law_unicycle import UnicycleLaw, printed_law_30
+from taylor_npc.control.arm_model import ArmParameters
+from taylor_npc.control.law_arm import ArmLaw
+from taylor_npc.control.law_unicycle import UnicycleLaw, printed_law_30
 
 
 def main() -> None:

@@ -9,7 +9,7 @@ in the loop; its first, cold sample is left out). Figures:
 * law only: closed forms timed over the whole sequence, median of 15 passes, per
   sample; NMPC timed per sample (``time.perf_counter``), median over the samples;
 * controller step: one step of the sampled controller in the closed loop (law plus
-  observer (33)), median over the run (:func:`taylor_npc.peers_report.simulate_timed`).
+  observer (33)), median over the run (:func:`taylor_npc.report.peers.simulate_timed`).
 
 Ratios are peer / law (11). Run: ``.venv/bin/python benchmarks/peers.py``
 (NMPC rows need ``pip install taylor-npc[peers]``).
@@ -25,9 +25,9 @@ import numpy as np
 
 from _timing import row
 from taylor_npc import presets
-from taylor_npc.law_computed_torque import ComputedTorqueLaw
-from taylor_npc.peer_scenarios import peer_of
-from taylor_npc.peers_report import simulate_timed
+from taylor_npc.peers.computed_torque import ComputedTorqueLaw
+from taylor_npc.peers.scenarios import peer_of
+from taylor_npc.peers.controllers import simulate_timed
 
 SAMPLES = 1000
 AIM = 300.0  # issue 7: law (11) at least 300x cheaper than the cheapest NMPC variant

@@ -10,7 +10,7 @@ import time
 
 from _timing import row
 from taylor_npc import presets
-from taylor_npc.simulate import simulate
+from taylor_npc.control.simulate import simulate
 
 
 def main() -> None:

@@ -23,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from taylor_npc.study import run_study
-from taylor_npc.study_schema import load_study
+from taylor_npc.studies.runner import run_study
+from taylor_npc.studies.schema import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 SYSTEMS = {"cosim": f'"{ROOT / "studies" / "systems" / "arm.yaml"}"',

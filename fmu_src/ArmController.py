@@ -1,20 +1,20 @@
 """ArmController.fmu: law (11) or (23) for the two-link arm, sampled at Ts.
 
-A thin adapter over :class:`taylor_npc.controllers.ArmController`, built from an
-:class:`taylor_npc.scenarios.ArmScenario` exactly as the core simulator builds it.
+A thin adapter over :class:`taylor_npc.control.controllers.ArmController`, built from an
+:class:`taylor_npc.control.scenarios.ArmScenario` exactly as the core simulator builds it.
 The controller samples at ``t_k = t_start + k Ts``: at a sample instant the outputs are
 computed from the inputs now set (direct feedthrough: a master sets ``q`` and the
 reference at ``t_k``, then reads ``tau``); ``fmi2DoStep`` then takes the sample(s) in
 ``[t, t + dt)`` (the observer (33) and the integral state advance over ``Ts``) and holds
 the torque until the next sample (zero-order hold). With ``dt == Ts`` every
-communication step is one sample, as in :func:`taylor_npc.simulate.simulate_arm`.
+communication step is one sample, as in :func:`taylor_npc.control.simulate.simulate_arm`.
 """
 import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from npc_fmu_adapter import SampledSlave
-from taylor_npc.scenarios import ArmScenario
+from taylor_npc.control.scenarios import ArmScenario
 
 FIXED = Fmi2Variability.fixed
 

@@ -1,7 +1,7 @@
 """ArmReference.fmu: the smoothed step of Section 3.2 through the prefilters, per joint.
 
-A thin adapter over :class:`taylor_npc.references.ArmReference` and its
-:class:`~taylor_npc.references.ArmReferenceEvaluator`: the outputs at a communication
+A thin adapter over :class:`taylor_npc.control.references.ArmReference` and its
+:class:`~taylor_npc.control.references.ArmReferenceEvaluator`: the outputs at a communication
 point ``t`` are ``q_ref(t)``, ``q_dot_ref(t)``, ``q_ddot_ref(t)``, evaluated exactly
 (the set-point generator and prefilter system propagated by ``expm(A dt)``).
 """
@@ -10,8 +10,8 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment
 
 from npc_fmu_adapter import NpcSlave
-from taylor_npc.references import ArmReference as CoreArmReference
-from taylor_npc.references import ArmReferenceEvaluator
+from taylor_npc.control.references import ArmReference as CoreArmReference
+from taylor_npc.control.references import ArmReferenceEvaluator
 
 
 class ArmReference(NpcSlave):

@@ -2,14 +2,14 @@
 
 The peer of ArmController.fmu with the same inputs and outputs, so it drops into the
 same system file in its place. A thin adapter over
-:class:`taylor_npc.peer_controllers.ComputedTorqueController` built from a
-:class:`taylor_npc.peer_scenarios.ComputedTorqueScenario`; sampling, zero-order hold,
+:class:`taylor_npc.peers.controllers.ComputedTorqueController` built from a
+:class:`taylor_npc.peers.scenarios.ComputedTorqueScenario`; sampling, zero-order hold,
 observer (33), integral state and FMU state are ArmController's own (this class only
 declares its variables and says which scenario they describe).
 
 The gains' start values are the limit R = 0, Q2 -> 0 of the paper's law at the paper's
 h = 0.01 s: ``Kp = 10/(3 h^2)``, ``Kd = 5/(2 h)``, and ``Ki`` from (23) with
-Q1 = 2e2 I, Q0 = 1e4 I (:meth:`taylor_npc.law_computed_torque.ComputedTorqueLaw.matching`).
+Q1 = 2e2 I, Q0 = 1e4 I (:meth:`taylor_npc.peers.computed_torque.ComputedTorqueLaw.matching`).
 With integral action, (23) would also move Kp and Kd, by less than 0.1 % at these
 weights; the FMU keeps one Kp and one Kd (the PD values) for both.
 """
@@ -19,9 +19,9 @@ from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from ArmController import ArmController
 from npc_fmu_adapter import SampledSlave
-from taylor_npc.arm_model import ArmParameters
-from taylor_npc.law_computed_torque import ComputedTorqueLaw
-from taylor_npc.peer_scenarios import ComputedTorqueScenario
+from taylor_npc.control.arm_model import ArmParameters
+from taylor_npc.peers.computed_torque import ComputedTorqueLaw
+from taylor_npc.peers.scenarios import ComputedTorqueScenario
 
 FIXED = Fmi2Variability.fixed
 H_PAPER, Q1_PAPER, Q0_PAPER = 0.01, 2e2, 1e4

@@ -1,9 +1,9 @@
 """KanayamaController.fmu: Kanayama's tracking law for the unicycle, sampled at Ts.
 
 The peer of UnicycleController.fmu with the same inputs and outputs. A thin adapter
-over :class:`taylor_npc.peer_controllers.KanayamaController` built from a
-:class:`taylor_npc.peer_scenarios.KanayamaScenario`; sampling and zero-order hold are
-UnicycleController's own. Off-axis caveat (``d``): see :mod:`taylor_npc.law_kanayama`.
+over :class:`taylor_npc.peers.controllers.KanayamaController` built from a
+:class:`taylor_npc.peers.scenarios.KanayamaScenario`; sampling and zero-order hold are
+UnicycleController's own. Off-axis caveat (``d``): see :mod:`taylor_npc.peers.kanayama`.
 """
 import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
@@ -11,8 +11,8 @@ from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from UnicycleController import UnicycleController
 from npc_fmu_adapter import SampledSlave
-from taylor_npc.law_kanayama import KANAYAMA_GAINS
-from taylor_npc.peer_scenarios import KanayamaScenario
+from taylor_npc.peers.kanayama import KANAYAMA_GAINS
+from taylor_npc.peers.scenarios import KanayamaScenario
 
 FIXED = Fmi2Variability.fixed
 

@@ -2,7 +2,7 @@
 
 The optimising peer of ArmController.fmu, with the same inputs and outputs. A thin
 adapter over :class:`taylor_npc.peers.nmpc.NmpcController` built from a
-:class:`taylor_npc.peer_scenarios.NmpcScenario`: cost (10) with the same h, Q1, Q2, R,
+:class:`taylor_npc.peers.scenarios.NmpcScenario`: cost (10) with the same h, Q1, Q2, R,
 multiple shooting, torque limits as constraints (docs/derivation.md, section 12).
 Sampling, zero-order hold, observer (33) and FMU state are ArmController's own.
 
@@ -20,8 +20,8 @@ from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from ArmController import ArmController
 from npc_fmu_adapter import SampledSlave
-from taylor_npc.errors import ParameterError
-from taylor_npc.peer_scenarios import NmpcScenario
+from taylor_npc.control.errors import ParameterError
+from taylor_npc.peers.scenarios import NmpcScenario
 
 FIXED = Fmi2Variability.fixed
 

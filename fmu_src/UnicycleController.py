@@ -1,7 +1,7 @@
 """UnicycleController.fmu: law (30) for the unicycle (28), sampled at Ts.
 
-A thin adapter over :class:`taylor_npc.controllers.UnicycleController`, built from a
-:class:`taylor_npc.scenarios.UnicycleScenario` as the core simulator builds it. Same
+A thin adapter over :class:`taylor_npc.control.controllers.UnicycleController`, built from a
+:class:`taylor_npc.control.scenarios.UnicycleScenario` as the core simulator builds it. Same
 sampling as ArmController: at a sample instant ``t_k = t_start + k Ts`` the outputs are
 computed from the inputs now set (direct feedthrough), ``fmi2DoStep`` takes the
 sample(s) in ``[t, t + dt)`` and holds ``(v, w)`` until the next one.
@@ -11,7 +11,7 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from npc_fmu_adapter import SampledSlave
-from taylor_npc.scenarios import UnicycleScenario
+from taylor_npc.control.scenarios import UnicycleScenario
 
 FIXED = Fmi2Variability.fixed
 # Relative to Ts: see ArmController.

@@ -1,6 +1,6 @@
 """UnicycleReference.fmu: the reference unicycle (29) on its circle.
 
-A thin adapter over :class:`taylor_npc.references.UnicycleReference`: the outputs at a
+A thin adapter over :class:`taylor_npc.control.references.UnicycleReference`: the outputs at a
 communication point ``t`` are ``Z_ref(t)`` and ``Z_ref_dot(t)`` in closed form.
 """
 import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
@@ -8,7 +8,7 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment
 
 from npc_fmu_adapter import NpcSlave
-from taylor_npc.references import UnicycleReference as CoreUnicycleReference
+from taylor_npc.control.references import UnicycleReference as CoreUnicycleReference
 
 
 class UnicycleReference(NpcSlave):

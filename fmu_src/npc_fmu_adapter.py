@@ -115,6 +115,7 @@ class NpcSlave(Fmi2Slave):
         self._started = False  # initial outputs computed (end of initialisation)
         self._access = None
         self.start_time = 0.0
+        npc_fmu_bootstrap.withdraw_from_sys_path(self.resources)
         if not npc_fmu_bootstrap.register_clean_exit(self.resources, type(self).__name__) \
                 and self.resources and os.path.isfile(npc_fmu_bootstrap.ENV_FILE):
             self.log("could not register the exit-time finaliser (libnpc_pyglobal.so not "
@@ -174,7 +175,7 @@ class NpcSlave(Fmi2Slave):
     # -- declarations shared by every controller of one plant (ours and the peers') --------
     def declare_arm_model(self) -> None:
         """The model the arm controller knows (Table 1), and its observer's start."""
-        from taylor_npc.arm_model import ArmParameters
+        from taylor_npc.control.arm_model import ArmParameters
 
         m = ArmParameters()
         p, fixed = self.parameter, Fmi2Variability.fixed
@@ -193,8 +194,8 @@ class NpcSlave(Fmi2Slave):
         p("q_dot_hat0_2", 0.0, "rad/s", "Observer initial estimate of q_dot2 (paper: 0)", fixed)
 
     def arm_model(self):
-        """:class:`taylor_npc.arm_model.ArmParameters` from :meth:`declare_arm_model`'s values."""
-        from taylor_npc.arm_model import ArmParameters
+        """:class:`taylor_npc.control.arm_model.ArmParameters` from :meth:`declare_arm_model`'s values."""
+        from taylor_npc.control.arm_model import ArmParameters
 
         return ArmParameters(m1=self.m1, m2=self.m2, l1=self.l1, l2=self.l2, lc1=self.lc1,
                              lc2=self.lc2, I1=self.I1, I2=self.I2, g=self.g)

@@ -85,4 +85,53 @@ def register_clean_exit(resources: str, model_identifier: str) -> bool:
     return lib.npc_register_fmu(str(binary.resolve()).encode()) == 0
 
 
+_RESOURCES: list = []  # every FMU's resources/ seen in this process, newest first
+
+
+def withdraw_from_sys_path(resources) -> None:
+    """Take an FMU's ``resources/`` off ``sys.path`` once its adapter is imported.
+
+    pythonfmu puts it first on ``sys.path`` to import the adapter; left there, a Python
+    host's own ``import taylor_npc`` (or a worker process it starts later, which
+    inherits ``sys.path``) would get this FMU's partial copy of the package. The
+    folder stays known to :class:`_BundledModules` for the adapter's later imports.
+    """
+    if not resources or not (Path(resources).parent / "modelDescription.xml").is_file():
+        return  # not inside a built FMU: build time (pythonfmu cleans up itself), tests
+    resources = str(resources)
+    if resources not in _RESOURCES:
+        _RESOURCES.insert(0, resources)
+    while resources in sys.path:
+        sys.path.remove(resources)
+
+
+class _BundledModules:
+    """Find a ``taylor_npc`` submodule in any FMU's ``resources/`` on ``sys.path``.
+
+    Each FMU bundles only the modules its adapter imports, but a process holds one
+    ``taylor_npc`` package: the first FMU to import it fixes ``taylor_npc.__path__`` to
+    its own folder. A later FMU whose adapter needs a module the first one did not
+    bundle finds it here, in its own ``resources/`` (on ``sys.path`` while pythonfmu
+    imports the adapter, then in ``_RESOURCES``). Appended to ``sys.meta_path``, so it
+    is asked only after the ordinary path finder failed.
+    """
+
+    @staticmethod
+    def find_spec(name, path=None, target=None):
+        if not name.startswith("taylor_npc."):
+            return None
+        import importlib.util
+
+        rel = Path(*name.split("."))
+        for entry in [*sys.path, *_RESOURCES]:
+            for candidate in (Path(entry) / rel / "__init__.py", Path(entry) / rel.with_suffix(".py")):
+                if candidate.is_file():
+                    return importlib.util.spec_from_file_location(
+                        name, candidate, submodule_search_locations=(
+                            [str(candidate.parent)] if candidate.name == "__init__.py" else None))
+        return None
+
+
 apply_build_environment()
+if not any(isinstance(f, _BundledModules) for f in sys.meta_path):
+    sys.meta_path.append(_BundledModules())

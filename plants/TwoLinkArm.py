@@ -1,8 +1,8 @@
 """TwoLinkArm.fmu: the two-link rigid arm (31), integrated accurately inside doStep.
 
-A thin adapter over :class:`taylor_npc.plant.PlantIntegrator` with the right-hand side
-:meth:`taylor_npc.arm_model.ArmModel.rhs`, built from an
-:class:`taylor_npc.scenarios.ArmScenario` as the core simulator builds it: adaptive
+A thin adapter over :class:`taylor_npc.control.plant.PlantIntegrator` with the right-hand side
+:meth:`taylor_npc.control.arm_model.ArmModel.rhs`, built from an
+:class:`taylor_npc.control.scenarios.ArmScenario` as the core simulator builds it: adaptive
 Dormand-Prince 5(4) over each communication step with the torque held, tolerances
 ``rtol``/``atol`` per step. The outputs are the state at the communication point; they
 do not depend directly on the inputs (``dependencies=""``).
@@ -12,8 +12,8 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from npc_fmu_adapter import NpcSlave
-from taylor_npc.arm_model import ArmParameters
-from taylor_npc.scenarios import ArmScenario
+from taylor_npc.control.arm_model import ArmParameters
+from taylor_npc.control.scenarios import ArmScenario
 
 FIXED = Fmi2Variability.fixed
 

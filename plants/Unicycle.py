@@ -1,8 +1,8 @@
 """Unicycle.fmu: the kinematic unicycle with an off-axis point (28).
 
-A thin adapter over :class:`taylor_npc.plant.PlantIntegrator` with the right-hand side
-of :mod:`taylor_npc.unicycle_model`, built from a
-:class:`taylor_npc.scenarios.UnicycleScenario` as the core simulator builds it. The
+A thin adapter over :class:`taylor_npc.control.plant.PlantIntegrator` with the right-hand side
+of :mod:`taylor_npc.control.unicycle_model`, built from a
+:class:`taylor_npc.control.scenarios.UnicycleScenario` as the core simulator builds it. The
 outputs are the pose at the communication point; no direct feedthrough.
 """
 import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
@@ -10,8 +10,8 @@ import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 
 from npc_fmu_adapter import NpcSlave
-from taylor_npc.scenarios import UnicycleScenario
-from taylor_npc.unicycle_model import UnicycleParameters
+from taylor_npc.control.scenarios import UnicycleScenario
+from taylor_npc.control.unicycle_model import UnicycleParameters
 
 FIXED = Fmi2Variability.fixed
 

@@ -31,4 +31,4 @@ def cli_env() -> dict[str, str]:
 
 
 def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "taylor_npc.study_cli", *args]
+    return [sys.executable, "-m", "taylor_npc.cli.run", *args]

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from taylor_npc.backends import Group, RunFailure, RunResult
+from taylor_npc.studies.backends import Group
+from taylor_npc.common.records import RunFailure, RunResult
 
 
 class ToySystem:

@@ -3,7 +3,7 @@
 # Run: taylor-npc run studies/peers/arm-integral.yaml --out results/peers-arm-integral
 study: peers-arm-integral
 description: Law (23) against PID computed torque under mismatch, with the observer
-system: {backend: python, callable: "taylor_npc.peer_study:system",
+system: {backend: python, callable: "taylor_npc.studies.peer_backend:system",
          options: {preset: arm-integral-tight}}
 design:
   grid: {controller: [npc, computed_torque]}

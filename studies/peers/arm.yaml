@@ -1,12 +1,12 @@
 # Issue 7: the arm's peers on the paper's scenarios (Section 3.2), one study.
 # Every run is the preset arm-nominal-tight with the cases below applied; the
-# controller is a parameter of the python-backend system taylor_npc.peer_study.
+# controller is a parameter of the python-backend system taylor_npc.studies.peer_backend.
 # Run:    taylor-npc run studies/peers/arm.yaml --out results/peers-arm
 # Table:  taylor-npc peers --out results/peers   (same cases, plus compute times)
 # NMPC levels need the extra: pip install taylor-npc[peers]
 study: peers-arm
 description: Law (11)/(23) against computed torque and on-line NMPC (IPOPT, SQP, RTI)
-system: {backend: python, callable: "taylor_npc.peer_study:system",
+system: {backend: python, callable: "taylor_npc.studies.peer_backend:system",
          options: {preset: arm-nominal-tight}}
 parameters: {experiment.stop: 3.0}
 design:

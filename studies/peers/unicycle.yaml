@@ -1,10 +1,10 @@
 # Issue 7: the unicycle (Section 3.1): law (30) against Kanayama's law, as printed and
 # with speed limits (erratum 7). Kanayama treats the measured point as the axle centre
-# (d = 0; see taylor_npc.law_kanayama for the off-axis caveat).
+# (d = 0; see taylor_npc.peers.kanayama for the off-axis caveat).
 # Run: taylor-npc run studies/peers/unicycle.yaml --out results/peers-unicycle
 study: peers-unicycle
 description: Law (30) against Kanayama's tracking law
-system: {backend: python, callable: "taylor_npc.peer_study:system",
+system: {backend: python, callable: "taylor_npc.studies.peer_backend:system",
          options: {preset: unicycle}}
 design:
   product:

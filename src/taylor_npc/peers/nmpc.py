@@ -70,10 +70,10 @@ from typing import Iterator, Sequence
 import casadi as ca
 import numpy as np
 
-from ..arm_model import ArmModel, ArmParameters
-from ..controllers import ArmController, tracking_error
-from ..errors import ParameterError, as_weight, require_finite, require_positive
-from ..observer import GauthierObserver
+from ..control.arm_model import ArmModel, ArmParameters
+from ..control.controllers import ArmController, tracking_error
+from ..control.errors import ParameterError, as_weight, require_finite, require_positive
+from ..control.observer import GauthierObserver
 
 __all__ = ["SOLVERS", "arm_rhs_casadi", "ArmNmpc", "NmpcController"]
 
@@ -83,7 +83,7 @@ SOLVERS = ("ipopt", "sqp", "rti")
 def arm_rhs_casadi(model: ArmModel, x: ca.SX, u: ca.SX) -> ca.SX:
     """Eq. (31) of the nominal arm in CasADi symbols.
 
-    The same unrolled terms as :meth:`taylor_npc.arm_model.ArmModel.terms` (the
+    The same unrolled terms as :meth:`taylor_npc.control.arm_model.ArmModel.terms` (the
     constants k1, k2, k3, g1, g2 are the model's own); a test checks both agree.
     """
     q1, q2, qd1, qd2 = x[0], x[1], x[2], x[3]

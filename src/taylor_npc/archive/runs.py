@@ -1,0 +1,359 @@
+"""One MCAP file per run: writer and reader.
+
+Layout of a run file
+--------------------
+Channel ``/signals``
+    JSON messages with a JSON schema (``taylor_npc.Signals``), one per sample: ``t``
+    (s) and every signal, those of a block nested under its name, so ``"plant.q1"`` is
+    the field ``plant.q1`` that Foxglove plots as ``/signals.plant.q1``. A value is a
+    number, or a list of numbers for a vector signal; log and publish time are the
+    simulated time in nanoseconds. One message per sample (not per block) keeps the
+    writer's per-message cost down. Non-finite values, which JSON cannot hold, are
+    written as ``null`` and read back as NaN.
+Metadata records (MCAP metadata: string to string; structured values are JSON)
+    ``study``: name, file, file_sha256, description.
+    ``run``: id, status (``ok`` or ``failed``), error, seed, parameters, labels,
+    metrics, metric_specs (the definitions they were computed with), timings, info.
+    ``provenance``: fmu_sha256, packages (versions), python, platform.
+Attachments
+    The study file, and ``<instance>/modelDescription.xml`` of each FMU.
+
+A file is written under a temporary name in the same folder and then renamed, so a
+file under its final name is always complete.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import sys
+import tempfile
+from dataclasses import dataclass
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import orjson
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from ..common.records import RunResult, unjson_float
+
+__all__ = [
+    "ArchivedRun",
+    "read_index",
+    "write_run",
+    "read_run",
+    "read_run_metadata",
+    "package_versions",
+    "is_temporary",
+]
+
+TMP_PREFIX = ".tmp-"
+TOPIC = "/signals"
+_PACKAGES = ("taylor-npc", "numpy", "scipy", "mcap", "jsonschema", "dask", "distributed",
+             "fmpy", "pythonfmu")
+
+
+def package_versions() -> dict[str, str]:
+    """Installed versions of the packages a result depends on."""
+    out = {}
+    for name in _PACKAGES:
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def provenance(fmu_hashes: Mapping[str, str]) -> dict[str, str]:
+    """The ``provenance`` metadata record."""
+    return {
+        "fmu_sha256": json.dumps(dict(fmu_hashes), sort_keys=True),
+        "packages": json.dumps(package_versions(), sort_keys=True),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+    }
+
+
+def is_temporary(path: Path) -> bool:
+    """True for the temporary name of a file still being written."""
+    return path.name.startswith(TMP_PREFIX)
+
+
+def _split(name: str) -> tuple[str | None, str]:
+    block, dot, field = name.partition(".")
+    return (block, field) if dot else (None, name)
+
+
+def _json_number_column(a: np.ndarray) -> list[bytes]:
+    """Each sample as JSON text: shortest round-trip repr of each double (exact),
+    ``null`` for NaN and +-inf. orjson formats a whole column in C, several times
+    faster than a Python repr per value, which dominated the writing time."""
+    text = orjson.dumps(np.ascontiguousarray(a, dtype=np.float64),
+                        option=orjson.OPT_SERIALIZE_NUMPY)
+    if a.ndim == 1:
+        inner = text[1:-1]
+        return inner.split(b",") if inner else []
+    # [[a,b],[c,d]] -> [b"[a,b]", b"[c,d]"]
+    return [b"[" + row + b"]" for row in text[2:-2].split(b"],[")] if a.shape[0] else []
+
+
+_NULL_NOTE = "null where the value is NaN or infinite"
+
+
+def _field_schema(a: np.ndarray) -> dict[str, Any]:
+    # A plain "number" type (not ["number", "null"]): viewers that derive plot fields
+    # from the schema take one type per field. Non-finite samples, which only failed
+    # runs have, are null and noted in the description.
+    if a.ndim == 1:
+        return {"type": "number", "description": _NULL_NOTE}
+    return {"type": "array", "items": {"type": "number"}, "description": _NULL_NOTE,
+            "minItems": a.shape[1], "maxItems": a.shape[1]}
+
+
+def _layout(signals: Mapping[str, np.ndarray]) -> dict[str | None, dict[str, np.ndarray]]:
+    """Signals grouped by block (None: names without a block), in first-seen order."""
+    blocks: dict[str | None, dict[str, np.ndarray]] = {}
+    for name, a in signals.items():
+        block, field = _split(name)
+        blocks.setdefault(block, {})[field] = a
+    return blocks
+
+
+def _signals_schema(blocks: Mapping[str | None, Mapping[str, np.ndarray]]) -> dict[str, Any]:
+    props: dict[str, Any] = {"t": {"type": "number", "description": "simulated time, s"}}
+    for block, fields in blocks.items():
+        if block is None:
+            props.update({f: _field_schema(a) for f, a in fields.items()})
+        else:
+            props[block] = {"type": "object",
+                            "properties": {f: _field_schema(a) for f, a in fields.items()},
+                            "required": list(fields), "additionalProperties": False}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "taylor_npc.Signals",
+        "description": "One sample of every recorded signal; blocks are nested objects",
+        "type": "object",
+        "properties": props,
+        "required": list(props),
+        "additionalProperties": False,
+    }
+
+
+def write_run(
+    path: str | Path,
+    result: RunResult | None,
+    metadata: Mapping[str, Mapping[str, str]],
+    attachments: Mapping[str, tuple[str, bytes]] | None = None,
+    fsync: bool = False,
+) -> float:
+    """Write one run's MCAP file atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final name of the file; it appears only once complete.
+    result : RunResult or None
+        The signals; None for a run that recorded nothing.
+    metadata : mapping of str to mapping of str to str
+        Metadata records by name (``study``, ``run``, ``provenance``).
+    attachments : mapping of str to (media type, bytes), optional
+    fsync : bool
+        Flush the file to the disk before the rename. A killed process (kill -9)
+        loses nothing that was written either way, since the data is in the kernel's
+        page cache; only an operating-system crash or power loss can, and then the
+        runner's check on restart (a complete MCAP summary) rejects the damaged file.
+        Off by default: on this machine it takes a third of the write time.
+
+    Returns
+    -------
+    float
+        Wall time spent, in seconds.
+
+    Notes
+    -----
+    The file is written under a temporary name in the destination folder and renamed
+    to ``path`` (atomic on POSIX) only after the writer finished.
+    """
+    import time
+
+    t_start = time.perf_counter()
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            w = Writer(f, compression=CompressionType.ZSTD)
+            w.start(profile="", library="taylor-npc")
+            if result is not None and result.t.size:
+                _write_signals(w, result)
+            for name, rec in metadata.items():
+                w.add_metadata(name, {k: str(v) for k, v in rec.items()})
+            for name, (media_type, data) in (attachments or {}).items():
+                w.add_attachment(0, 0, name, media_type, bytes(data))
+            w.finish()
+            f.flush()
+            os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
+            if fsync:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return time.perf_counter() - t_start
+
+
+def _write_signals(w: Writer, result: RunResult) -> None:
+    ns = np.round(result.t * 1e9).astype(np.int64)
+    if (ns < 0).any():
+        raise ValueError("MCAP log times are unsigned: simulated time must be >= 0")
+    blocks = _layout(result.signals)
+    schema = _signals_schema(blocks)
+    sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+    cid = w.register_channel(TOPIC, "json", sid)
+    parts, cols = [b'"t":%b'], [_json_number_column(result.t)]
+    for block, fields in blocks.items():
+        inner = [json.dumps(f).encode() + b":%b" for f in fields]
+        cols += [_json_number_column(a) for a in fields.values()]
+        if block is None:
+            parts += inner
+        else:
+            parts.append(json.dumps(block).encode() + b":{" + b",".join(inner) + b"}")
+    template = b"{" + b",".join(parts) + b"}"
+    add = w.add_message
+    for i, (stamp, row) in enumerate(zip(ns.tolist(), zip(*cols))):
+        add(cid, log_time=stamp, publish_time=stamp, sequence=i, data=template % row)
+
+
+@dataclass
+class ArchivedRun:
+    """A run read back from its MCAP file.
+
+    Attributes
+    ----------
+    t : ndarray
+        Simulated time, s.
+    signals : dict of str to ndarray
+        Under the names they were written with.
+    metadata : dict of str to dict of str to str
+        Every metadata record, as stored.
+    attachments : dict of str to (media type, bytes)
+    schemas : dict of str to dict
+        The JSON schema of each topic.
+    """
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    metadata: dict[str, dict[str, str]]
+    attachments: dict[str, tuple[str, bytes]]
+    schemas: dict[str, dict[str, Any]]
+
+    @property
+    def run(self) -> dict[str, Any]:
+        """The ``run`` record with its JSON fields decoded."""
+        return decode_run_record(self.metadata.get("run", {}))
+
+
+_JSON_FIELDS = ("parameters", "labels", "metrics", "timings", "info")
+
+
+def decode_run_record(rec: Mapping[str, str]) -> dict[str, Any]:
+    """``run`` metadata with its JSON-valued fields decoded."""
+    out: dict[str, Any] = dict(rec)
+    for k in _JSON_FIELDS:
+        if k in out:
+            out[k] = json.loads(out[k])
+    for k in ("parameters", "metrics"):
+        if isinstance(out.get(k), dict):
+            out[k] = {n: unjson_float(v) for n, v in out[k].items()}
+    if "seed" in out:
+        out["seed"] = int(out["seed"])
+    return out
+
+
+def _null_to_nan(v: Any) -> Any:
+    if v is None:
+        return math.nan
+    if isinstance(v, list):
+        return [math.nan if x is None else x for x in v]
+    return v
+
+
+def read_run(path: str | Path) -> ArchivedRun:
+    """Read a run file: signals as numpy arrays, metadata, attachments.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    ArchivedRun
+        Signals under the names they were written with (``"plant.q1"``).
+    """
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {}
+        if summary is not None:
+            for ch in summary.channels.values():
+                schemas[ch.topic] = json.loads(summary.schemas[ch.schema_id].data)
+        cols: dict[str, list[Any]] = {}
+        for _schema, channel, message in reader.iter_messages(topics=[TOPIC]):
+            for k, v in orjson.loads(message.data).items():
+                if isinstance(v, dict):
+                    for f, x in v.items():
+                        cols.setdefault(f"{k}.{f}", []).append(_null_to_nan(x))
+                else:
+                    cols.setdefault(k, []).append(_null_to_nan(v))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = {a.name: (a.media_type, bytes(a.data)) for a in reader.iter_attachments()}
+    t = np.asarray(cols.pop("t", []), dtype=float)
+    signals = {k: np.asarray(v, dtype=float) for k, v in cols.items()}
+    return ArchivedRun(t, signals, metadata, attachments, schemas)
+
+
+def read_run_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """Only the metadata records of a run file (fast: read through the summary index).
+
+    Raises
+    ------
+    Exception
+        From the mcap reader, if the file is not a complete MCAP file.
+    """
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        if reader.get_summary() is None:
+            raise ValueError(f"{path}: no summary section (incomplete file)")
+        return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+
+
+def read_index(out_dir: str | Path) -> dict[str, Any]:
+    """The study index of an output folder (``manifest.json``), values decoded.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        A folder written by ``taylor-npc run``.
+
+    Returns
+    -------
+    dict
+        Keys ``study``, ``description``, ``study_file``, ``study_sha256``, ``system``,
+        ``fmu_sha256``, ``metrics`` (the study's metric definitions), ``counts`` and
+        ``runs``: one entry per planned run in design order with ``id``, ``status``,
+        ``error``, ``seed``, ``labels``, ``parameters`` (what the study set),
+        ``metrics``, ``timings`` and ``file`` (relative to ``out_dir``; read it with
+        :func:`read_run`). Non-finite metric values come back as floats.
+    """
+    manifest = json.loads((Path(out_dir) / "manifest.json").read_text(encoding="utf-8"))
+    for r in manifest.get("runs", []):
+        for k in ("metrics", "parameters", "timings"):
+            r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}
+    return manifest

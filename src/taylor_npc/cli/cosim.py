@@ -1,0 +1,113 @@
+"""`taylor-npc simulate SYSTEM.yaml --out RUN.mcap`: one co-simulation, archived in MCAP."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "add_system_arguments", "parse_assignments", "print_system_error", "simulate_to_mcap"]
+
+
+def parse_assignments(items: list[str]) -> dict[str, Any]:
+    """``["controller.theta=80", "controller.integral=true"]`` -> dict, YAML-typed values."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or "." not in key:
+            raise ValueError(f"--set {item!r}: expected component.parameter=value")
+        out[key.strip()] = yaml.safe_load(text)
+    return out
+
+
+def add_system_arguments(p: argparse.ArgumentParser, out_help: str, set_help: str) -> None:
+    """The arguments every system-file subcommand takes: SYSTEM, --out, --set."""
+    p.add_argument("system", help="system file (YAML)")
+    p.add_argument("--out", required=True, help=out_help)
+    p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE", help=set_help)
+
+
+def print_system_error(system: str, exc: Exception) -> int:
+    """One line per problem of a bad system file (or a bad --set) on stderr; exit status 2."""
+    from ..cosim.system import SystemFileError
+
+    for line in exc.errors if isinstance(exc, SystemFileError) else [f"{system}: {exc}"]:
+        print(line, file=sys.stderr)
+    return 2
+
+
+def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None):
+    """Validate, run and archive; returns the :class:`~taylor_npc.cosim.master.CosimResult`."""
+    from ..archive.runs import provenance, write_run
+    from ..fmi.description import fmu_model_description, fmu_sha256
+    from ..cosim.master import run_system
+    from ..cosim.system import load_system
+
+    spec = load_system(system_path, overrides)
+    res = run_system(spec, stop=stop)
+    fmus = {name: c.fmu for name, c in spec.components.items()}
+    meta = {
+        "run": {
+            "system": spec.name,
+            "status": "ok" if res.error is None else "failed",
+            "error": res.error or "",
+            "parameters": json.dumps(overrides, sort_keys=True),
+            "timings": json.dumps({k: v for k, v in res.info.items()}, sort_keys=True, default=float),
+        },
+        "provenance": provenance({name: fmu_sha256(p) for name, p in fmus.items()}),
+    }
+    attachments = {system_path.name: ("application/yaml", system_path.read_bytes())}
+    for name, p in fmus.items():
+        attachments[f"{name}/modelDescription.xml"] = ("application/xml", fmu_model_description(p))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_run(out, res, meta, attachments)
+    return res
+
+
+def _main(args: argparse.Namespace) -> int:
+    try:
+        overrides = parse_assignments(args.set or [])
+        res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop)
+    except ValueError as exc:  # SystemFileError, AlgebraicLoopError, a bad --set
+        return print_system_error(args.system, exc)
+    n = len(res.t)
+    if res.error is not None:
+        print(f"{args.system}: run failed: {res.error}; {n} rows up to t = {res.t[-1] if n else float('nan'):g} "
+              f"kept in {args.out}", file=sys.stderr)
+        return 1
+    wall = res.info["wall_s"]
+    print(f"{args.system}: {n} rows to t = {res.t[-1]:g} s in {wall:.2f} s "
+          f"({(res.t[-1] - res.t[0]) / wall:.1f}x real time) -> {args.out}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file")
+    add_system_arguments(p, "MCAP file to write", "override a parameter (repeatable)")
+    p.add_argument("--stop", type=float, default=None, help="stop time instead of the file's")
+    p.set_defaults(func=_main)
+
+
+def _export_ssp(args: argparse.Namespace) -> int:
+    from ..cosim.ssp import export_ssp
+    from ..cosim.system import load_system
+
+    try:
+        overrides = parse_assignments(args.set or [])
+        spec = load_system(args.system, overrides)
+        out = export_ssp(spec, args.out)
+    except (ValueError, OSError) as exc:  # SystemFileError is a ValueError
+        return print_system_error(args.system, exc)
+    print(f"{args.system}: {len(spec.components)} FMUs, {len(spec.connections)} connections, "
+          f"{sum(len(c.parameters) for c in spec.components.values())} parameter values -> {out}")
+    return 0
+
+
+def add_ssp_parser(sub) -> None:
+    p = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 package (FMUs, SSD)")
+    add_system_arguments(p, "SSP file to write", "override a parameter (repeatable); written into the SSD")
+    p.set_defaults(func=_export_ssp)

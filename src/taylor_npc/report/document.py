@@ -1,0 +1,525 @@
+"""``taylor-npc report DIR``: figures and a summary of archived studies.
+
+Reads only the archive: the study index (``manifest.json``) of each study folder and the
+runs' MCAP files, never a simulator. ``DIR`` is one study's output folder
+(``taylor-npc run STUDY.yaml --out DIR``) or a folder holding several of them; the runs
+of all of them are pooled for the paper's figures. Written into ``DIR``:
+
+``report.md``
+    The paper's figures that the archive has runs for (with the runs used), the preset
+    comparisons, and per study its description, summary table and sweep plots.
+``fig1_unicycle_path.png`` ... ``fig8_mismatch.png``
+    The paper's Figs. 1-8 (Section 3), each from the runs whose parameters are the
+    paper's (:data:`PAPER_RUNS`).
+``compare_arm_weights.png``, ``compare_integral_coefficients.png``
+    Printed weights against tight R; exact against printed alpha_k of eq. (23).
+``sweep_<study>_<parameter>.png``, ``heatmap_<study>.png``
+    Every metric against every swept parameter (:mod:`taylor_npc.report.sweeps`).
+``foxglove_layout_<arm|unicycle>.json``
+    Foxglove layouts with the same plots for any run file of that loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..archive import runs as archive
+from ..common.records import unjson_float
+from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
+
+__all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser",
+           "PAPER_RUNS", "format_value"]
+
+REPORT = "report.md"
+_OWNED = ("fig[1-8]_*.png", "compare_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
+          "foxglove_layout_*.json")
+
+_D = "plant.delta_"
+_NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}
+# Section 3.2: payload on link 2 and friction (the group level "mismatch: paper").
+_MISMATCH = {f"{_D}m2": 5.0, f"{_D}l2": 0.3, f"{_D}I2": 1.0 / 6.0, "plant.f_v": 10.0,
+             "plant.f_c": 10.0}
+_ARM = {"controller.h": 0.01, "controller.Q1_11": 200.0, "controller.Q1_22": 200.0,
+        "controller.Q2_11": 200.0, "controller.Q2_22": 200.0, "controller.observer": 1.0}
+_TIGHT = {"controller.R_11": 1e-12, "controller.R_22": 1e-12}
+_PRINTED = {"controller.R_11": 1e-8, "controller.R_22": 1e-8}
+_INTEGRAL = {"controller.integral": 1.0, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4}
+_UNICYCLE = {"controller.h": 0.01, "controller.Q_11": 1e4, "controller.Q_22": 1e4,
+             "controller.Q_33": 1e4, "controller.R_11": 1e-7, "controller.R_22": 1e-7,
+             "plant.d": 0.5, "reference.v_ref": 15.0, "reference.w_ref": 4.0}
+
+#: Values the paper prints (Section 3), marked in the sweep plots, by loop.
+PAPER_VALUES: dict[str, dict[str, float]] = {
+    "arm": {**_ARM, **_PRINTED, **_MISMATCH, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4},
+    "unicycle": _UNICYCLE,
+}
+
+#: The runs each figure needs, by parameter values (the systems' ``component.variable``
+#: names; archives with the older flat names are translated): label -> alternatives,
+#: the first one any run matches is used.
+PAPER_RUNS: dict[str, list[dict[str, float]]] = {
+    "unicycle": [_UNICYCLE],
+    "arm tight": [{**_ARM, **_NOMINAL, **_TIGHT, "controller.integral": 0.0}],
+    "arm printed": [{**_ARM, **_NOMINAL, **_PRINTED, "controller.integral": 0.0}],
+    "mismatch": [{**_ARM, **_MISMATCH, **R, "controller.integral": 0.0}
+                 for R in (_TIGHT, _PRINTED)],
+    "integral exact": [{**_ARM, **_MISMATCH, **R, **_INTEGRAL, "controller.printed_alpha": 0.0}
+                       for R in (_TIGHT, _PRINTED)],
+    "integral printed": [{**_ARM, **_MISMATCH, **R, **_INTEGRAL,
+                          "controller.printed_alpha": 1.0} for R in (_TIGHT, _PRINTED)],
+}
+
+
+# --- the index ----------------------------------------------------------------------------
+
+
+@dataclass
+class StudyIndex:
+    """One study folder: its index and the complete parameters of each finished run.
+
+    Attributes
+    ----------
+    dir : Path
+    manifest : dict
+        ``manifest.json`` with metric, parameter and timing values decoded.
+    parameters : dict of str to dict
+        Run id -> every parameter value of the run (from its MCAP ``run`` record), under
+        the systems' names (:func:`~taylor_npc.report.signals.canonical_parameters`).
+    """
+
+    dir: Path
+    manifest: dict[str, Any]
+    parameters: dict[str, dict[str, float]] = field(default_factory=dict)
+    root: Path | None = None
+
+    def link(self, run: Mapping[str, Any]) -> str:
+        """Path of a run's file relative to the report's folder (``root``)."""
+        return os.path.relpath(self.file(run), self.root or self.dir)
+
+    @property
+    def name(self) -> str:
+        return str(self.manifest.get("study", self.dir.name))
+
+    @property
+    def runs(self) -> list[dict[str, Any]]:
+        return self.manifest.get("runs", [])
+
+    @property
+    def metrics(self) -> dict[str, dict[str, Any]]:
+        return self.manifest.get("metrics", {})
+
+    def file(self, run: Mapping[str, Any]) -> Path:
+        return self.dir / run["file"]
+
+
+def load_index(study_dir: str | Path) -> StudyIndex:
+    """Read a study folder's ``manifest.json`` and the ``run`` record of each run file."""
+    study_dir = Path(study_dir)
+    manifest = json.loads((study_dir / "manifest.json").read_text(encoding="utf-8"))
+    for r in manifest.get("runs", []):
+        for k in ("metrics", "parameters", "timings"):
+            r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}
+    index = StudyIndex(study_dir, manifest)
+    for r in index.runs:
+        path = index.file(r)
+        if r["status"] != "pending" and path.exists():
+            rec = archive.decode_run_record(archive.read_run_metadata(path)["run"])
+            index.parameters[r["id"]] = canonical_parameters(rec.get("parameters", {}))
+    return index
+
+
+def study_dirs(root: str | Path) -> list[Path]:
+    """``root`` if it is a study folder, else its sub-folders that are, by name."""
+    root = Path(root)
+    if (root / "manifest.json").is_file():
+        return [root]
+    return sorted(p for p in root.iterdir() if (p / "manifest.json").is_file())
+
+
+# --- choosing runs ------------------------------------------------------------------------
+
+
+@dataclass
+class Chosen:
+    """A run picked for a figure, with its signals in the figures' columns."""
+
+    study: StudyIndex = field(repr=False)
+    run: dict[str, Any] = field(repr=False)
+    t: np.ndarray = field(repr=False)
+    signals: dict[str, np.ndarray] = field(repr=False)
+
+    def cite(self) -> str:
+        return f"{self.study.name} / [{self.run['id'][:10]}]({self.study.link(self.run)})"
+
+
+def _matches(params: Mapping[str, float], criteria: Mapping[str, float]) -> bool:
+    def close(x: Any, v: float) -> bool:
+        try:
+            return math.isclose(float(x), v, rel_tol=1e-6)
+        except (TypeError, ValueError):
+            return False
+
+    return all(k in params and close(params[k], v) for k, v in criteria.items())
+
+
+def _is_npc(params: Mapping[str, Any]) -> bool:
+    """False for a run of another law: the peers' study system (issue 7) has a parameter
+    ``controller``, the index of the law in ``peer_scenarios.ARM_PEERS``, 0 for ours."""
+    value = params.get("controller", 0.0)
+    return value in (0, 0.0, "npc")
+
+
+def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
+    """The run for ``label`` of :data:`PAPER_RUNS`, or None.
+
+    Among the ok runs matching the first alternative that any run matches, the one whose
+    study set the fewest other parameters wins (the closest to the paper's settings),
+    then the one from the study with the fewest runs (the one made for it); ties go to
+    the first in study and design order.
+    """
+    for criteria in PAPER_RUNS[label]:
+        found = []
+        for si, st in enumerate(studies):
+            for ri, r in enumerate(st.runs):
+                p = st.parameters.get(r["id"])
+                if (r["status"] == "ok" and p is not None and _matches(p, criteria)
+                        and _is_npc(p)):
+                    extra = len(set(canonical_parameters(r.get("parameters", {})))
+                                - set(criteria))
+                    found.append((extra, len(st.runs), si, ri, st, r))
+        if found:
+            *_, st, r = min(found, key=lambda x: x[:4])
+            t, signals = _read(st.file(r))
+            return Chosen(st, r, t, signals)
+    return None
+
+
+@functools.lru_cache(maxsize=16)
+def _read(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    arch = archive.read_run(path)
+    return arch.t, plot_signals(arch.signals)
+
+
+def _common(runs: Mapping[str, Chosen]) -> tuple[np.ndarray, dict[str, dict[str, np.ndarray]]]:
+    """One time base for runs overlaid in one figure: the shortest run's."""
+    n = min(c.t.size for c in runs.values())
+    t = next(iter(runs.values())).t[:n]
+    return t, {k: {col: a[:n] for col, a in c.signals.items()} for k, c in runs.items()}
+
+
+# --- figures ------------------------------------------------------------------------------
+
+
+@dataclass
+class Figure:
+    file: str
+    caption: str
+    runs: list[Chosen] = field(default_factory=list)
+
+
+def paper_figures(studies: Sequence[StudyIndex], out: Path) -> tuple[list[Figure], list[str]]:
+    """Figs. 1-8 for which the archive has the runs; and one line per figure it has not."""
+    from . import plots
+
+    pick = {label: choose(studies, label) for label in PAPER_RUNS}
+    figs: list[Figure] = []
+    missing: list[str] = []
+
+    def save(fig, name: str, caption: str, used: list[Chosen]) -> None:
+        plots.save(fig, out / name)
+        figs.append(Figure(name, caption, used))
+
+    def need(what: str, *labels: str) -> bool:
+        absent = [lb for lb in labels if pick[lb] is None]
+        if absent:
+            missing.append(f"{what}: no ok run with the parameters of "
+                           + "; ".join(f"*{lb}* ({_criteria_text(PAPER_RUNS[lb][0])})"
+                                       for lb in absent))
+        return not absent
+
+    u = pick["unicycle"]
+    if need("Figs. 1-3 (unicycle)", "unicycle"):
+        save(plots.fig1_unicycle_path(u.t, u.signals), "fig1_unicycle_path.png",
+             "Fig. 1: the unicycle's path against the reference circle.", [u])
+        save(plots.fig2_unicycle_error(u.t, u.signals), "fig2_unicycle_error.png",
+             "Fig. 2: position error e_r(t) (log scale).", [u])
+        save(plots.fig3_unicycle_inputs(u.t, u.signals), "fig3_unicycle_inputs.png",
+             "Fig. 3: inputs v(t), w(t).", [u])
+    nominal = {k: pick[v] for k, v in (("tight R = 1e-12", "arm tight"),
+                                        ("printed R = 1e-8", "arm printed")) if pick[v]}
+    if need("Figs. 4, 5, 7 (arm, nominal)", "arm tight") or nominal:
+        t, s = _common(nominal)
+        used = list(nominal.values())
+        save(plots.fig4_arm_positions(t, s), "fig4_arm_positions.png",
+             "Fig. 4: joint positions against the references.", used)
+        save(plots.fig5_arm_velocities(t, s), "fig5_arm_velocities.png",
+             "Fig. 5: joint velocities against the references.", used)
+        obs = next((c for c in nominal.values() if "x_hat" in c.signals), None)
+        if obs is not None:
+            save(plots.fig6_observer_error(obs.t, obs.signals), "fig6_observer_error.png",
+                 "Fig. 6: observer estimation error, first 0.5 s.", [obs])
+        else:
+            missing.append("Fig. 6: the nominal arm runs recorded no observer estimates")
+        save(plots.fig7_torques(t, s), "fig7_torques.png",
+             "Fig. 7: torques (symmetric log scale above 100 N m).", used)
+    mis = {k: pick[v] for k, v in (("(a) no integral action", "mismatch"),
+                                    ("(b) integral, exact α_k", "integral exact"),
+                                    ("(b') integral, printed α_k", "integral printed"))
+           if pick[v]}
+    if need("Fig. 8 (arm, mismatch)", "mismatch", "integral exact"):
+        t, s = _common(mis)
+        save(plots.fig8_mismatch(t, s), "fig8_mismatch.png",
+             "Fig. 8: q2 under mismatch, without and with integral action.", list(mis.values()))
+    return figs, missing
+
+
+def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]:
+    """Presets side by side, where the archive has both of a pair."""
+    from . import plots
+
+    figs = []
+    pairs = [
+        ("compare_arm_weights.png", ("printed R = 1e-8", "arm printed"), ("tight R = 1e-12", "arm tight"),
+         "Printed weights (R = 1e-8 I2) against tight R = 1e-12 I2, nominal arm with "
+         "observer: the printed R dominates P (erratum 6) and the arm does not track.",
+         "nominal arm: printed weights against tight R", plots.ARM_TRACKING_ROWS),
+        ("compare_integral_coefficients.png", ("exact α_k", "integral exact"),
+         ("printed α_k", "integral printed"),
+         "Integral action under mismatch with the exact α_k of eq. (23) against the "
+         "printed ones (erratum 1): the printed coefficients integrate about twice as fast.",
+         "mismatch, integral action: exact against printed α_k", plots.ARM_INTEGRAL_ROWS),
+    ]
+    for name, left, right, caption, title, rows in pairs:
+        a, b = choose(studies, left[1]), choose(studies, right[1])
+        if a and b:
+            fig = plots.side_by_side({left[0]: (a.t, a.signals), right[0]: (b.t, b.signals)},
+                                     rows, title)
+            plots.save(fig, out / name, tight=False)
+            figs.append(Figure(name, caption, [a, b]))
+    return figs
+
+
+def _kind(st: StudyIndex) -> str | None:
+    """The loop (arm, unicycle) of a study, from the channels of its first run file."""
+    from .foxglove import read_schemas, schema_signal_names
+
+    for r in st.runs:
+        if r["status"] != "pending" and st.file(r).exists():
+            return kind_of(schema_signal_names(read_schemas(st.file(r))))
+    return None
+
+
+def _values(full: Mapping[str, float], keys: Sequence[str]) -> dict[str, float]:
+    """The run's value of each key, under its own name or its legacy flat name."""
+    out = {}
+    for k in keys:
+        name = k if k in full else next(iter(LEGACY_PARAMETERS.get(k, ())), None)
+        if name in full:
+            out[k] = full[name]
+    return out
+
+
+def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
+    """Each metric against each swept parameter of one study."""
+    from . import plots, sweeps as sweep_plots
+
+    runs = [r for r in st.runs if r["status"] != "pending"]
+    # A list design may set a key in some cases only: the others ran with the default.
+    keys = sweep_plots.swept_keys(runs, together=False)
+    runs = [{**r, "labels": {**_values(st.parameters.get(r["id"], {}), keys), **r["labels"]}}
+            for r in runs]
+    together = sweep_plots.varied_together(runs)
+    keys = sweep_plots.swept_keys(runs)
+    paper = PAPER_VALUES.get(_kind(st), {})
+    if not keys or not st.metrics:
+        return []
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", st.name)
+    figs = []
+    for k in keys:
+        others = [o for o in keys if o != k]
+        name_k = k if k in paper else next(iter(LEGACY_PARAMETERS.get(k, ())), k)
+        fig = sweep_plots.line_figure(st.name, k, runs, st.metrics, others, UNITS,
+                                      together.get(k, ()), paper.get(name_k))
+        name = f"sweep_{slug}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', k)}.png"
+        plots.save(fig, out / name, tight=False)
+        figs.append(Figure(name, f"{st.name}: every metric against {k}"
+                           + (f", one line per {', '.join(others)}" if others else "") + "."))
+    numeric = all(isinstance(r["labels"].get(k), (int, float)) for r in runs for k in keys)
+    if len(keys) == 2 and sweep_plots.is_grid(keys[0], keys[1], runs):
+        fig = sweep_plots.heatmap_figure(st.name, keys[0], keys[1], runs, st.metrics, UNITS)
+        name = f"heatmap_{slug}.png"
+        plots.save(fig, out / name, tight=False)
+        figs.append(Figure(name, f"{st.name}: every metric over {keys[0]} × {keys[1]}."))
+    elif len(keys) == 2 and numeric:
+        fig = sweep_plots.scatter_figure(st.name, keys[0], keys[1], runs, st.metrics, UNITS)
+        name = f"scatter_{slug}.png"
+        plots.save(fig, out / name, tight=False)
+        figs.append(Figure(name, f"{st.name}: every metric over {keys[0]} × {keys[1]}."))
+    return figs
+
+
+# --- Foxglove -----------------------------------------------------------------------------
+
+
+def foxglove_layouts(studies: Sequence[StudyIndex], out: Path) -> list[tuple[str, str]]:
+    """One layout per loop (arm, unicycle) from the first run file of that loop."""
+    from .foxglove import build_layout, read_schemas, schema_signal_names
+
+    written, seen = [], set()
+    for st in studies:
+        for r in st.runs:
+            path = st.file(r)
+            if r["status"] == "pending" or not path.exists():
+                continue
+            schemas = read_schemas(path)
+            kind = kind_of(schema_signal_names(schemas))
+            if kind is None or kind in seen:
+                continue
+            seen.add(kind)
+            name = f"foxglove_layout_{kind}.json"
+            layout = build_layout(kind, schemas)
+            (out / name).write_text(json.dumps(layout, indent=1) + "\n", encoding="utf-8")
+            written.append((name, st.link(r)))
+    return written
+
+
+# --- report.md ----------------------------------------------------------------------------
+
+
+def format_value(v: Any) -> str:
+    """A table cell: floats to 4 significant digits, the rest as text."""
+    if isinstance(v, bool):
+        return str(int(v))
+    if isinstance(v, (int, float)):
+        return f"{float(v):.4g}"
+    return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def _criteria_text(c: Mapping[str, float]) -> str:
+    return ", ".join(f"{k} = {v:g}" for k, v in c.items())
+
+
+def _table(st: StudyIndex) -> list[str]:
+    runs = st.runs
+    keys: list[str] = []
+    for r in runs:
+        keys += [k for k in r["labels"] if k not in keys]
+    keys = [k for k in keys if len({json.dumps(r["labels"].get(k), default=str) for r in runs}) > 1]
+    metrics = list(st.metrics)
+    failed = any(r["status"] == "failed" for r in runs)
+    cols = ["run_id", "status"] + keys + metrics + (["error"] if failed else [])
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in runs:
+        cells = [f"[{r['id'][:10]}]({st.link(r)})", r["status"]]
+        cells += [format_value(r["labels"].get(k, r["parameters"].get(k, ""))) for k in keys]
+        cells += [format_value(r["metrics"].get(m, "")) for m in metrics]
+        if failed:
+            cells.append(format_value(r["error"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _figure_md(f: Figure) -> list[str]:
+    lines = [f"![{f.caption}]({f.file})", "", f"*{f.caption}*"]
+    if f.runs:
+        lines[-1] += " Runs: " + "; ".join(c.cite() for c in f.runs) + "."
+    return lines + [""]
+
+
+def build_report(root: str | Path) -> Path:
+    """Write the figures, the layouts and ``report.md`` into ``root``; returns report.md.
+
+    Parameters
+    ----------
+    root : str or Path
+        A study output folder, or a folder of them.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``root`` holds no study index.
+    """
+    root = Path(root)
+    dirs = study_dirs(root) if root.is_dir() else []
+    if not dirs:
+        raise FileNotFoundError(f"{root}: no manifest.json here or in a sub-folder "
+                                "(write one with `taylor-npc run STUDY.yaml --out DIR`)")
+    studies = [load_index(d) for d in dirs]
+    for st in studies:
+        st.root = root
+    # The report owns these names in root: a figure it no longer draws must not linger.
+    for pattern in _OWNED:
+        for stale in root.glob(pattern):
+            stale.unlink()
+    out = root
+    paper, missing = paper_figures(studies, out)
+    compare = comparison_figures(studies, out)
+    layouts = foxglove_layouts(studies, out)
+    n_ok = sum(r["status"] == "ok" for s in studies for r in s.runs)
+    n_failed = sum(r["status"] == "failed" for s in studies for r in s.runs)
+    n_pending = sum(r["status"] == "pending" for s in studies for r in s.runs)
+    md = [f"# Study report: {root.resolve().name}", "",
+          f"Written by `taylor-npc report` from the archive alone: {len(studies)} "
+          f"stud{'y' if len(studies) == 1 else 'ies'}, {n_ok} runs ok, {n_failed} failed"
+          + (f", {n_pending} not run yet" if n_pending else "") + ". "
+          "Numbers are rounded to 4 significant digits; `summary.csv` of each study has "
+          "them in full.", ""]
+    md += ["## The paper's figures", ""]
+    for f in paper:
+        md += _figure_md(f)
+    if missing:
+        md += ["Not drawn, for want of runs:", ""] + [f"* {m}" for m in missing] + [""]
+    if compare:
+        md += ["## Presets side by side", ""]
+        for f in compare:
+            md += _figure_md(f)
+    md += ["## Studies", ""]
+    for st in studies:
+        m = st.manifest
+        description = " ".join(str(m.get("description") or "").split())
+        md += [f"### {st.name}", ""] + ([description, ""] if description else []) + [
+               f"Folder `{os.path.relpath(st.dir, root)}/`: {len(st.runs)} runs, "
+               + ", ".join(f"{v} {k}" for k, v in m.get("counts", {}).items()) + ".", ""]
+        if st.metrics:
+            md += ["Metrics: " + "; ".join(
+                f"`{k}` {v.get('description') or v.get('type', '')}" for k, v in st.metrics.items())
+                + ".", ""]
+        md += _table(st) + [""]
+        for f in sweep_figures(st, out):
+            md += _figure_md(f)
+    if layouts:
+        md += ["## Foxglove", "",
+               "Open a run file in Foxglove (or Lichtblick), then import the layout of its "
+               "loop (Layouts, Import from file): it plots the same signals against the "
+               "simulated time. Every run file of the same loop has the same fields.", ""]
+        md += [f"* [`{name}`]({name}), made from `{example}`" for name, example in layouts] + [""]
+    path = out / REPORT
+    path.write_text("\n".join(md), encoding="utf-8")
+    return path
+
+
+def _main(args: argparse.Namespace) -> int:
+    path = build_report(args.dir)
+    pngs = sorted(p.name for p in path.parent.glob("*.png"))
+    print(f"report written to {path.resolve()} ({len(pngs)} figures)")
+    return 0
+
+
+def add_parser(sub) -> None:
+    """Add the ``report`` subcommand to the CLI's subparsers."""
+    p = sub.add_parser("report", help="figures and report.md from archived studies in DIR",
+                       description="Read the study index and run files in DIR (one study's "
+                                   "output folder, or a folder of them) and write PNG "
+                                   "figures, Foxglove layouts and report.md there.")
+    p.add_argument("dir", metavar="DIR", help="study output folder, or a folder of them")
+    p.set_defaults(func=_main)

@@ -1,0 +1,116 @@
+"""Backend ``cosim``: a study's runs co-simulated by the master on the system's FMUs.
+
+Study file::
+
+    system: systems/arm.yaml                       # or {backend: cosim, file: systems/arm.yaml}
+
+Parameters are every parameter of every FMU of the system, named
+``component.variable`` as in the system file (``controller.theta``,
+``plant.delta_m2``), with the system file's values (else the FMU's start
+values) as defaults, plus ``experiment.stop``.  Boolean and Integer FMU
+variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
+``mismatch`` exist when a component has the arm plant's mismatch parameters.
+Signals are the recorded ``component.variable`` of the master.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+from .system_api import Group
+from ..common.records import RunFailure, RunResult
+
+__all__ = ["CosimSystem"]
+
+#: The paper's mismatch (Section 3.2), by plant parameter.
+_PAPER_MISMATCH = {"delta_m2": 5.0, "delta_l2": 0.3, "delta_I2": 1.0 / 6.0, "f_v": 10.0, "f_c": 10.0}
+_GROUPS = {
+    "payload": ("delta_m2", "delta_l2", "delta_I2"),
+    "friction": ("f_v", "f_c"),
+    "mismatch": ("delta_m2", "delta_l2", "delta_I2", "f_v", "f_c"),
+}
+
+
+class CosimSystem:
+    """A system file as a study :class:`~taylor_npc.studies.backends.System`."""
+
+    def __init__(self, path: Path):
+        from ..fmi.description import describe_fmu
+        from ..cosim.system import load_system
+
+        self.path = Path(path)
+        self.spec = load_system(self.path)
+        self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
+        self._defaults: dict[str, float] = {"experiment.stop": self.spec.stop}
+        self._types: dict[str, str] = {"experiment.stop": "Real"}
+        for name, desc in self.descs.items():
+            given = self.spec.components[name].parameters
+            for var in desc.variables.values():
+                if var.causality != "parameter" or var.type not in ("Real", "Integer", "Boolean"):
+                    continue
+                key = f"{name}.{var.name}"
+                value = given.get(var.name, var.start)
+                if isinstance(value, str):  # fmpy keeps start values as written in the XML
+                    value = value.strip().lower() in ("true", "1") if var.type == "Boolean" else float(value)
+                self._defaults[key] = float(value) if value is not None else 0.0
+                self._types[key] = var.type
+
+    def identity(self) -> dict[str, Any]:
+        return {"backend": "cosim", "system": self.spec.name, "file": self.path.name,
+                "text": self.path.read_text()}
+
+    def parameters(self) -> dict[str, float]:
+        return dict(self._defaults)
+
+    def groups(self) -> dict[str, Group]:
+        out = {}
+        for comp, desc in self.descs.items():
+            if all(p in desc.variables for p in _GROUPS["mismatch"]):
+                for gname, names in _GROUPS.items():
+                    keys = tuple(f"{comp}.{n}" for n in names)
+                    out[gname] = Group(keys, {"nominal": tuple(0.0 for _ in names),
+                                              "paper": tuple(_PAPER_MISMATCH[n] for n in names)})
+        return out
+
+    def signal_names(self) -> list[str] | None:
+        from ..cosim.master import plan
+
+        pl = plan(self.spec, self.descs)
+        outs = [f"{c}.{o}" for lv in pl.levels for c, names in lv.items() for o in names]
+        return outs + [f"{c}.{v}" for c, v in self.spec.record if f"{c}.{v}" not in outs]
+
+    def fmus(self) -> dict[str, Path]:
+        return {n: c.fmu for n, c in self.spec.components.items()}
+
+    def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
+        from ..cosim.master import run_system
+
+        overrides: dict[str, Any] = {}
+        for key, value in parameters.items():
+            if key == "experiment.stop":
+                continue
+            kind = self._types.get(key)
+            if kind is None:
+                raise RunFailure(f"system {self.spec.name!r} has no parameter {key!r}")
+            overrides[key] = bool(value) if kind == "Boolean" else int(value) if kind == "Integer" else float(value)
+        stop = parameters.get("experiment.stop", self.spec.stop)
+        res = run_system(self.spec.with_parameters(overrides), stop=stop)
+        result = RunResult(res.t, res.signals, res.info)
+        if res.error is not None:
+            raise RunFailure(res.error, partial=result)
+        return result
+
+
+def load(spec: Mapping[str, Any], base_dir: Path) -> CosimSystem:
+    """The backend ``cosim``: ``{backend: cosim, file: SYSTEM.yaml}`` (or just the path)."""
+    return CosimSystem(Path(base_dir) / spec["file"])
+
+
+#: JSON schema of the ``system`` mapping of the backend ``cosim``.
+SPEC_SCHEMA = {
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["backend", "file"],
+    "properties": {"backend": {"const": "cosim"}, "file": {"type": "string", "minLength": 1}},
+}

@@ -1,0 +1,681 @@
+"""The YAML study file: loading with line numbers, and validation by JSON schema.
+
+A study file is validated completely before any run starts. The JSON schema is built
+for the study's system, so that a parameter the system does not have, a signal it does
+not record, an unknown key, a wrong type and an empty range are all schema errors.
+What a schema cannot say (a ``stop`` below ``start``, ``zip`` lists of unequal length)
+is checked right after, with the same message format. Every problem gives one line::
+
+    FILE:LINE: KEY.PATH: what is wrong
+
+Study file layout
+-----------------
+::
+
+    study: arm-mismatch                 # name, required
+    description: free text
+    system: {backend: core, model: arm} # or a path to a co-simulation system file
+    seed: 0                             # default seed of every run and every sampler
+    parameters: {controller.h: 0.01, mismatch: paper}  # fixed values (groups too)
+    groups:                             # named parameter groups (added to the system's)
+      payload:
+        parameters: [delta_m2, delta_l2, delta_I2]
+        levels: {nominal: [0, 0, 0], paper: [5, 0.3, 0.1666667]}
+    design:                             # see :mod:`taylor_npc.studies.designs`
+      product:
+        - grid: {payload: [nominal, paper]}
+        - grid: {h: {start: 0.005, stop: 0.02, num: 4}}
+    metrics:                            # see :mod:`taylor_npc.studies.metrics`
+      e_rms: {type: rms_error, signals: [q1, q2], references: [r1, r2], window: [2, 10]}
+    executor: {workers: 2}              # or {scheduler: "tcp://host:8786"}
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import jsonschema
+
+from ..common.yaml_marks import Marks, Path_, YamlFileError, format_path, load_yaml_with_marks
+from .backends import Group, System, backend_names, backend_spec_schemas, resolve_system
+
+__all__ = ["StudyError", "Study", "load_study", "build_schema"]
+
+DESIGN_KINDS = ("grid", "zip", "list", "random", "lhs", "sobol", "product")
+METRIC_TYPES = (
+    "rms_error",
+    "max_error",
+    "steady_state_error",
+    "settling_time",
+    "max_control",
+    "observer_error",
+    "met_limits",
+)
+SEED_KEY = "seed"
+
+
+class StudyError(YamlFileError):
+    """An invalid study file; ``errors`` holds one line per problem."""
+
+
+# --- The schema -------------------------------------------------------------------------
+
+_NUM = {"type": "number"}
+_NAME = {"type": "string", "pattern": r"^[A-Za-z_][A-Za-z0-9_]*$"}
+
+
+def _keys(names: list[str], what: str) -> dict[str, Any]:
+    """propertyNames schema restricting keys to ``names``."""
+    return {"enum": sorted(names), "x-error": f"unknown {what} {{instance!r}}"}
+
+
+def build_schema(
+    parameters: list[str], groups: list[str], signals: list[str] | None
+) -> dict[str, Any]:
+    """JSON schema of a study file for a system with these names.
+
+    Parameters
+    ----------
+    parameters : list of str
+        The system's parameter names.
+    groups : list of str
+        Group names (the system's and the study's own).
+    signals : list of str or None
+        The signals the system records; None when not known before a run.
+
+    Returns
+    -------
+    dict
+        A JSON schema (draft 2020-12).
+    """
+    value = {
+        "type": ["number", "boolean", "string", "array"],
+        "items": _NUM,
+        "minItems": 1,
+        "x-error-type": "a number, a boolean, a group level name or a list of numbers",
+    }
+    range_obj = {
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["start", "stop"],
+        "properties": {
+            "start": _NUM,
+            "stop": _NUM,
+            "num": {"type": "integer", "minimum": 1},
+            "step": {"type": "number", "exclusiveMinimum": 0},
+            "scale": {"enum": ["linear", "log"]},
+        },
+        "oneOf": [
+            {"required": ["num"], "not": {"required": ["step"]}},
+            {"required": ["step"], "not": {"required": ["num"]}},
+        ],
+        "x-error-oneOf": "give exactly one of 'num' or 'step'",
+    }
+    rng = {
+        "if": {"type": "array"},
+        "then": {"type": "array", "minItems": 1, "items": {"$ref": "#/$defs/value"}},
+        "else": {
+            "if": {"type": "object"},
+            "then": range_obj,
+            "else": {"$ref": "#/$defs/value"},
+        },
+    }
+    case_keys = list(parameters) + list(groups) + [SEED_KEY]
+    keyed_ranges = {
+        "type": "object",
+        "minProperties": 1,
+        "propertyNames": _keys(case_keys, "parameter"),
+        "additionalProperties": {"$ref": "#/$defs/range"},
+    }
+    sampler = {
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["n", "parameters"],
+        "properties": {
+            "n": {"type": "integer", "minimum": 1},
+            "seed": {"type": "integer", "minimum": 0},
+            "scramble": {"type": "boolean"},
+            "parameters": {
+                "type": "object",
+                "minProperties": 1,
+                "propertyNames": _keys(list(parameters), "parameter"),
+                "additionalProperties": {
+                    "type": "object",
+                    "additionalProperties": False,
+                    "required": ["low", "high"],
+                    "properties": {
+                        "low": _NUM,
+                        "high": _NUM,
+                        "scale": {"enum": ["linear", "log"]},
+                    },
+                },
+            },
+        },
+    }
+    design = {
+        "type": "object",
+        "minProperties": 1,
+        "maxProperties": 1,
+        "x-error-minProperties": f"a design needs one of: {', '.join(DESIGN_KINDS)}",
+        "x-error-maxProperties": f"a design has exactly one of: {', '.join(DESIGN_KINDS)}"
+        " (combine several with 'product')",
+        "additionalProperties": False,
+        "properties": {
+            "grid": keyed_ranges,
+            "zip": keyed_ranges,
+            "list": {
+                "type": "array",
+                "minItems": 1,
+                "items": {
+                    "type": "object",  # {} is a case: the system as it is
+                    "propertyNames": _keys(case_keys, "parameter"),
+                    "additionalProperties": {"$ref": "#/$defs/value"},
+                },
+            },
+            "random": sampler,
+            "lhs": sampler,
+            "sobol": sampler,
+            "product": {"type": "array", "minItems": 1, "items": {"$ref": "#/$defs/design"}},
+        },
+    }
+    sig = {"type": "string"}
+    if signals is not None:
+        sig = {"enum": sorted(signals), "x-error": "the system records no signal {instance!r}"}
+    siglist = {"type": "array", "minItems": 1, "items": sig}
+    window = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
+    common = {"type": {"enum": list(METRIC_TYPES)}, "description": {"type": "string"}}
+    by_type: dict[str, dict[str, Any]] = {
+        "rms_error": {"signals": siglist, "references": siglist, "window": window},
+        "max_error": {"signals": siglist, "references": siglist, "window": window},
+        "steady_state_error": {
+            "signals": siglist,
+            "references": siglist,
+            "tail": {"type": "number", "exclusiveMinimum": 0},
+        },
+        "settling_time": {
+            "signals": siglist,
+            "references": siglist,
+            "tolerance": {"type": "number", "exclusiveMinimum": 0},
+            "window": window,
+        },
+        "max_control": {"signals": siglist, "window": window},
+        "observer_error": {
+            "signals": siglist,
+            "estimates": siglist,
+            "window": window,
+            "statistic": {"enum": ["rms", "max"]},
+        },
+        "met_limits": {
+            "limits": {
+                "type": "object",
+                "minProperties": 1,
+                "additionalProperties": {
+                    "type": "object",
+                    "minProperties": 1,
+                    "additionalProperties": False,
+                    "properties": {"max": _NUM, "min": _NUM},
+                },
+            }
+        },
+    }
+    required = {
+        "rms_error": ["signals", "references"],
+        "max_error": ["signals", "references"],
+        "steady_state_error": ["signals", "references"],
+        "settling_time": ["signals", "references", "tolerance"],
+        "max_control": ["signals"],
+        "observer_error": ["signals", "estimates"],
+        "met_limits": ["limits"],
+    }
+    metric = {
+        "type": "object",
+        "required": ["type"],
+        "properties": {"type": common["type"]},
+        "allOf": [
+            {
+                "if": {"properties": {"type": {"const": t}}, "required": ["type"]},
+                "then": {
+                    "properties": {**common, **props},
+                    "required": required[t],
+                    "additionalProperties": False,
+                },
+            }
+            for t, props in by_type.items()
+        ],
+    }
+    system = {
+        "if": {"type": "string"},
+        "then": {"type": "string", "minLength": 1},
+        "else": {
+            "type": "object",
+            "required": ["backend"],
+            "properties": {"backend": {"enum": backend_names()}},
+            "allOf": [
+                {"if": {"properties": {"backend": {"const": name}}, "required": ["backend"]},
+                 "then": spec}
+                for name, spec in sorted(backend_spec_schemas().items())
+            ],
+        },
+    }
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["study", "system", "design"],
+        "properties": {
+            "study": {"type": "string", "minLength": 1},
+            "description": {"type": "string"},
+            "system": system,
+            "seed": {"type": "integer", "minimum": 0},
+            "parameters": {
+                "type": "object",
+                "propertyNames": _keys(list(parameters) + list(groups), "parameter"),
+                "additionalProperties": {"$ref": "#/$defs/value"},
+            },
+            "groups": {
+                "type": "object",
+                "propertyNames": _NAME,
+                "additionalProperties": {
+                    "type": "object",
+                    "additionalProperties": False,
+                    "required": ["parameters"],
+                    "properties": {
+                        "parameters": {
+                            "type": "array",
+                            "minItems": 1,
+                            "items": {
+                                "enum": sorted(parameters),
+                                "x-error": "unknown parameter {instance!r}",
+                            },
+                        },
+                        "levels": {
+                            "type": "object",
+                            "additionalProperties": {
+                                "type": "array",
+                                "minItems": 1,
+                                "items": _NUM,
+                            },
+                        },
+                    },
+                },
+            },
+            "design": {"$ref": "#/$defs/design"},
+            "metrics": {
+                "type": "object",
+                "propertyNames": _NAME,
+                "additionalProperties": {"$ref": "#/$defs/metric"},
+            },
+            "executor": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "workers": {"type": "integer", "minimum": 1},
+                    "scheduler": {"type": "string", "minLength": 1},
+                },
+            },
+        },
+        "$defs": {
+            "value": value,
+            "range": rng,
+            "design": design,
+            "metric": metric,
+        },
+    }
+
+
+_TYPE_NAMES = {
+    "number": "a number",
+    "integer": "an integer",
+    "string": "a string",
+    "boolean": "a boolean",
+    "array": "a list",
+    "object": "a mapping",
+    "null": "null",
+}
+
+
+def _describe(instance: Any) -> str:
+    if isinstance(instance, bool):
+        return f"boolean {instance}"
+    if isinstance(instance, (int, float)):
+        return f"number {instance}"
+    if isinstance(instance, str):
+        return f"string {instance!r}"
+    if isinstance(instance, list):
+        return "a list"
+    if isinstance(instance, dict):
+        return "a mapping"
+    if instance is None:
+        return "nothing (null)"
+    return type(instance).__name__
+
+
+def _schema_messages(error: jsonschema.ValidationError) -> list[tuple[Path_, bool, str]]:
+    """Turn one jsonschema error into (path, points_at_key, message) triples."""
+    path = tuple(error.absolute_path)
+    v, schema, inst = error.validator, error.schema, error.instance
+    custom = schema.get(f"x-error-{v}") if isinstance(schema, dict) else None
+    if custom:
+        return [(path, False, custom)]
+    if v == "additionalProperties" and isinstance(inst, dict):
+        known = sorted(schema.get("properties", {}))
+        extra = [k for k in inst if k not in schema.get("properties", {})]
+        hint = f" (expected one of: {', '.join(known)})" if known else ""
+        return [(path + (k,), True, f"unknown key {k!r}{hint}") for k in extra]
+    if v == "type":
+        want = error.validator_value
+        want = want if isinstance(want, list) else [want]
+        if isinstance(schema, dict) and "x-error-type" in schema:
+            expected = schema["x-error-type"]
+        else:
+            expected = " or ".join(_TYPE_NAMES.get(w, w) for w in want)
+        return [(path, False, f"expected {expected}, got {_describe(inst)}")]
+    if v == "enum":
+        msg = schema.get("x-error") if isinstance(schema, dict) else None
+        if msg:
+            if error.relative_schema_path and "propertyNames" in error.relative_schema_path:
+                return [(path + (inst,), True, msg.format(instance=inst))]
+            return [(path, False, msg.format(instance=inst))]
+        opts = ", ".join(map(str, error.validator_value))
+        return [(path, False, f"expected one of: {opts}; got {_describe(inst)}")]
+    if v == "required":
+        missing = [k for k in error.validator_value if k not in inst]
+        return [(path, True, f"missing required key {k!r}") for k in missing]
+    if v == "minItems":
+        n = error.validator_value
+        if n == 1:
+            return [(path, False, "empty list: at least one value is needed")]
+        return [(path, False, f"needs at least {n} items, got {len(inst)}")]
+    if v == "maxItems":
+        return [(path, False, f"needs at most {error.validator_value} items, got {len(inst)}")]
+    if v == "minProperties":
+        return [(path, False, "empty mapping: at least one entry is needed")]
+    if v in ("minimum", "exclusiveMinimum"):
+        op = ">=" if v == "minimum" else ">"
+        return [(path, False, f"must be {op} {error.validator_value}, got {inst}")]
+    if v == "pattern":
+        return [(path, True, f"{inst!r} is not a valid name (letters, digits, _)")]
+    if v == "minLength":
+        return [(path, False, "must not be empty")]
+    return [(path, False, error.message)]
+
+
+# --- The study --------------------------------------------------------------------------
+
+
+@dataclass
+class Study:
+    """A validated study file.
+
+    Attributes mirror the file's keys; ``groups`` merges the system's predefined groups
+    with the file's own, and ``marks`` keeps the lines of every key.
+    """
+
+    name: str
+    path: Path
+    text: str
+    system_spec: Mapping[str, Any] | str
+    system: System
+    seed: int
+    parameters: dict[str, float]
+    groups: dict[str, Group]
+    design: dict[str, Any]
+    metrics: dict[str, dict[str, Any]]
+    executor: dict[str, Any]
+    description: str = ""
+    marks: Marks = field(default_factory=Marks)
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder of the study file; relative paths in it resolve against this."""
+        return self.path.parent
+
+
+def _semantic_checks(
+    data: dict[str, Any], groups: dict[str, Group], params: set[str]
+) -> list[tuple[Path_, bool, str]]:
+    """What a JSON schema cannot express: ranges that come out empty, lengths."""
+    out: list[tuple[Path_, bool, str]] = []
+
+    def check_value(v: Any, path: Path_, key: str) -> None:
+        if key in groups:
+            g = groups[key]
+            if isinstance(v, str):
+                if v not in g.levels:
+                    levels = ", ".join(sorted(g.levels)) or "none defined"
+                    out.append((path, False, f"group {key!r} has no level {v!r} (levels: {levels})"))
+            elif isinstance(v, list):
+                if len(v) != len(g.parameters):
+                    out.append((path, False, f"group {key!r} sets {len(g.parameters)} "
+                                f"parameters ({', '.join(g.parameters)}), got {len(v)} values"))
+            else:
+                out.append((path, False, f"group {key!r} takes a level name or a list of "
+                            f"{len(g.parameters)} numbers, got {_describe(v)}"))
+        elif key == SEED_KEY:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                out.append((path, False, f"a seed is an integer >= 0, got {_describe(v)}"))
+        elif isinstance(v, (str, list)):
+            out.append((path, False, f"parameter {key!r} takes a number, got {_describe(v)}"))
+
+    def check_range(r: Any, path: Path_, key: str) -> int:
+        """Check one range; return its number of values (0 when empty or invalid)."""
+        if isinstance(r, dict):
+            start, stop, scale = r["start"], r["stop"], r.get("scale", "linear")
+            if scale == "log" and (start <= 0 or stop <= 0):
+                out.append((path, False, "a log range needs start > 0 and stop > 0"))
+                return 0
+            if "step" in r:
+                if stop < start:
+                    out.append((path, False, f"empty range: stop {stop} < start {start}"))
+                    return 0
+                if scale == "log":
+                    out.append((path, False, "'step' works with a linear scale only; use 'num'"))
+                    return 0
+                return int(math.floor((stop - start) / r["step"] + 1e-9)) + 1
+            if r["num"] > 1 and start == stop:
+                out.append((path, False, f"start and stop are both {start}: use num: 1"))
+            return r["num"]
+        if isinstance(r, list):
+            for i, v in enumerate(r):
+                check_value(v, path + (i,), key)
+            return len(r)
+        check_value(r, path, key)
+        return 1
+
+    def check_design(d: Any, path: Path_, seen: dict[str, Path_]) -> None:
+        if not isinstance(d, dict) or len(d) != 1:
+            return
+        (kind, body), = d.items()
+        sub = path + (kind,)
+
+        def claim(key: str, where: Path_) -> None:
+            # A parameter set by two factors of one product would be silently overwritten.
+            members = set(groups[key].parameters) if key in groups else {key}
+            for m in members:
+                if m in seen and seen[m][: len(sub)] != sub:
+                    out.append((where, True, f"{m!r} is already set by {format_path(seen[m])}"))
+                seen.setdefault(m, where)
+
+        if kind in ("grid", "zip") and isinstance(body, dict):
+            lengths = {}
+            for key, r in body.items():
+                lengths[key] = check_range(r, sub + (key,), key)
+                claim(key, sub + (key,))
+            if kind == "zip" and len(set(lengths.values()) - {0}) > 1:
+                desc = ", ".join(f"{k}: {n}" for k, n in lengths.items())
+                out.append((sub, False, f"zip needs lists of equal length, got {desc}"))
+        elif kind == "list" and isinstance(body, list):
+            keys: set[str] = set()
+            for i, case in enumerate(body):
+                for key, v in case.items():
+                    check_value(v, sub + (i, key), key)
+                    keys.add(key)
+            for key in sorted(keys):
+                claim(key, sub)
+        elif kind in ("random", "lhs", "sobol") and isinstance(body, dict):
+            for key, spec in body.get("parameters", {}).items():
+                p = sub + ("parameters", key)
+                claim(key, p)
+                if spec["high"] <= spec["low"]:
+                    out.append((p, False, f"empty range: high {spec['high']} <= low {spec['low']}"))
+                elif spec.get("scale") == "log" and spec["low"] <= 0:
+                    out.append((p, False, "a log range needs low > 0"))
+        elif kind == "product" and isinstance(body, list):
+            for i, item in enumerate(body):
+                check_design(item, sub + (i,), seen)
+
+    check_design(data.get("design"), ("design",), {})
+    for key, v in (data.get("parameters") or {}).items():
+        check_value(v, ("parameters", key), key)
+    for gname in data.get("groups", {}):
+        if gname in params:
+            out.append((("groups", gname), True, f"group {gname!r} has the name of a parameter"))
+    for gname, g in data.get("groups", {}).items():
+        n = len(g.get("parameters", []))
+        for lname, vec in g.get("levels", {}).items():
+            if len(vec) != n:
+                out.append((("groups", gname, "levels", lname), False,
+                            f"level has {len(vec)} values for {n} parameters"))
+    metrics = data.get("metrics", {}) or {}
+    for mname, m in metrics.items():
+        if not isinstance(m, dict):
+            continue
+        p = ("metrics", mname)
+        for a, b in (("signals", "references"), ("signals", "estimates")):
+            if a in m and b in m and len(m[a]) != len(m[b]):
+                out.append((p + (b,), False, f"{len(m[b])} {b} for {len(m[a])} signals"))
+        if "window" in m and m["window"][1] <= m["window"][0]:
+            out.append((p + ("window",), False, f"empty window {m['window']}"))
+        for ref in m.get("limits", {}) or {}:
+            if ref not in metrics or ref == mname:
+                out.append((p + ("limits", ref), True, f"no metric named {ref!r} to limit"))
+            elif metrics[ref].get("type") == "met_limits":
+                out.append((p + ("limits", ref), True, "a limit on another met_limits metric"))
+    return out
+
+
+def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict[str, float]:
+    """The study's fixed values, groups expanded (``mismatch: paper``)."""
+    out: dict[str, float] = {}
+    for key, v in given.items():
+        if key in groups:
+            vec = groups[key].levels[v] if isinstance(v, str) else v
+            out.update(zip(groups[key].parameters, map(float, vec)))
+        else:
+            out[key] = float(v)
+    return out
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    StudyError
+        With one line per problem, each naming the file, the line and the key path.
+    """
+    path = Path(path)
+    fname = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise StudyError([f"{fname}: cannot read: {exc.strerror}"]) from None
+    try:
+        data, marks, errors = load_yaml_with_marks(text, fname)
+    except YamlFileError as exc:
+        raise StudyError(exc.errors) from None
+
+    def fmt(items: list[tuple[Path_, bool, str]]) -> list[str]:
+        rows = []
+        for p, at_key, msg in items:
+            rows.append((marks.line(p, of_key=at_key), f"{format_path(p)}: {msg}"))
+        return [f"{fname}:{line}: {m}" for line, m in sorted(set(rows))]
+
+    if not isinstance(data, dict):
+        raise StudyError(errors + [f"{fname}:1: a study file is a mapping with keys "
+                                   "study, system, design"])
+
+    # The system first: its parameter and signal names go into the schema.
+    system = None
+    sys_spec = data.get("system")
+    params: list[str] = []
+    sys_groups: dict[str, Group] = {}
+    signals: list[str] | None = None
+    generic = build_schema([], [], None)
+    sys_errors = [e for e in jsonschema.Draft202012Validator(generic).iter_errors(data)
+                  if tuple(e.absolute_path)[:1] == ("system",)]
+    if sys_spec is None:
+        pass  # reported by the schema as a missing required key
+    elif sys_errors:
+        errors += fmt([m for e in sys_errors for m in _schema_messages(e)])
+    else:
+        try:
+            system = resolve_system(sys_spec, path.parent)
+            params = sorted(system.parameters())
+            sys_groups = dict(system.groups())
+            signals = system.signal_names()
+        except Exception as exc:  # any failure to build the system is a study error
+            where = ("system",) if isinstance(sys_spec, str) else ("system", "backend")
+            errors += fmt([(where, False, f"cannot load the system: {exc}")])
+
+    file_groups = {}
+    if isinstance(data.get("groups"), dict):
+        for gname, g in data["groups"].items():
+            if isinstance(g, dict) and isinstance(g.get("parameters"), list):
+                levels = g.get("levels") if isinstance(g.get("levels"), dict) else {}
+                file_groups[gname] = Group(tuple(g["parameters"]),
+                                           {k: tuple(v) for k, v in levels.items()
+                                            if isinstance(v, list)})
+    groups = {**sys_groups, **file_groups}
+
+    if system is None and sys_spec is not None and not errors:
+        errors += fmt([(("system",), False, "cannot load the system")])
+    schema = build_schema(params, sorted(groups), signals) if system else generic
+    validator = jsonschema.Draft202012Validator(schema)
+    schema_errors = []
+    for e in validator.iter_errors(data):
+        if system is None and tuple(e.absolute_path)[:1] == ("system",):
+            continue  # already reported
+        if system is None and e.validator == "enum" and "propertyNames" in e.relative_schema_path:
+            continue  # without a system every parameter name is "unknown"
+        schema_errors.extend(_schema_messages(e))
+    if system is not None:
+        try:
+            semantic = _semantic_checks(data, groups, set(params))
+        except (KeyError, TypeError, AttributeError, ValueError):
+            # Only reached when the schema already failed on that part: its message
+            # says what is wrong there.
+            semantic = []
+        reported = {p for p, _, _ in schema_errors}
+        schema_errors += [m for m in semantic if m[0] not in reported]
+    errors += fmt(schema_errors)
+    if errors:
+        raise StudyError(errors)
+
+    assert system is not None
+    return Study(
+        name=data["study"],
+        description=data.get("description", ""),
+        path=path,
+        text=text,
+        system_spec=sys_spec,
+        system=system,
+        seed=int(data.get("seed", 0)),
+        parameters=_fixed_values(data.get("parameters") or {}, groups),
+        groups=groups,
+        design=data["design"],
+        metrics=data.get("metrics") or {},
+        executor=data.get("executor") or {},
+        marks=marks,
+    )

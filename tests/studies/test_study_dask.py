@@ -1,0 +1,85 @@
+"""The same study on a real Dask LocalCluster gives the same runs as the local pool."""
+
+from __future__ import annotations
+
+import os
+
+import dask
+import numpy as np
+import pytest
+
+from study_helpers import write_study
+from taylor_npc.archive.runs import read_run
+from taylor_npc.studies.runner import run_study
+from taylor_npc.studies.schema import load_study
+
+distributed = pytest.importorskip("distributed")
+
+BODY = """\
+parameters: {noise: 0.01}
+design:
+  list:
+    - {k: 1, seed: 1}
+    - {k: 1, seed: 2, crash: 1}
+    - {k: 1, seed: 3, fail: 1}
+    - {k: 3, seed: 1}
+    - {k: 3, seed: 2}
+    - {k: 3, seed: 3, fail: 1}
+metrics:
+  e_rms: {type: rms_error, signals: [plant.x], references: [reference.r]}
+  u_max: {type: max_control, signals: [controller.u]}
+"""
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    # Dask's default: a task on a worker that died is retried on another worker up to
+    # allowed-failures times (innocent tasks queued on that worker succeed there), and
+    # a task that kills every worker it meets ends as KilledWorker. One retry keeps
+    # the crash case short; a saturation of 1.0 sends each worker one task at a time, so
+    # that a dying worker takes no innocent task with it.
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      dashboard_address=None) as c:
+            yield c
+
+
+def test_dask_and_local_give_identical_results(tmp_path, cluster):
+    s = load_study(write_study(tmp_path, BODY))
+    local = run_study(s, tmp_path / "local", workers=2, stream=None)
+    dsk = run_study(s, tmp_path / "dask", scheduler=cluster.scheduler_address, stream=None)
+    assert [r["id"] for r in dsk.runs] == [r["id"] for r in local.runs]
+    assert [r["status"] for r in dsk.runs] == ["ok", "failed", "failed", "ok", "ok", "failed"]
+    assert [r["status"] for r in local.runs] == [r["status"] for r in dsk.runs]
+    for a, b in zip(local.runs, dsk.runs):
+        assert a["metrics"] == b["metrics"] or a["status"] == "failed"
+        fa, fb = read_run(tmp_path / "local" / a["file"]), read_run(tmp_path / "dask" / b["file"])
+        assert fa.run["parameters"] == fb.run["parameters"]
+        assert set(fa.signals) == set(fb.signals)
+        for k in fa.signals:
+            np.testing.assert_array_equal(fa.signals[k], fb.signals[k])
+    crashed = [r for r in dsk.runs if r["parameters"].get("crash")]
+    assert all("Dask worker died" in r["error"] for r in crashed)
+    failed = [r for r in dsk.runs if r["parameters"].get("fail")]
+    assert all(r["error"] == "toy failure on purpose" for r in failed)
+    # Resuming on the cluster recomputes nothing.
+    again = run_study(s, tmp_path / "dask", scheduler=cluster.scheduler_address, stream=None)
+    assert again.executed == 0
+
+
+def test_cli_scheduler_option(tmp_path, cluster):
+    import subprocess
+
+    from study_helpers import cli, cli_env
+
+    p = write_study(tmp_path, "design: {grid: {k: [1, 2, 3]}}\n")
+    proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
+                              cluster.scheduler_address), env=cli_env(), capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "3 runs: 3 ok, 0 failed; 3 executed now" in proc.stdout
+    pids = {read_run(f).metadata["run"]["pid"] for f in (tmp_path / "out" / "runs").iterdir()}
+    with distributed.Client(cluster) as client:
+        worker_pids = {str(pid) for pid in client.run(os.getpid).values()}
+    assert pids <= worker_pids  # run by the cluster's workers, not by local processes
