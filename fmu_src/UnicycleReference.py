@@ -1,5 +1,8 @@
 """UnicycleReference.fmu: the reference unicycle (29) on its circle.
 
+Parameter ``offset_reading`` selects the reading of (29) (erratum 7): false (default), as
+printed; true, the off-axis point at distance ``d`` of a reference unicycle.
+
 A thin adapter over :class:`taylor_npc.control.references.UnicycleReference`: the outputs at a
 communication point ``t`` are ``Z_ref(t)`` and ``Z_ref_dot(t)`` in closed form.
 """
@@ -27,6 +30,12 @@ class UnicycleReference(NpcSlave):
         p("x_ref0", d.x0, "m", "Initial x of the reference (not given in the paper, erratum 7)")
         p("y_ref0", d.y0, "m", "Initial y of the reference (not given in the paper)")
         p("theta_ref0", d.theta0, "rad", "Initial heading of the reference (not given)")
+        p("d", d.d, "m", "Off-axis distance d of the reference unicycle (used with "
+                         "offset_reading only; paper's plant: 0.5)")
+        self.flag("offset_reading", d.reading == "offset",
+                  "Reference as the off-axis point of a reference unicycle, "
+                  "Z_ref_dot = G(theta_ref) U_ref with the d terms of (28); false: (29) "
+                  "as printed (erratum 7)")
         o = self.output
         o("x_ref", "m", "Reference position x_ref")
         o("y_ref", "m", "Reference position y_ref")
@@ -39,7 +48,8 @@ class UnicycleReference(NpcSlave):
     def configure(self) -> None:
         self._reference = CoreUnicycleReference(
             v_ref=self.v_ref, w_ref=self.w_ref, x0=self.x_ref0, y0=self.y_ref0,
-            theta0=self.theta_ref0)
+            theta0=self.theta_ref0, reading="offset" if self.offset_reading else "literal",
+            d=self.d)
 
     def _evaluate(self, t: float) -> None:
         (self.x_ref, self.y_ref, self.theta_ref), \

@@ -1,5 +1,8 @@
 """Reference trajectories: the unicycle's circle (29) and the arm's smoothed step.
 
+Unicycle: (29) as printed (``reading='literal'``, the default) or as the off-axis
+point of a reference unicycle (``reading='offset'``), erratum 7.
+
 Arm (Section 3.2): the set-point ``r(t)`` passes through the second-order
 prefilter ``w^2 / (s^2 + 2 xi w s + w^2)``, one per joint.  The printed
 ``r(t) = 1.5 (1 - exp(-5t)) (1 + 5t)`` grows without bound (erratum 2); the
@@ -19,7 +22,7 @@ from scipy.linalg import expm
 
 from .errors import ParameterError, require_nonnegative, require_positive
 
-__all__ = ["UnicycleReference", "ArmReference", "STEP_READINGS"]
+__all__ = ["UnicycleReference", "ArmReference", "STEP_READINGS", "UNICYCLE_READINGS"]
 
 #: Coefficients of r(t) on the basis [1, t, exp(-a t), t exp(-a t)], per unit amplitude.
 STEP_READINGS = {
@@ -28,12 +31,32 @@ STEP_READINGS = {
 }
 
 
+#: Readings of the unicycle reference (29) (erratum 7, docs/derivation.md section 9).
+UNICYCLE_READINGS = ("literal", "offset")
+
+
 @dataclass(frozen=True)
 class UnicycleReference:
     """The reference unicycle (29): constant ``v_ref``, ``w_ref`` from a pose.
 
     The paper does not give the reference's initial pose (erratum 7); the
     default starts it at the origin heading along x.
+
+    Parameters
+    ----------
+    v_ref, w_ref : float
+        Constant speeds of (29), m/s and rad/s (paper: 15, 4).
+    x0, y0, theta0 : float
+        Initial reference pose (not printed).
+    reading : {'literal', 'offset'}
+        ``'literal'``: (29) as printed, ``Z_ref_dot = G_bar(theta_ref) U_ref`` with the
+        G of (28) without its d terms (the default).  ``'offset'``: the reference is the
+        off-axis point of a reference unicycle, ``Z_ref_dot = G(theta_ref) U_ref`` with
+        the d terms of (28) at distance ``d``; only this reading can be tracked with zero
+        residual by the plant (28) (docs/derivation.md, section 9).
+    d : float
+        Off-axis distance of the reference unicycle, m (used by ``'offset'`` only;
+        paper's plant: 0.5).
     """
 
     v_ref: float = 15.0  # m/s
@@ -41,23 +64,37 @@ class UnicycleReference:
     x0: float = 0.0
     y0: float = 0.0
     theta0: float = 0.0
+    reading: str = "literal"
+    d: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("v_ref", "w_ref", "x0", "y0", "theta0"):
+        for name in ("v_ref", "w_ref", "x0", "y0", "theta0", "d"):
             if not math.isfinite(getattr(self, name)):
                 raise ParameterError(f"{name} must be finite")
+        if self.reading not in UNICYCLE_READINGS:
+            raise ParameterError(f"reading must be one of {list(UNICYCLE_READINGS)}, got {self.reading!r}")
+        require_nonnegative("d", self.d)
 
     def evaluate(self, t: float) -> tuple[list[float], list[float]]:
         """``(Z_ref(t), Z_ref_dot(t))`` by integrating (29) in closed form."""
         v, w = self.v_ref, self.w_ref
-        th = self.theta0 + w * t
+        th0 = self.theta0
+        th = th0 + w * t
         if w != 0.0:
-            x = self.x0 + v / w * (math.sin(th) - math.sin(self.theta0))
-            y = self.y0 - v / w * (math.cos(th) - math.cos(self.theta0))
+            x = self.x0 + v / w * (math.sin(th) - math.sin(th0))
+            y = self.y0 - v / w * (math.cos(th) - math.cos(th0))
         else:
             x = self.x0 + v * t * math.cos(th)
             y = self.y0 + v * t * math.sin(th)
-        return [x, y, th], [v * math.cos(th), v * math.sin(th), w]  # Eq. (29)
+        c, s = math.cos(th), math.sin(th)
+        if self.reading == "offset":
+            # Z_ref_dot = G(theta_ref) U_ref with the d terms of (28):
+            # integral of -d w sin(th) is d (cos th - cos th0), of d w cos(th) is d (sin th - sin th0)
+            dd = self.d
+            x += dd * (c - math.cos(th0))
+            y += dd * (s - math.sin(th0))
+            return [x, y, th], [v * c - dd * w * s, v * s + dd * w * c, w]  # Eq. (28) applied to (29)
+        return [x, y, th], [v * c, v * s, w]  # Eq. (29)
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ Unicycle (Section 3.1)
     ``controller.``: ``h``, ``Q_11 Q_22 Q_33 R_11 R_22``, ``d`` (the model's),
     ``v_max w_max`` (0: no limit), ``wrap_angle`` (0/1), ``Ts``. ``plant.``: ``d``,
     ``x_0 y_0 theta_0``, ``rtol atol``. ``reference.``: ``v_ref w_ref x_ref0 y_ref0
-    theta_ref0``. ``experiment.stop``.
+    theta_ref0 offset_reading d`` (offset_reading 0/1, erratum 7). ``experiment.stop``.
 
 The core's Ts is one period for the controller and the plant's integration steps;
 the simulation is deterministic and the seed is not used.
@@ -132,7 +132,8 @@ class CoreSystem:
             pl.update(zip(("x_0", "y_0", "theta_0"), sc.x0))
             r = sc.reference
             ref = {"v_ref": r.v_ref, "w_ref": r.w_ref, "x_ref0": r.x0, "y_ref0": r.y0,
-                   "theta_ref0": r.theta0}
+                   "theta_ref0": r.theta0, "offset_reading": float(r.reading == "offset"),
+                   "d": r.d}
         out = {"experiment.stop": sc.t_final}
         for block, values in (("reference", ref), ("controller", c), ("plant", pl)):
             out.update({f"{block}.{k}": float(v) for k, v in values.items()})
@@ -228,7 +229,9 @@ class CoreSystem:
             Q=(c["Q_11"], c["Q_22"], c["Q_33"]), R=(c["R_11"], c["R_22"]),
             u_max=_limit((c["v_max"], c["w_max"])), wrap_angle=bool(c["wrap_angle"]),
             reference=replace(sc.reference, v_ref=ref["v_ref"], w_ref=ref["w_ref"],
-                              x0=ref["x_ref0"], y0=ref["y_ref0"], theta0=ref["theta_ref0"]),
+                              x0=ref["x_ref0"], y0=ref["y_ref0"], theta0=ref["theta_ref0"],
+                              reading="offset" if ref["offset_reading"] else "literal",
+                              d=ref["d"]),
             x0=(pl["x_0"], pl["y_0"], pl["theta_0"]), **common)
 
 
