@@ -42,6 +42,11 @@ class ArmController(SampledSlave):
         p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
                                 "(not given in the paper; the core's default)")
         p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
+        p("observer_substeps", 0.0, None, "RK4 sub-steps of the observer (33) per sample "
+                                          "(integer; 0: automatic, theta Ts / n <= 0.25)", FIXED)
+        self.flag("observer_cubic", False, "Observer (33) driven by the cubic through the last "
+                                           "four measurements instead of the line through the "
+                                           "last two (interpolation error O(Ts^4), not O(Ts^2))")
         p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)")
         p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)")
         self.flag("integral", False, "Law (23) with integral action instead of law (11)")
@@ -68,6 +73,9 @@ class ArmController(SampledSlave):
             method="ping" if self.ping else "horizon",
             tau_max=None if tau_max == (0.0, 0.0) else tuple(v or None for v in tau_max),
             observer=bool(self.observer), theta=self.theta,
+            observer_substeps=int(self.observer_substeps) if float(self.observer_substeps).is_integer()
+            else self.observer_substeps,
+            observer_interpolation="cubic" if self.observer_cubic else "linear",
             x_hat0=self.observer_start(),
             Ts=self.Ts)
 

@@ -52,6 +52,7 @@ class ArmController:
         self.e0 = [0.0, 0.0]
         self.e = [0.0, 0.0, 0.0, 0.0]
         self.y_prev: list[float] | None = None
+        self.y_hist: list[list[float]] = []  # past measurements, oldest first (interpolation)
         self.tau_prev = [0.0, 0.0]
 
     def evaluate(
@@ -91,7 +92,8 @@ class ArmController:
             return [float(v) for v in y[:4]]
         if self.y_prev is None:
             return list(self.x_hat)
-        return self.observer.advance(self.x_hat, self.y_prev, y[:2], self.tau_prev, self.Ts)
+        hist = self.y_hist[-(self.observer.history - 1):] + [[float(y[0]), float(y[1])]]
+        return self.observer.advance_history(self.x_hat, hist, self.tau_prev, self.Ts)
 
     def advance(self, y: Sequence[float], tau: Sequence[float], x: Sequence[float], e: Sequence[float]) -> None:
         """Commit the sample ``(tau, x, e) = evaluate(y, ...)``: the state moves on by ``Ts``."""
@@ -106,6 +108,7 @@ class ArmController:
             ]
         if self.observer is not None:
             self.y_prev = [float(y[0]), float(y[1])]
+            self.y_hist = (self.y_hist + [self.y_prev])[-(self.observer.history - 1):]
         self.tau_prev = list(tau)
 
     def step(
@@ -118,10 +121,12 @@ class ArmController:
 
     def get_state(self) -> tuple:
         y_prev = None if self.y_prev is None else tuple(self.y_prev)
-        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e), y_prev, tuple(self.tau_prev))
+        return (tuple(self.x_hat), tuple(self.e0), tuple(self.e), y_prev, tuple(self.tau_prev),
+                tuple(tuple(v) for v in self.y_hist))
 
     def set_state(self, state: tuple) -> None:
-        x_hat, e0, e, y_prev, tau_prev = state
+        x_hat, e0, e, y_prev, tau_prev, *rest = state
+        self.y_hist = [list(v) for v in rest[0]] if rest else ([] if y_prev is None else [list(y_prev)])
         self.x_hat, self.e0, self.e = list(x_hat), list(e0), list(e)
         self.y_prev = None if y_prev is None else list(y_prev)
         self.tau_prev = list(tau_prev)

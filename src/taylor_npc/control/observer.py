@@ -27,9 +27,12 @@ import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from .arm_model import ArmModel, ArmParameters
-from .errors import NonFiniteError, SingularMatrixError, require_finite, require_positive
+from .errors import NonFiniteError, ParameterError, SingularMatrixError, require_finite, require_positive
 
-__all__ = ["riccati_S", "observer_gain", "GauthierObserver"]
+__all__ = ["riccati_S", "observer_gain", "GauthierObserver", "INTERPOLATIONS"]
+
+#: How the measurement is reconstructed between samples (docs/derivation.md, section 7).
+INTERPOLATIONS = ("linear", "cubic")
 
 A_i = np.array([[0.0, 1.0], [0.0, 0.0]])
 C_i = np.array([[1.0, 0.0]])
@@ -62,12 +65,25 @@ class GauthierObserver:
         Initial estimate ``[q1, q2, q1_dot, q2_dot]`` (paper: zeros).
     """
 
-    def __init__(self, model: ArmParameters, theta: float, x_hat0: Sequence[float] = (0.0, 0.0, 0.0, 0.0)):
+    def __init__(self, model: ArmParameters, theta: float, x_hat0: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+                 substeps: int = 0, interpolation: str = "linear"):
         self.theta = require_positive("theta", theta)
         self.L1, self.L2 = observer_gain(self.theta).tolist()
         self.model = ArmModel(model.nominal())
         require_finite("x_hat0", x_hat0)
         self.x_hat0 = [float(v) for v in x_hat0]
+        if not (isinstance(substeps, (int, float)) and float(substeps).is_integer() and substeps >= 0):
+            raise ParameterError(f"observer_substeps must be an integer >= 0, got {substeps!r}")
+        self.fixed_substeps = int(substeps)
+        if interpolation not in INTERPOLATIONS:
+            raise ParameterError(f"observer interpolation must be one of {list(INTERPOLATIONS)}, "
+                                 f"got {interpolation!r}")
+        self.interpolation = interpolation
+
+    @property
+    def history(self) -> int:
+        """Number of past measurements the interpolation of y uses (2 linear, 4 cubic)."""
+        return 4 if self.interpolation == "cubic" else 2
 
     def rhs(self, x_hat: Sequence[float], y: Sequence[float], tau: Sequence[float]) -> list[float]:
         """Eq. (33) in the coordinates ``x_hat = [q1, q2, q1_dot, q2_dot]``."""
@@ -89,7 +105,35 @@ class GauthierObserver:
         ]
 
     def substeps(self, dt: float) -> int:
+        """RK4 sub-steps over ``dt``: ``observer_substeps`` if set, else ``theta dt / n <= 0.25``."""
+        if self.fixed_substeps:
+            return self.fixed_substeps
         return max(1, math.ceil(self.theta * dt / 0.25))
+
+    @staticmethod
+    def measurement_polynomial(y_hist: Sequence[Sequence[float]], interpolation: str = "linear"):
+        """Per joint, coefficients ``c`` of ``y(u) = c0 + c1 u + c2 u^2 + c3 u^3``, u in [0, 1].
+
+        ``u = 0`` is the second-to-last sample of ``y_hist`` and ``u = 1`` the last.
+        ``'linear'``: the line through those two; ``'cubic'``: the cubic through the last
+        four (samples at u = -2, -1, 0, 1), all of them already measured (causal), whose
+        interpolation error is O(Ts^4) instead of O(Ts^2).  With fewer than four samples
+        the cubic falls back to the line.
+        """
+        out = []
+        cubic = interpolation == "cubic" and len(y_hist) >= 4
+        for j in range(2):
+            if cubic:
+                ym2, ym1, y0, y1 = (y_hist[i][j] for i in range(-4, 0))
+                # Lagrange cubic on nodes -2, -1, 0, 1 in monomial form
+                c1 = ym2 / 6.0 - ym1 + 0.5 * y0 + y1 / 3.0
+                c2 = 0.5 * ym1 - y0 + 0.5 * y1
+                c3 = -ym2 / 6.0 + 0.5 * ym1 - 0.5 * y0 + y1 / 6.0
+                out.append((y0, c1, c2, c3))
+            else:
+                y0, y1 = y_hist[-2][j], y_hist[-1][j]
+                out.append((y0, y1 - y0, 0.0, 0.0))
+        return out
 
     def advance(
         self,
@@ -100,19 +144,35 @@ class GauthierObserver:
         dt: float,
     ) -> list[float]:
         """Integrate (33) over ``dt`` (RK4), ``tau`` held, ``y`` linear from ``y_start`` to ``y_end``."""
+        return self.advance_polynomial(x_hat, self.measurement_polynomial([y_start, y_end]), tau, dt)
+
+    def advance_history(self, x_hat: Sequence[float], y_hist: Sequence[Sequence[float]],
+                        tau: Sequence[float], dt: float) -> list[float]:
+        """Integrate (33) over the last period of ``y_hist`` with this observer's interpolation."""
+        return self.advance_polynomial(
+            x_hat, self.measurement_polynomial(y_hist, self.interpolation), tau, dt)
+
+    def advance_polynomial(self, x_hat: Sequence[float], poly, tau: Sequence[float],
+                           dt: float) -> list[float]:
+        """Integrate (33) over ``dt`` (RK4 in :meth:`substeps` steps), ``tau`` held,
+        ``y(u)`` the polynomial of :meth:`measurement_polynomial` with ``u = t / dt``."""
         n = self.substeps(dt)
         hstep = dt / n
         half, sixth = 0.5 * hstep, hstep / 6.0
         x0, x1, x2, x3 = x_hat
         f = self.rhs
-        a1, a2 = y_start[0], y_start[1]
-        s1, s2 = (y_end[0] - a1) / n, (y_end[1] - a2) / n  # change of y per sub-step
+        (p0, p1, p2, p3), (r0, r1, r2, r3) = poly
+
+        def y_at(u: float) -> tuple[float, float]:
+            return (p0 + u * (p1 + u * (p2 + u * p3)), r0 + u * (r1 + u * (r2 + u * r3)))
+
+        inv = 1.0 / n
         # Classical RK4, unrolled for the 4 states (it runs once per sample inside the
         # controller FMU's doStep, where list comprehensions cost more than the algebra).
         for j in range(n):
-            ya = (a1 + j * s1, a2 + j * s2)
-            ym = (ya[0] + 0.5 * s1, ya[1] + 0.5 * s2)
-            yb = (ya[0] + s1, ya[1] + s2)
+            ya = y_at(j * inv)
+            ym = y_at((j + 0.5) * inv)
+            yb = y_at((j + 1) * inv)
             k0, k1, k2, k3 = f((x0, x1, x2, x3), ya, tau)
             b0, b1, b2, b3 = f((x0 + half * k0, x1 + half * k1, x2 + half * k2, x3 + half * k3), ym, tau)
             c0, c1, c2, c3 = f((x0 + half * b0, x1 + half * b1, x2 + half * b2, x3 + half * b3), ym, tau)

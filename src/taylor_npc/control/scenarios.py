@@ -51,6 +51,8 @@ class ArmScenario:
     tau_max: tuple[float, float] | None = None
     observer: bool = True
     theta: float = 50.0
+    observer_substeps: int = 0
+    observer_interpolation: str = "linear"
     x_hat0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     x0: tuple[float, float, float, float] = (0.1, 0.1, 0.0, 0.0)
     reference: ArmReference = field(default_factory=ArmReference)
@@ -67,7 +69,8 @@ class ArmScenario:
         )
 
     def controller(self) -> ArmController:
-        obs = GauthierObserver(self.model, self.theta, self.x_hat0) if self.observer else None
+        obs = (GauthierObserver(self.model, self.theta, self.x_hat0, self.observer_substeps,
+                                self.observer_interpolation) if self.observer else None)
         return ArmController(self.law(), self.Ts, obs)
 
     def plant_integrator(self) -> PlantIntegrator:

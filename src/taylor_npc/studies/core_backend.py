@@ -14,7 +14,8 @@ Arm (Section 3.2)
     ``controller.``: ``h``, ``Q1_11 Q1_22 Q2_11 Q2_22 R_11 R_22 Q0_11 Q0_22`` (the
     diagonals of the weights), ``integral`` (0/1: law (23) with Q0), ``printed_alpha``
     (0/1, erratum 1), ``ping`` (0/1: Ping's one-step law), ``observer`` (0/1),
-    ``theta`` (1/s), ``tau_max1 tau_max2`` (N m, 0: no limit), ``Ts``, the model's
+    ``theta`` (1/s), ``observer_substeps`` (0: automatic), ``observer_cubic`` (0/1),
+    ``tau_max1 tau_max2`` (N m, 0: no limit), ``Ts``, the model's
     ``m1 m2 l1 l2 lc1 lc2 I1 I2 g`` and the observer's start ``q_hat0_1 q_hat0_2
     q_dot_hat0_1 q_dot_hat0_2``. ``plant.``: ``m1 ... g``, the mismatch ``delta_m2
     delta_l2 delta_I2 f_v f_c coulomb_width``, the start ``q1_0 q2_0 q_dot1_0
@@ -111,7 +112,8 @@ class CoreSystem:
             c = {"h": sc.h, "integral": float(sc.Q0 is not None),
                  "printed_alpha": float(sc.coefficients == "printed"),
                  "ping": float(sc.method == "ping"), "observer": float(sc.observer),
-                 "theta": sc.theta, "Ts": sc.Ts}
+                 "theta": sc.theta, "Ts": sc.Ts, "observer_substeps": sc.observer_substeps,
+                 "observer_cubic": float(sc.observer_interpolation == "cubic")}
             for w in ("Q1", "Q2", "R"):
                 c[f"{w}_11"], c[f"{w}_22"] = getattr(sc, w)
             c["Q0_11"], c["Q0_22"] = sc.Q0 if sc.Q0 is not None else (1e4, 1e4)
@@ -222,6 +224,9 @@ class CoreSystem:
                 method="ping" if c["ping"] else "horizon",
                 tau_max=_limit((c["tau_max1"], c["tau_max2"])),
                 observer=bool(c["observer"]), theta=c["theta"],
+                observer_substeps=int(c["observer_substeps"]) if float(c["observer_substeps"]).is_integer()
+                else c["observer_substeps"],
+                observer_interpolation="cubic" if c["observer_cubic"] else "linear",
                 x_hat0=(c["q_hat0_1"], c["q_hat0_2"], c["q_dot_hat0_1"], c["q_dot_hat0_2"]),
                 x0=(pl["q1_0"], pl["q2_0"], pl["q_dot1_0"], pl["q_dot2_0"]), **common)
         return replace(
