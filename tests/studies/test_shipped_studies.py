@@ -21,6 +21,9 @@ EXPECTED_RUNS = {
     "arm-sweep-theta.yaml": 9,
     "arm-sweep-payload.yaml": 12,
     "arm-integral-coefficients.yaml": 2,
+    "unicycle-readings.yaml": 2,
+    "arm-sensitivity.yaml": 12,
+    "arm-pareto-R.yaml": 18,
 }
 CORE_TWIN = {"systems/arm.yaml": {"backend": "core", "preset": "arm-nominal-tight"},
              "systems/unicycle.yaml": {"backend": "core", "preset": "unicycle"}}

@@ -41,7 +41,7 @@ __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
-_OWNED = ("fig[1-8]_*.png", "compare_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
+_OWNED = ("fig[1-8]_*.png", "compare_*.png", "claims_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
           "foxglove_layout_*.json")
 
 _D = "plant.delta_"
@@ -483,6 +483,9 @@ def build_report(root: str | Path) -> Path:
         md += ["## Presets side by side", ""]
         for f in compare:
             md += _figure_md(f)
+    from .claims import section as claims_section
+
+    md += claims_section(studies, out, _read, Figure)[0]
     md += ["## Studies", ""]
     for st in studies:
         m = st.manifest
