@@ -68,7 +68,9 @@ PAPER_VALUES: dict[str, dict[str, float]] = {
 #: names; archives with the older flat names are translated): label -> alternatives,
 #: the first one any run matches is used.
 PAPER_RUNS: dict[str, list[dict[str, float]]] = {
-    "unicycle": [_UNICYCLE],
+    # The literal reading of (29) (the paper's printed one); archives from before the
+    # option (issue 16) have no reference.offset_reading.
+    "unicycle": [{**_UNICYCLE, "reference.offset_reading": 0.0}, _UNICYCLE],
     "arm tight": [{**_ARM, **_NOMINAL, **_TIGHT, "controller.integral": 0.0}],
     "arm printed": [{**_ARM, **_NOMINAL, **_PRINTED, "controller.integral": 0.0}],
     "mismatch": [{**_ARM, **_MISMATCH, **R, "controller.integral": 0.0}

@@ -94,10 +94,14 @@ def fig3_unicycle_inputs(t: np.ndarray, s: Signals, title: str = "Fig. 3: manipu
         lo, hi = np.nanmin(u[late]), np.nanmax(u[late])
         pad = 0.3 * (hi - lo) or 0.3 * abs(hi) or 1.0
         ax.set_ylim(min(lo - pad, 0.0), hi + pad)
-        k = int(np.nanargmax(np.abs(u)))
-        if not lo - pad <= u[k] <= hi + pad:
-            ax.annotate(f"off scale: {name} = {u[k]:.4g} {unit} at t = {t[k]:.3g} s",
-                        xy=(0.98, 0.06), xycoords="axes fraction", ha="right", fontsize=8)
+        # Both extremes: the first v is -v_ref-like (-15 m/s at theta(0) = -pi), the next
+        # ones +440 m/s; naming only the largest would hide the other (issue 16).
+        off = [k for k in (int(np.nanargmax(u)), int(np.nanargmin(u)))
+               if not lo - pad <= u[k] <= hi + pad]
+        text = "; ".join(f"{name} = {u[k]:.4g} {unit} at t = {t[k]:.3g} s" for k in off)
+        if text:
+            ax.annotate(f"off scale: {text}", xy=(0.98, 0.06), xycoords="axes fraction",
+                        ha="right", fontsize=8)
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(handles, [h.get_label() for h in handles], loc="center right", fontsize=8)
