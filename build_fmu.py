@@ -2,40 +2,26 @@
 
 Usage::
 
-    python build_fmu.py [--dest DIR] [NAME ...]
+    python build_fmu.py [--dest DIR] [--light] [NAME ...]
 
-Each FMU is a pythonfmu co-simulation FMU whose ``resources/`` carry the adapter, the
-shared FMI glue (``fmu_src/npc_fmu_adapter.py``), the bootstrap and a copy of the
-``taylor_npc`` core. After pythonfmu has written the FMU, the build fixes what a stock
-pythonfmu FMU gets wrong for hosts that are not Python:
+pythonfmu writes each FMU's model description from its adapter (``NpcSlave.to_xml``:
+units, output dependencies, InitialUnknowns); :func:`taylor_npc.fmi.runtime.package_fmu`
+then replaces pythonfmu's prebuilt export binary and resources with the project's own:
+the FMI 2.0 export library compiled here from ``fmu_src/export/npc_fmi2.c``, the FMU's
+Python code in a package named after its content hash, and (by default) the Python it
+runs on: libpython, the standard-library modules and the packages (numpy) it imports.
+Such a self-contained FMU runs on any Linux x86-64 machine, with or without Python, and
+in Python hosts of the same minor version.
 
-1. ``binaries/linux64/<id>.so`` is not linked against libpython (``undefined symbol:
-   _Py_NoneStruct`` in a C host). patchelf adds ``libpython3.X.so`` as a needed library
-   with an rpath to its directory, plus ``libnpc_pyglobal.so`` (compiled here from
-   ``fmu_src/native/npc_pyglobal.c``), which promotes libpython to the global symbol
-   scope so that the interpreter's own extension modules load under ``RTLD_LOCAL``,
-   and finalises pythonfmu's interpreter at exit before pythonfmu's own exit-time
-   use-after-free can corrupt the heap of a host that exits without ``dlclose``.
-2. The embedded interpreter does not see this virtual environment's site-packages:
-   ``resources/npc_fmu_env.json`` records them for ``npc_fmu_bootstrap``.
-3. The model description (units, output dependencies, InitialUnknowns) is written by
-   ``NpcSlave.to_xml``; the Windows binary that pythonfmu adds is dropped, because the
-   recorded paths and the patched library are for this Linux machine only.
-
-The resulting FMUs run on the machine that built them (or one with the same Python at
-the same path and the same site-packages); see the README.
+``--light`` builds FMUs without the bundled Python: they use the build machine's
+libpython, standard library and site-packages by absolute path, and run only where
+that Python is installed at that path (README, "FMUs on another machine").
 """
 from __future__ import annotations
 
 import argparse
-import json
-import shutil
-import subprocess
 import sys
-import sysconfig
 import tempfile
-import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, List, Optional, Sequence
 
@@ -43,9 +29,10 @@ ROOT = Path(__file__).resolve().parent
 FMU_SRC = ROOT / "fmu_src"
 PLANTS = ROOT / "plants"
 CORE = ROOT / "src" / "taylor_npc"
-SHIM_SOURCE = FMU_SRC / "native" / "npc_pyglobal.c"
-SHIM_NAME = "libnpc_pyglobal.so"
-ENV_FILE_NAME = "npc_fmu_env.json"
+if str(CORE.parent) not in sys.path:
+    sys.path.insert(0, str(CORE.parent))
+
+from taylor_npc.fmi import runtime  # noqa: E402
 
 #: Every FMU of the product: model identifier -> adapter script.
 ADAPTERS = {
@@ -68,123 +55,27 @@ ADAPTER_BASES = {
     "NmpcController": (FMU_SRC / "ArmController.py",),
 }
 
-#: Files every adapter imports, bundled beside it in ``resources/``.
-COMMON_FILES = (FMU_SRC / "npc_fmu_adapter.py", FMU_SRC / "npc_fmu_bootstrap.py")
-
-
-@dataclass(frozen=True)
-class PythonRuntime:
-    """The interpreter the FMUs are built for (the one running this script).
-
-    Attributes
-    ----------
-    libpython : pathlib.Path
-        Absolute path of the shared libpython (by its soname).
-    site_packages : tuple of str
-        The environment's site-packages directories, in ``sys.path`` order.
-    version : tuple of int
-        ``(major, minor)``.
-    """
-
-    libpython: Path
-    site_packages: tuple
-    version: tuple
-
-
-def python_runtime() -> PythonRuntime:
-    """Find libpython and site-packages of the running interpreter.
-
-    Raises
-    ------
-    RuntimeError
-        If the interpreter was built without a shared libpython.
-    """
-    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        raise RuntimeError(
-            "this Python has no shared libpython (built without --enable-shared); an FMU "
-            "cannot embed it in a non-Python host")
-    libdir = Path(sysconfig.get_config_var("LIBDIR"))
-    soname = sysconfig.get_config_var("INSTSONAME")
-    libpython = libdir / soname
-    if not libpython.is_file():
-        raise RuntimeError(f"libpython not found at {libpython}")
-    paths = sysconfig.get_paths()
-    site = []
-    for key in ("purelib", "platlib"):
-        if paths[key] not in site:
-            site.append(paths[key])
-    return PythonRuntime(libpython=libpython.resolve(), site_packages=tuple(site),
-                         version=tuple(sys.version_info[:2]))
-
-
-def _tool(name: str) -> str:
-    beside = Path(sys.executable).parent / name
-    found = str(beside) if beside.is_file() else shutil.which(name)
-    if found is None:
-        raise RuntimeError(f"{name} not found (install the project's [fmi] extra; "
-                           f"gcc comes from the system)")
-    return found
-
-
-def compile_pyglobal(runtime: PythonRuntime, out_dir: Path) -> Path:
-    """Compile ``libnpc_pyglobal.so`` for ``runtime`` into ``out_dir``."""
-    out = out_dir / SHIM_NAME
-    subprocess.run(
-        [_tool("gcc"), "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
-         f'-DLIBPYTHON="{runtime.libpython}"', str(SHIM_SOURCE), "-o", str(out),
-         f"-L{runtime.libpython.parent}", f"-l:{runtime.libpython.name}", "-ldl",
-         f"-Wl,-rpath,{runtime.libpython.parent}", "-Wl,-z,nodelete"],
-        check=True)
-    return out
-
-
-def patch_binary(binary: Path, runtime: PythonRuntime) -> None:
-    """Make the pythonfmu export library self-sufficient in a non-Python host.
-
-    Adds ``libnpc_pyglobal.so`` and libpython as needed libraries and sets the
-    runpath to the FMU's binary folder and libpython's directory.
-    """
-    patchelf = _tool("patchelf")
-    subprocess.run([patchelf, "--add-needed", runtime.libpython.name, str(binary)], check=True)
-    subprocess.run([patchelf, "--add-needed", SHIM_NAME, str(binary)], check=True)
-    subprocess.run([patchelf, "--set-rpath", f"$ORIGIN:{runtime.libpython.parent}",
-                    str(binary)], check=True)
-
-
-def _rewrite_zip(built: Path, target: Path, runtime: PythonRuntime, shim: Path) -> None:
-    with tempfile.TemporaryDirectory(prefix="npc_patch_") as tmp, \
-            zipfile.ZipFile(built) as src, \
-            zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
-        for info in src.infolist():
-            name = info.filename
-            if name.startswith("binaries/") and not name.startswith("binaries/linux64/"):
-                continue  # built and patched for this Linux machine only
-            data = src.read(info)
-            if name.startswith("binaries/linux64/") and name.endswith(".so"):
-                binary = Path(tmp) / Path(name).name
-                binary.write_bytes(data)
-                patch_binary(binary, runtime)
-                data = binary.read_bytes()
-            dst.writestr(name, data)
-        dst.write(shim, f"binaries/linux64/{SHIM_NAME}")
+#: Files every adapter imports, bundled beside it.
+COMMON_FILES = (FMU_SRC / "npc_fmu_adapter.py",)
 
 
 def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
-              runtime: Optional[PythonRuntime] = None, shim: Optional[Path] = None) -> Path:
-    """Build one FMU from ``script`` and make it loadable outside Python.
+              light: bool = False, export_library: Optional[Path] = None) -> Path:
+    """Build one FMU from ``script``.
 
     Parameters
     ----------
     script : pathlib.Path
-        The adapter (a module with one ``Fmi2Slave`` subclass).
+        The adapter (a module with one ``Fmi2Slave`` subclass named like the file).
     dest_dir : pathlib.Path
         Where ``<ModelIdentifier>.fmu`` is written.
     project_files : iterable of pathlib.Path
-        Files and folders bundled into ``resources/`` besides the script.
-    runtime : PythonRuntime, optional
-        Defaults to :func:`python_runtime`.
-    shim : pathlib.Path, optional
-        A compiled ``libnpc_pyglobal.so``; compiled here if not given.
+        Top-level modules the adapter imports (the glue, a base adapter); the
+        ``taylor_npc`` modules it needs are found from its imports.
+    light : bool
+        Without the bundled Python (see the module docstring).
+    export_library : pathlib.Path, optional
+        A compiled ``npc_fmi2.c``; compiled here if not given.
 
     Returns
     -------
@@ -193,43 +84,36 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
     """
     from pythonfmu import FmuBuilder
 
-    runtime = runtime or python_runtime()
     dest_dir = Path(dest_dir)
     dest_dir.mkdir(parents=True, exist_ok=True)
+    support = [Path(p) for p in project_files if Path(p).suffix == ".py"]
     for path in (str(CORE.parent), str(FMU_SRC)):
         if path not in sys.path:
             sys.path.insert(0, path)
     with tempfile.TemporaryDirectory(prefix="npc_build_") as tmp:
         tmp = Path(tmp)
-        env_file = tmp / ENV_FILE_NAME
-        env_file.write_text(json.dumps({
-            "python_version": list(runtime.version),
-            "libpython": str(runtime.libpython),
-            "site_packages": list(runtime.site_packages),
-            "exit_shim": SHIM_NAME,
-        }, indent=2), encoding="utf-8")
-        if shim is None:
-            shim = compile_pyglobal(runtime, tmp)
+        if export_library is None:
+            export_library = runtime.compile_export_library(tmp / "npc_fmi2.so")
         built = FmuBuilder.build_FMU(
-            script, dest=tmp / "stock", project_files=[*map(Path, project_files), env_file],
+            script, dest=tmp / "stock", project_files=support,
             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         target = dest_dir / built.name
-        _rewrite_zip(built, target, runtime, shim)
+        runtime.package_fmu(built, target, Path(script), support, CORE, export_library,
+                            light=light)
     return target
 
 
 def build_all(dest_dir: Path = ROOT / "build" / "fmus",
-              names: Optional[Sequence[str]] = None) -> List[Path]:
+              names: Optional[Sequence[str]] = None, light: bool = False) -> List[Path]:
     """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``."""
-    runtime = python_runtime()
     names = list(ADAPTERS) if not names else list(names)
     unknown = sorted(set(names) - set(ADAPTERS))
     if unknown:
         raise ValueError(f"unknown FMU(s) {unknown}; known: {sorted(ADAPTERS)}")
-    with tempfile.TemporaryDirectory(prefix="npc_shim_") as tmp:
-        shim = compile_pyglobal(runtime, Path(tmp))
-        return [build_fmu(ADAPTERS[name], dest_dir,
-                          [*COMMON_FILES, *ADAPTER_BASES.get(name, ()), CORE], runtime, shim)
+    with tempfile.TemporaryDirectory(prefix="npc_export_") as tmp:
+        library = runtime.compile_export_library(Path(tmp) / "npc_fmi2.so")
+        return [build_fmu(ADAPTERS[name], dest_dir, [*COMMON_FILES, *ADAPTER_BASES.get(name, ())],
+                          light=light, export_library=library)
                 for name in names]
 
 
@@ -239,8 +123,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
                                                  f"{', '.join(ADAPTERS)})")
     parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("--light", action="store_true",
+                        help="without the bundled Python: runs only where the build "
+                             "machine's Python is installed at the same path")
     args = parser.parse_args(argv)
-    for fmu in build_all(args.dest, args.names):
+    try:
+        fmus = build_all(args.dest, args.names, light=args.light)
+    except (runtime.BundleError, ValueError) as exc:
+        print(f"build_fmu.py: {exc}", file=sys.stderr)
+        return 1
+    for fmu in fmus:
         print(fmu)
     return 0
 

@@ -9,7 +9,6 @@ reference at ``t_k``, then reads ``tau``); ``fmi2DoStep`` then takes the sample(
 the torque until the next sample (zero-order hold). With ``dt == Ts`` every
 communication step is one sample, as in :func:`taylor_npc.simulate.simulate_arm`.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

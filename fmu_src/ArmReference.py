@@ -5,7 +5,6 @@ A thin adapter over :class:`taylor_npc.references.ArmReference` and its
 point ``t`` are ``q_ref(t)``, ``q_dot_ref(t)``, ``q_ddot_ref(t)``, evaluated exactly
 (the set-point generator and prefilter system propagated by ``expm(A dt)``).
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment
 

@@ -13,7 +13,6 @@ Q1 = 2e2 I, Q0 = 1e4 I (:meth:`taylor_npc.law_computed_torque.ComputedTorqueLaw.
 With integral action, (23) would also move Kp and Kd, by less than 0.1 % at these
 weights; the FMU keeps one Kp and one Kd (the PD values) for both.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

@@ -5,7 +5,6 @@ over :class:`taylor_npc.peer_controllers.KanayamaController` built from a
 :class:`taylor_npc.peer_scenarios.KanayamaScenario`; sampling and zero-order hold are
 UnicycleController's own. Off-axis caveat (``d``): see :mod:`taylor_npc.law_kanayama`.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

@@ -14,7 +14,6 @@ bitwise repeatable (an FMU's outputs must not depend on how often they were
 evaluated); the flag ``rti`` selects the faster real-time iteration, whose QP solver
 hot-starts and so repeats its answers to rounding only.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

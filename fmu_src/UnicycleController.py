@@ -6,7 +6,6 @@ sampling as ArmController: at a sample instant ``t_k = t_start + k Ts`` the outp
 computed from the inputs now set (direct feedthrough), ``fmi2DoStep`` takes the
 sample(s) in ``[t, t + dt)`` and holds ``(v, w)`` until the next one.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

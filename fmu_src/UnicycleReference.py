@@ -3,7 +3,6 @@
 A thin adapter over :class:`taylor_npc.references.UnicycleReference`: the outputs at a
 communication point ``t`` are ``Z_ref(t)`` and ``Z_ref_dot(t)`` in closed form.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment
 

@@ -15,16 +15,18 @@ implements these hooks, which delegate to the :mod:`taylor_npc` core:
     recompute the outputs from the inputs now set, without changing any state; it is
     called lazily by an output getter after an input changed or the state moved.
 
-Why the error handling looks the way it does: with pythonfmu 0.7.0 a Python exception
-that escapes any FMI call becomes ``fmi2Fatal`` and the export library drops the Python
-object, so the next call on that instance dereferences a null pointer and kills the host
-process (verified: ``fmi2DoStep`` raising, then ``fmi2GetReal`` -> SIGSEGV). Nothing may
-escape. The only non-fatal failure status the stock library can return is
-``fmi2Discard`` from ``fmi2DoStep`` (``do_step`` returning False), so a bad value is
-reported as one ``fmi2Error`` log message naming the variable, and the step is
-discarded; the instance stays usable and can be freed, re-parametrised or rolled back.
+Errors: the FMUs run on the project's own export library (``fmu_src/export/npc_fmi2.c``),
+which turns a Python exception escaping any call into ``fmi2Error`` with the exception's
+message logged (``fmi2Fatal`` only for ``SystemExit``/``KeyboardInterrupt``), and which
+enforces the FMI 2.0 call order itself. So this glue raises: an :class:`NpcFmuError` (or
+the core's ``ParameterError``) whose message names the variable. Every refusal leaves
+the instance as it was: ``set_real``/``set_boolean`` check every value reference of a
+call before storing any value, a parameter changed after initialisation is validated
+at once (and restored if the core refuses it), and a failed step leaves the state and
+the time where they were. An invalid parameter set during initialisation makes
+``fmi2ExitInitializationMode`` return ``fmi2Error``; the master may correct it and call
+it again.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 import copy
 import math
@@ -115,11 +117,6 @@ class NpcSlave(Fmi2Slave):
         self._started = False  # initial outputs computed (end of initialisation)
         self._access = None
         self.start_time = 0.0
-        if not npc_fmu_bootstrap.register_clean_exit(self.resources, type(self).__name__) \
-                and self.resources and os.path.isfile(npc_fmu_bootstrap.ENV_FILE):
-            self.log("could not register the exit-time finaliser (libnpc_pyglobal.so not "
-                     "loaded?): a host that exits without dlclose may abort",
-                     Fmi2Status.warning)
         # Where the embedded interpreter found its packages: the first thing to read
         # when an FMU misbehaves on another machine (README, "What a target needs").
         self.log(f"taylor_npc from {os.path.dirname(taylor_npc.__file__)}; numpy "
@@ -273,12 +270,9 @@ class NpcSlave(Fmi2Slave):
             variability=Fmi2Variability.continuous, description=description, getter=getter))
 
     def _refresh(self) -> None:
+        self._ensure_configured()
+        self.refresh_outputs()
         self._stale = False
-        try:
-            self._ensure_configured()
-            self.refresh_outputs()
-        except Exception as exc:  # FMI boundary: see the module docstring
-            self._report("output evaluation", exc)
 
     def _parameter_setter(self, name: str):
         def setter(value: Any) -> None:
@@ -351,9 +345,6 @@ class NpcSlave(Fmi2Slave):
         """Recompute feedthrough outputs from the current inputs; default: nothing."""
 
     # ------------------------------------------------------- FMI entry points
-    def _report(self, where: str, exc: BaseException) -> None:
-        self.log(f"{self.instance_name}: {where}: {exc}", Fmi2Status.error)
-
     def _ensure_configured(self) -> None:
         """Configure from the current parameters if one changed.
 
@@ -371,10 +362,7 @@ class NpcSlave(Fmi2Slave):
                 self.initial_outputs()
 
     def _initial_preview(self) -> None:
-        try:
-            self._ensure_configured()
-        except Exception as exc:  # FMI boundary: see the module docstring
-            self._report("initial output evaluation", exc)
+        self._ensure_configured()
 
     def setup_experiment(self, start_time: float, stop_time: Optional[float] = None,
                          tolerance: Optional[float] = None) -> None:
@@ -392,37 +380,32 @@ class NpcSlave(Fmi2Slave):
     def exit_initialization_mode(self) -> None:
         """Validate the parameters and compute the initial outputs.
 
-        An invalid parameter is logged (``fmi2Error`` category) and every following
-        ``fmi2DoStep`` is discarded until it is corrected: pythonfmu 0.7.0 cannot return
-        ``fmi2Error`` from ``fmi2ExitInitializationMode`` without making it fatal.
-        Inputs are not checked here: a master may set them only after initialisation.
+        An invalid parameter raises (``fmi2Error``); the instance stays in initialisation
+        mode, so the master can correct the value and call it again. Inputs are not
+        checked here: a master may set them only after initialisation.
         """
-        try:
-            self._ensure_configured()
-            self.initial_outputs()
-            self._started = True
-        except Exception as exc:  # FMI boundary: see the module docstring
-            self._report("exitInitializationMode", exc)
+        self._ensure_configured()
+        self.initial_outputs()
+        self._started = True
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        """Advance one communication step; return False (``fmi2Discard``) on any error."""
-        try:
-            if not (step_size > 0.0 and math.isfinite(step_size)):
-                raise NpcFmuError(f"communication step size {step_size!r} must be finite "
-                                  "and > 0")
-            if not math.isfinite(current_time):
-                raise NpcFmuError(f"communication point {current_time!r} is not finite")
-            self._ensure_configured()
-            if not self._started:  # initialisation had failed; parameters now valid
-                self.initial_outputs()
-                self._started = True
-            self._check_inputs()
-            self.advance(current_time, step_size)
-            self._stale = True
-            return True
-        except Exception as exc:  # FMI boundary: see the module docstring
-            self._report(f"doStep at t={current_time!r}", exc)
-            return False
+        """Advance one communication step; raise (``fmi2Error``) on any error.
+
+        The export library has already checked that ``current_time`` is the FMU's time
+        and that ``step_size`` is finite and > 0; checked again here for in-process use.
+        """
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            raise NpcFmuError(f"communication step size {step_size!r} must be finite and > 0")
+        if not math.isfinite(current_time):
+            raise NpcFmuError(f"communication point {current_time!r} is not finite")
+        self._ensure_configured()
+        if not self._started:  # in-process use without exit_initialization_mode
+            self.initial_outputs()
+            self._started = True
+        self._check_inputs()
+        self.advance(current_time, step_size)
+        self._stale = True
+        return True
 
     def _real_access(self):
         """``(setters, getters)`` of the Real variables by value reference.
@@ -430,9 +413,7 @@ class NpcSlave(Fmi2Slave):
         Built on first use (after every variable is registered). pythonfmu's generic
         ``set_real``/``get_real`` run an ABC ``isinstance`` and a closure per value,
         which costs as much as the controller's law; here ``setters[vr]`` is
-        ``(attribute, kind)`` and the value is stored directly. Only inputs and
-        parameters can be set (fmi2SetReal on an output, or on a fixed parameter after
-        initialisation, is refused as FMI 2.0 requires).
+        ``(attribute, kind)`` and the value is stored directly.
         """
         if self._access is None:
             setters, getters = {}, {}
@@ -448,99 +429,161 @@ class NpcSlave(Fmi2Slave):
             self._access = (setters, getters)
         return self._access
 
+    def _describe(self, vr: Any) -> str:
+        var = self.vars.get(vr) if isinstance(vr, int) else None
+        if var is None:
+            return f"valueReference {vr!r} is not a variable of {type(self).__name__}"
+        return f"{var.name} (valueReference {vr}, {type(var).__name__.replace('Unit', '')} " \
+               f"{var.causality.name})"
+
+    def _refuse(self, vr: Any, expected: str, why: str = "") -> None:
+        var = self.vars.get(vr) if isinstance(vr, int) else None
+        if var is None:
+            raise NpcFmuError(self._describe(vr))
+        raise NpcFmuError(f"{var.name} (valueReference {vr}) {why or f'is not a {expected}'}")
+
+    def _set_parameters(self, names: List[str], values: List[Any]) -> None:
+        """Store parameter values; after initialisation validate them at once.
+
+        A value the core refuses is restored and the call raises, so a refused
+        ``fmi2SetReal`` leaves every variable as it was.
+        """
+        before = [getattr(self, n) for n in names]
+        for name, value in zip(names, values):
+            setattr(self, name, value)
+        self._configured = False
+        if self._started:
+            try:
+                self._ensure_configured()
+            except Exception:
+                for name, value in zip(names, before):
+                    setattr(self, name, value)
+                self._configured = False
+                self._ensure_configured()
+                raise
+
     def set_real(self, vrs: List[int], values: List[float]) -> None:
-        """``fmi2SetReal``; a refused or unknown reference is logged and skipped."""
+        """``fmi2SetReal``: inputs and parameters; any refused reference refuses the call.
+
+        Refused (``fmi2Error``, no value changed, the message names the variable): an
+        unknown value reference, a variable that is not a Real input or parameter, a
+        fixed parameter after initialisation.
+        """
         setters = self._real_access()[0]
-        for vr, value in zip(vrs, values):
+        entries = []
+        for vr in vrs:
             entry = setters.get(vr)
             if entry is None:
-                self._report("setReal", NpcFmuError(
-                    f"valueReference {vr} is not a settable Real variable"))
-                continue
-            name, kind = entry
+                self._refuse(vr, "Real input or parameter",
+                             "is not a settable Real variable (an output, or not a Real)")
+            if entry[1] == _FIXED and self._started:
+                raise NpcFmuError(f"{entry[0]} is a fixed parameter: it cannot be changed "
+                                  "after initialisation")
+            entries.append(entry)
+        params, param_values = [], []
+        for (name, kind), value in zip(entries, values):
             if kind == _INPUT:
                 setattr(self, name, value)
                 self._stale = True
-            elif kind == _FIXED and self._started:
-                self._report("setReal", NpcFmuError(
-                    f"{name} is a fixed parameter: it cannot be changed after initialisation"))
             else:
-                setattr(self, name, value)
-                self._configured = False
+                params.append(name)
+                param_values.append(value)
+        if params:
+            self._set_parameters(params, param_values)
 
     def get_real(self, vrs: List[int]) -> List[float]:
-        """``fmi2GetReal``; an unknown reference is logged and returned as NaN."""
+        """``fmi2GetReal``; an unknown reference or a non-Real variable raises."""
         getters = self._real_access()[1]
         try:
             return [getters[vr]() for vr in vrs]
-        except Exception as exc:  # FMI boundary
-            self._report("getReal", exc)
-            return [getters[vr]() if vr in getters else math.nan for vr in vrs]
+        except KeyError:
+            bad = next(vr for vr in vrs if vr not in getters)
+            self._refuse(bad, "Real variable")
+            raise
 
-    def set_boolean(self, vrs: List[int], values: List[bool]) -> None:  # noqa: D102
-        try:
-            super().set_boolean(vrs, values)
-        except Exception as exc:  # FMI boundary
-            self._report("setBoolean", exc)
+    def set_boolean(self, vrs: List[int], values: List[bool]) -> None:
+        """``fmi2SetBoolean``: the flags; refused like :meth:`set_real`."""
+        names = []
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if not isinstance(var, Boolean) or var.causality != Fmi2Causality.parameter:
+                self._refuse(vr, "Boolean parameter")
+            if self._started and var.variability in (Fmi2Variability.fixed,
+                                                     Fmi2Variability.constant):
+                raise NpcFmuError(f"{var.name} is a {var.variability.name} parameter: it "
+                                  "cannot be changed after initialisation")
+            names.append(var.name)
+        self._set_parameters(names, [bool(v) for v in values])
 
     def get_boolean(self, vrs: List[int]) -> List[bool]:  # noqa: D102
-        try:
-            return super().get_boolean(vrs)
-        except Exception as exc:  # FMI boundary
-            self._report("getBoolean", exc)
-            return [False] * len(vrs)
+        for vr in vrs:
+            if not isinstance(self.vars.get(vr), Boolean):
+                self._refuse(vr, "Boolean variable")
+        return super().get_boolean(vrs)
 
     def set_integer(self, vrs, values):  # noqa: D102
-        try:
-            super().set_integer(vrs, values)
-        except Exception as exc:  # FMI boundary
-            self._report("setInteger", exc)
+        for vr in vrs:
+            self._refuse(vr, "Integer variable (this FMU has none)")
 
     def get_integer(self, vrs):  # noqa: D102
-        try:
-            return super().get_integer(vrs)
-        except Exception as exc:  # FMI boundary
-            self._report("getInteger", exc)
-            return [0] * len(vrs)
+        for vr in vrs:
+            self._refuse(vr, "Integer variable (this FMU has none)")
+        return []
 
     def set_string(self, vrs, values):  # noqa: D102
-        try:
-            super().set_string(vrs, values)
-        except Exception as exc:  # FMI boundary
-            self._report("setString", exc)
+        for vr in vrs:
+            self._refuse(vr, "String variable (this FMU has none)")
 
     def get_string(self, vrs):  # noqa: D102
-        try:
-            return super().get_string(vrs)
-        except Exception as exc:  # FMI boundary
-            self._report("getString", exc)
-            return [""] * len(vrs)
+        for vr in vrs:
+            self._refuse(vr, "String variable (this FMU has none)")
+        return []
 
     # ------------------------------------------------------------- FMU state
     def _get_fmu_state(self) -> Dict[str, Any]:
         """Snapshot for ``fmi2GetFMUstate``: every variable plus the core state."""
-        try:
-            state = super()._get_fmu_state()
-            state[_CORE_STATE_KEY] = copy.deepcopy(
-                self.get_core_state() if self._configured else None)
-            return state
-        except Exception as exc:  # FMI boundary
-            self._report("getFMUstate", exc)
-            return {}
+        state = super()._get_fmu_state()
+        state[_CORE_STATE_KEY] = copy.deepcopy(
+            self.get_core_state() if self._configured else None)
+        state["__started__"] = self._started
+        return state
 
     def _set_fmu_state(self, state: Dict[str, Any]) -> None:
-        """Restore a snapshot from :meth:`_get_fmu_state` (or its deserialised copy)."""
+        """Restore a snapshot from :meth:`_get_fmu_state` (or its deserialised copy).
+
+        A state that does not fit (another FMU's, damaged) raises and the instance
+        keeps its current state.
+        """
+        if not isinstance(state, dict):
+            raise NpcFmuError("the FMU state is not a state of this FMU")
+        state = dict(state)
+        core_state = state.pop(_CORE_STATE_KEY, None)
+        started = state.pop("__started__", self._started)
+        names = {v.name for v in self.vars.values()}
+        unknown = sorted(k for k in state if k not in names)
+        if unknown or names - set(state):
+            raise NpcFmuError(f"the FMU state is not a state of this FMU (variables "
+                              f"{(unknown or sorted(names - set(state)))[:3]} do not match)")
+        current = super()._get_fmu_state()
+        current_core = copy.deepcopy(self.get_core_state()) if self._configured else None
+        current_started = self._started
         try:
-            state = dict(state)
-            core_state = state.pop(_CORE_STATE_KEY, None)
             super()._set_fmu_state(state)
             self._configured = False
+            self._started = started
             if core_state is not None:
                 self._ensure_configured()
                 self.set_core_state(copy.deepcopy(core_state))
             self._stale = True
-        except Exception as exc:  # FMI boundary
-            self._report("setFMUstate", exc)
+        except Exception:
+            super()._set_fmu_state(current)
+            self._configured = False
+            self._started = current_started
+            if current_core is not None:
+                self._ensure_configured()
+                self.set_core_state(current_core)
+            self._stale = True
+            raise
 
 
 #: Relative to Ts: communication points this close to k Ts are sample instants; wide enough

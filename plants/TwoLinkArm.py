@@ -7,7 +7,6 @@ Dormand-Prince 5(4) over each communication step with the torque held, tolerance
 ``rtol``/``atol`` per step. The outputs are the state at the communication point; they
 do not depend directly on the inputs (``dependencies=""``).
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

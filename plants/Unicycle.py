@@ -5,7 +5,6 @@ of :mod:`taylor_npc.unicycle_model`, built from a
 :class:`taylor_npc.scenarios.UnicycleScenario` as the core simulator builds it. The
 outputs are the pose at the communication point; no direct feedthrough.
 """
-import npc_fmu_bootstrap  # noqa: F401  -- first: puts numpy's site-packages on sys.path
 
 from pythonfmu import DefaultExperiment, Fmi2Variability
 

@@ -24,7 +24,6 @@ import math
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
 from .arm_model import ArmModel, ArmParameters
 from .errors import NonFiniteError, SingularMatrixError, require_finite, require_positive
@@ -38,9 +37,10 @@ C_i = np.array([[1.0, 0.0]])
 def riccati_S(theta: float) -> np.ndarray:
     """Solution ``S_i(theta)`` of eq. (34) for one joint."""
     theta = require_positive("theta", theta)
-    # (A + theta/2 I)^T S + S (A + theta/2 I) = C^T C  <=>  eq. (34)
-    a = (A_i + 0.5 * theta * np.eye(2)).T
-    return solve_continuous_lyapunov(a, C_i.T @ C_i)
+    # Eq. (34), theta S + A^T S + S A = C^T C, solved in closed form (erratum 3):
+    # S_i = [[1/theta, -1/theta^2], [-1/theta^2, 2/theta^3]]. Exact, and no scipy at run
+    # time; tests/test_observer.py checks it against scipy's Lyapunov solver.
+    return np.array([[1.0 / theta, -1.0 / theta**2], [-1.0 / theta**2, 2.0 / theta**3]])
 
 
 def observer_gain(theta: float) -> np.ndarray:

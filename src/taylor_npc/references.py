@@ -15,9 +15,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
-
 from .errors import ParameterError, require_nonnegative, require_positive
+from .matrix_exp import expm  # numpy only: FMUs carry no scipy
 
 __all__ = ["UnicycleReference", "ArmReference", "STEP_READINGS"]
 

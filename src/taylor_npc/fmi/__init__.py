@@ -1,0 +1,1 @@
+"""FMI layer: what turns the core into FMUs (bundling, descriptions)."""
