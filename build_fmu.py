@@ -60,7 +60,8 @@ COMMON_FILES = (FMU_SRC / "npc_fmu_adapter.py",)
 
 
 def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
-              light: bool = False, export_library: Optional[Path] = None) -> Path:
+              light: bool = False, export_library: Optional[Path] = None,
+              core: Path = CORE) -> Path:
     """Build one FMU from ``script``.
 
     Parameters
@@ -76,6 +77,9 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
         Without the bundled Python (see the module docstring).
     export_library : pathlib.Path, optional
         A compiled ``npc_fmi2.c``; compiled here if not given.
+    core : pathlib.Path
+        The ``taylor_npc`` package folder whose modules are bundled (a test builds an
+        FMU from a changed copy).
 
     Returns
     -------
@@ -98,7 +102,7 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
             script, dest=tmp / "stock", project_files=support,
             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         target = dest_dir / built.name
-        runtime.package_fmu(built, target, Path(script), support, CORE, export_library,
+        runtime.package_fmu(built, target, Path(script), support, Path(core), export_library,
                             light=light)
     return target
 

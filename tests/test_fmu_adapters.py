@@ -1,8 +1,9 @@
 """The adapters in-process (no FMI, no build): pythonfmu's Fmi2Slave API called directly.
 
-The property that matters most for a host: no Python exception ever escapes an FMI entry
-point, because pythonfmu 0.7.0 turns one into fmi2Fatal and then dereferences the
-dropped instance at the next call.
+The property that matters most for a host: what escapes an FMI entry point is one
+``ValueError`` (the glue's ``NpcFmuError`` or the core's ``ParameterError``) whose message
+names the variable, which the export library turns into fmi2Error, and the slave goes
+on; never a ``TypeError``/``KeyError``/``AttributeError`` from the glue itself.
 """
 import importlib
 import math
@@ -34,8 +35,8 @@ def slave(name):
 
 
 def test_adapter_base_imports_without_a_built_fmu():
-    import npc_fmu_bootstrap
-    assert npc_fmu_bootstrap.register_clean_exit(None, "ArmController") is False
+    import npc_fmu_adapter
+    assert issubclass(npc_fmu_adapter.NpcFmuError, ValueError)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -52,30 +53,33 @@ anything = st.one_of(finite, st.just(math.nan), st.just(math.inf), st.just(-math
 @pytest.mark.parametrize("name", NAMES)
 @settings(max_examples=60, deadline=None)
 @given(data=st.data())
-def test_no_exception_escapes_any_entry_point(name, data):
+def test_only_value_errors_naming_the_problem_escape_an_entry_point(name, data):
     s = slave(name)
     n_vars = len(s.vars)
     for _ in range(data.draw(st.integers(1, 6))):
         vrs = data.draw(st.lists(st.integers(-2, n_vars + 3), min_size=1, max_size=5))
         action = data.draw(st.sampled_from(["set_real", "get_real", "set_boolean",
                                             "get_boolean", "do_step", "state"]))
-        if action == "set_real":
-            s.set_real(vrs, data.draw(st.lists(anything, min_size=len(vrs),
-                                               max_size=len(vrs))))
-        elif action == "get_real":
-            assert len(s.get_real(vrs)) == len(vrs)
-        elif action == "set_boolean":
-            s.set_boolean(vrs, [True] * len(vrs))
-        elif action == "get_boolean":
-            assert len(s.get_boolean(vrs)) == len(vrs)
-        elif action == "do_step":
-            # |dt| <= 0.1: a huge dt is no error, only slow (the plant integrates it)
-            dt = data.draw(st.one_of(st.just(1e-3), st.floats(-0.1, 0.1), st.just(math.nan),
-                                     st.just(math.inf)))
-            assert s.do_step(0.0, dt) in (True, False)
-        else:
-            state = s._get_fmu_state()
-            s._set_fmu_state(s._fmu_state_from_bytes(s._fmu_state_to_bytes(state)))
+        try:
+            if action == "set_real":
+                s.set_real(vrs, data.draw(st.lists(anything, min_size=len(vrs),
+                                                   max_size=len(vrs))))
+            elif action == "get_real":
+                assert len(s.get_real(vrs)) == len(vrs)
+            elif action == "set_boolean":
+                s.set_boolean(vrs, [True] * len(vrs))
+            elif action == "get_boolean":
+                assert len(s.get_boolean(vrs)) == len(vrs)
+            elif action == "do_step":
+                # |dt| <= 0.1: a huge dt is no error, only slow (the plant integrates it)
+                dt = data.draw(st.one_of(st.just(1e-3), st.floats(-0.1, 0.1),
+                                         st.just(math.nan), st.just(math.inf)))
+                assert s.do_step(0.0, dt) is True
+            else:
+                state = s._get_fmu_state()
+                s._set_fmu_state(s._fmu_state_from_bytes(s._fmu_state_to_bytes(state)))
+        except ValueError as exc:
+            assert str(exc), action
 
 
 def test_arm_controller_retuned_mid_run_keeps_its_state():

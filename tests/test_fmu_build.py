@@ -1,5 +1,6 @@
 """The built FMUs as artifacts: validation, model structure, binaries, bundled core."""
 import math
+import re
 import subprocess
 import sys
 import zipfile
@@ -88,39 +89,39 @@ def test_state_capabilities_declared(fmus, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_binary_needs_libpython_and_the_promoting_shim(fmus, name, build_module, tmp_path):
+def test_binary_is_the_projects_export_library_with_its_runtime(fmus, name):
+    """binaries/linux64 holds our export library (no libpython among its needed
+    libraries) and the bundled libpython; resources/ the runtime description."""
     with zipfile.ZipFile(fmus[name]) as zf:
-        names = zf.namelist()
-        assert not [n for n in names if n.startswith("binaries/win64")]
-        binary = tmp_path / f"{name}.so"
-        binary.write_bytes(zf.read(f"binaries/linux64/{name}.so"))
-        assert f"binaries/linux64/{build_module.SHIM_NAME}" in names
-    patchelf = Path(sys.executable).parent / "patchelf"
-    needed = subprocess.run([str(patchelf), "--print-needed", str(binary)],
-                            capture_output=True, text=True, check=True).stdout.split()
-    runtime = build_module.python_runtime()
-    assert runtime.libpython.name in needed
-    assert build_module.SHIM_NAME in needed
-    rpath = subprocess.run([str(patchelf), "--print-rpath", str(binary)],
-                           capture_output=True, text=True, check=True).stdout.strip()
-    assert rpath.split(":") == ["$ORIGIN", str(runtime.libpython.parent)]
+        names = set(zf.namelist())
+        cfg = zf.read("resources/npc_fmu/runtime.cfg").decode()
+    assert not [n for n in names if n.startswith("binaries/") and
+                not n.startswith("binaries/linux64/")]
+    libpython = "libpython%d.%d.so.1.0" % sys.version_info[:2]
+    assert {f"binaries/linux64/{name}.so", f"binaries/linux64/{libpython}"} <= names
+    assert "mode=bundled" in cfg and f"libpython=../binaries/linux64/{libpython}" in cfg
+    assert "resources/npc_fmu/boot.py" in names
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_core_and_environment_are_bundled(fmus, name, build_module):
+def test_only_the_core_the_adapter_imports_is_bundled(fmus, name):
+    """The adapter's static import closure, in one package named after its content:
+    no report, study runner or CLI; the glue and the pythonfmu run-time classes."""
     with zipfile.ZipFile(fmus[name]) as zf:
         names = set(zf.namelist())
-        env = zf.read(f"resources/{build_module.ENV_FILE_NAME}").decode()
-    package = ROOT / "src" / "taylor_npc"
-    core = sorted(p.relative_to(package).as_posix() for p in package.rglob("*.py"))
-    bundled = sorted(n[len("resources/taylor_npc/"):] for n in names
-                     if n.startswith("resources/taylor_npc/") and n.endswith(".py"))
-    assert bundled == core
-    assert "resources/npc_fmu_adapter.py" in names
-    assert "resources/npc_fmu_bootstrap.py" in names
-    assert not [n for n in names if "__pycache__" in n]
-    for directory in build_module.python_runtime().site_packages:
-        assert directory in env
+        cfg = zf.read("resources/npc_fmu/runtime.cfg").decode()
+    package = next(line.split("=", 1)[1] for line in cfg.splitlines()
+                   if line.startswith("package="))
+    assert re.fullmatch(r"npc_fmu_[0-9a-f]{16}", package)
+    prefix = f"resources/{package}/"
+    bundled = {n[len(prefix):] for n in names if n.startswith(prefix) and n.endswith(".py")}
+    assert {f"{name}.py", "npc_fmu_adapter.py", "pythonfmu/fmi2slave.py",
+            "taylor_npc/__init__.py"} <= bundled
+    core = {n for n in bundled if n.startswith("taylor_npc/")}
+    assert not [n for n in core if any(k in n for k in ("report", "study", "cli", "cosim",
+                                                        "archive", "designs"))], core
+    assert "pythonfmu/builder.py" not in bundled
+    assert not [n for n in names if n.startswith("resources/taylor_npc/")]
 
 
 # The paper's value of every tunable quantity, by FMU variable name (Section 3, Table 1).

@@ -1,8 +1,8 @@
 """The FMUs in a process that is not Python: tests/c_host/fmi2_host.c, compiled with gcc
 against fmpy's FMI 2 headers, dlopens the FMU binary with RTLD_LOCAL, instantiates,
-steps and frees it, with no LD_PRELOAD, PYTHONPATH or PYTHONHOME in its environment."""
+steps and frees it, in an environment of PATH=/usr/bin:/bin only (the full environment
+matrix of issue 11 is tests/test_fmu_portable.py)."""
 import math
-import os
 import subprocess
 import zipfile
 from pathlib import Path
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from fmpy_tools import OK, DISCARD, Instance
+from fmpy_tools import OK, Instance
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS, DT = 5, 1e-3
@@ -29,10 +29,7 @@ CASES = {
 
 
 def clean_environment() -> dict:
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("LD_PRELOAD", "PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV",
-                        "LD_LIBRARY_PATH")}
-    return env
+    return {"PATH": "/usr/bin:/bin"}
 
 
 def run_host(host: Path, fmu: Path, workdir: Path, values: dict, outputs: list,
@@ -86,30 +83,30 @@ def test_runs_in_c_host_as_in_fmpy(fmus, c_host, tmp_path, name, build_module):
     assert out.rstrip().endswith("FREED"), out
     assert "status=3" not in out and "status=4" not in out, out
     assert len(rows) == STEPS, out
-    # The embedded interpreter used the bundled core and the build environment's numpy.
+    # The embedded interpreter used the FMU's own core and numpy.
     resources = (unzipped / "resources").resolve()
-    assert f"taylor_npc from {resources / 'taylor_npc'}" in out, out
-    site = build_module.python_runtime().site_packages
-    assert any(f"from {Path(d) / 'numpy'}" in out for d in site), out
+    assert f"taylor_npc from {resources}/npc_fmu_" in out, out
+    assert f"from {resources}/python/site-packages/numpy" in out, out
     expected = fmpy_rows(fmus[name], values, outputs)
     assert rows == expected  # bitwise: same code, same doubles, other host
 
 
-def test_bad_value_in_c_host_discards_and_frees(fmus, c_host, tmp_path):
+def test_bad_value_in_c_host_fails_initialisation_and_frees(fmus, c_host, tmp_path):
     out, rc, rows, _ = run_host(c_host, fmus["ArmController"], tmp_path, {"h": -1.0},
                                 ["tau1"], steps=1)
     assert rc == 0, out
-    assert rows and rows[0][0] == DISCARD, out
+    assert "INIT status=3" in out and rows == [], out
     errors = [line for line in out.splitlines() if line.startswith("LOG") and "status=3" in line]
-    assert any("doStep" in line and "h must be a finite number > 0" in line
-               for line in errors), out
+    assert len(errors) == 1, out
+    assert "fmi2ExitInitializationMode" in errors[0], errors
+    assert "h must be a finite number > 0" in errors[0], errors
     assert out.rstrip().endswith("FREED"), out
 
 
 def test_host_exiting_without_dlclose_never_aborts(fmus, c_host, tmp_path):
-    """pythonfmu 0.7.0 frees its interpreter state twice at exit unless the host calls
-    dlclose; with scipy loaded that aborted about one run in five before the fix
-    (fmu_src/native/npc_pyglobal.c). The C host here never calls dlclose."""
+    """pythonfmu 0.7.0 freed its interpreter state twice at exit unless the host called
+    dlclose (an abort about one run in five); the project's export library never
+    finalises the interpreter. The C host here never calls dlclose."""
     values, outputs = CASES["ArmController"]
     for run in range(10):
         out, rc, rows, _ = run_host(c_host, fmus["ArmController"], tmp_path / str(run),

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("fmpy")
 
-from fmpy_tools import DISCARD, ERROR, OK, Instance  # noqa: E402
+from fmpy_tools import ERROR, OK, Instance  # noqa: E402
 from taylor_npc import presets  # noqa: E402
 from taylor_npc.references import (ArmReference, ArmReferenceEvaluator,  # noqa: E402
                                    UnicycleReference)
@@ -407,18 +407,29 @@ BAD = [  # (FMU, values set in initialisation, inputs set before the step, messa
 
 @pytest.mark.parametrize("name,init,inputs,message,fix", BAD,
                          ids=[f"{b[0]}-{b[3][:24]}" for b in BAD])
-def test_bad_value_discards_the_step_with_one_clear_message(fmus, name, init, inputs,
-                                                            message, fix):
+def test_bad_value_is_an_error_with_one_clear_message(fmus, name, init, inputs, message, fix):
+    """A bad parameter fails fmi2ExitInitializationMode, a bad input (or a diverging
+    plant) fails fmi2DoStep, each with fmi2Error and one message naming the problem; the
+    instance survives, and once the value is corrected it goes on."""
     inst = Instance(fmus[name], name)
-    assert inst.initialize(**init) == OK  # pythonfmu 0.7.0 cannot return fmi2Error here
-    inst.set(**inputs)
     logged = len(inst.messages)
-    assert inst.step(0.0, DT) == DISCARD
-    new = inst.messages[logged:]
-    assert [s for s, _, _ in new] == [ERROR], new
-    assert message in new[0][2], new
-    assert inst.step(0.0, DT) == DISCARD  # still bad: still discarded, never fatal
-    inst.set(**fix)
+    status = inst.initialize(**init)
+    if status == ERROR:  # a parameter the core refuses
+        new = inst.messages[logged:]
+        assert [s for s, _, _ in new if s >= ERROR] == [ERROR], new
+        assert message in inst.errors()[0] and "fmi2ExitInitializationMode" in inst.errors()[0]
+        inst.set(**fix)
+        assert inst.call(inst.slave.exitInitializationMode) == OK, inst.messages[logged:]
+    else:
+        assert status == OK
+        inst.set(**inputs)
+        logged = len(inst.messages)
+        assert inst.step(0.0, DT) == ERROR
+        new = inst.messages[logged:]
+        assert [s for s, _, _ in new] == [ERROR], new
+        assert message in new[0][2] and "fmi2DoStep" in new[0][2], new
+        assert inst.step(0.0, DT) == ERROR  # still bad: still refused, never fatal
+        inst.set(**fix)
     assert inst.step(0.0, DT) == OK, inst.messages[logged:]
     assert all(math.isfinite(v) for v in inst.get(STEPPING[name][2]))
     inst.free()
@@ -430,7 +441,7 @@ def test_diverging_plant_keeps_its_last_good_state(fmus):
     assert arm.step(0.0, DT) == OK
     good = arm.get(ARM_STATE)
     arm.set(tau1=1e30)
-    assert arm.step(DT, DT) == DISCARD
+    assert arm.step(DT, DT) == ERROR
     assert arm.get(ARM_STATE) == good
     arm.free()
 
@@ -438,25 +449,25 @@ def test_diverging_plant_keeps_its_last_good_state(fmus):
 def test_fixed_parameter_and_unknown_reference_are_refused_without_crash(fmus):
     ctl = Instance(fmus["ArmController"], "ctl")
     assert ctl.initialize() == OK
-    assert ctl.call(ctl.slave.setReal, [ctl.vr("Ts")], [0.5]) == OK
+    assert ctl.call(ctl.slave.setReal, [ctl.vr("Ts")], [0.5]) == ERROR
     assert ctl.get(["Ts"]) == [1e-3]
     assert any("Ts is a fixed parameter" in m for m in ctl.errors())
-    assert ctl.call(ctl.slave.setReal, [ctl.vr("tau1")], [1.0]) == OK  # an output
+    assert ctl.call(ctl.slave.setReal, [ctl.vr("tau1")], [1.0]) == ERROR  # an output
     assert any("not a settable Real" in m for m in ctl.errors())
-    assert math.isnan(ctl.slave.getReal([99999])[0])
-    assert ctl.call(ctl.slave.setBoolean, [99999], [True]) == OK
+    assert ctl.call(ctl.slave.getReal, [99999]) == ERROR
+    assert ctl.call(ctl.slave.setBoolean, [99999], [True]) == ERROR
     assert ctl.step(0.0, DT) == OK
     ctl.free()
 
 
 @pytest.mark.parametrize("name", ["ArmController", "UnicycleController", "TwoLinkArm"])
 @pytest.mark.parametrize("dt", [math.inf, math.nan, -1e-3, 0.0])
-def test_bad_step_size_is_discarded_not_looped_on(fmus, name, dt):
+def test_bad_step_size_is_refused_not_looped_on(fmus, name, dt):
     """An infinite step used to spin the controllers' sample loop forever (found by the
-    in-process property test)."""
+    in-process property test); the export library refuses it before Python sees it."""
     inst = Instance(fmus[name], name)
     assert inst.initialize() == OK
-    assert inst.step(0.0, dt) == DISCARD
-    assert any("communication step size" in m for m in inst.errors())
+    assert inst.step(0.0, dt) == ERROR
+    assert any("communicationStepSize" in m for m in inst.errors())
     assert inst.step(0.0, DT) == OK
     inst.free()

@@ -175,19 +175,25 @@ BAD = [  # (FMU, values set in initialisation, inputs set before the step, messa
 
 @pytest.mark.parametrize("name,init,inputs,message,fix", BAD,
                          ids=[f"{b[0]}-{b[3][:24]}" for b in BAD])
-def test_peer_fmu_bad_value_discards_the_step_with_one_clear_message(fmus, name, init, inputs,
-                                                                     message, fix):
-    from fmpy_tools import DISCARD, ERROR, OK, Instance
+def test_peer_fmu_bad_value_is_an_error_with_one_clear_message(fmus, name, init, inputs,
+                                                                 message, fix):
+    from fmpy_tools import ERROR, OK, Instance
 
     inst = Instance(fmus[name], name)
-    assert inst.initialize(**init) == OK
-    inst.set(**inputs)
     logged = len(inst.messages)
-    assert inst.step(0.0, DT) == DISCARD
-    new = inst.messages[logged:]
-    assert [s for s, _, _ in new] == [ERROR], new
-    assert message in new[0][2], new
-    inst.set(**fix)
+    status = inst.initialize(**init)
+    if status == ERROR:  # a parameter the core refuses: fmi2ExitInitializationMode fails
+        assert len(inst.errors()) == 1 and message in inst.errors()[0], inst.messages
+        inst.set(**fix)
+        assert inst.call(inst.slave.exitInitializationMode) == OK
+    else:
+        inst.set(**inputs)
+        logged = len(inst.messages)
+        assert inst.step(0.0, DT) == ERROR
+        new = inst.messages[logged:]
+        assert [s for s, _, _ in new] == [ERROR], new
+        assert message in new[0][2], new
+        inst.set(**fix)
     assert inst.step(0.0, DT) == OK, inst.messages[logged:]
     inst.free()
 

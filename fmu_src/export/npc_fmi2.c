@@ -40,6 +40,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -218,6 +219,7 @@ typedef struct {
     PyObject *m_get_integer, *m_set_integer, *m_get_string, *m_set_string;
     PyObject *m_do_step;
     PyObject *strings; /* keeps the strings returned by fmi2GetString alive */
+    PyObject *make, *make_args; /* boot.py's make_slave and its arguments, for fmi2Reset */
 } npc_instance;
 
 typedef struct {
@@ -234,7 +236,17 @@ static void npc_vlog(npc_instance *c, fmi2Status status, const char *category,
     char msg[2048];
     vsnprintf(msg, sizeof msg, fmt, ap);
     if (c != NULL && c->magic == NPC_MAGIC_LIVE && c->logger != NULL) {
-        c->logger(c->env, c->name, status, category, "%s", msg);
+        /* The message is the logger's format string: many hosts (fmpy) cannot read
+         * variadic arguments, and a printf-style host must not see a bare '%'. */
+        char escaped[4096];
+        size_t j = 0;
+        for (size_t i = 0; msg[i] && j + 2 < sizeof escaped; i++) {
+            if (msg[i] == '%')
+                escaped[j++] = '%';
+            escaped[j++] = msg[i];
+        }
+        escaped[j] = '\0';
+        c->logger(c->env, c->name, status, category, escaped);
     } else {
         fprintf(stderr, "%s [%s]: %s\n", c != NULL && c->name ? c->name : "taylor-npc FMU",
                 category, msg);
@@ -651,12 +663,30 @@ static PyObject *npc_method(npc_instance *c, const char *name)
     return m;
 }
 
+/* Cache the slave's bound methods; GIL held. */
+static int npc_bind(npc_instance *c)
+{
+    c->log_queue = P.PyObject_GetAttrString(c->slave, "log_queue");
+    c->m_get_real = npc_method(c, "get_real");
+    c->m_set_real = npc_method(c, "set_real");
+    c->m_get_boolean = npc_method(c, "get_boolean");
+    c->m_set_boolean = npc_method(c, "set_boolean");
+    c->m_get_integer = npc_method(c, "get_integer");
+    c->m_set_integer = npc_method(c, "set_integer");
+    c->m_get_string = npc_method(c, "get_string");
+    c->m_set_string = npc_method(c, "set_string");
+    c->m_do_step = npc_method(c, "do_step");
+    if (P.PyErr_Occurred())
+        P.PyErr_Clear();
+    return c->log_queue && c->m_get_real && c->m_set_real && c->m_do_step;
+}
+
 static void npc_release(npc_instance *c)
 {
     PyObject **refs[] = {&c->m_get_real, &c->m_set_real, &c->m_get_boolean, &c->m_set_boolean,
                          &c->m_get_integer, &c->m_set_integer, &c->m_get_string,
                          &c->m_set_string, &c->m_do_step, &c->log_queue, &c->strings,
-                         &c->slave};
+                         &c->slave, &c->make, &c->make_args};
     for (size_t i = 0; i < sizeof refs / sizeof refs[0]; i++) {
         if (*refs[i] != NULL) {
             P.Py_DecRef(*refs[i]);
@@ -706,6 +736,11 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     npc_config cfg;
     if (npc_read_config(resources, &cfg, err, sizeof err))
         FAIL("%s", err);
+    for (int i = 0; i < cfg.npaths; i++)
+        if (access(cfg.paths[i], R_OK) != 0)
+            FAIL("the FMU's Python module folder %s is missing or unreadable (%s). %s",
+                 cfg.paths[i], strerror(errno),
+                 cfg.hint[0] ? cfg.hint : "Extract the whole FMU again.");
     int embedded = 0;
     if (npc_interpreter(&cfg, &embedded, err, sizeof err))
         FAIL("%s", err);
@@ -746,17 +781,11 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
         c->slave = P.PyObject_CallObject(make, args);
     }
     if (c->slave != NULL) {
-        c->log_queue = P.PyObject_GetAttrString(c->slave, "log_queue");
-        c->m_get_real = npc_method(c, "get_real");
-        c->m_set_real = npc_method(c, "set_real");
-        c->m_get_boolean = npc_method(c, "get_boolean");
-        c->m_set_boolean = npc_method(c, "set_boolean");
-        c->m_get_integer = npc_method(c, "get_integer");
-        c->m_set_integer = npc_method(c, "set_integer");
-        c->m_get_string = npc_method(c, "get_string");
-        c->m_set_string = npc_method(c, "set_string");
-        c->m_do_step = npc_method(c, "do_step");
-        ok = c->log_queue && c->m_get_real && c->m_set_real && c->m_do_step;
+        ok = npc_bind(c);
+        P.Py_IncRef(make);
+        c->make = make;
+        c->make_args = args;
+        args = NULL;
         if (!ok)
             npc_log(&tmp, fmi2Error, "logStatusError", "fmi2Instantiate: the slave object "
                     "lacks the Fmi2Slave interface (log_queue, get_real, set_real, do_step)");
@@ -773,8 +802,10 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     P.PyGILState_Release(gil);
     free(boot);
     if (!ok) {
-        c->magic = NPC_MAGIC_FREED;
-        return NULL; /* the record is kept: see the file comment */
+        free(c->name);
+        free(c->resources);
+        free(c);
+        return NULL;
     }
     return c;
 #undef FAIL
@@ -928,9 +959,36 @@ FMI2_Export fmi2Status fmi2Reset(fmi2Component comp)
     fmi2Status st;
     if (!npc_enter(c, "fmi2Reset", M_ANY_BUT_FATAL, &st))
         return st;
-    npc_log(c, fmi2Error, "logStatusError", "fmi2Reset is not supported by this FMU: free "
-            "the instance and instantiate it again");
-    return fmi2Error;
+    /* A new slave from the same code, as fmi2Instantiate made it; the old one is kept
+     * if that fails. */
+    st = fmi2OK;
+    PyGILState_STATE gil = P.PyGILState_Ensure();
+    PyObject *fresh = P.PyObject_CallObject(c->make, c->make_args);
+    if (fresh == NULL) {
+        st = npc_python_error(c, "fmi2Reset");
+    } else {
+        npc_drain_log(c);
+        PyObject *make = c->make, *make_args = c->make_args;
+        c->make = c->make_args = NULL;
+        npc_release(c);
+        c->slave = fresh;
+        c->make = make;
+        c->make_args = make_args;
+        if (!npc_bind(c)) {
+            npc_log(c, fmi2Fatal, "logStatusFatal", "fmi2Reset: the new slave lacks the "
+                    "Fmi2Slave interface");
+            c->state = ST_FATAL;
+            st = fmi2Fatal;
+        } else {
+            npc_drain_log(c);
+        }
+    }
+    P.PyGILState_Release(gil);
+    if (st <= fmi2Warning) {
+        c->state = ST_INSTANTIATED;
+        c->time = c->start_time = 0.0;
+    }
+    return st;
 }
 
 /* -------------------------------------------------------------- FMI: variables */

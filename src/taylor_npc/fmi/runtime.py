@@ -556,9 +556,10 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
                 ("home", "python"),
                 ("hint", "The FMU's binaries folder is incomplete: extract the whole FMU "
                          "again."),
-                ("path", f"python/lib/python{python.version.replace('.', '')}.zip"),
-                ("path", f"python/lib/python{python.version}/lib-dynload"),
-                ("path", "python/site-packages"),
+                *[("path", p) for p in (
+                    f"python/lib/python{python.version.replace('.', '')}.zip",
+                    f"python/lib/python{python.version}/lib-dynload", "python/site-packages")
+                  if (resources / p).is_file() or any((resources / p).iterdir())],
                 ("third_party", ",".join(sorted(set(runtime.third_party) - EXTERNAL)))]
             info = {"third_party": runtime.third_party, "stdlib": len(runtime.stdlib),
                     "dynload": len(runtime.dynload)}
