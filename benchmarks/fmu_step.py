@@ -124,8 +124,7 @@ def main(argv=None) -> int:
 
     with tempfile.TemporaryDirectory(prefix="npc_bench_") as tmp:
         tmp = Path(tmp)
-        runtime = build_fmu.python_runtime()
-        floor_fmu = build_fmu.build_fmu(ROOT / "benchmarks" / "FloorSlave.py", tmp, (), runtime)
+        floor_fmu = build_fmu.build_fmu(ROOT / "benchmarks" / "FloorSlave.py", tmp)
         arm_ctl_fmu, plant_fmu = build_fmu.build_all(tmp, ["ArmController", "TwoLinkArm"])
 
         figures = {"n": args.n, "Ts": Ts}

@@ -91,8 +91,10 @@ def fmpy_reference(fmus):
     for name, fmu in fmus.items():
         inst = Instance(fmu, name)
         assert inst.initialize() == OK, inst.messages
-        for k in range(STEPS):
-            assert inst.step(k * DT, DT) == OK, inst.errors()
+        t = 0.0
+        for _ in range(STEPS):  # t += dt, as the C hosts do
+            assert inst.step(t, DT) == OK, inst.errors()
+            t += DT
         out[name] = inst.get([v.name for v in real_outputs(fmu)])
         inst.free()
     return out
@@ -131,7 +133,7 @@ def no_python_command(command, tmp_path):
                'exec env -i "$@"']
     (tmp_path / "nopython.sh").write_text("\n".join(script) + "\n")
     return ["unshare", "-m", "--propagation", "private", "/bin/sh",
-            str(tmp_path / "nopython.sh"), "nopython"] + command
+            str(tmp_path / "nopython.sh")] + command
 
 
 def make_cell(cell: str, tmp_path: Path):
@@ -240,9 +242,11 @@ def test_all_nine_in_fmpy_interleaved_freed_in_random_order_and_deleted(fmus, fm
     instances = {n: Instance(fmus[n], n) for n in names}
     for inst in instances.values():
         assert inst.initialize() == OK
-    for k in range(STEPS):
+    t = 0.0
+    for _ in range(STEPS):
         for n in names:
-            assert instances[n].step(k * DT, DT) == OK, instances[n].errors()
+            assert instances[n].step(t, DT) == OK, instances[n].errors()
+        t += DT
     order = names[:]
     random.Random(11).shuffle(order)
     for n in order:
@@ -433,7 +437,11 @@ def test_fmpy_host_uses_its_own_interpreter_and_keeps_its_sys_path(fmus):
     line = next(m for _, _, m in inst.messages if "taylor_npc from" in m)
     import numpy
     assert f"from {os.path.dirname(numpy.__file__)}" in line  # the host's numpy
-    assert f"{inst.unzip_dir}/resources/npc_fmu_" in line
+    cfg = (Path(inst.unzip_dir) / "resources" / "npc_fmu" / "runtime.cfg").read_text()
+    package = next(x.split("=")[1] for x in cfg.splitlines() if x.startswith("package="))
+    # the FMU's own package (imported from the first extraction of this same content in
+    # this process, if an earlier test had one), never an installed taylor_npc
+    assert f"/resources/{package}/taylor_npc" in line, line
     inst.free()
     assert sys.path == before
 
@@ -476,13 +484,14 @@ def test_error_goes_to_stderr_without_a_logger(fmus, tmp_path):
     """A host that passes no logger still gets the one line, on stderr."""
     unzipped = extract(fmus["ArmController"], tmp_path / "fmu")
     (unzipped / "resources/npc_fmu/runtime.cfg").unlink()
+    guid = read_model_description(str(fmus["ArmController"])).guid
     code = ("import ctypes,sys; lib=ctypes.CDLL(sys.argv[1]); lib.fmi2Instantiate.restype="
-            "ctypes.c_void_p; print('NULL' if not lib.fmi2Instantiate(b'x',1,b'g',"
-            "sys.argv[2].encode(),None,0,0) else 'INST')")
+            "ctypes.c_void_p; print('NULL' if not lib.fmi2Instantiate(b'x',1,sys.argv[3]."
+            "encode(),sys.argv[2].encode(),None,0,0) else 'INST')")
     lib = unzipped / "binaries" / "linux64" / "ArmController.so"
     proc = subprocess.run([sys.executable, "-I", "-c", code, str(lib),
-                           (unzipped / "resources").as_uri()], capture_output=True, text=True,
-                          env=HOST_ENV_MINIMAL)
+                           (unzipped / "resources").as_uri(), guid], capture_output=True,
+                          text=True, env=HOST_ENV_MINIMAL)
     assert proc.stdout.strip() == "NULL", proc.stdout + proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot read" in lines[0] and "runtime.cfg" in lines[0], lines

@@ -199,7 +199,7 @@ def test_fatal_is_final(calls_host, fatal_fmu, tmp_path):
                     "term", "free", "free"]
     results, _ = run_calls(calls_host, where, md.guid, "FatalSlave", calls)
     statuses = [s for _, s, _, _ in results]
-    assert statuses == [OK_] * 6 + [FAT] * 5 + [OK_, OK_], results
+    assert statuses == [OK_] * 6 + [FAT] * 6 + [OK_, OK_], results
     assert "SystemExit: FatalSlave: u > 0" in results[6][3][0]
     assert "state fatal" in results[7][3][0]
 
