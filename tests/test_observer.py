@@ -57,3 +57,19 @@ def test_observer_estimation_error_decays_at_theta():
 def test_bad_theta_is_rejected_by_name(theta):
     with pytest.raises(ParameterError, match="^theta"):
         GauthierObserver(ArmParameters(), theta)
+
+
+def test_closed_form_S_solves_eq_34_as_scipy_does():
+    """riccati_S is the closed form of erratum 3; scipy's Lyapunov solver agrees."""
+    import numpy as np
+    from scipy.linalg import solve_continuous_lyapunov
+
+    from taylor_npc.observer import A_i, C_i, riccati_S
+    for theta in (0.1, 1.0, 7.5, 50.0, 1e3):
+        a = (A_i + 0.5 * theta * np.eye(2)).T
+        expected = solve_continuous_lyapunov(a, C_i.T @ C_i)
+        S = riccati_S(theta)
+        assert np.abs(S - expected).max() <= 1e-12 * np.abs(expected).max()
+        # eq. (34) itself: theta S + A^T S + S A = C^T C
+        residual = theta * S + A_i.T @ S + S @ A_i - C_i.T @ C_i
+        assert np.abs(residual).max() <= 1e-12 * np.abs(S).max()

@@ -69,3 +69,37 @@ def test_unicycle_reference_is_the_circle_of_29():
 def test_bad_reference_parameters(kw, name):
     with pytest.raises(ParameterError, match=f"^{name}"):
         ArmReference(**kw)
+
+
+def test_numpy_expm_agrees_with_scipy_on_the_reference_system():
+    """taylor_npc.matrix_exp.expm (numpy only, so FMUs carry no scipy) against
+    scipy.linalg.expm to 1e-12 relative, on the paper's system over the times and steps
+    the FMU uses and on random well-scaled matrices."""
+    import numpy as np
+    from scipy.linalg import expm as scipy_expm
+
+    from taylor_npc.matrix_exp import expm
+    from taylor_npc.references import ArmReference
+
+    A, X0 = ArmReference()._system()
+    for t in (0.0, 1e-6, 1e-4, 1e-3, 2e-3, 0.01, 0.1, 0.5, 1.0, 3.0):
+        ours, ref = expm(A * t), scipy_expm(A * t)
+        assert np.abs(ours - ref).max() <= 1e-12 * max(1.0, np.abs(ref).max()), t
+    rng = np.random.default_rng(20051)
+    for _ in range(100):
+        M = rng.normal(size=(6, 6)) * rng.uniform(1e-3, 1.0)
+        ours, ref = expm(M), scipy_expm(M)
+        assert np.abs(ours - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def test_core_fmu_modules_import_no_scipy():
+    """What the FMUs bundle (the controllers, references, plants) runs on numpy alone."""
+    import subprocess
+    import sys
+    code = ("import sys; import taylor_npc.scenarios, taylor_npc.peer_scenarios; "
+            "s = taylor_npc.scenarios.ArmScenario(); c = s.controller(); "
+            "taylor_npc.references.ArmReferenceEvaluator(s.reference).at(0.1); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]", out
