@@ -202,11 +202,14 @@ def test_no_loop_through_outputs_without_feedthrough(tmp_path):
 
 
 def test_fmu_error_stops_the_run_and_keeps_the_record():
+    """An invalid parameter is an fmi2Error already during initialisation (the FMU
+    refuses to compute its initial outputs), so the run stops before the first row."""
     spec = load_system(SYSTEMS / "arm.yaml", {"controller.h": -1.0})
     r = run_system(spec)
     assert r.error is not None
     assert "controller (ArmController.fmu)" in r.error and "h must be" in r.error and "t = 0" in r.error
-    assert len(r.t) == 1 and r.signals["plant.q1"][0] == 0.1
+    assert "initialisation" in r.error
+    assert len(r.t) == 0 and set(r.signals) >= {"plant.q1"}
 
 
 def test_non_finite_value_stops_the_run_and_keeps_the_record(tmp_path):

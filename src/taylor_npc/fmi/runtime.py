@@ -89,13 +89,16 @@ class BuildPython:
 
     @classmethod
     def current(cls) -> "BuildPython":
-        if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
-            raise BundleError("this Python has no shared libpython (built without "
-                              "--enable-shared): an FMU cannot embed it; build with a "
-                              "Python that has one (pyenv: PYTHON_CONFIGURE_OPTS=--enable-shared)")
-        libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+        # Debian's python3 is linked statically but ships the same build as a shared
+        # library (package libpython3.X): what matters is that the file exists.
+        libpython = Path(sysconfig.get_config_var("LIBDIR") or "/") / \
+            (sysconfig.get_config_var("INSTSONAME") or "libpython-not-configured")
         if not libpython.is_file():
-            raise BundleError(f"libpython not found at {libpython}")
+            raise BundleError(
+                f"this Python has no shared libpython ({libpython} does not exist): an FMU "
+                f"cannot embed it; build with a Python that has one (pyenv: "
+                f"PYTHON_CONFIGURE_OPTS=--enable-shared; Debian: apt-get install "
+                f"libpython{sys.version_info[0]}.{sys.version_info[1]})")
         paths = sysconfig.get_paths()
         site: List[Path] = []
         for key in ("purelib", "platlib"):
