@@ -470,9 +470,19 @@ class NpcSlave(Fmi2Slave):
         fixed parameter after initialisation.
         """
         setters = self._real_access()[0]
+        try:
+            entries = [setters[vr] for vr in vrs]
+        except (KeyError, TypeError):
+            entries = None
+        if entries is not None and all(kind == _INPUT for _, kind in entries):
+            state = self.__dict__  # the common call: inputs only, stored directly
+            for (name, _), value in zip(entries, values):
+                state[name] = value
+            self._stale = True
+            return
         entries = []
         for vr in vrs:
-            entry = setters.get(vr)
+            entry = setters.get(vr) if isinstance(vr, int) else None
             if entry is None:
                 self._refuse(vr, "Real input or parameter",
                              "is not a settable Real variable (an output, or not a Real)")

@@ -548,7 +548,13 @@ static int npc_interpreter(const npc_config *cfg, int *embedded, char *err, size
         *embedded = 1; /* libpython is in the process but nobody started it */
         return npc_start_interpreter(cfg, err, errlen);
     }
-    void *lib = dlopen(cfg->libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE);
+    /* The same libpython (by soname) already loaded with RTLD_LOCAL by someone else:
+     * use that copy (promoted to the global scope), never a second interpreter. */
+    const char *soname = strrchr(cfg->libpython, '/');
+    soname = soname ? soname + 1 : cfg->libpython;
+    void *lib = dlopen(soname, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE | RTLD_NOLOAD);
+    if (lib == NULL)
+        lib = dlopen(cfg->libpython, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE);
     if (lib == NULL) {
         const char *why = dlerror();
         snprintf(err, errlen, "cannot load the Python %s library %s (%s). %s", cfg->python,
