@@ -121,12 +121,26 @@ def _python_dirs():
     return sorted(dirs), sorted(files)
 
 
+def _bundled_library_copies():
+    """The machine's copies of the non-glibc libraries the FMUs bundle (libffi, ...)."""
+    import glob
+    names = {"libffi.so", "libuuid.so", "libz.so", "libbz2.so", "liblzma.so", "libexpat.so"}
+    found = set()
+    for name in names:
+        for folder in ("/usr/lib/x86_64-linux-gnu", "/lib/x86_64-linux-gnu", "/usr/lib64"):
+            found.update(os.path.realpath(p) for p in glob.glob(f"{folder}/{name}*")
+                         if os.path.isfile(p))
+    return sorted(found)
+
+
 def no_python_command(command, tmp_path):
-    """``command`` in a mount namespace where no Python is installed (root only)."""
+    """``command`` in a mount namespace where no Python is installed (root only), nor
+    the machine's copies of the libraries the FMUs bundle for their extension modules."""
     dirs, files = _python_dirs()
     script = ["set -e"]
     script += [f"mount -t tmpfs none '{d}'" for d in dirs]
     script += [f"mount --bind /dev/null '{f}'" for f in files]
+    script += [f"mount --bind /dev/null '{f}'" for f in _bundled_library_copies()]
     # Prove the cell: no interpreter can start, no libpython can be loaded.
     script += ["for p in python3 python3.11 python; do ! command -v $p >/dev/null 2>&1 "
                "|| ! $p -c 1 >/dev/null 2>&1 || { echo PYTHON_STILL_THERE; exit 9; }; done",

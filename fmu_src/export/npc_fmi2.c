@@ -382,6 +382,8 @@ typedef struct {
     char paths[NPC_MAX_PATHS][NPC_PATH_MAX];
     int npaths;
     char hint[512];       /* what to do when libpython cannot be loaded */
+    char preload[NPC_MAX_PATHS][NPC_PATH_MAX]; /* libraries the bundled modules need */
+    int npreload;
 } npc_config;
 
 /* Absolute path: relative entries in runtime.cfg are relative to resources/. */
@@ -423,6 +425,8 @@ static int npc_read_config(const char *resources, npc_config *cfg, char *err, si
             npc_abspath(cfg->home, sizeof cfg->home, resources, value);
         else if (strcmp(key, "path") == 0 && cfg->npaths < NPC_MAX_PATHS)
             npc_abspath(cfg->paths[cfg->npaths++], NPC_PATH_MAX, resources, value);
+        else if (strcmp(key, "preload") == 0 && cfg->npreload < NPC_MAX_PATHS)
+            npc_abspath(cfg->preload[cfg->npreload++], NPC_PATH_MAX, resources, value);
         else if (strcmp(key, "hint") == 0)
             snprintf(cfg->hint, sizeof cfg->hint, "%s", value);
     }
@@ -564,6 +568,21 @@ static int npc_interpreter(const npc_config *cfg, int *embedded, char *err, size
     }
     if (npc_resolve(lib, err, errlen))
         return -1;
+    /* Libraries the bundled extension modules need beyond glibc (libffi for _ctypes,
+     * ...): the FMU's copy, unless one of that soname is loaded already; a later
+     * dlopen of the extension module then finds it by soname. */
+    for (int i = 0; i < cfg->npreload; i++) {
+        const char *name = strrchr(cfg->preload[i], '/');
+        name = name ? name + 1 : cfg->preload[i];
+        if (dlopen(name, RTLD_NOW | RTLD_GLOBAL | RTLD_NOLOAD) == NULL &&
+            dlopen(cfg->preload[i], RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE) == NULL) {
+            const char *why = dlerror();
+            snprintf(err, errlen, "cannot load %s (%s). %s", cfg->preload[i],
+                     why ? why : "unknown error",
+                     cfg->hint[0] ? cfg->hint : "Extract the whole FMU again.");
+            return -1;
+        }
+    }
     *embedded = 1;
     if (P.Py_IsInitialized())
         return 0;

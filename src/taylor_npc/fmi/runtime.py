@@ -372,6 +372,28 @@ class Runtime:
     dynload: List[str]
     third_party: List[str]
     imports: List[str]
+    libraries: List[Path] = field(default_factory=list)  # non-glibc libraries they need
+
+
+#: Libraries every Linux x86-64 machine has (glibc); anything else an extension module
+#: needs is bundled.
+SYSTEM_LIBRARIES = ("libc.so", "libm.so", "libpthread.so", "libdl.so", "librt.so",
+                    "libutil.so", "ld-linux", "linux-vdso", "libcrypt.so")
+
+
+def needed_libraries(binary: Path) -> List[Path]:
+    """The shared libraries ``binary`` loads that are not glibc's (resolved by ldd)."""
+    out = subprocess.run(["ldd", str(binary)], capture_output=True, text=True,
+                         env={"PATH": "/usr/bin:/bin"}).stdout
+    found = []
+    for line in out.splitlines():
+        parts = line.split("=>")
+        if len(parts) != 2 or not parts[1].strip().startswith("/"):
+            continue
+        name, path = parts[0].strip(), Path(parts[1].split("(")[0].strip())
+        if not name.startswith(SYSTEM_LIBRARIES):
+            found.append(path)
+    return found
 
 
 def bundle_python(modules: Dict[str, Optional[str]], src: Sources, python: BuildPython,
@@ -392,11 +414,14 @@ def bundle_python(modules: Dict[str, Optional[str]], src: Sources, python: Build
         rel = file.relative_to(python.stdlib)
         stdlib_files[str(rel.with_suffix(".pyc"))] = file
 
+    libraries: Dict[str, Path] = {}
     for name, file in sorted(modules.items()):
         if _under(file, python.dynload):
             shutil.copy2(file, dyn / Path(file).name)
             dynload.append(Path(file).name)
             imports.append(name)
+            for needed in needed_libraries(Path(file)):  # libffi for _ctypes, libuuid, ...
+                libraries.setdefault(needed.name, needed)
         elif any(_under(file, s) for s in python.site):
             top = name.split(".")[0]
             third.add(top)
@@ -431,7 +456,8 @@ def bundle_python(modules: Dict[str, Optional[str]], src: Sources, python: Build
             info.compress_type = zipfile.ZIP_STORED
             zf.writestr(info, data)
     return Runtime(stdlib=sorted(stdlib_files), dynload=sorted(dynload),
-                   third_party=sorted(third), imports=imports)
+                   third_party=sorted(third), imports=imports,
+                   libraries=[libraries[k] for k in sorted(libraries)])
 
 
 def _stdlib_file(top: str, python: BuildPython) -> Optional[Path]:
@@ -563,9 +589,11 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
                     f"python/lib/python{python.version.replace('.', '')}.zip",
                     f"python/lib/python{python.version}/lib-dynload", "python/site-packages")
                   if (resources / p).is_file() or any((resources / p).iterdir())],
-                ("third_party", ",".join(sorted(set(runtime.third_party) - EXTERNAL)))]
+                ("third_party", ",".join(sorted(set(runtime.third_party) - EXTERNAL))),
+                *[("preload", f"../binaries/linux64/{lib.name}") for lib in runtime.libraries]]
             info = {"third_party": runtime.third_party, "stdlib": len(runtime.stdlib),
-                    "dynload": len(runtime.dynload)}
+                    "dynload": len(runtime.dynload),
+                    "libraries": [lib.name for lib in runtime.libraries]}
         cfg += ext_entries + [("module", m) for m in pkg_modules] + [("import", m) for m in imports]
         _write_config(resources, cfg)
         binaries = tmp / "binaries" / "linux64"
@@ -575,6 +603,8 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
             lib = binaries / python.libpython.name
             shutil.copy2(python.libpython, lib)
             subprocess.run([_tool("strip"), "--strip-unneeded", str(lib)], check=True)
+            for dependency in runtime.libraries:
+                shutil.copy2(dependency.resolve(), binaries / dependency.name)
         _write_zip(stock, target, tmp)
     info.update(package=package, modules=len(pkg_modules), external=external, light=light,
                 size=target.stat().st_size)
