@@ -121,10 +121,16 @@ def _python_dirs():
     return sorted(dirs), sorted(files)
 
 
-def _bundled_library_copies():
-    """The machine's copies of the non-glibc libraries the FMUs bundle (libffi, ...)."""
+def _bundled_library_copies(fmus):
+    """The machine's copies of the libraries the FMUs bundle beside libpython (libffi...)."""
     import glob
-    names = {"libffi.so", "libuuid.so", "libz.so", "libbz2.so", "liblzma.so", "libexpat.so"}
+    names = set()
+    for fmu in fmus.values():
+        for n in zipfile.ZipFile(fmu).namelist():
+            base = n.rsplit("/", 1)[-1]
+            if n.startswith("binaries/linux64/") and base != f"{fmu.stem}.so" \
+                    and not base.startswith("libpython"):
+                names.add(base.split(".so")[0] + ".so")
     found = set()
     for name in names:
         for folder in ("/usr/lib/x86_64-linux-gnu", "/lib/x86_64-linux-gnu", "/usr/lib64"):
@@ -133,14 +139,14 @@ def _bundled_library_copies():
     return sorted(found)
 
 
-def no_python_command(command, tmp_path):
+def no_python_command(command, tmp_path, fmus=None):
     """``command`` in a mount namespace where no Python is installed (root only), nor
-    the machine's copies of the libraries the FMUs bundle for their extension modules."""
+    the machine's copies of the libraries ``fmus`` bundle for their extension modules."""
     dirs, files = _python_dirs()
     script = ["set -e"]
     script += [f"mount -t tmpfs none '{d}'" for d in dirs]
     script += [f"mount --bind /dev/null '{f}'" for f in files]
-    script += [f"mount --bind /dev/null '{f}'" for f in _bundled_library_copies()]
+    script += [f"mount --bind /dev/null '{f}'" for f in _bundled_library_copies(fmus or {})]
     # Prove the cell: no interpreter can start, no libpython can be loaded.
     script += ["for p in python3 python3.11 python; do ! command -v $p >/dev/null 2>&1 "
                "|| ! $p -c 1 >/dev/null 2>&1 || { echo PYTHON_STILL_THERE; exit 9; }; done",
@@ -196,7 +202,7 @@ def test_every_fmu_runs_in_every_environment(fmus, extracted, fmpy_reference, ma
     if cell == "no-python":
         if os.geteuid() != 0 or shutil.which("unshare") is None:
             pytest.skip("the no-Python cell needs root and unshare (CI runs as root)")
-        args = no_python_command(args, tmp_path)
+        args = no_python_command(args, tmp_path, fmus)
     proc = subprocess.run(args, capture_output=True, text=True, env=env, cwd=cwd, timeout=300)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out

@@ -375,10 +375,14 @@ class Runtime:
     libraries: List[Path] = field(default_factory=list)  # non-glibc libraries they need
 
 
-#: Libraries every Linux x86-64 machine has (glibc); anything else an extension module
-#: needs is bundled.
+#: Libraries a Linux x86-64 machine is expected to have: glibc's and the rest of the
+#: manylinux policy's list that numpy's own wheels rely on (libz, libstdc++, libgcc_s);
+#: anything else an extension module needs (libffi for _ctypes, libuuid) is bundled.
+#: libstdc++ in particular must come from the system: a second, older copy in a C++ host
+#: would break it.
 SYSTEM_LIBRARIES = ("libc.so", "libm.so", "libpthread.so", "libdl.so", "librt.so",
-                    "libutil.so", "ld-linux", "linux-vdso", "libcrypt.so")
+                    "libutil.so", "ld-linux", "linux-vdso", "libcrypt.so", "libz.so",
+                    "libstdc++.so", "libgcc_s.so")
 
 
 def needed_libraries(binary: Path) -> List[Path]:
@@ -442,6 +446,14 @@ def bundle_python(modules: Dict[str, Optional[str]], src: Sources, python: Build
         add_stdlib("", f)
     for top in sorted(third - EXTERNAL):
         _copy_package(top, python, site)
+    for folder in python.site:  # e.g. libz for numpy's _multiarray_umath
+        for top in sorted(third - EXTERNAL):
+            for ext in sorted((folder / top).rglob("*.so")) if (folder / top).is_dir() else ():
+                if not (site / ext.relative_to(folder)).is_file():
+                    continue  # pruned
+                for needed in needed_libraries(ext):
+                    if not any(_under(str(needed), s) for s in python.site):
+                        libraries.setdefault(needed.name, needed)
     # Third-party packages are never imported eagerly by name beyond their top level:
     # their submodules load themselves when the top level is imported.
     imports = [n for n in imports if n.split(".")[0] not in EXTERNAL
