@@ -232,6 +232,54 @@ def collect_sources(adapter: Path, support: Sequence[Path], core: Path) -> Sourc
     return src
 
 
+def importable_without_externals(src: Sources) -> List[str]:
+    """Bundled modules (dotted, package-relative) whose import needs no :data:`EXTERNAL`
+    package: imported eagerly at instantiate even when the traced run did not need
+    them, so that no import ever reads the extracted folder later.
+
+    A module needs one if a module-level import (not one inside a function) names an
+    external package, or a bundled module that needs one.
+    """
+    def dotted(rel: str) -> str:
+        rel = rel[: -len("/__init__.py")] if rel.endswith("/__init__.py") else rel[: -3]
+        return rel.replace("/", ".")
+
+    deps: Dict[str, Set[str]] = {}
+    external: Set[str] = set()
+    names = {dotted(rel) for rel in src.files}
+    for rel, path in src.files.items():
+        name = dotted(rel)
+        package = name if rel.endswith("/__init__.py") else name.rpartition(".")[0]
+        deps[name] = set()
+        for node in ast.parse(path.read_text(encoding="utf-8")).body:
+            for sub in ast.walk(node):
+                if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                    break  # a function body: not run at import
+                if isinstance(sub, ast.Import):
+                    targets = [a.name for a in sub.names]
+                elif isinstance(sub, ast.ImportFrom):
+                    base = package.split(".") if package else []
+                    if sub.level > 1:
+                        base = base[: len(base) - (sub.level - 1)]
+                    mod = ".".join((base if sub.level else []) + ([sub.module] if sub.module else []))
+                    targets = [mod] + [f"{mod}.{a.name}" for a in sub.names]
+                else:
+                    continue
+                for target in targets:
+                    if target.split(".")[0] in EXTERNAL:
+                        external.add(name)
+                    elif target in names:
+                        deps[name].add(target)
+    changed = True
+    while changed:
+        changed = False
+        for name, needs in deps.items():
+            if name not in external and needs & external:
+                external.add(name)
+                changed = True
+    return sorted(names - external)
+
+
 def _rewrite_imports(text: str, package: str, tops: Set[str], where: str) -> str:
     """Rewrite absolute imports of the bundle's top-level modules into ``package``."""
     tree = ast.parse(text, where)
@@ -576,7 +624,8 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
             *[("path", p) for p in build_paths]]
         _write_config(resources, light_cfg)
         modules = trace_modules(resources, python, build_paths)
-        pkg_modules = sorted(n[len(package) + 1:] for n in modules if n.startswith(package + "."))
+        traced = {n[len(package) + 1:] for n in modules if n.startswith(package + ".")}
+        pkg_modules = sorted(traced | set(importable_without_externals(src)))
         external = sorted({n.split(".")[0] for n, f in modules.items()
                            if any(_under(f, s) for s in python.site)} & EXTERNAL)
         ext_entries = [("external", f"{name}:{_site_of(name, python)}") for name in external]
