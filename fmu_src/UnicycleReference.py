@@ -1,13 +1,13 @@
 """UnicycleReference.fmu: the reference unicycle (29) on its circle.
 
-A thin adapter over :class:`taylor_npc.references.UnicycleReference`: the outputs at a
+A thin adapter over :class:`taylor_npc.control.references.UnicycleReference`: the outputs at a
 communication point ``t`` are ``Z_ref(t)`` and ``Z_ref_dot(t)`` in closed form.
 """
 
 from pythonfmu import DefaultExperiment
 
 from npc_fmu_adapter import NpcSlave
-from taylor_npc.references import UnicycleReference as CoreUnicycleReference
+from taylor_npc.control.references import UnicycleReference as CoreUnicycleReference
 
 
 class UnicycleReference(NpcSlave):

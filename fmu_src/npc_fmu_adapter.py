@@ -171,7 +171,7 @@ class NpcSlave(Fmi2Slave):
     # -- declarations shared by every controller of one plant (ours and the peers') --------
     def declare_arm_model(self) -> None:
         """The model the arm controller knows (Table 1), and its observer's start."""
-        from taylor_npc.arm_model import ArmParameters
+        from taylor_npc.control.arm_model import ArmParameters
 
         m = ArmParameters()
         p, fixed = self.parameter, Fmi2Variability.fixed
@@ -190,8 +190,8 @@ class NpcSlave(Fmi2Slave):
         p("q_dot_hat0_2", 0.0, "rad/s", "Observer initial estimate of q_dot2 (paper: 0)", fixed)
 
     def arm_model(self):
-        """:class:`taylor_npc.arm_model.ArmParameters` from :meth:`declare_arm_model`'s values."""
-        from taylor_npc.arm_model import ArmParameters
+        """:class:`taylor_npc.control.arm_model.ArmParameters` from :meth:`declare_arm_model`'s values."""
+        from taylor_npc.control.arm_model import ArmParameters
 
         return ArmParameters(m1=self.m1, m2=self.m2, l1=self.l1, l2=self.l2, lc1=self.lc1,
                              lc2=self.lc2, I1=self.I1, I2=self.I2, g=self.g)

@@ -1,0 +1,213 @@
+"""Build every taylor-npc FMU into ``build/fmus/`` with pythonfmu.
+
+Usage::
+
+    python build_fmu.py [--dest DIR] [--light] [NAME ...]
+
+(``build_fmu.py`` at the top of the repository is a thin script over this module.)
+
+pythonfmu writes each FMU's model description from its adapter (``NpcSlave.to_xml``:
+units, output dependencies, InitialUnknowns); :func:`taylor_npc.fmi.runtime.package_fmu`
+then replaces pythonfmu's prebuilt export binary and resources with the project's own:
+the FMI 2.0 export library compiled here from ``fmu_src/export/npc_fmi2.c``, the FMU's
+Python code in a package named after its content hash, and (by default) the Python it
+runs on: libpython, the standard-library modules and the packages (numpy) it imports.
+Such a self-contained FMU runs on any Linux x86-64 machine, with or without Python, and
+in Python hosts of the same minor version.
+
+``--light`` builds FMUs without the bundled Python: they use the build machine's
+libpython, standard library and site-packages by absolute path, and run only where
+that Python is installed at that path (README, "FMUs on another machine").
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from typing import Iterable, List, Optional, Sequence
+
+from . import runtime
+
+ROOT = Path(__file__).resolve().parents[3]  # the repository: fmu_src/, plants/, src/
+FMU_SRC = ROOT / "fmu_src"
+PLANTS = ROOT / "plants"
+PACKAGE = Path(__file__).resolve().parents[1]  # src/taylor_npc
+CORE = PACKAGE
+
+#: Every FMU of the product: model identifier -> adapter script.
+ADAPTERS = {
+    "ArmController": FMU_SRC / "ArmController.py",
+    "UnicycleController": FMU_SRC / "UnicycleController.py",
+    "ArmReference": FMU_SRC / "ArmReference.py",
+    "UnicycleReference": FMU_SRC / "UnicycleReference.py",
+    "TwoLinkArm": PLANTS / "TwoLinkArm.py",
+    "Unicycle": PLANTS / "Unicycle.py",
+    # Peers (issue 7): same inputs and outputs as the controllers above.
+    "ComputedTorqueController": FMU_SRC / "ComputedTorqueController.py",
+    "KanayamaController": FMU_SRC / "KanayamaController.py",
+    "NmpcController": FMU_SRC / "NmpcController.py",  # runs only with casadi installed
+}
+
+#: Adapters a peer adapter subclasses, bundled beside it.
+ADAPTER_BASES = {
+    "ComputedTorqueController": (FMU_SRC / "ArmController.py",),
+    "KanayamaController": (FMU_SRC / "UnicycleController.py",),
+    "NmpcController": (FMU_SRC / "ArmController.py",),
+}
+
+#: Files every adapter imports, bundled beside it.
+COMMON_FILES = (FMU_SRC / "npc_fmu_adapter.py",)
+
+
+def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
+              light: bool = False, export_library: Optional[Path] = None,
+              core: Path = CORE) -> Path:
+    """Build one FMU from ``script``.
+
+    Parameters
+    ----------
+    script : pathlib.Path
+        The adapter (a module with one ``Fmi2Slave`` subclass named like the file).
+    dest_dir : pathlib.Path
+        Where ``<ModelIdentifier>.fmu`` is written.
+    project_files : iterable of pathlib.Path
+        Top-level modules the adapter imports (the glue, a base adapter); the
+        ``taylor_npc`` modules it needs are found from its imports.
+    light : bool
+        Without the bundled Python (see the module docstring).
+    export_library : pathlib.Path, optional
+        A compiled ``npc_fmi2.c``; compiled here if not given.
+    core : pathlib.Path
+        The ``taylor_npc`` package folder whose modules are bundled (a test builds an
+        FMU from a changed copy).
+
+    Returns
+    -------
+    pathlib.Path
+        The FMU.
+    """
+    from pythonfmu import FmuBuilder
+
+    dest_dir = Path(dest_dir)
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    support = [Path(p) for p in project_files if Path(p).suffix == ".py"]
+    for path in (str(PACKAGE.parent), str(FMU_SRC)):
+        if path not in sys.path:
+            sys.path.insert(0, path)
+    with tempfile.TemporaryDirectory(prefix="npc_build_") as tmp:
+        tmp = Path(tmp)
+        if export_library is None:
+            export_library = runtime.compile_export_library(tmp / "npc_fmi2.so")
+        built = FmuBuilder.build_FMU(
+            script, dest=tmp / "stock", project_files=support,
+            canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        target = dest_dir / built.name
+        runtime.package_fmu(built, target, Path(script), support, Path(core), export_library,
+                            light=light)
+    return target
+
+
+def _imports(tree: ast.AST, module: str, is_package: bool) -> set[str]:
+    """``taylor_npc`` modules that ``module`` imports, anywhere in its code."""
+    found: set[str] = set()
+    package = module if is_package else module.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".")
+                base = ".".join(parts[: len(parts) - node.level + 1])
+                target = f"{base}.{node.module}" if node.module else base
+            else:
+                target = node.module or ""
+            found.add(target)
+            found.update(f"{target}.{a.name}" for a in node.names)  # submodules by name
+    return {m for m in found if m == "taylor_npc" or m.startswith("taylor_npc.")}
+
+
+def module_file(module: str) -> Optional[Path]:
+    rel = Path(*module.split(".")[1:])
+    for candidate in (PACKAGE / rel / "__init__.py", (PACKAGE / rel).with_suffix(".py")):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def package_modules(scripts: Iterable[Path]) -> List[str]:
+    """Every ``taylor_npc`` module the adapter ``scripts`` import, directly or not.
+
+    Imports are read from the source (function-level ones included), so the set is
+    what the FMU can ever import, not only what one run happens to touch; each
+    package's ``__init__`` on the way is included.
+    """
+    todo = set()
+    for script in scripts:
+        todo |= _imports(ast.parse(Path(script).read_text(encoding="utf-8")), "__main__", False)
+    seen: set[str] = set()
+    while todo:
+        module = todo.pop()
+        parts = module.split(".")
+        for i in range(1, len(parts)):
+            todo.add(".".join(parts[:i]))  # parent packages
+        if module in seen:
+            continue
+        path = module_file(module)
+        if path is None:
+            continue  # a name imported from a module, not a module
+        seen.add(module)
+        todo |= _imports(ast.parse(path.read_text(encoding="utf-8")), module,
+                         path.name == "__init__.py") - seen
+    return sorted(seen)
+
+
+def copy_package_subset(modules: Iterable[str], dest: Path) -> Path:
+    """Copy the source files of ``modules`` into ``dest/taylor_npc``; return that folder."""
+    root = Path(dest) / "taylor_npc"
+    for module in modules:
+        src = module_file(module)
+        target = root / src.relative_to(PACKAGE)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, target)
+    return root
+
+
+def build_all(dest_dir: Path = ROOT / "build" / "fmus",
+              names: Optional[Sequence[str]] = None, light: bool = False) -> List[Path]:
+    """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``."""
+    names = list(ADAPTERS) if not names else list(names)
+    unknown = sorted(set(names) - set(ADAPTERS))
+    if unknown:
+        raise ValueError(f"unknown FMU(s) {unknown}; known: {sorted(ADAPTERS)}")
+    with tempfile.TemporaryDirectory(prefix="npc_export_") as tmp:
+        library = runtime.compile_export_library(Path(tmp) / "npc_fmi2.so")
+        return [build_fmu(ADAPTERS[name], dest_dir, [*COMMON_FILES, *ADAPTER_BASES.get(name, ())],
+                          light=light, export_library=library)
+                for name in names]
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
+                                                 f"{', '.join(ADAPTERS)})")
+    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("--light", action="store_true",
+                        help="without the bundled Python: runs only where the build "
+                             "machine's Python is installed at the same path")
+    args = parser.parse_args(argv)
+    try:
+        fmus = build_all(args.dest, args.names, light=args.light)
+    except (runtime.BundleError, ValueError) as exc:
+        print(f"build_fmu.py: {exc}", file=sys.stderr)
+        return 1
+    for fmu in fmus:
+        print(fmu)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
