@@ -86,7 +86,8 @@ def test_fmu_bundle_holds_only_imported_modules(build_module, name, extra):
     assert extra <= leaf
     if not extra:
         assert modules == {"taylor_npc", "taylor_npc.control", "taylor_npc.control.arm_model",
-                           "taylor_npc.control.errors", "taylor_npc.control.references"}
+                           "taylor_npc.control.errors", "taylor_npc.control.references",
+                           "taylor_npc.control.matrix_exp"}
     above = [m for m in modules if m.split(".")[1:2] and m.split(".")[1] not in ("control", "peers")]
     assert above == []
 

@@ -69,7 +69,9 @@ def __getattr__(name: str) -> Any:
         module, attr = _API[name]
     except KeyError:
         raise AttributeError(f"module 'taylor_npc' has no attribute {name!r}") from None
-    value = importlib.import_module(module)
+    # Relative to this package's own name: inside an FMU the package is bundled under a
+    # content-hashed name (taylor_npc.fmi.runtime), and must never import another copy.
+    value = importlib.import_module("." + module.partition(".")[2], __name__)
     if attr is not None:
         value = getattr(value, attr)
     globals()[name] = value

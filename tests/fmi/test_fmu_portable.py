@@ -285,7 +285,7 @@ def changed_core_fmu(build_module, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("changed_core")
     core = tmp / "taylor_npc"
     shutil.copytree(build_module.CORE, core, ignore=shutil.ignore_patterns("__pycache__"))
-    law = core / "law_arm.py"
+    law = core / "control" / "law_arm.py"
     text = law.read_text()
     old = 'out[name] = a[k]["Q1"](h) * Q1 + a[k]["Q2"](h) * Q2  # Eq. (11)'
     assert old in text
