@@ -86,13 +86,15 @@ def test_fmu_bundle_holds_only_imported_modules(build_module, name, extra):
     assert extra <= leaf
     if not extra:
         assert modules == {"taylor_npc", "taylor_npc.control", "taylor_npc.control.arm_model",
-                           "taylor_npc.control.errors", "taylor_npc.control.references"}
+                           "taylor_npc.control.errors", "taylor_npc.control.references",
+                           "taylor_npc.control.matrix_exp"}
     above = [m for m in modules if m.split(".")[1:2] and m.split(".")[1] not in ("control", "peers")]
     assert above == []
 
 
 def test_built_fmus_carry_exactly_their_modules(fmus, build_module):
-    """Every built FMU's ``resources/taylor_npc`` is the adapter's import closure."""
+    """Every built FMU's ``taylor_npc`` (inside its content-hashed package
+    ``resources/npc_fmu_<hash>/``) is the adapter's import closure."""
     import zipfile
 
     for name, path in fmus.items():
@@ -100,11 +102,15 @@ def test_built_fmus_carry_exactly_their_modules(fmus, build_module):
                    *build_module.COMMON_FILES]
         expected = set(build_module.package_modules(scripts))
         with zipfile.ZipFile(path) as z:
-            files = [n for n in z.namelist() if n.startswith("resources/taylor_npc/")
+            cfg = z.read("resources/npc_fmu/runtime.cfg").decode()
+            package = next(x.split("=", 1)[1] for x in cfg.splitlines()
+                           if x.startswith("package="))
+            prefix = f"resources/{package}/"
+            files = [n for n in z.namelist() if n.startswith(prefix + "taylor_npc/")
                      and n.endswith(".py")]
         got = set()
         for f in files:
-            parts = f[len("resources/"):-3].split("/")
+            parts = f[len(prefix):-3].split("/")
             got.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
         assert got == expected, name
         assert not any(m.startswith(("taylor_npc.studies", "taylor_npc.report", "taylor_npc.cli",
