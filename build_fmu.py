@@ -3,6 +3,7 @@
 Usage::
 
     python build_fmu.py [--dest DIR] [NAME ...]
+    python build_fmu.py --native [--dest DIR] [NAME ...]   # C twins, build/fmus/native
 
 Each FMU is a pythonfmu co-simulation FMU whose ``resources/`` carry the adapter, the
 shared FMI glue (``fmu_src/npc_fmu_adapter.py``), the bootstrap and a copy of the
@@ -238,9 +239,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
                                                  f"{', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("--dest", type=Path, default=None,
+                        help="output folder (default build/fmus, with --native build/fmus/native)")
+    parser.add_argument("--native", action="store_true",
+                        help="build the native C twins (source-code FMUs with a linux64 "
+                             "binary; taylor_npc.fmi.native) instead of the pythonfmu FMUs")
     args = parser.parse_args(argv)
-    for fmu in build_all(args.dest, args.names):
+    if args.native:
+        from taylor_npc.fmi.native import NativeBuildError, build_native
+
+        try:
+            built = build_native(args.names or None, args.dest or ROOT / "build" / "fmus" / "native")
+        except NativeBuildError as exc:
+            print(f"build_fmu.py: {exc}", file=sys.stderr)
+            return 1
+        for fmu in built:
+            print(fmu)
+        return 0
+    for fmu in build_all(args.dest or ROOT / "build" / "fmus", args.names):
         print(fmu)
     return 0
 

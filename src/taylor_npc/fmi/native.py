@@ -1,0 +1,332 @@
+"""Native twins: C source-code FMUs with the Python FMUs' interface, derived from it.
+
+One declaration
+    The variables of a native FMU are not listed anywhere in C. :func:`declaration`
+    instantiates the Python twin's adapter class (``fmu_src/<Model>.py`` or
+    ``plants/<Model>.py``) and takes the model description it writes
+    (:meth:`NpcSlave.to_xml`); :func:`model_description` keeps every element of it
+    (units, type definitions, variables with their value references, causality,
+    variability, start, min, max, the model structure) and changes only what the native
+    implementation changes (no execution tool, FMU state, source files, GUID);
+    :func:`config_header` writes the C header of value references, start values and
+    the variable table from that same description.
+
+Build
+    :func:`build_native` writes, per model, ``<Model>.fmu`` with ``sources/`` (the glue
+    ``native/src``, the model ``native/models/<Model>.c``, the standard FMI headers and
+    the generated ``config.h``: C99, no other dependency) and a binary per platform
+    (``linux64`` with gcc here; :data:`PLATFORMS` maps a platform to its compiler
+    command, so another platform is one entry).
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Callable, Dict, Iterable, List, Optional, Sequence
+from xml.dom import minidom
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+__all__ = ["NATIVE_MODELS", "PLATFORMS", "NativeBuildError", "declaration",
+           "model_description", "config_header", "stage_sources", "compile_binary",
+           "build_native"]
+
+ROOT = Path(__file__).resolve().parents[3]
+NATIVE = ROOT / "native"
+ADAPTER_DIRS = (ROOT / "fmu_src", ROOT / "plants")
+
+#: Every FMU that has a native twin (the Python adapter of the same name declares it).
+NATIVE_MODELS = ("ArmController", "UnicycleController", "ArmReference", "UnicycleReference",
+                 "TwoLinkArm", "Unicycle", "ComputedTorqueController", "KanayamaController")
+
+#: C flags every build uses: strict C99, and no contraction of a*b+c into an FMA, which
+#: would change the rounding the parity with the Python twin relies on.
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-ffp-contract=off")
+
+GENERATION_TOOL = "taylor-npc native (declaration from the pythonfmu adapter)"
+_TYPES = {"Real": "NPC_REAL", "Boolean": "NPC_BOOLEAN"}
+_CAUSALITY = {"parameter": "NPC_PARAMETER", "calculatedParameter": "NPC_CALCULATED_PARAMETER",
+              "input": "NPC_INPUT", "output": "NPC_OUTPUT", "local": "NPC_LOCAL",
+              "independent": "NPC_INDEPENDENT"}
+_VARIABILITY = {"constant": "NPC_CONSTANT", "fixed": "NPC_FIXED", "tunable": "NPC_TUNABLE",
+                "discrete": "NPC_DISCRETE", "continuous": "NPC_CONTINUOUS"}
+
+
+class NativeBuildError(RuntimeError):
+    """A native FMU cannot be built; the message names the model and the reason."""
+
+
+# --------------------------------------------------------------------- declaration
+def _adapter_script(name: str) -> Path:
+    for folder in ADAPTER_DIRS:
+        script = folder / f"{name}.py"
+        if script.is_file():
+            return script
+    raise NativeBuildError(f"{name}: no Python adapter {name}.py in "
+                           f"{', '.join(str(d) for d in ADAPTER_DIRS)}")
+
+
+def declaration(name: str) -> Element:
+    """The model description the Python twin of ``name`` declares (its ``to_xml()``).
+
+    Parameters
+    ----------
+    name : str
+        Model identifier, one of :data:`NATIVE_MODELS`.
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        ``<fmiModelDescription>`` as pythonfmu and :class:`NpcSlave` write it.
+    """
+    script = _adapter_script(name)
+    for folder in (*map(str, ADAPTER_DIRS), str(ROOT / "src")):
+        if folder not in sys.path:
+            sys.path.insert(0, folder)
+    spec = importlib.util.spec_from_file_location(f"_npc_declaration_{name}", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    cls = getattr(module, name, None)
+    if cls is None:
+        raise NativeBuildError(f"{name}: {script} defines no class {name}")
+    instance = cls(instance_name=f"{name}-declaration")
+    return instance.to_xml()
+
+
+def _pretty(root: Element) -> str:
+    return minidom.parseString(tostring(root, encoding="unicode")).toprettyxml(indent="  ")
+
+
+def model_description(name: str, declared: Optional[Element] = None) -> str:
+    """The native FMU's ``modelDescription.xml``: the declaration, natively implemented.
+
+    Kept verbatim: units, type definitions, log categories, default experiment, every
+    ``ScalarVariable`` and the model structure. Changed: the generation tool, the GUID
+    (a hash of the description, so an unchanged model keeps it) and ``<CoSimulation>``
+    (no execution tool; FMU state get/set and serialisation; the ``<SourceFiles>``).
+    """
+    root = declared if declared is not None else declaration(name)
+    root.set("generationTool", GENERATION_TOOL)
+    root.attrib.pop("generationDateAndTime", None)
+    cs = root.find("CoSimulation")
+    if cs is None:
+        raise NativeBuildError(f"{name}: the declaration has no <CoSimulation>")
+    keep = {"modelIdentifier": name}
+    cs.attrib.clear()
+    cs.attrib.update(keep)
+    cs.set("needsExecutionTool", "false")
+    cs.set("canHandleVariableCommunicationStepSize", "true")
+    cs.set("canInterpolateInputs", "false")
+    cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
+    cs.set("canNotUseMemoryManagementFunctions", "true")
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canSerializeFMUstate", "true")
+    cs.set("providesDirectionalDerivative", "false")
+    for child in list(cs):
+        cs.remove(child)
+    files = SubElement(cs, "SourceFiles")
+    for source in _c_sources(name):
+        SubElement(files, "File", name=source.name)
+    root.set("guid", "{00000000-0000-0000-0000-000000000000}")
+    digest = hashlib.sha256(tostring(root)).hexdigest()
+    root.set("guid", "{" + str(uuid.UUID(digest[:32])) + "}")
+    return _pretty(root)
+
+
+# -------------------------------------------------------------------- C header
+def _c_double(text: Optional[str]) -> str:
+    value = float(text) if text is not None else 0.0
+    return value.hex() if value == value and abs(value) != float("inf") else (
+        "(1.0 / 0.0)" if value > 0 else "(-1.0 / 0.0)" if value < 0 else "(0.0 / 0.0)")
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def config_header(name: str, description_xml: str) -> str:
+    """``config.h`` of a native model, from its ``modelDescription.xml`` alone.
+
+    Value references as an enum ``vr_<name>``, the variable table (type, causality,
+    variability, start, min and max, a ``declaredType``'s min/max when the variable has
+    none) and ``DIRECT_FEEDTHROUGH`` from the outputs' ``dependencies``.
+    """
+    from xml.etree.ElementTree import fromstring
+
+    root = fromstring(description_xml)
+    types: Dict[str, Dict[str, str]] = {}
+    for t in root.iter("SimpleType"):
+        child = next(iter(t), None)
+        if child is not None:
+            types[t.get("name")] = dict(child.attrib)
+    variables = list(root.find("ModelVariables"))
+    rows, enum = [], []
+    for index, sv in enumerate(variables):
+        vname = sv.get("name")
+        if not vname.isidentifier():
+            raise NativeBuildError(f"{name}: variable {vname!r} is not a C identifier")
+        vr = int(sv.get("valueReference"))
+        if vr != index:
+            raise NativeBuildError(f"{name}: variable {vname} has valueReference {vr}, "
+                                   f"expected {index} (the glue indexes by value reference)")
+        kind = sv[0]
+        if kind.tag not in _TYPES:
+            raise NativeBuildError(f"{name}: variable {vname} is of type {kind.tag}, which "
+                                   f"the native glue does not support")
+        attrs = dict(types.get(kind.get("declaredType"), {}))
+        attrs.update(kind.attrib)
+        causality = sv.get("causality", "local")
+        variability = sv.get("variability", "continuous")
+        if kind.tag == "Boolean":
+            start = "1.0" if attrs.get("start") == "true" else "0.0"
+        else:
+            start = _c_double(attrs.get("start"))
+        has_min, has_max = "min" in attrs, "max" in attrs
+        rows.append(f"    {{{_c_string(vname)}, {_TYPES[kind.tag]}, {_CAUSALITY[causality]}, "
+                    f"{_VARIABILITY[variability]}, {start}, {int(has_min)}, "
+                    f"{_c_double(attrs.get('min'))}, {int(has_max)}, "
+                    f"{_c_double(attrs.get('max'))}}}")
+        enum.append(f"    vr_{vname} = {vr}")
+    structure = root.find("ModelStructure")
+    outputs = structure.find("Outputs") if structure is not None else None
+    feedthrough = any((u.get("dependencies") is None or u.get("dependencies").strip())
+                      for u in (outputs if outputs is not None else []))
+    guid = root.get("guid")
+    table = ", \\\n".join(rows)
+    return f"""/* Generated by taylor_npc.fmi.native from the declaration of the Python twin
+ * ({name}.py through modelDescription.xml). Do not edit: rebuild. */
+#ifndef CONFIG_H
+#define CONFIG_H
+
+#define MODEL_NAME "{name}"
+#define MODEL_GUID "{guid}"
+#define N_VARIABLES {len(variables)}
+#define DIRECT_FEEDTHROUGH {int(feedthrough)}
+
+enum {{
+{(","+chr(10)).join(enum)}
+}};
+
+#define NPC_VARIABLE_TABLE {{ \\
+{table} \\
+}}
+
+#include "{name}.h"
+
+#endif /* CONFIG_H */
+"""
+
+
+# ------------------------------------------------------------------- sources
+def _c_sources(name: str) -> List[Path]:
+    model = NATIVE / "models" / f"{name}.c"
+    if not model.is_file():
+        raise NativeBuildError(f"{name}: no native model {model}")
+    return [NATIVE / "src" / "fmi2.c", NATIVE / "src" / "npc_core.c", model]
+
+
+def _headers(name: str) -> List[Path]:
+    """The standard FMI headers, the glue's and the model's own (those it includes)."""
+    models = NATIVE / "models"
+    text = (models / f"{name}.c").read_text(encoding="utf-8")
+    own = [models / f"{name}.h"] + [
+        models / line.split('"')[1] for line in text.splitlines()
+        if line.startswith('#include "') and (models / line.split('"')[1]).is_file()]
+    return [*sorted((NATIVE / "include").glob("*.h")), *sorted((NATIVE / "src").glob("*.h")),
+            *dict.fromkeys(own)]
+
+
+def stage_sources(name: str, sources_dir: Path, description_xml: str) -> List[Path]:
+    """Write the FMU's ``sources/``: everything a C99 compiler needs, nothing else.
+
+    Returns the ``.c`` files (the ``<SourceFiles>`` of the model description).
+    """
+    sources_dir.mkdir(parents=True, exist_ok=True)
+    for path in (*_c_sources(name), *_headers(name)):
+        shutil.copy2(path, sources_dir / path.name)
+    (sources_dir / "config.h").write_text(config_header(name, description_xml),
+                                          encoding="utf-8")
+    return [sources_dir / p.name for p in _c_sources(name)]
+
+
+# ------------------------------------------------------------------ binaries
+def _gcc_linux64(sources: Sequence[Path], include: Path, out: Path) -> List[str]:
+    return ["gcc", *CFLAGS, "-fPIC", "-shared", "-fvisibility=hidden",
+            '-DFMI2_Export=__attribute__((visibility("default")))',
+            f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
+
+
+#: platform -> (binary suffix, compile command builder(sources, include dir, output)).
+PLATFORMS: Dict[str, tuple] = {
+    "linux64": (".so", _gcc_linux64),
+}
+
+
+def compile_binary(name: str, platform: str, sources_dir: Path, out_dir: Path) -> Path:
+    """Compile ``binaries/<platform>/<name><suffix>`` from ``sources_dir`` alone."""
+    if platform not in PLATFORMS:
+        raise NativeBuildError(f"{name}: unknown platform {platform!r}; known: "
+                               f"{', '.join(PLATFORMS)}")
+    suffix, command = PLATFORMS[platform]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = out_dir / f"{name}{suffix}"
+    sources = [sources_dir / p.name for p in _c_sources(name)]
+    cmd = command(sources, sources_dir, out)
+    if shutil.which(cmd[0]) is None:
+        raise NativeBuildError(f"{name}: compiler {cmd[0]} for {platform} not found")
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise NativeBuildError(f"{name}: {platform} compilation failed:\n{run.stderr}")
+    return out
+
+
+def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "build" / "fmus" / "native",
+                 platforms: Sequence[str] = ("linux64",)) -> List[Path]:
+    """Build native source-code FMUs with a binary per platform.
+
+    Parameters
+    ----------
+    names : iterable of str, optional
+        Model identifiers (default: all of :data:`NATIVE_MODELS`).
+    dest : pathlib.Path
+        Where ``<Model>.fmu`` is written (default ``build/fmus/native``).
+    platforms : sequence of str
+        Keys of :data:`PLATFORMS`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The FMUs, in the order of ``names``.
+    """
+    names = list(NATIVE_MODELS if not names else names)
+    unknown = sorted(set(names) - set(NATIVE_MODELS))
+    if unknown:
+        raise NativeBuildError(f"no native twin of {', '.join(unknown)}; known: "
+                               f"{', '.join(NATIVE_MODELS)}")
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    built = []
+    for name in names:
+        xml = model_description(name)
+        with tempfile.TemporaryDirectory(prefix=f"npc_native_{name}_") as tmp:
+            tmp = Path(tmp)
+            stage_sources(name, tmp / "sources", xml)
+            (tmp / "modelDescription.xml").write_text(xml, encoding="utf-8")
+            for platform in platforms:
+                compile_binary(name, platform, tmp / "sources", tmp / "binaries" / platform)
+            target = dest / f"{name}.fmu"
+            partial = target.with_suffix(".fmu.part")
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+                for path in sorted(tmp.rglob("*")):
+                    if path.is_file():
+                        z.write(path, path.relative_to(tmp).as_posix())
+            os.replace(partial, target)
+        built.append(target)
+    return built
