@@ -28,6 +28,16 @@ def fmus(tmp_path_factory, build_module):
 
 
 @pytest.fixture(scope="session")
+def native_fmus(fmus):
+    """The native C twins (``taylor_npc.fmi.native.build_native``), built once per session
+    into ``native/`` beside the Python FMUs, where ``fmus: native`` finds them."""
+    from taylor_npc.fmi.native import build_native
+
+    dest = next(iter(fmus.values())).parent / "native"
+    return {path.stem: path for path in build_native(dest=dest)}
+
+
+@pytest.fixture(scope="session")
 def c_host(tmp_path_factory):
     """``tests/c_host/fmi2_host.c`` compiled with gcc against fmpy's FMI 2 headers."""
     fmpy = pytest.importorskip("fmpy")

@@ -59,13 +59,26 @@ static const char *mode_name(int mode) {
     }
 }
 
+/* The message is the logger's format argument (hosts that cannot format varargs, such
+ * as fmpy's Python callback, print it as it is): a '%' in it is doubled. */
+static void escape_percent(const char *text, char *out, size_t size) {
+    size_t j = 0;
+    for (; *text && j + 2 < size; text++) {
+        if (*text == '%') out[j++] = '%';
+        out[j++] = *text;
+    }
+    out[j] = '\0';
+}
+
 static void log_message(npc_instance *c, fmi2Status status, const char *text) {
     static const char *categories[] = {"logAll", "logStatusWarning", "logStatusDiscard",
                                        "logStatusError", "logStatusFatal", "logAll"};
+    char escaped[2 * (NPC_NAME_SIZE + NPC_MESSAGE_SIZE + 160)];
     if (!c->callbacks.logger) return;
     if (status == fmi2OK && !c->logging_on) return;
+    escape_percent(text, escaped, sizeof escaped);
     c->callbacks.logger(c->callbacks.componentEnvironment, c->name, status,
-                        categories[status <= fmi2Pending ? status : 0], "%s", text);
+                        categories[status <= fmi2Pending ? status : 0], escaped);
 }
 
 int npc_fail(npc_instance *c, const char *format, ...) {
@@ -78,7 +91,7 @@ int npc_fail(npc_instance *c, const char *format, ...) {
 
 /* Log `where: message` as an error, enter the Error state, return fmi2Error. */
 static fmi2Status error(npc_instance *c, const char *where) {
-    char text[NPC_MESSAGE_SIZE + 96];
+    char text[NPC_NAME_SIZE + NPC_MESSAGE_SIZE + 160];
     snprintf(text, sizeof text, "%s: %s: %s", c->name, where, c->message);
     log_message(c, fmi2Error, text);
     c->x.mode = MODE_ERROR;
@@ -90,7 +103,7 @@ static int allowed(npc_instance *c, const char *call, int modes) {
     if (c->x.mode & modes) return 1;
     npc_fail(c, "illegal call in state %s", mode_name(c->x.mode));
     {
-        char text[NPC_MESSAGE_SIZE + 96];
+        char text[NPC_NAME_SIZE + NPC_MESSAGE_SIZE + 160];
         snprintf(text, sizeof text, "%s: %s: %s", c->name, call, c->message);
         log_message(c, fmi2Error, text);
     }
@@ -201,14 +214,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     const char *problem = NULL;
     (void)fmuResourceLocation;
     (void)visible;
-    if (!instanceName || !instanceName[0]) problem = "instanceName is empty";
-    else if (fmuType != fmi2CoSimulation) problem = MODEL_NAME " supports co-simulation only";
+    if (!instanceName || !instanceName[0]) problem = "fmi2Instantiate: instanceName is empty";
+    else if (fmuType != fmi2CoSimulation)
+        problem = "fmi2Instantiate: " MODEL_NAME " supports co-simulation only";
     else if (!fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0)
-        problem = "GUID does not match the modelDescription.xml of " MODEL_NAME;
+        problem = "fmi2Instantiate: GUID does not match the modelDescription.xml of " MODEL_NAME;
     if (problem) {
         if (functions && functions->logger)
             functions->logger(functions->componentEnvironment, instanceName ? instanceName : "?",
-                              fmi2Error, "logStatusError", "fmi2Instantiate: %s", problem);
+                              fmi2Error, "logStatusError", problem);
         return NULL;
     }
     c = (npc_instance *)calloc(1, sizeof *c);

@@ -491,8 +491,8 @@ void npc_expm(int n, const double *A_in, double *E) {
         {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
          1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
          33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0}};
-    double A[NMAX * NMAX], P[7][NMAX * NMAX], U[NMAX * NMAX], V[NMAX * NMAX];
-    double W[NMAX * NMAX], T[NMAX * NMAX];
+    double A[NMAX * NMAX] = {0}, P[7][NMAX * NMAX] = {{0}}, U[NMAX * NMAX] = {0};
+    double V[NMAX * NMAX] = {0}, W[NMAX * NMAX] = {0}, T[NMAX * NMAX] = {0};
     int nn = n * n, i, j, s = 0, which = 4, m;
     double nrm = norm1(n, A_in);
     for (i = 0; i < nn; i++) A[i] = A_in[i];

@@ -7,8 +7,10 @@ Study file::
 Parameters are every parameter of every FMU of the system, named
 ``component.variable`` as in the system file (``controller.theta``,
 ``plant.delta_m2``), with the system file's values (else the FMU's start
-values) as defaults, plus ``experiment.stop``.  Boolean and Integer FMU
-variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
+values) as defaults, plus ``experiment.stop`` and ``system.fmus``, the index in
+:data:`taylor_npc.system.TWINS` of the twins that run (default: the file's ``fmus``;
+the group ``fmus`` names them, so ``grid: {fmus: [python, native]}`` runs every case
+on both).  Boolean and Integer FMU variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
 ``mismatch`` exist when a component has the arm plant's mismatch parameters.
 Signals are the recorded ``component.variable`` of the master.
 """
@@ -20,7 +22,10 @@ from typing import Any, Mapping
 
 from .backends import Group, RunFailure, RunResult, register_backend
 
-__all__ = ["CosimSystem"]
+__all__ = ["CosimSystem", "TWINS_KEY"]
+
+#: The study parameter that selects the twins (an index in ``taylor_npc.system.TWINS``).
+TWINS_KEY = "system.fmus"
 
 #: The paper's mismatch (Section 3.2), by plant parameter.
 _PAPER_MISMATCH = {"delta_m2": 5.0, "delta_l2": 0.3, "delta_I2": 1.0 / 6.0, "f_v": 10.0, "f_c": 10.0}
@@ -36,13 +41,15 @@ class CosimSystem:
 
     def __init__(self, path: Path):
         from .fmu_description import describe_fmu
-        from .system import load_system
+        from .system import TWINS, load_system
 
         self.path = Path(path)
         self.spec = load_system(self.path)
+        self._specs = {self.spec.fmus: self.spec}
         self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
         self._defaults: dict[str, float] = {"experiment.stop": self.spec.stop}
         self._types: dict[str, str] = {"experiment.stop": "Real"}
+        self._defaults[TWINS_KEY] = float(TWINS.index(self.spec.fmus))
         for name, desc in self.descs.items():
             given = self.spec.components[name].parameters
             for var in desc.variables.values():
@@ -63,7 +70,9 @@ class CosimSystem:
         return dict(self._defaults)
 
     def groups(self) -> dict[str, Group]:
-        out = {}
+        from .system import TWINS
+
+        out = {"fmus": Group((TWINS_KEY,), {n: (float(i),) for i, n in enumerate(TWINS)})}
         for comp, desc in self.descs.items():
             if all(p in desc.variables for p in _GROUPS["mismatch"]):
                 for gname, names in _GROUPS.items():
@@ -86,19 +95,36 @@ class CosimSystem:
         from .cosim import run_system
 
         overrides: dict[str, Any] = {}
+        spec = self._twin(parameters.get(TWINS_KEY, self._defaults[TWINS_KEY]))
         for key, value in parameters.items():
-            if key == "experiment.stop":
+            if key in ("experiment.stop", TWINS_KEY):
                 continue
             kind = self._types.get(key)
             if kind is None:
                 raise RunFailure(f"system {self.spec.name!r} has no parameter {key!r}")
             overrides[key] = bool(value) if kind == "Boolean" else int(value) if kind == "Integer" else float(value)
         stop = parameters.get("experiment.stop", self.spec.stop)
-        res = run_system(self.spec.with_parameters(overrides), stop=stop)
+        res = run_system(spec.with_parameters(overrides), stop=stop)
         result = RunResult(res.t, res.signals, res.info)
         if res.error is not None:
             raise RunFailure(res.error, partial=result)
         return result
+
+
+    def _twin(self, index: float):
+        """The system with the twins ``TWINS[index]`` (loaded once, validated like the file)."""
+        from .system import TWINS, SystemFileError, load_system
+
+        i = int(index)
+        if i != index or not 0 <= i < len(TWINS):
+            raise RunFailure(f"{TWINS_KEY} must be one of 0..{len(TWINS) - 1} "
+                             f"({', '.join(TWINS)}), got {index!r}")
+        if TWINS[i] not in self._specs:
+            try:
+                self._specs[TWINS[i]] = load_system(self.path, fmus=TWINS[i])
+            except SystemFileError as exc:
+                raise RunFailure(str(exc)) from None
+        return self._specs[TWINS[i]]
 
 
 def _load(spec: Mapping[str, Any], base_dir: Path) -> CosimSystem:

@@ -5,6 +5,8 @@ Layout::
     system: arm-paper                  # name, required
     description: free text
     fmu_dir: ../build/fmus             # optional; where `fmu:` names are looked up
+    fmus: python                       # optional: python (default) or native, the C twins
+                                       # (`build_fmu.py --native`), looked up in native/
     experiment: {start: 0.0, stop: 3.0, step: 0.001}   # step: base communication step, s
     components:
       reference: {fmu: ArmReference.fmu}
@@ -20,7 +22,8 @@ Layout::
 
 An FMU named in ``fmu:`` is looked up, in order, relative to the system file,
 in ``$TAYLOR_NPC_FMU_DIR``, in ``fmu_dir`` (relative to the system file) and in
-``./build/fmus``.  The file is validated completely before anything runs:
+``./build/fmus``; with ``fmus: native`` in the ``native/`` folder of each of these
+(the native twin has the same file name, variables and behaviour).  The file is validated completely before anything runs:
 structure by a JSON schema, then every name against the FMUs' model
 descriptions.  Each problem is one line ``FILE:LINE: KEY.PATH: message``.
 """
@@ -92,6 +95,7 @@ class SystemSpec:
     record: list[tuple[str, str]] = field(default_factory=list)
     description: str = ""
     source: Path | None = None
+    fmus: str = "python"
 
     def with_parameters(self, overrides: dict[str, Any]) -> "SystemSpec":
         """A copy with ``{"component.parameter": value}`` overrides applied (not re-validated)."""
@@ -104,8 +108,11 @@ class SystemSpec:
                 raise KeyError(f"no component {comp!r} in system {self.name!r} (override {key!r})")
             comps[comp].parameters[var] = value
         return SystemSpec(self.name, comps, list(self.connections), self.start, self.stop, self.step,
-                          list(self.record), self.description, self.source)
+                          list(self.record), self.description, self.source, self.fmus)
 
+
+#: The twins a system file can name with ``fmus:``: pythonfmu FMUs or their native C twins.
+TWINS = ("python", "native")
 
 _IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
 _CONN = re.compile(rf"^\s*({_IDENT})\.(\S+)\s*->\s*({_IDENT})\.(\S+)\s*$")
@@ -120,6 +127,7 @@ SCHEMA: dict[str, Any] = {
         "system": {"type": "string", "minLength": 1},
         "description": {"type": "string"},
         "fmu_dir": {"type": "string"},
+        "fmus": {"enum": list(TWINS)},
         "experiment": {
             "type": "object",
             "additionalProperties": False,
@@ -151,15 +159,17 @@ SCHEMA: dict[str, Any] = {
 }
 
 
-def find_fmu(name: str, base_dir: Path, fmu_dir: str | None = None) -> Path | None:
+def find_fmu(name: str, base_dir: Path, fmu_dir: str | None = None,
+             fmus: str = "python") -> Path | None:
     """Resolve an FMU file name by the search order of the module docstring."""
-    candidates = [base_dir / name]
+    sub = "native" if fmus == "native" else ""
+    candidates = [base_dir / sub / name]
     env = os.environ.get("TAYLOR_NPC_FMU_DIR")
     if env:  # an explicit choice for this run wins over the file's default folder
-        candidates.append(Path(env) / name)
+        candidates.append(Path(env) / sub / name)
     if fmu_dir:
-        candidates.append(base_dir / fmu_dir / name)
-    candidates.append(Path.cwd() / "build" / "fmus" / name)
+        candidates.append(base_dir / fmu_dir / sub / name)
+    candidates.append(Path.cwd() / "build" / "fmus" / sub / name)
     for c in candidates:
         if c.is_file():
             return c.resolve()
@@ -180,7 +190,8 @@ def _schema_message(err: jsonschema.ValidationError) -> str:
     return err.message
 
 
-def load_system(path: str | Path, overrides: dict[str, Any] | None = None) -> SystemSpec:
+def load_system(path: str | Path, overrides: dict[str, Any] | None = None,
+                fmus: str | None = None) -> SystemSpec:
     """Read and validate a system file.
 
     Parameters
@@ -189,6 +200,8 @@ def load_system(path: str | Path, overrides: dict[str, Any] | None = None) -> Sy
     overrides : dict, optional
         ``{"component.parameter": value}`` applied before validation, so a
         study's parameters are checked against the FMUs like the file's own.
+    fmus : {"python", "native"}, optional
+        The twins to run, in place of the file's ``fmus`` key.
 
     Raises
     ------
@@ -199,11 +212,12 @@ def load_system(path: str | Path, overrides: dict[str, Any] | None = None) -> Sy
     if not path.is_file():
         raise SystemFileError([f"{path}: system file not found"])
     data, marks, errors = load_yaml_with_marks(path.read_text(), str(path))
-    return system_from_dict(data, path, marks, errors, overrides)
+    return system_from_dict(data, path, marks, errors, overrides, fmus)
 
 
 def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None = None,
-                     overrides: dict[str, Any] | None = None) -> SystemSpec:
+                     overrides: dict[str, Any] | None = None,
+                     fmus: str | None = None) -> SystemSpec:
     """Validate an already parsed system document (see :func:`load_system`)."""
     from .fmu_description import describe_fmu  # fmpy is needed only from here on
 
@@ -223,6 +237,9 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
     if errors:
         raise SystemFileError(errors)
 
+    if fmus is not None and fmus not in TWINS:
+        raise SystemFileError([f"{fname}: fmus: must be one of {', '.join(TWINS)}, got {fmus!r}"])
+    twins = fmus or data.get("fmus", "python")
     exp = data["experiment"]
     start, stop, step = float(exp.get("start", 0.0)), float(exp["stop"]), float(exp["step"])
     if not stop > start:
@@ -231,10 +248,11 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
     comps: dict[str, ComponentSpec] = {}
     descs = {}
     for name, c in data["components"].items():
-        fmu = find_fmu(c["fmu"], base, data.get("fmu_dir"))
+        fmu = find_fmu(c["fmu"], base, data.get("fmu_dir"), twins)
         if fmu is None:
-            err(("components", name, "fmu"), f"FMU {c['fmu']!r} not found (looked next to the file, in "
-                "$TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; run `python build_fmu.py`)")
+            where, build = ("native/ of ", " --native") if twins == "native" else ("", "")
+            err(("components", name, "fmu"), f"FMU {c['fmu']!r} not found (looked in {where}the file's "
+                f"folder, $TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; run `python build_fmu.py{build}`)")
             continue
         try:
             descs[name] = describe_fmu(fmu)
@@ -313,7 +331,7 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
         raise SystemFileError(errors)
     return SystemSpec(
         name=data["system"], components=comps, connections=connections, start=start, stop=stop, step=step,
-        record=record, description=data.get("description", ""), source=path,
+        record=record, description=data.get("description", ""), source=path, fmus=twins,
     )
 
 

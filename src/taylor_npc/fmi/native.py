@@ -46,9 +46,13 @@ ADAPTER_DIRS = (ROOT / "fmu_src", ROOT / "plants")
 NATIVE_MODELS = ("ArmController", "UnicycleController", "ArmReference", "UnicycleReference",
                  "TwoLinkArm", "Unicycle", "ComputedTorqueController", "KanayamaController")
 
-#: C flags every build uses: strict C99, and no contraction of a*b+c into an FMA, which
-#: would change the rounding the parity with the Python twin relies on.
-CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-ffp-contract=off")
+#: C flags of the binaries built here: strict C99; no contraction of a*b+c into an FMA
+#: and no folding of pow(x, 2) into x*x, both of which change a rounding the Python twin
+#: does not make (CPython's ``x**2`` calls libm's pow; a 1-ulp difference in the step-size
+#: controller's error moves every later step). The sources build with any C99 compiler
+#: and flags; those two only keep the binaries equal to the Python twin to the bit.
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-ffp-contract=off",
+          "-fno-builtin-pow")
 
 GENERATION_TOOL = "taylor-npc native (declaration from the pythonfmu adapter)"
 _TYPES = {"Real": "NPC_REAL", "Boolean": "NPC_BOOLEAN"}
@@ -259,7 +263,6 @@ def stage_sources(name: str, sources_dir: Path, description_xml: str) -> List[Pa
 # ------------------------------------------------------------------ binaries
 def _gcc_linux64(sources: Sequence[Path], include: Path, out: Path) -> List[str]:
     return ["gcc", *CFLAGS, "-fPIC", "-shared", "-fvisibility=hidden",
-            '-DFMI2_Export=__attribute__((visibility("default")))',
             f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
 
 

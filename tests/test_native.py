@@ -1,0 +1,501 @@
+"""The native C twins (issue 14): equal to the Python FMUs, built from their sources alone.
+
+Parity
+    Every shipped system co-simulated by the fmpy master with the Python FMUs and with
+    their native twins (``fmus: native``), compared over the whole run.
+Gains
+    The closed forms in C (``native/src/npc_core.c``) against :mod:`taylor_npc.gains`.
+Interface
+    Same variables, attributes and model structure as the Python twin; fmpy's validator
+    and ``fmutool -check`` find nothing.
+Sources
+    ``sources/`` alone compiled with ``gcc -std=c99 -Wall -Wextra -Werror -pedantic``
+    and run; a closed loop in a C host under AddressSanitizer and UBSan.
+FMI
+    State machine, statuses and messages, FMU state and its serialisation, reset.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fmpy")
+from fmpy import read_model_description, simulate_fmu  # noqa: E402
+
+from conftest import report  # noqa: E402
+from fmpy_tools import ERROR, OK, Instance  # noqa: E402
+from taylor_npc.fmi.native import NATIVE, NATIVE_MODELS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SYSTEMS = ROOT / "studies" / "systems"
+PAPER_MISMATCH = {"plant.delta_m2": 5.0, "plant.delta_l2": 0.3, "plant.delta_I2": 1.0 / 6.0,
+                  "plant.f_v": 10.0, "plant.f_c": 10.0}
+STRICT = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+
+#: (system, overrides, stop or None for the whole run): every shipped system with a twin,
+#: with and without observer, integral action, mismatch and friction.
+PARITY = [
+    ("arm", {}, None),
+    ("arm", {"controller.integral": True, **PAPER_MISMATCH}, None),
+    ("arm", {"controller.observer": False}, 1.0),
+    ("arm", {"controller.integral": True, "controller.printed_alpha": True,
+             "controller.R_11": 1e-8, "controller.R_22": 1e-8}, 1.0),
+    ("arm", {"controller.ping": True, "controller.R_11": 1e-8, "controller.R_22": 1e-8}, 1.0),
+    ("arm", {"controller.tau_max1": 50.0, "controller.tau_max2": 20.0,
+             "plant.f_v": 10.0, "plant.f_c": 10.0}, 1.0),
+    ("arm-computed-torque", {}, None),
+    ("arm-computed-torque", {"controller.integral": True, "controller.observer": False,
+                             **PAPER_MISMATCH}, 1.0),
+    ("unicycle", {}, None),
+    ("unicycle", {"controller.wrap_angle": True, "controller.v_max": 20.0,
+                  "controller.w_max": 30.0, "plant.d": 0.4}, 1.0),
+    ("unicycle-kanayama", {}, None),
+    ("unicycle-kanayama", {"controller.d": 0.5}, 1.0),
+]
+#: Shipped systems without a native twin, and why.
+NO_TWIN = {"arm-nmpc": "NmpcController solves a nonlinear program on line with casadi; "
+                       "it has no closed form to write in C"}
+#: (positions and velocities: absolute, rad / m; inputs: relative to their max)
+STATES = {"arm": ["plant.q1", "plant.q2", "plant.q_dot1", "plant.q_dot2"],
+          "unicycle": ["plant.x", "plant.y", "plant.theta"]}
+INPUTS = {"arm": ["controller.tau1", "controller.tau2"],
+          "unicycle": ["controller.v", "controller.w"]}
+
+
+def test_every_shipped_system_has_a_parity_case_or_a_reason():
+    shipped = {p.stem for p in SYSTEMS.glob("*.yaml")}
+    covered = {name for name, _, _ in PARITY}
+    assert shipped == covered | set(NO_TWIN), shipped ^ (covered | set(NO_TWIN))
+    assert not covered & set(NO_TWIN)
+
+
+@pytest.mark.parametrize("system, overrides, stop", PARITY,
+                         ids=[f"{s}-{i}" for i, (s, _, _) in enumerate(PARITY)])
+def test_native_twins_equal_python_twins_in_the_master(system, overrides, stop, fmus,
+                                                       native_fmus, monkeypatch):
+    from taylor_npc.cosim import run_system
+    from taylor_npc.system import load_system
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    runs = {}
+    for twins in ("python", "native"):
+        spec = load_system(SYSTEMS / f"{system}.yaml", overrides or None, fmus=twins)
+        assert spec.fmus == twins
+        assert all((c.fmu.parent.name == "native") == (twins == "native")
+                   for c in spec.components.values())
+        runs[twins] = run_system(spec, stop=stop)
+        assert runs[twins].error is None, runs[twins].error
+    py, nat = runs["python"], runs["native"]
+    expected_rows = round(((stop or spec.stop) - spec.start) / spec.step) + 1
+    assert len(py.t) == len(nat.t) == expected_rows
+    np.testing.assert_array_equal(py.t, nat.t)
+    kind = "arm" if system.startswith("arm") else "unicycle"
+    d_state = max(np.max(np.abs(np.asarray(py.signals[k]) - np.asarray(nat.signals[k])))
+                  for k in STATES[kind])
+    d_input = max(np.max(np.abs(np.asarray(py.signals[k]) - np.asarray(nat.signals[k])))
+                  / np.max(np.abs(py.signals[k])) for k in INPUTS[kind])
+    moved = max(np.ptp(py.signals[k]) for k in STATES[kind])
+    report(f"parity {system} {overrides} to {stop or spec.stop} s",
+           f"max |d state| = {d_state:.2e}, max relative |d input| = {d_input:.2e}")
+    assert moved > 1e-3  # the loop did something
+    assert d_state <= 1e-9
+    assert d_input <= 1e-9
+
+
+# ------------------------------------------------------------------------ gains
+@pytest.fixture(scope="module")
+def core_lib(tmp_path_factory):
+    """``npc_core.c`` as a shared library (with a stand-in for the glue's npc_fail)."""
+    out = tmp_path_factory.mktemp("npc_core")
+    stub = out / "stub.c"
+    stub.write_text('#include "npc_status.h"\nint npc_fail(npc_instance *c, const char *f, '
+                    '...) { (void)c; (void)f; return 1; }\n')
+    lib = out / "libnpc_core.so"
+    subprocess.run([*STRICT, "-O2", "-ffp-contract=off", "-fPIC", "-shared",
+                    f"-I{NATIVE / 'src'}", str(NATIVE / "src" / "npc_core.c"), str(stub),
+                    "-o", str(lib), "-lm"], check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def _doubles(values):
+    return (ctypes.c_double * len(values))(*values)
+
+
+def _rel(native, core):
+    native, core = np.asarray(native, float), np.asarray(core, float)
+    scale = np.where(core == 0.0, 1.0, np.abs(core))
+    return float(np.max(np.abs(native - core) / scale))
+
+
+def test_arm_alphas_in_c_equal_the_core_for_random_h_and_weights(core_lib, rng):
+    from taylor_npc.law_arm import arm_alphas
+
+    worst = 0.0
+    for _ in range(50):
+        h = 10 ** rng.uniform(-3, -0.5)
+        Q0, Q1, Q2 = (10 ** rng.uniform(-2, 6, size=2) for _ in range(3))
+        for integral in (False, True):
+            for printed in (False, True):
+                for ping in (False, True):
+                    out = (ctypes.c_double * 16)()
+                    core_lib.npc_arm_alphas(ctypes.c_double(h), _doubles(Q1), _doubles(Q2),
+                                            _doubles(Q0) if integral else None, printed, ping,
+                                            out)
+                    core = arm_alphas(h, np.diag(Q1), np.diag(Q2),
+                                      np.diag(Q0) if integral else None,
+                                      "printed" if printed else "exact",
+                                      "ping" if ping else "horizon")
+                    expected = np.array([core[f"alpha_{k}"].ravel() for k in range(4)])
+                    worst = max(worst, _rel(np.array(out[:]).reshape(4, 4), expected))
+    report("max relative difference of alpha_0..3 (C vs taylor_npc.gains)", f"{worst:.1e}")
+    assert worst <= 1e-12
+
+
+def test_unicycle_gains_in_c_equal_the_core(core_lib, rng):
+    from taylor_npc.gains import general_gains
+
+    worst = 0.0
+    for _ in range(50):
+        h = 10 ** rng.uniform(-3, -0.5)
+        Q = 10 ** rng.uniform(-2, 6, size=3)
+        K, G, V = (ctypes.c_double * 9)(), (ctypes.c_double * 9)(), (ctypes.c_double * 9)()
+        core_lib.npc_unicycle_gains(ctypes.c_double(h), _doubles(Q), K, G, V)
+        cK, cG, cV = general_gains(h, np.diag(Q), [1, 1, 1])
+        worst = max(worst, _rel(K[:], cK.ravel()), _rel(G[:], cG.ravel()),
+                    _rel(V[:], cV[0].ravel()))
+    assert worst <= 1e-12
+
+
+class _Observer(ctypes.Structure):
+    _fields_ = [("L1", ctypes.c_double), ("L2", ctypes.c_double), ("substeps", ctypes.c_int),
+                ("model", ctypes.c_double * 8)]
+
+
+def test_observer_gain_in_c_is_the_solution_of_34(core_lib, rng):
+    from taylor_npc.arm_model import ArmParameters
+    from taylor_npc.observer import GauthierObserver, observer_gain
+
+    class Params(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_double) for n in ArmParameters.names()]
+
+    p = Params(*[getattr(ArmParameters(), n) for n in ArmParameters.names()])
+    for theta in [*10 ** rng.uniform(-1, 3, size=20), 50.0]:
+        Ts = 10 ** rng.uniform(-4, -2)
+        o = _Observer()
+        core_lib.npc_observer_init(ctypes.byref(o), ctypes.c_double(theta), ctypes.c_double(Ts),
+                                   ctypes.byref(p))
+        assert _rel([o.L1, o.L2], observer_gain(theta)) <= 1e-12
+        assert o.substeps == GauthierObserver(ArmParameters(), theta).substeps(Ts)
+
+
+def test_matrix_exponential_in_c_equals_scipy(core_lib, rng):
+    from scipy.linalg import expm
+
+    from taylor_npc.references import ArmReference
+
+    A = ArmReference()._system()[0]
+    for dt in (1e-3, 0.01, 0.1, 1.0, 3.0):
+        out = (ctypes.c_double * 64)()
+        core_lib.npc_expm(8, _doubles((A * dt).ravel()), out)
+        E = expm(A * dt)
+        assert np.max(np.abs(np.array(out[:]).reshape(8, 8) - E)) <= 1e-13 * np.max(np.abs(E))
+    for _ in range(20):
+        M = rng.normal(size=(8, 8)) * 10 ** rng.uniform(-3, 1)
+        out = (ctypes.c_double * 64)()
+        core_lib.npc_expm(8, _doubles(M.ravel()), out)
+        E = expm(M)
+        assert np.max(np.abs(np.array(out[:]).reshape(8, 8) - E)) <= 1e-12 * np.max(np.abs(E))
+
+
+def test_native_arm_law_equals_the_core_for_random_h_q_r(native_fmus, rng):
+    """One sample of the native ArmController against taylor_npc.law_arm.ArmLaw.torque."""
+    from taylor_npc.arm_model import ArmParameters
+    from taylor_npc.law_arm import ArmLaw
+
+    worst = 0.0
+    fmu = Instance(native_fmus["ArmController"], "law")
+    for i in range(30):
+        h = 10 ** rng.uniform(-3, -1)
+        Q1, Q2, Q0 = (10 ** rng.uniform(0, 5, size=2) for _ in range(3))
+        R = 10 ** rng.uniform(-12, -4, size=2)
+        integral, printed, ping = (bool(b) for b in rng.integers(0, 2, size=3))
+        x = rng.uniform(-1, 1, size=4)
+        ref = rng.uniform(-1, 1, size=6)
+        params = dict(h=h, Q1_11=Q1[0], Q1_22=Q1[1], Q2_11=Q2[0], Q2_22=Q2[1], Q0_11=Q0[0],
+                      Q0_22=Q0[1], R_11=R[0], R_22=R[1], observer=False, integral=integral,
+                      printed_alpha=printed, ping=ping)
+        if i:
+            fmu.slave.reset()
+        assert fmu.initialize(**params) == OK
+        fmu.set(q1=x[0], q2=x[1], q_dot1=x[2], q_dot2=x[3], q_ref1=ref[0], q_ref2=ref[1],
+                q_dot_ref1=ref[2], q_dot_ref2=ref[3], q_ddot_ref1=ref[4], q_ddot_ref2=ref[5])
+        tau = fmu.get(["tau1", "tau2"])
+        law = ArmLaw(ArmParameters(), h, Q1, Q2, R, Q0 if integral else None,
+                     "printed" if printed else "exact", "ping" if ping else "horizon")
+        core = law.torque(x, ref[:2], ref[2:4], ref[4:], (0.0, 0.0) if integral else None)
+        worst = max(worst, _rel(tau, core))
+    fmu.free()
+    report("max relative |d tau| of one sample, native vs ArmLaw, random h, Q, R", f"{worst:.1e}")
+    assert worst <= 1e-12
+
+
+# ---------------------------------------------------------------- interface
+def _sources(path):
+    """The ``<SourceFiles>`` of a model description."""
+    md = read_model_description(str(path))
+    return [f for config in md.buildConfigurations for files in config.sourceFileSets
+            for f in files.sourceFiles]
+
+
+def _variables(path):
+    md = read_model_description(str(path))
+    keys = ("name", "valueReference", "type", "causality", "variability", "initial", "start",
+            "min", "max", "unit", "description", "declaredType")
+    out = []
+    for v in md.modelVariables:
+        row = {k: getattr(v, k, None) for k in keys}
+        row["declaredType"] = getattr(v.declaredType, "name", None)
+        out.append(row)
+    deps = [(u.variable.name, [d.name for d in (u.dependencies or [])]) for u in md.outputs]
+    return md, out, deps
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_native_interface_is_the_python_twins(name, fmus, native_fmus):
+    md_py, vars_py, deps_py = _variables(fmus[name])
+    md_nat, vars_nat, deps_nat = _variables(native_fmus[name])
+    assert vars_nat == vars_py
+    assert deps_nat == deps_py
+    ini_py = [(u.variable.name, [d.name for d in u.dependencies or []]) for u in md_py.initialUnknowns]
+    assert [(u.variable.name, [d.name for d in u.dependencies or []])
+            for u in md_nat.initialUnknowns] == ini_py
+    assert (md_nat.defaultExperiment.stopTime, md_nat.defaultExperiment.stepSize) == \
+        (md_py.defaultExperiment.stopTime, md_py.defaultExperiment.stepSize)
+    cs = md_nat.coSimulation
+    assert cs.modelIdentifier == name and not cs.needsExecutionTool
+    assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
+    assert md_nat.guid != md_py.guid
+    with zipfile.ZipFile(native_fmus[name]) as z:
+        names = set(z.namelist())
+    assert f"binaries/linux64/{name}.so" in names
+    listed = _sources(native_fmus[name])
+    assert f"{name}.c" in listed and {f"sources/{f}" for f in listed} <= names
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_native_fmu_validates_with_fmpy_and_fmutool(name, native_fmus):
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(native_fmus[name])) == []
+    fmutool = Path(sys.executable).parent / "fmutool"
+    proc = subprocess.run([str(fmutool), "-input", str(native_fmus[name]), "-check"],
+                          capture_output=True, text=True)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text
+    assert "compliant with FMI-2.0" in text and "No semantic error" in text, text
+    assert "ERROR" not in text, text
+
+
+# ----------------------------------------------------------------- sources
+#: Inputs (start values) that make each FMU's outputs move in a standalone run.
+SOURCE_RUN_INPUTS = {"ArmController": {"q1": 0.3}, "ComputedTorqueController": {"q1": 0.3},
+                     "Unicycle": {"v": 1.0, "w": 0.5},
+                     "UnicycleController": {"x": 1.0, "y": 0.5, "x_dot_ref": 2.0},
+                     "KanayamaController": {"x": 1.0, "x_dot_ref": 2.0, "y": 0.5}}
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_sources_alone_build_strictly_and_run_as_the_shipped_binary(name, native_fmus, tmp_path):
+    fmu = native_fmus[name]
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(tmp_path / "unzipped")
+    sources = tmp_path / "sources"
+    shutil.copytree(tmp_path / "unzipped" / "sources", sources)
+    listed = _sources(fmu)
+    lib = tmp_path / f"{name}.so"
+    proc = subprocess.run([*STRICT, "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+                                          *[str(sources / f) for f in listed], "-o", str(lib), "-lm"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rebuilt = tmp_path / "rebuilt"
+    shutil.copytree(tmp_path / "unzipped", rebuilt)
+    shutil.copy(lib, rebuilt / "binaries" / "linux64" / f"{name}.so")
+    start = SOURCE_RUN_INPUTS.get(name, {})
+    a = simulate_fmu(str(tmp_path / "unzipped"), stop_time=0.2, output_interval=1e-3,
+                     start_values=start)
+    b = simulate_fmu(str(rebuilt), stop_time=0.2, output_interval=1e-3, start_values=start)
+    assert len(a) == len(b) == 201
+    for field in a.dtype.names:
+        np.testing.assert_allclose(b[field], a[field], rtol=1e-12, atol=1e-300)
+    outputs = [v.name for v in read_model_description(str(fmu)).modelVariables
+               if v.causality == "output"]
+    if name in ("UnicycleController", "KanayamaController"):  # no memory: constant outputs
+        assert all(a["v"] != 0.0) and all(a["w"] != 0.0)
+    else:
+        assert any(np.ptp(a[o]) > 0 for o in outputs)
+
+
+def test_closed_loop_in_a_sanitized_c_host_reports_nothing(native_fmus, tmp_path):
+    """ArmController + TwoLinkArm from sources/, and the host, built with ASan and UBSan."""
+    import fmpy
+
+    san = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all"]
+    libs, args = {}, []
+    for name in ("ArmController", "TwoLinkArm"):
+        with zipfile.ZipFile(native_fmus[name]) as z:
+            z.extractall(tmp_path / name)
+        src = tmp_path / name / "sources"
+        listed = _sources(native_fmus[name])
+        libs[name] = tmp_path / f"{name}_san.so"
+        subprocess.run([*STRICT, "-g", "-O1", *san, "-fPIC", "-shared",
+                        *[str(src / f) for f in listed], "-o", str(libs[name]), "-lm"], check=True)
+    host = tmp_path / "loop_host"
+    # the host is tests/c_host's (dlsym casts are not ISO C: no -pedantic for it)
+    subprocess.run([*STRICT[:-1], "-g", *san, f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(ROOT / "tests" / "c_host" / "fmi2_loop_host.c"), "-o", str(host), "-ldl"],
+                   check=True)
+    ctl, arm = (read_model_description(str(native_fmus[n])) for n in ("ArmController", "TwoLinkArm"))
+    vr = {n: {v.name: v.valueReference for v in md.modelVariables}
+          for n, md in (("ctl", ctl), ("arm", arm))}
+    y = ["q1", "q2", "q_dot1", "q_dot2"]
+    nsteps, dt = 3000, 1e-3
+    args = [str(libs["ArmController"]), (tmp_path / "ArmController").as_uri(), ctl.guid,
+            str(libs["TwoLinkArm"]), (tmp_path / "TwoLinkArm").as_uri(), arm.guid,
+            str(nsteps), repr(dt), *[str(vr["ctl"][n]) for n in y],
+            str(vr["ctl"]["tau1"]), str(vr["ctl"]["tau2"]),
+            str(vr["arm"]["tau1"]), str(vr["arm"]["tau2"]), *[str(vr["arm"][n]) for n in y]]
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    env.pop("LD_PRELOAD", None)
+    proc = subprocess.run([str(host), *args], capture_output=True, text=True, env=env, timeout=300)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text
+    assert "FREED" in proc.stdout
+    for alarm in ("AddressSanitizer", "LeakSanitizer", "runtime error", "LOG "):
+        assert alarm not in text, text
+    result = [float(v) for v in proc.stdout.split("RESULT")[1].split()[:6]]
+    # The same loop through fmpy with the shipped binaries: the same numbers.
+    c, a = Instance(native_fmus["ArmController"], "ctl"), Instance(native_fmus["TwoLinkArm"], "arm")
+    assert c.initialize() == OK and a.initialize() == OK
+    for k in range(nsteps):
+        c.set(**dict(zip(y, a.get(y))))
+        tau = c.get(["tau1", "tau2"])
+        a.set(tau1=tau[0], tau2=tau[1])
+        assert c.step(k * dt, dt) == OK and a.step(k * dt, dt) == OK
+    expected = a.get(y) + tau
+    c.free()
+    a.free()
+    np.testing.assert_allclose(result, expected, rtol=1e-9, atol=1e-12)
+    assert all(map(math.isfinite, result)) and abs(result[0] - 0.1) > 1e-3  # it moved
+
+
+# ---------------------------------------------------------------- FMI behaviour
+def _last_error(instance):
+    errors = instance.errors()
+    return errors[-1] if errors else ""
+
+
+def test_illegal_call_order_is_an_error_naming_the_call_and_state(native_fmus):
+    fmu = Instance(native_fmus["ArmController"], "order")
+    assert fmu.step(0.0, 1e-3) == ERROR
+    assert "fmi2DoStep" in _last_error(fmu) and "Instantiated" in _last_error(fmu)
+    assert fmu.call(fmu.slave.exitInitializationMode) == ERROR
+    assert "fmi2ExitInitializationMode" in _last_error(fmu)
+    assert fmu.initialize() == OK
+    assert fmu.call(fmu.slave.enterInitializationMode) == ERROR
+    assert "StepComplete" in _last_error(fmu)
+    fmu.free()
+
+
+@pytest.mark.parametrize("what, action, named", [
+    ("fixed parameter after initialisation", lambda f: f.set(Ts=2e-3), "Ts"),
+    ("non-finite input", lambda f: f.set(q1=math.nan), "q1"),
+    ("an output", lambda f: f.set(tau1=1.0), "tau1"),
+    ("unknown value reference", lambda f: f.slave.setReal([999], [1.0]), "999"),
+    ("Boolean through setReal", lambda f: f.slave.setReal([f.vr("observer")], [1.0]),
+     "is not a Real variable"),
+])
+def test_bad_values_are_an_error_naming_the_variable(what, action, named, native_fmus):
+    fmu = Instance(native_fmus["ArmController"], "bad")
+    assert fmu.initialize() == OK
+    state = fmu.slave.getFMUstate()
+    assert fmu.call(action, fmu) == ERROR, what
+    message = _last_error(fmu)
+    assert named in message, message
+    assert fmu.step(0.0, 1e-3) == ERROR and "Error" in _last_error(fmu)  # state Error
+    fmu.slave.setFMUstate(state)  # a saved state continues the run
+    assert fmu.step(0.0, 1e-3) == OK
+    fmu.slave.freeFMUstate(state)
+    fmu.free()
+
+
+@pytest.mark.parametrize("name, parameter, value, words", [
+    ("ArmController", "h", -1.0, "h must be a finite number > 0"),
+    ("ArmController", "Q1_22", 0.0, "Q1_22 must be > 0"),
+    ("ArmController", "tau_max1", -5.0, "tau_max1 must be > 0"),
+    ("TwoLinkArm", "m1", -1.0, "m1 must be a finite number > 0"),
+    ("TwoLinkArm", "delta_m2", -6.0, "m2 + delta_m2 must be > 0"),
+    ("UnicycleController", "R_11", -1.0, "R_11 must be >= 0"),
+    ("KanayamaController", "Kx", 0.0, "Kx must be a finite number > 0"),
+    ("ArmReference", "w2", 0.0, "w2 must be a finite number > 0"),
+    ("Unicycle", "rtol", 0.0, "rtol must be a finite number > 0"),
+    ("ComputedTorqueController", "Kd_11", -1.0, "Kd_11 must be > 0"),
+])
+def test_a_bad_parameter_fails_initialisation_naming_it(name, parameter, value, words,
+                                                        native_fmus):
+    fmu = Instance(native_fmus[name], "param")
+    assert fmu.initialize(**{parameter: value}) == ERROR
+    assert words in _last_error(fmu) and "fmi2ExitInitializationMode" in _last_error(fmu)
+    fmu.slave.reset()
+    assert fmu.initialize() == OK and fmu.step(0.0, 1e-3) == OK  # reset: start values again
+    fmu.free()
+
+
+def _run(fmu, t0, n, dt=1e-3, names=("tau1", "tau2", "q_hat1", "e0_1")):
+    rows = []
+    for k in range(n):
+        fmu.set(q1=0.1 + 0.01 * math.sin(t0 + k * dt), q2=0.1, q_ref1=0.2, q_ref2=-0.1)
+        rows.append(fmu.get(list(names)))
+        assert fmu.step(t0 + k * dt, dt) == OK
+    return rows
+
+
+def test_fmu_state_get_set_and_serialisation_reproduce_the_run(native_fmus):
+    fmu = Instance(native_fmus["ArmController"], "state")
+    assert fmu.initialize(integral=True) == OK
+    _run(fmu, 0.0, 50)
+    state = fmu.slave.getFMUstate()
+    blob = fmu.slave.serializeFMUstate(state)
+    ahead = _run(fmu, 0.05, 50)
+    fmu.slave.setFMUstate(state)
+    assert _run(fmu, 0.05, 50) == ahead  # rolled back: the same values to the bit
+    other = Instance(native_fmus["ArmController"], "other")
+    assert other.initialize(integral=True) == OK
+    restored = other.slave.deSerializeFMUstate(blob)
+    other.slave.setFMUstate(restored)
+    assert _run(other, 0.05, 50) == ahead
+    broken = bytes(blob[:-1])
+    assert other.call(other.slave.deSerializeFMUstate, broken) == ERROR
+    assert "serialized state" in _last_error(other)
+    for f, s in ((fmu, state), (other, restored)):
+        f.slave.freeFMUstate(s)
+        f.free()
+
+
+def test_reset_gives_the_run_of_a_fresh_instance(native_fmus):
+    fmu = Instance(native_fmus["ArmController"], "reset")
+    assert fmu.initialize(integral=True) == OK
+    first = _run(fmu, 0.0, 80)
+    fmu.slave.reset()
+    assert fmu.initialize(integral=True) == OK
+    assert _run(fmu, 0.0, 80) == first
+    fmu.free()
