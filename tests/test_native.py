@@ -499,3 +499,74 @@ def test_reset_gives_the_run_of_a_fresh_instance(native_fmus):
     assert fmu.initialize(integral=True) == OK
     assert _run(fmu, 0.0, 80) == first
     fmu.free()
+
+
+# ------------------------------------------------------ systems and studies
+def test_one_key_of_a_system_file_selects_the_twins(fmus, native_fmus, tmp_path, monkeypatch):
+    from taylor_npc.system import SystemFileError, load_system
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    text = (SYSTEMS / "arm.yaml").read_text()
+    assert load_system(SYSTEMS / "arm.yaml").fmus == "python"  # the default
+    native = tmp_path / "arm.yaml"
+    native.write_text(text.replace("fmu_dir:", "fmus: native\nfmu_dir:"))
+    spec = load_system(native)
+    assert spec.fmus == "native"
+    assert {c.fmu for c in spec.components.values()} == {
+        native_fmus[n] for n in ("ArmReference", "ArmController", "TwoLinkArm")}
+    assert load_system(native, fmus="python").fmus == "python"  # the argument wins
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("fmu_dir:", "fmus: c\nfmu_dir:"))
+    with pytest.raises(SystemFileError) as err:
+        load_system(bad)
+    assert len(err.value.errors) == 1 and "fmus" in err.value.errors[0]
+    assert err.value.errors[0].startswith(f"{bad}:")
+
+
+def test_a_system_without_built_native_twins_says_how_to_build_them(fmus, tmp_path, monkeypatch):
+    from taylor_npc.system import SystemFileError, load_system
+
+    for name in ("ArmReference", "ArmController", "TwoLinkArm"):
+        shutil.copy(fmus[name], tmp_path / f"{name}.fmu")
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    system = tmp_path / "arm.yaml"
+    system.write_text((SYSTEMS / "arm.yaml").read_text().replace("fmu_dir: ../../build/fmus\n", ""))
+    assert load_system(system).fmus == "python"
+    with pytest.raises(SystemFileError) as err:
+        load_system(system, fmus="native")
+    assert len(err.value.errors) == 3
+    assert all("build_fmu.py --native" in line for line in err.value.errors)
+
+
+def test_the_twins_study_runs_both_twins_on_the_same_cases(fmus, native_fmus, tmp_path,
+                                                           monkeypatch):
+    import yaml
+
+    from taylor_npc.archive import read_run
+    from taylor_npc.study import plan_runs, run_study
+    from taylor_npc.study_schema import load_study
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    path = ROOT / "studies" / "native" / "arm-twins.yaml"
+    plan = plan_runs(load_study(path))
+    assert [r.labels["fmus"] for r in plan] == ["python", "native"] * 4
+    doc = yaml.safe_load(path.read_text())
+    doc["system"] = str(path.parent / doc["system"])
+    doc["parameters"] = {"experiment.stop": 1.2}
+    short = tmp_path / "twins.yaml"
+    short.write_text(yaml.safe_dump(doc))
+    res = run_study(load_study(short), tmp_path / "out", workers=1, stream=None)
+    assert [r["status"] for r in res.runs] == ["ok"] * 8, [r["error"] for r in res.runs]
+    for py, nat in zip(res.runs[::2], res.runs[1::2]):
+        assert {k: v for k, v in py["parameters"].items() if k != "system.fmus"} == \
+            {k: v for k, v in nat["parameters"].items() if k != "system.fmus"}
+        for metric, value in py["metrics"].items():
+            assert math.isfinite(value) and nat["metrics"][metric] == pytest.approx(value, rel=1e-9, abs=1e-12), metric
+        ran = [read_run(tmp_path / "out" / r["file"]).metadata for r in (py, nat)]
+        assert ['"fmus": "python"' in json_text(m) for m in ran] == [True, False]
+        assert ['"fmus": "native"' in json_text(m) for m in ran] == [False, True]
+
+
+def json_text(metadata) -> str:
+    return " ".join(str(v) for section in metadata.values() for v in section.values())

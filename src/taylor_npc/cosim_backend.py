@@ -105,7 +105,7 @@ class CosimSystem:
             overrides[key] = bool(value) if kind == "Boolean" else int(value) if kind == "Integer" else float(value)
         stop = parameters.get("experiment.stop", self.spec.stop)
         res = run_system(spec.with_parameters(overrides), stop=stop)
-        result = RunResult(res.t, res.signals, res.info)
+        result = RunResult(res.t, res.signals, {**res.info, "fmus": spec.fmus})
         if res.error is not None:
             raise RunFailure(res.error, partial=result)
         return result

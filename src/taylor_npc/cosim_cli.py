@@ -29,6 +29,9 @@ def add_system_arguments(p: argparse.ArgumentParser, out_help: str, set_help: st
     p.add_argument("system", help="system file (YAML)")
     p.add_argument("--out", required=True, help=out_help)
     p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE", help=set_help)
+    p.add_argument("--fmus", choices=("python", "native"), default=None,
+                   help="run the pythonfmu FMUs or their native C twins (default: the file's "
+                        "fmus key, else python)")
 
 
 def print_system_error(system: str, exc: Exception) -> int:
@@ -40,19 +43,21 @@ def print_system_error(system: str, exc: Exception) -> int:
     return 2
 
 
-def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None):
+def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None,
+                     fmus: str | None = None):
     """Validate, run and archive; returns the :class:`~taylor_npc.cosim.CosimResult`."""
     from .archive import provenance, write_run
     from .backends import fmu_model_description, fmu_sha256
     from .cosim import run_system
     from .system import load_system
 
-    spec = load_system(system_path, overrides)
+    spec = load_system(system_path, overrides, fmus)
     res = run_system(spec, stop=stop)
     fmus = {name: c.fmu for name, c in spec.components.items()}
     meta = {
         "run": {
             "system": spec.name,
+            "fmus": spec.fmus,
             "status": "ok" if res.error is None else "failed",
             "error": res.error or "",
             "parameters": json.dumps(overrides, sort_keys=True),
@@ -71,7 +76,7 @@ def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], st
 def _main(args: argparse.Namespace) -> int:
     try:
         overrides = parse_assignments(args.set or [])
-        res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop)
+        res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop, args.fmus)
     except ValueError as exc:  # SystemFileError, AlgebraicLoopError, a bad --set
         return print_system_error(args.system, exc)
     n = len(res.t)

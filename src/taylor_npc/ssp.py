@@ -237,7 +237,7 @@ def _main(args: argparse.Namespace) -> int:
 
     try:
         overrides = parse_assignments(args.set or [])
-        spec = load_system(args.system, overrides)
+        spec = load_system(args.system, overrides, args.fmus)
         out = export_ssp(spec, args.out)
     except (ValueError, OSError) as exc:  # SystemFileError is a ValueError
         return print_system_error(args.system, exc)
