@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench fmus clean
+.PHONY: venv demo test bench fmus native clean
 
 venv: $(STAMP)
 
@@ -28,6 +28,10 @@ bench: venv
 
 fmus: venv
 	$(PY) build_fmu.py
+
+# The native C twins (source-code FMUs with a linux64 binary) into build/fmus/native/.
+native: venv
+	$(PY) build_fmu.py --native
 
 clean:
 	rm -rf build results

@@ -7,10 +7,11 @@ Study file::
 Parameters are every parameter of every FMU of the system, named
 ``component.variable`` as in the system file (``controller.theta``,
 ``plant.delta_m2``), with the system file's values (else the FMU's start
-values) as defaults, plus ``experiment.stop`` and ``system.fmus``, the index in
-:data:`taylor_npc.system.TWINS` of the twins that run (default: the file's ``fmus``;
-the group ``fmus`` names them, so ``grid: {fmus: [python, native]}`` runs every case
-on both).  Boolean and Integer FMU variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
+values) as defaults, plus ``experiment.stop``.  ``system.fmus``, the index in
+:data:`taylor_npc.system.TWINS` of the twins that run, is set through the group
+``fmus`` (``grid: {fmus: [python, native]}`` runs every case on both); unset, a run
+uses the file's ``fmus`` key, so the parameters and run ids of a study that does not
+name the twins are unchanged.  Boolean and Integer FMU variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
 ``mismatch`` exist when a component has the arm plant's mismatch parameters.
 Signals are the recorded ``component.variable`` of the master.
 """
@@ -49,7 +50,6 @@ class CosimSystem:
         self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
         self._defaults: dict[str, float] = {"experiment.stop": self.spec.stop}
         self._types: dict[str, str] = {"experiment.stop": "Real"}
-        self._defaults[TWINS_KEY] = float(TWINS.index(self.spec.fmus))
         for name, desc in self.descs.items():
             given = self.spec.components[name].parameters
             for var in desc.variables.values():
@@ -93,9 +93,10 @@ class CosimSystem:
 
     def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
         from .cosim import run_system
+        from .system import TWINS
 
         overrides: dict[str, Any] = {}
-        spec = self._twin(parameters.get(TWINS_KEY, self._defaults[TWINS_KEY]))
+        spec = self._twin(parameters.get(TWINS_KEY, TWINS.index(self.spec.fmus)))
         for key, value in parameters.items():
             if key in ("experiment.stop", TWINS_KEY):
                 continue
