@@ -191,8 +191,8 @@ def test_observer_gain_in_c_is_the_solution_of_34(core_lib, rng):
     for theta in [*10 ** rng.uniform(-1, 3, size=20), 50.0]:
         Ts = 10 ** rng.uniform(-4, -2)
         o = _Observer()
-        core_lib.npc_observer_init(ctypes.byref(o), ctypes.c_double(theta), ctypes.c_double(Ts),
-                                   ctypes.byref(p))
+        assert core_lib.npc_observer_init(None, ctypes.byref(o), ctypes.c_double(theta),
+                                          ctypes.c_double(Ts), ctypes.byref(p)) == 0
         assert _rel([o.L1, o.L2], observer_gain(theta)) <= 1e-12
         assert o.substeps == GauthierObserver(ArmParameters(), theta).substeps(Ts)
 
@@ -398,6 +398,46 @@ def test_closed_loop_in_a_sanitized_c_host_reports_nothing(native_fmus, tmp_path
     assert all(map(math.isfinite, result)) and abs(result[0] - 0.1) > 1e-3  # it moved
 
 
+def test_do_step_allocates_nothing(native_fmus, tmp_path):
+    """The shipped binaries in a C host under a malloc counter: 10 or 2000 steps of the
+    closed loop allocate the same number of times."""
+    import fmpy
+
+    counter = tmp_path / "count_alloc.so"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+                    str(ROOT / "tests" / "c_host" / "count_alloc.c"), "-o", str(counter)],
+                   check=True)
+    host = tmp_path / "loop_host"
+    subprocess.run([*STRICT[:-1], f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(ROOT / "tests" / "c_host" / "fmi2_loop_host.c"), "-o", str(host), "-ldl"],
+                   check=True)
+    md, where = {}, {}
+    for name in ("ArmController", "TwoLinkArm"):
+        with zipfile.ZipFile(native_fmus[name]) as z:
+            z.extractall(tmp_path / name)
+        md[name] = read_model_description(str(native_fmus[name]))
+        where[name] = tmp_path / name / "binaries" / "linux64" / f"{name}.so"
+    vr = {n: {v.name: v.valueReference for v in m.modelVariables} for n, m in md.items()}
+    y = ["q1", "q2", "q_dot1", "q_dot2"]
+
+    def allocations(nsteps):
+        args = [str(where["ArmController"]), (tmp_path / "ArmController").as_uri(),
+                md["ArmController"].guid, str(where["TwoLinkArm"]),
+                (tmp_path / "TwoLinkArm").as_uri(), md["TwoLinkArm"].guid, str(nsteps), "0.001",
+                *[str(vr["ArmController"][n]) for n in y], str(vr["ArmController"]["tau1"]),
+                str(vr["ArmController"]["tau2"]), str(vr["TwoLinkArm"]["tau1"]),
+                str(vr["TwoLinkArm"]["tau2"]), *[str(vr["TwoLinkArm"][n]) for n in y]]
+        proc = subprocess.run([str(host), *args], capture_output=True, text=True,
+                              env=dict(os.environ, LD_PRELOAD=str(counter)))
+        assert proc.returncode == 0 and "FREED" in proc.stdout, proc.stdout + proc.stderr
+        return int(proc.stderr.split("ALLOC_CALLS")[1].split()[0])
+
+    few, many = allocations(10), allocations(2000)
+    report("malloc/calloc/realloc calls, closed loop of 10 and 2000 steps", f"{few}, {many}")
+    assert few > 0  # the counter counts (the instances themselves are allocated)
+    assert many == few
+
+
 # ---------------------------------------------------------------- FMI behaviour
 def _last_error(instance):
     errors = instance.errors()
@@ -442,6 +482,7 @@ def test_bad_values_are_an_error_naming_the_variable(what, action, named, native
     ("ArmController", "h", -1.0, "h must be a finite number > 0"),
     ("ArmController", "Q1_22", 0.0, "Q1_22 must be > 0"),
     ("ArmController", "tau_max1", -5.0, "tau_max1 must be > 0"),
+    ("ArmController", "theta", 1e12, "observer sub-steps per sample"),
     ("TwoLinkArm", "m1", -1.0, "m1 must be a finite number > 0"),
     ("TwoLinkArm", "delta_m2", -6.0, "m2 + delta_m2 must be > 0"),
     ("UnicycleController", "R_11", -1.0, "R_11 must be >= 0"),

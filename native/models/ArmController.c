@@ -58,7 +58,7 @@ int model_configure(npc_instance *c) {
                    s->alpha);
     s->R[0] = R(c, R_11), s->R[1] = 0.0, s->R[2] = 0.0, s->R[3] = R(c, R_22);
     npc_arm_model_init(&s->model, &p);
-    npc_observer_init(&s->observer, R(c, theta), R(c, Ts), &p);
+    if (B(c, observer) && npc_observer_init(c, &s->observer, R(c, theta), R(c, Ts), &p)) return 1;
     if (s->k_next == 0) { /* a fresh controller; tuning mid-run keeps the state */
         double x_hat0[4];
         x_hat0[0] = R(c, q_hat0_1), x_hat0[1] = R(c, q_hat0_2);

@@ -45,7 +45,7 @@ int model_configure(npc_instance *c) {
     s->Kd[0] = R(c, Kd_11), s->Kd[1] = 0.0, s->Kd[2] = 0.0, s->Kd[3] = R(c, Kd_22);
     s->Ki[0] = R(c, Ki_11), s->Ki[1] = 0.0, s->Ki[2] = 0.0, s->Ki[3] = R(c, Ki_22);
     npc_arm_model_init(&s->model, &p);
-    npc_observer_init(&s->observer, R(c, theta), R(c, Ts), &p);
+    if (B(c, observer) && npc_observer_init(c, &s->observer, R(c, theta), R(c, Ts), &p)) return 1;
     if (s->k_next == 0) {
         double x_hat0[4];
         x_hat0[0] = R(c, q_hat0_1), x_hat0[1] = R(c, q_hat0_2);

@@ -160,15 +160,19 @@ void npc_unicycle_gains(double h, const double Q[3], double K[9], double Gamma[9
 
 /* ========================================================= observer.py */
 
-void npc_observer_init(npc_observer *o, double theta, double Ts,
-                       const npc_arm_parameters *nominal) {
+int npc_observer_init(npc_instance *c, npc_observer *o, double theta, double Ts,
+                      const npc_arm_parameters *nominal) {
     /* Eq. (34): theta S + A^T S + S A = C^T C per joint has
      * S = [[1/theta, -1/theta^2], [-1/theta^2, 2/theta^3]], so S^-1 C^T = [2 theta, theta^2] */
+    double n = ceil(theta * Ts / 0.25); /* RK4 sub-steps with theta dt <= 0.25 */
+    if (!(n <= NPC_MAX_OBSERVER_SUBSTEPS))
+        return npc_fail(c, "theta * Ts = %.17g needs %.17g observer sub-steps per sample, more "
+                        "than %d", theta * Ts, n, NPC_MAX_OBSERVER_SUBSTEPS);
     o->L1 = 2.0 * theta;
     o->L2 = theta * theta;
-    o->substeps = (int)ceil(theta * Ts / 0.25);
-    if (o->substeps < 1) o->substeps = 1;
+    o->substeps = n < 1.0 ? 1 : (int)n;
     npc_arm_model_init(&o->model, nominal);
+    return 0;
 }
 
 /* GauthierObserver.rhs: eq. (33) with the correction sign of erratum 3. */

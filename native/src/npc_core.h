@@ -45,8 +45,9 @@ typedef struct {
     npc_arm_model model;
 } npc_observer;
 
-void npc_observer_init(npc_observer *o, double theta, double Ts,
-                       const npc_arm_parameters *nominal);
+#define NPC_MAX_OBSERVER_SUBSTEPS 100000
+int npc_observer_init(npc_instance *c, npc_observer *o, double theta, double Ts,
+                      const npc_arm_parameters *nominal);
 int npc_observer_advance(npc_instance *c, const npc_observer *o, const double x_hat[4],
                          const double y_start[2], const double y_end[2],
                          const double tau[2], double dt, double x_out[4]);
