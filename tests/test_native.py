@@ -111,6 +111,42 @@ def test_native_twins_equal_python_twins_in_the_master(system, overrides, stop, 
     assert d_input <= 1e-9
 
 
+@pytest.mark.parametrize("system", ["arm", "unicycle"])
+def test_native_twins_in_libcosim_equal_python_twins_in_the_master(system, fmus, native_fmus,
+                                                                   tmp_path, monkeypatch):
+    """export-ssp of the native loop run by libcosim against the Python loop in the master
+    with libcosim's ordering (Jacobi), over the whole run."""
+    pytest.importorskip("libcosimpy")
+    from taylor_npc.cosim import run_system
+    from taylor_npc.ssp import export_ssp
+    from taylor_npc.system import load_system
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    kind = "arm" if system.startswith("arm") else "unicycle"
+    names = STATES[kind] + INPUTS[kind]
+    native = load_system(SYSTEMS / f"{system}.yaml", fmus="native")
+    ssp = export_ssp(native, tmp_path / f"{system}-native.ssp")
+    out = tmp_path / "libcosim.npz"
+    runner = ROOT / "tests" / "libcosim_runner.py"
+    if not runner.is_file():
+        runner = next(ROOT.glob("tests/**/libcosim_runner.py"))
+    proc = subprocess.run([sys.executable, str(runner), str(ssp), repr(native.step),
+                           repr(native.stop), str(out), *names],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(out) as z:
+        theirs = {k: z[k] for k in z.files}
+    ours = run_system(load_system(SYSTEMS / f"{system}.yaml", fmus="python"), exchange="jacobi")
+    assert ours.error is None
+    assert len(theirs["t"]) == len(ours.t) - 1 == round(native.stop / native.step)
+    d_state = max(np.max(np.abs(ours.signals[k][1:] - theirs[k])) for k in STATES[kind])
+    d_input = max(np.max(np.abs(ours.signals[k][1:] - theirs[k])) / np.max(np.abs(ours.signals[k]))
+                  for k in INPUTS[kind])
+    report(f"libcosim native {system} vs master python (jacobi)",
+           f"max |d state| = {d_state:.2e}, max relative |d input| = {d_input:.2e}")
+    assert d_state <= 1e-9 and d_input <= 1e-9
+
+
 # ------------------------------------------------------------------------ gains
 @pytest.fixture(scope="module")
 def core_lib(tmp_path_factory):
@@ -436,6 +472,63 @@ def test_do_step_allocates_nothing(native_fmus, tmp_path):
     report("malloc/calloc/realloc calls, closed loop of 10 and 2000 steps", f"{few}, {many}")
     assert few > 0  # the counter counts (the instances themselves are allocated)
     assert many == few
+
+
+FUZZ = r"""
+import math, sys
+import numpy as np
+sys.path.insert(0, sys.argv[3])
+from fmpy_tools import Instance, OK, ERROR
+rng = np.random.default_rng(int(sys.argv[2]))
+fmu = Instance(sys.argv[1], "fuzz")
+names = list(fmu.variables)
+values = [0.0, 1.0, -1.0, 1e-3, 1e300, -1e300, math.nan, math.inf, -math.inf, 0.5, 50.0]
+statuses = set()
+state = None
+t = 0.0
+for _ in range(400):
+    op = rng.integers(0, 12)
+    name = names[rng.integers(0, len(names))]
+    vr = int(rng.choice([fmu.vr(name), -1 % 2**32, 10**6]))
+    value = float(rng.choice(values))
+    if op == 0: s = fmu.call(fmu.slave.setReal, [vr], [value])
+    elif op == 1: s = fmu.call(fmu.slave.getReal, [vr])
+    elif op == 2: s = fmu.call(fmu.slave.setBoolean, [vr], [bool(rng.integers(0, 2))])
+    elif op == 3: s = fmu.call(fmu.slave.getBoolean, [vr])
+    elif op == 4:
+        s = fmu.step(t, float(rng.choice([1e-3, 5e-4, 2e-3, 0.0, -1e-3, math.nan])))
+        t += 1e-3
+    elif op == 5: s = fmu.call(fmu.slave.setupExperiment, None, 0.0)
+    elif op == 6: s = fmu.call(fmu.slave.enterInitializationMode)
+    elif op == 7: s = fmu.call(fmu.slave.exitInitializationMode)
+    elif op == 8: s = fmu.call(fmu.slave.reset); t = 0.0
+    elif op == 9:
+        try:
+            state = fmu.slave.getFMUstate(); s = OK
+        except Exception as exc:
+            s = exc.status
+    elif op == 10 and state is not None: s = fmu.call(fmu.slave.setFMUstate, state)
+    elif op == 11: s = fmu.call(fmu.slave.terminate)
+    else: s = OK
+    statuses.add(int(s))
+    assert s in (OK, ERROR), (op, s)
+    if s == ERROR:
+        assert fmu.errors() and fmu.errors()[-1].strip(), "an error without a message"
+fmu.free()
+print("STATUSES", sorted(statuses))
+"""
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_random_fmi_call_sequences_never_crash_and_every_error_has_a_message(name, native_fmus):
+    """400 random calls (bad value references, NaN, inf, illegal order, reset, state) in a
+    subprocess, so that a crash fails this test and only this one."""
+    for seed in (1, 2):
+        proc = subprocess.run([sys.executable, "-c", FUZZ, str(native_fmus[name]), str(seed),
+                               str(Path(__file__).parent)], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+        assert "STATUSES [0, 3]" in proc.stdout
 
 
 # ---------------------------------------------------------------- FMI behaviour
