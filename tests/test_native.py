@@ -327,6 +327,52 @@ def test_native_interface_is_the_python_twins(name, fmus, native_fmus):
     assert f"{name}.c" in listed and {f"sources/{f}" for f in listed} <= names
 
 
+def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_path, monkeypatch):
+    """min/max, a TypeDefinition and variability="discrete" added to the declaration (as the
+    Python adapters may add them) appear in the native model description and are enforced."""
+    from xml.etree.ElementTree import Element, SubElement
+
+    from taylor_npc.fmi import native
+
+    original = native.declaration
+
+    def declared(name):
+        root = original(name)
+        types = Element("TypeDefinitions")
+        simple = SubElement(types, "SimpleType", name="Weight")
+        SubElement(simple, "Real", min="1e-3", max="1e9")
+        root.insert(list(root).index(root.find("LogCategories")), types)
+        for sv in root.find("ModelVariables"):
+            if sv.get("name") == "h":
+                sv[0].set("min", "0.005")
+                sv[0].set("max", "0.5")
+            if sv.get("name") == "Q1_11":
+                sv[0].set("declaredType", "Weight")
+            if sv.get("name") == "tau1":
+                sv.set("variability", "discrete")
+        return root
+
+    monkeypatch.setattr(native, "declaration", declared)
+    fmu, = native.build_native(["ArmController"], tmp_path)
+    md = read_model_description(str(fmu))
+    v = {x.name: x for x in md.modelVariables}
+    assert (float(v["h"].min), float(v["h"].max)) == (0.005, 0.5)
+    assert v["Q1_11"].declaredType.name == "Weight" and v["tau1"].variability == "discrete"
+    inst = Instance(fmu, "declared")
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    assert inst.call(lambda: inst.set(h=0.001)) == ERROR
+    assert "h = 0.001 is below its min 0.005" in _last_error(inst)
+    inst.slave.reset()
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    assert inst.call(lambda: inst.set(Q1_11=1e-4)) == ERROR  # the type's min
+    assert "Q1_11 = 0.0001 is below its min 0.001" in _last_error(inst)
+    inst.slave.reset()
+    assert inst.initialize(h=0.02, Q1_11=10.0) == OK and inst.step(0.0, 1e-3) == OK
+    inst.free()
+
+
 @pytest.mark.parametrize("name", NATIVE_MODELS)
 def test_native_fmu_validates_with_fmpy_and_fmutool(name, native_fmus):
     from fmpy.validation import validate_fmu
