@@ -431,6 +431,11 @@ def test_closed_loop_in_a_sanitized_c_host_reports_nothing(native_fmus, tmp_path
     import fmpy
 
     san = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all"]
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    if subprocess.run(["gcc", *san, str(probe), "-o", str(tmp_path / "probe")],
+                      capture_output=True).returncode != 0:
+        pytest.skip("gcc cannot link -fsanitize=address,undefined here (libasan/libubsan missing)")
     libs, args = {}, []
     for name in ("ArmController", "TwoLinkArm"):
         with zipfile.ZipFile(native_fmus[name]) as z:
