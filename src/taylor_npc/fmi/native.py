@@ -30,7 +30,7 @@ import tempfile
 import uuid
 import zipfile
 from pathlib import Path
-from typing import Callable, Dict, Iterable, List, Optional, Sequence
+from typing import Dict, Iterable, List, Optional, Sequence
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
