@@ -350,6 +350,11 @@ def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_pat
                 sv[0].set("declaredType", "Weight")
             if sv.get("name") == "tau1":
                 sv.set("variability", "discrete")
+        variables = root.find("ModelVariables")
+        extra = SubElement(variables, "ScalarVariable", name="extra_count",
+                           valueReference=str(len(variables)), causality="parameter",
+                           variability="tunable")
+        SubElement(extra, "Integer", start="3", min="0", max="9")
         return root
 
     monkeypatch.setattr(native, "declaration", declared)
@@ -370,6 +375,11 @@ def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_pat
     assert "Q1_11 = 0.0001 is below its min 0.001" in _last_error(inst)
     inst.slave.reset()
     assert inst.initialize(h=0.02, Q1_11=10.0) == OK and inst.step(0.0, 1e-3) == OK
+    assert inst.slave.getInteger([inst.vr("extra_count")]) == [3]  # an Integer, too
+    inst.slave.setInteger([inst.vr("extra_count")], [9])
+    assert inst.slave.getInteger([inst.vr("extra_count")]) == [9]
+    assert inst.call(inst.slave.setInteger, [inst.vr("extra_count")], [12]) == ERROR
+    assert "extra_count = 12 is above its max 9" in _last_error(inst)
     inst.free()
 
 

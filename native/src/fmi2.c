@@ -138,6 +138,7 @@ static void set_start_values(npc_instance *c) {
     memset(&c->x, 0, sizeof c->x);
     for (i = 0; i < N_VARIABLES; i++) {
         if (VARIABLES[i].type == NPC_REAL) c->x.r[i] = VARIABLES[i].start;
+        else if (VARIABLES[i].type == NPC_INTEGER) c->x.i[i] = (fmi2Integer)VARIABLES[i].start;
         else c->x.b[i] = VARIABLES[i].start != 0.0 ? fmi2True : fmi2False;
     }
     c->x.stale = 1;
@@ -171,9 +172,10 @@ static int update_outputs(npc_instance *c) {
 }
 
 static int check_vr(npc_instance *c, fmi2ValueReference vr, int type) {
+    static const char *names[] = {"Real", "Boolean", "Integer"};
     if (vr < N_VARIABLES && VARIABLES[vr].type == type) return 0;
-    return npc_fail(c, "valueReference %u is not a %s variable of %s", (unsigned)vr,
-                    type == NPC_REAL ? "Real" : "Boolean", MODEL_NAME);
+    return npc_fail(c, "valueReference %u is not a%s %s variable of %s", (unsigned)vr,
+                    type == NPC_INTEGER ? "n" : "", names[type], MODEL_NAME);
 }
 
 /* May `vr` be set to `value` now? (FMI 2.0 table 4.2.4 and the declaration's min/max) */
@@ -386,19 +388,40 @@ static fmi2Status no_variables(npc_instance *c, const char *call, size_t nvr) {
 fmi2Status fmi2GetInteger(fmi2Component component, const fmi2ValueReference vr[],
                           size_t nvr, fmi2Integer value[]) {
     npc_instance *c = (npc_instance *)component;
-    (void)vr;
-    (void)value;
+    size_t i;
     CHECK("fmi2GetInteger", READ_MODES);
-    return no_variables(c, "fmi2GetInteger", nvr);
+    if (nvr && (!vr || !value)) {
+        npc_fail(c, "null value reference or value array");
+        return error(c, "fmi2GetInteger");
+    }
+    for (i = 0; i < nvr; i++)
+        if (check_vr(c, vr[i], NPC_INTEGER)) return error(c, "fmi2GetInteger");
+    for (i = 0; i < nvr; i++)
+        if (VARIABLES[vr[i]].causality == NPC_OUTPUT) {
+            if (update_outputs(c)) return error(c, "fmi2GetInteger (output evaluation)");
+            break;
+        }
+    for (i = 0; i < nvr; i++) value[i] = c->x.i[vr[i]];
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[],
                           size_t nvr, const fmi2Integer value[]) {
     npc_instance *c = (npc_instance *)component;
-    (void)vr;
-    (void)value;
+    size_t i;
     CHECK("fmi2SetInteger", WRITE_MODES);
-    return no_variables(c, "fmi2SetInteger", nvr);
+    if (nvr && (!vr || !value)) {
+        npc_fail(c, "null value reference or value array");
+        return error(c, "fmi2SetInteger");
+    }
+    for (i = 0; i < nvr; i++)
+        if (check_vr(c, vr[i], NPC_INTEGER) || check_set(c, vr[i], (double)value[i]))
+            return error(c, "fmi2SetInteger");
+    for (i = 0; i < nvr; i++) {
+        c->x.i[vr[i]] = value[i];
+        mark_set(c, vr[i]);
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[],

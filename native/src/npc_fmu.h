@@ -3,7 +3,7 @@
  * The variables live in arrays indexed by value reference, filled from the generated
  * config.h (from the Python twin's declaration): `R(c, h)` is the Real h, `B(c, observer)`
  * the Boolean observer. A model file defines its ModelState (in <Model>.h, included by
- * config.h) and the four hooks below; the glue owns the FMI state machine, the
+ * config.h) and the four hooks below (`I(c, n)` reads an Integer or Enumeration); the glue owns the FMI state machine, the
  * statuses, the checks of every set value, the FMU state and the logging.
  *
  * Hook semantics (those of the Python adapters' NpcSlave, fmu_src/npc_fmu_adapter.py):
@@ -18,7 +18,7 @@
 #include "fmi2Functions.h"
 #include "npc_status.h"
 
-enum { NPC_REAL, NPC_BOOLEAN };
+enum { NPC_REAL, NPC_BOOLEAN, NPC_INTEGER };
 enum { NPC_PARAMETER, NPC_CALCULATED_PARAMETER, NPC_INPUT, NPC_OUTPUT, NPC_LOCAL,
        NPC_INDEPENDENT };
 enum { NPC_CONSTANT, NPC_FIXED, NPC_TUNABLE, NPC_DISCRETE, NPC_CONTINUOUS };
@@ -41,6 +41,7 @@ typedef struct {
 typedef struct {
     double r[N_VARIABLES];
     fmi2Boolean b[N_VARIABLES];
+    fmi2Integer i[N_VARIABLES]; /* Integer and Enumeration variables */
     ModelState s;
     double start_time;
     double time; /* the current communication point */
@@ -63,6 +64,7 @@ struct npc_instance {
 
 #define R(c, var) ((c)->x.r[vr_##var])
 #define B(c, var) ((c)->x.b[vr_##var])
+#define I(c, var) ((c)->x.i[vr_##var])
 #define STATE(c) (&(c)->x.s)
 
 int model_configure(npc_instance *c);

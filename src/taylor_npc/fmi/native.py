@@ -55,7 +55,8 @@ CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-ffp-contract=off
           "-fno-builtin-pow")
 
 GENERATION_TOOL = "taylor-npc native (declaration from the pythonfmu adapter)"
-_TYPES = {"Real": "NPC_REAL", "Boolean": "NPC_BOOLEAN"}
+_TYPES = {"Real": "NPC_REAL", "Boolean": "NPC_BOOLEAN", "Integer": "NPC_INTEGER",
+          "Enumeration": "NPC_INTEGER"}
 _CAUSALITY = {"parameter": "NPC_PARAMETER", "calculatedParameter": "NPC_CALCULATED_PARAMETER",
               "input": "NPC_INPUT", "output": "NPC_OUTPUT", "local": "NPC_LOCAL",
               "independent": "NPC_INDEPENDENT"}
@@ -189,7 +190,7 @@ def config_header(name: str, description_xml: str) -> str:
         causality = sv.get("causality", "local")
         variability = sv.get("variability", "continuous")
         if kind.tag == "Boolean":
-            start = "1.0" if attrs.get("start") == "true" else "0.0"
+            start = "1.0" if attrs.get("start") in ("true", "1") else "0.0"
         else:
             start = _c_double(attrs.get("start"))
         has_min, has_max = "min" in attrs, "max" in attrs
