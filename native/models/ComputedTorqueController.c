@@ -4,7 +4,7 @@
  *
  * on the nominal model (Spong, Hutchinson & Vidyasagar 2006, Section 8.3), with the
  * sampling, observer (33) and integral state of ArmController (arm_sampled.h):
- * taylor_npc.law_computed_torque and fmu_src/ComputedTorqueController.py. */
+ * taylor_npc.peers.computed_torque and fmu_src/ComputedTorqueController.py. */
 #include <math.h>
 
 #include "npc_fmu.h"

@@ -5,7 +5,7 @@
  *     w = w_ref + v_ref (Ky y_e + Ktheta sin(theta_e))          (Kanayama 1990, (5))
  *
  * with v_ref, w_ref read from the reference's velocity and the axle centre
- * reconstructed d ahead: taylor_npc.law_kanayama and fmu_src/KanayamaController.py. */
+ * reconstructed d ahead: taylor_npc.peers.kanayama and fmu_src/KanayamaController.py. */
 #include <math.h>
 
 #include "npc_fmu.h"

@@ -1,7 +1,7 @@
 /* Unicycle: the kinematic unicycle with an off-axis point d, eq. (28),
  *     Z_dot = G(theta) U = [v cos - d w sin, v sin + d w cos, w],
  * integrated over each communication step by adaptive Dormand-Prince 5(4) with U held:
- * taylor_npc.unicycle_model, taylor_npc.plant and plants/Unicycle.py. */
+ * taylor_npc.control.unicycle_model, taylor_npc.control.plant and plants/Unicycle.py. */
 #include <math.h>
 
 #include "npc_fmu.h"

@@ -4,7 +4,7 @@
  *     y_ref = y0 - v/w (cos theta_ref - cos theta0),
  *     Z_ref_dot = [v cos theta_ref, v sin theta_ref, w]                   (29)
  *
- * taylor_npc.references.UnicycleReference and fmu_src/UnicycleReference.py. */
+ * taylor_npc.control.references.UnicycleReference and fmu_src/UnicycleReference.py. */
 #include <math.h>
 
 #include "npc_fmu.h"

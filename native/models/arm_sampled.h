@@ -1,5 +1,5 @@
 /* The sampled arm controller shared by ArmController and ComputedTorqueController
- * (taylor_npc.controllers.ArmController and the adapter fmu_src/ArmController.py):
+ * (taylor_npc.control.controllers.ArmController and the adapter fmu_src/ArmController.py):
  * sampling at t_k = t_start + k Ts, the observer (33) or the measured velocities, the
  * integral state, zero-order hold. Included by a model file that defines
  *     static int torque(npc_instance *, const ModelState *, const double x[4],

@@ -72,7 +72,7 @@ void model_initial_outputs(npc_instance *c);
 int model_refresh_outputs(npc_instance *c);
 int model_advance(npc_instance *c, double t, double dt);
 
-/* Checks that name the FMU variable, with the core's (taylor_npc.errors) wording. */
+/* Checks that name the FMU variable, with the core's (taylor_npc.control.errors) wording. */
 int npc_require_positive(npc_instance *c, const char *name, double value);
 int npc_require_nonnegative(npc_instance *c, const char *name, double value);
 int npc_require_finite(npc_instance *c, const char *name, double value);
