@@ -82,8 +82,10 @@ def test_same_names_and_defaults_as_the_cosimulated_system(fmus, monkeypatch, sy
     core = CoreSystem(preset)
     assert cosim.parameters() == core.parameters()
     assert sorted(cosim.signal_names()) == sorted(core.signal_names())
-    assert {k: g.parameters for k, g in cosim.groups().items()} == {
-        k: g.parameters for k, g in core.groups().items()}
+    # the cosimulated system also has the group fmus (which twins run: issue 14)
+    groups = {k: g.parameters for k, g in cosim.groups().items()}
+    assert groups.pop("fmus") == ("system.fmus",)
+    assert groups == {k: g.parameters for k, g in core.groups().items()}
 
 
 def test_core_study_end_to_end(tmp_path):
