@@ -1,7 +1,7 @@
 # Issue 14: the paper's arm loop (systems/arm.yaml) run on the same cases with the
 # pythonfmu FMUs and with their native C twins (`fmus` group: the system file's `fmus`
 # key per run). The metrics of each pair of rows are equal to the digits printed;
-# tests/test_native.py bounds the signals themselves (max |dq| <= 1e-9 rad).
+# tests/fmi/test_native.py bounds the signals themselves (max |dq| <= 1e-9 rad).
 # Build:  python build_fmu.py && python build_fmu.py --native
 # Run:    taylor-npc run studies/native/arm-twins.yaml --out results/native-twins
 # Report: taylor-npc report results/native-twins
