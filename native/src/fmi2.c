@@ -8,10 +8,13 @@
  * state and refuses an illegal call with fmi2Error and a logged message naming the call
  * and the state. A bad value (an unknown value reference, an output set, a fixed
  * parameter set after initialisation, a non-finite value, a value outside min/max, a
- * parameter the model rejects) is refused with fmi2Error and a message naming the
- * variable; the instance then is in the Error state, from which fmi2SetFMUstate (a
- * state saved before) or fmi2Reset continues. Allocation happens only in
- * fmi2Instantiate and fmi2GetFMUstate, never in fmi2DoStep. */
+ * parameter the model rejects, at fmi2SetReal after initialisation) is refused with
+ * fmi2Error and a message naming the variable. As in the Python twins' export library
+ * (fmu_src/export/npc_fmi2.c), every refusal leaves the instance as it was (no value
+ * changed, the same state), so a master may correct the value and call again; a
+ * fmi2DoStep whose communication point is not the FMU's time is refused (restore an FMU
+ * state to go back). Allocation happens only in fmi2Instantiate, fmi2GetFMUstate and
+ * fmi2DeSerializeFMUstate, never in fmi2DoStep. */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -89,12 +92,11 @@ int npc_fail(npc_instance *c, const char *format, ...) {
     return 1;
 }
 
-/* Log `where: message` as an error, enter the Error state, return fmi2Error. */
+/* Log `where: message` as an error and return fmi2Error; the instance stays as it was. */
 static fmi2Status error(npc_instance *c, const char *where) {
     char text[NPC_NAME_SIZE + NPC_MESSAGE_SIZE + 160];
     snprintf(text, sizeof text, "%s: %s: %s", c->name, where, c->message);
     log_message(c, fmi2Error, text);
-    c->x.mode = MODE_ERROR;
     return fmi2Error;
 }
 
@@ -200,6 +202,15 @@ static int check_set(npc_instance *c, fmi2ValueReference vr, double value) {
 static void mark_set(npc_instance *c, fmi2ValueReference vr) {
     if (VARIABLES[vr].causality == NPC_INPUT) c->x.stale = 1;
     else c->x.configured = 0;
+}
+
+/* After initialisation a parameter set is validated at once (the model configured from
+ * it); a value the model refuses is undone with everything it touched. */
+static int validate_set(npc_instance *c, const npc_snapshot *before) {
+    if (!c->x.started || c->x.configured) return 0;
+    if (!ensure_configured(c)) return 0;
+    memcpy(&c->x, before, sizeof c->x);
+    return 1;
 }
 
 /* ------------------------------------------------------------ FMI functions */
@@ -330,6 +341,7 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
                        const fmi2Real value[]) {
     npc_instance *c = (npc_instance *)component;
     size_t i;
+    npc_snapshot before;
     CHECK("fmi2SetReal", WRITE_MODES);
     if (nvr && (!vr || !value)) {
         npc_fail(c, "null value reference or value array");
@@ -338,10 +350,12 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
     for (i = 0; i < nvr; i++)
         if (check_vr(c, vr[i], NPC_REAL) || check_set(c, vr[i], value[i]))
             return error(c, "fmi2SetReal");
+    memcpy(&before, &c->x, sizeof before);
     for (i = 0; i < nvr; i++) {
         c->x.r[vr[i]] = value[i];
         mark_set(c, vr[i]);
     }
+    if (validate_set(c, &before)) return error(c, "fmi2SetReal");
     return fmi2OK;
 }
 
@@ -364,6 +378,7 @@ fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueReference vr[]
                           size_t nvr, const fmi2Boolean value[]) {
     npc_instance *c = (npc_instance *)component;
     size_t i;
+    npc_snapshot before;
     CHECK("fmi2SetBoolean", WRITE_MODES);
     if (nvr && (!vr || !value)) {
         npc_fail(c, "null value reference or value array");
@@ -372,10 +387,12 @@ fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueReference vr[]
     for (i = 0; i < nvr; i++)
         if (check_vr(c, vr[i], NPC_BOOLEAN) || check_set(c, vr[i], value[i] ? 1.0 : 0.0))
             return error(c, "fmi2SetBoolean");
+    memcpy(&before, &c->x, sizeof before);
     for (i = 0; i < nvr; i++) {
         c->x.b[vr[i]] = value[i] ? fmi2True : fmi2False;
         mark_set(c, vr[i]);
     }
+    if (validate_set(c, &before)) return error(c, "fmi2SetBoolean");
     return fmi2OK;
 }
 
@@ -409,6 +426,7 @@ fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[]
                           size_t nvr, const fmi2Integer value[]) {
     npc_instance *c = (npc_instance *)component;
     size_t i;
+    npc_snapshot before;
     CHECK("fmi2SetInteger", WRITE_MODES);
     if (nvr && (!vr || !value)) {
         npc_fail(c, "null value reference or value array");
@@ -417,10 +435,12 @@ fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[]
     for (i = 0; i < nvr; i++)
         if (check_vr(c, vr[i], NPC_INTEGER) || check_set(c, vr[i], (double)value[i]))
             return error(c, "fmi2SetInteger");
+    memcpy(&before, &c->x, sizeof before);
     for (i = 0; i < nvr; i++) {
         c->x.i[vr[i]] = value[i];
         mark_set(c, vr[i]);
     }
+    if (validate_set(c, &before)) return error(c, "fmi2SetInteger");
     return fmi2OK;
 }
 
@@ -457,6 +477,14 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     if (!isfinite(currentCommunicationPoint)) {
         npc_fail(c, "communication point %.17g is not finite", currentCommunicationPoint);
         return error(c, "fmi2DoStep");
+    }
+    {
+        double tol = 1e-9 * fmax(fabs(c->x.time), communicationStepSize);
+        if (!(fabs(currentCommunicationPoint - c->x.time) <= tol)) {
+            npc_fail(c, "currentCommunicationPoint %.17g is not the FMU's time %.17g (restore "
+                     "an FMU state to go back)", currentCommunicationPoint, c->x.time);
+            return error(c, "fmi2DoStep");
+        }
     }
     if (ensure_configured(c)) return error(c, "fmi2DoStep (parameters)");
     for (i = 0; i < N_VARIABLES; i++)

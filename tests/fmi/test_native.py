@@ -610,6 +610,8 @@ def test_illegal_call_order_is_an_error_naming_the_call_and_state(native_fmus):
 
 @pytest.mark.parametrize("what, action, named", [
     ("fixed parameter after initialisation", lambda f: f.set(Ts=2e-3), "Ts"),
+    ("tunable parameter the law refuses", lambda f: f.set(h=-1.0), "h must be a finite number > 0"),
+    ("tunable weight the law refuses", lambda f: f.set(R_22=-1.0), "R_22 must be >= 0"),
     ("non-finite input", lambda f: f.set(q1=math.nan), "q1"),
     ("an output", lambda f: f.set(tau1=1.0), "tau1"),
     ("unknown value reference", lambda f: f.slave.setReal([999], [1.0]), "999"),
@@ -619,14 +621,24 @@ def test_illegal_call_order_is_an_error_naming_the_call_and_state(native_fmus):
 def test_bad_values_are_an_error_naming_the_variable(what, action, named, native_fmus):
     fmu = Instance(native_fmus["ArmController"], "bad")
     assert fmu.initialize() == OK
-    state = fmu.slave.getFMUstate()
+    real = [v for v in fmu.variables if fmu.variables[v].type == "Real"]
+    before = fmu.get(real)
     assert fmu.call(action, fmu) == ERROR, what
     message = _last_error(fmu)
     assert named in message, message
-    assert fmu.step(0.0, 1e-3) == ERROR and "Error" in _last_error(fmu)  # state Error
-    fmu.slave.setFMUstate(state)  # a saved state continues the run
+    assert fmu.get(real) == before  # refused: nothing changed, as in the Python twins
+    assert fmu.step(0.0, 1e-3) == OK  # and the instance goes on
+    fmu.free()
+
+
+def test_do_step_at_another_time_than_the_fmus_is_refused(native_fmus):
+    fmu = Instance(native_fmus["TwoLinkArm"], "time")
+    assert fmu.initialize() == OK
     assert fmu.step(0.0, 1e-3) == OK
-    fmu.slave.freeFMUstate(state)
+    assert fmu.step(0.0, 1e-3) == ERROR  # backwards
+    assert "is not the FMU's time 0.001" in _last_error(fmu)
+    assert fmu.step(0.005, 1e-3) == ERROR  # a jump
+    assert fmu.step(1e-3 + 1e-16, 1e-3) == OK  # a master's t += h rounding is absorbed
     fmu.free()
 
 
@@ -646,8 +658,11 @@ def test_bad_values_are_an_error_naming_the_variable(what, action, named, native
 def test_a_bad_parameter_fails_initialisation_naming_it(name, parameter, value, words,
                                                         native_fmus):
     fmu = Instance(native_fmus[name], "param")
+    start = float(fmu.variables[parameter].start)
     assert fmu.initialize(**{parameter: value}) == ERROR
     assert words in _last_error(fmu) and "fmi2ExitInitializationMode" in _last_error(fmu)
+    fmu.set(**{parameter: start})  # still in initialisation mode: correct it, call again
+    assert fmu.call(fmu.slave.exitInitializationMode) == OK and fmu.step(0.0, 1e-3) == OK
     fmu.slave.reset()
     assert fmu.initialize() == OK and fmu.step(0.0, 1e-3) == OK  # reset: start values again
     fmu.free()
