@@ -500,12 +500,9 @@ void npc_expm(int n, const double *A_in, double *E) {
     int nn = n * n, i, j, s = 0, which = 4, m;
     double nrm = norm1(n, A_in);
     for (i = 0; i < nn; i++) A[i] = A_in[i];
-    for (j = 0; j < 4; j++)
-        if (nrm <= theta[j]) {
-            which = j;
-            break;
-        }
-    if (which == 4 && nrm > theta[4]) {
+    /* Always degree 13, as taylor_npc.control.matrix_exp: the result is then homogeneous
+     * in a coupling block (the references' state exactly linear in the amplitude). */
+    if (nrm > theta[4]) {
         s = (int)ceil(log2(nrm / theta[4]));
         if (s < 0) s = 0;
         for (i = 0; i < nn; i++) A[i] = ldexp(A[i], -s);
@@ -535,12 +532,12 @@ void npc_expm(int n, const double *A_in, double *E) {
         for (i = 0; i < nn; i++) T[i] = c[13] * P[3][i] + c[11] * P[2][i] + c[9] * P[1][i];
         matmul(n, P[3], T, W);
         for (i = 0; i < nn; i++)
-            W[i] += c[7] * P[3][i] + c[5] * P[2][i] + c[3] * P[1][i] + c[1] * P[0][i];
+            W[i] = W[i] + c[7] * P[3][i] + c[5] * P[2][i] + c[3] * P[1][i] + c[1] * P[0][i];
         matmul(n, A, W, U);
         for (i = 0; i < nn; i++) T[i] = c[12] * P[3][i] + c[10] * P[2][i] + c[8] * P[1][i];
         matmul(n, P[3], T, V);
         for (i = 0; i < nn; i++)
-            V[i] += c[6] * P[3][i] + c[4] * P[2][i] + c[2] * P[1][i] + c[0] * P[0][i];
+            V[i] = V[i] + c[6] * P[3][i] + c[4] * P[2][i] + c[2] * P[1][i] + c[0] * P[0][i];
     }
     for (i = 0; i < nn; i++) {
         double u = U[i], v = V[i];

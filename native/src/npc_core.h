@@ -98,8 +98,8 @@ int npc_dopri5_interval(npc_instance *c, npc_rhs fun, const void *context, int n
 
 /* ------------------------------------------------ matrix exponential */
 
-/* expm(A) of an n x n row-major matrix, n <= 8: scaling and squaring with Pade
- * approximants (Higham 2005), the role of scipy.linalg.expm in references.py. */
+/* expm(A) of an n x n row-major matrix, n <= 8: scaling and squaring with the [13/13]
+ * Pade approximant (Higham 2005), as taylor_npc.control.matrix_exp.expm. */
 void npc_expm(int n, const double *A, double *E);
 
 #endif /* NPC_CORE_H */
