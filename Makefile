@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench fmus clean
+.PHONY: venv toolchains demo test bench fmus clean
 
 venv: $(STAMP)
 
@@ -20,7 +20,25 @@ demo: venv
 	$(PY) build_fmu.py
 	$(VENV)/bin/taylor-npc demo --out results --studies studies
 
-test: venv
+# The C cross-compiler for the native FMUs' win64 binaries (binaries/win64/<id>.dll).
+# Installed with apt-get when missing (CI runs as root on Debian); does nothing when the
+# compiler is on PATH. Elsewhere it says what to install, and the win64 tests skip.
+MINGW_CC := x86_64-w64-mingw32-gcc
+MINGW_PKG := gcc-mingw-w64-x86-64
+
+toolchains:
+	@if command -v $(MINGW_CC) >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing $(MINGW_PKG) (for the win64 binaries of the native FMUs)"; \
+		DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+			$(MINGW_PKG) >/dev/null && command -v $(MINGW_CC) >/dev/null; \
+	else \
+		echo "make toolchains: $(MINGW_CC) not found and cannot apt-get install $(MINGW_PKG)" \
+			"(not root or no apt-get): the native FMUs get no win64 binary and its tests skip"; \
+	fi
+
+test: venv toolchains
 	$(PY) -m pytest -q
 
 bench: venv
