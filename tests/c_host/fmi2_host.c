@@ -1,7 +1,21 @@
 /* Minimal FMI 2.0 co-simulation host: dlopen, instantiate, step, free.
  * usage: host LIB RESOURCE_URI GUID NSTEPS DT [s:VR=VALUE ...] [g:VR ...]
- * Prints one line "STEP k t status v1 v2 ..." per step with the requested outputs. */
+ * Prints one line "STEP k t status v1 v2 ..." per step with the requested outputs.
+ * Builds for Linux (gcc, -ldl) and for Windows (mingw-w64: LoadLibrary/GetProcAddress),
+ * so that the win64 binary of a native FMU runs under wine with the same host. */
+#ifdef _WIN32
+#include <windows.h>
+typedef HMODULE library;
+#define LIB_OPEN(path) LoadLibraryA(path)
+#define LIB_SYMBOL(lib, name) ((void (*)(void))GetProcAddress(lib, name))
+#define LIB_ERROR() "LoadLibrary failed"
+#else
 #include <dlfcn.h>
+typedef void *library;
+#define LIB_OPEN(path) dlopen(path, RTLD_NOW | RTLD_LOCAL)
+#define LIB_SYMBOL(lib, name) dlsym(lib, name)
+#define LIB_ERROR() dlerror()
+#endif
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -19,13 +33,13 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     va_end(args);
 }
 
-#define LOAD(T, name) T *name = (T *)dlsym(lib, #name); \
+#define LOAD(T, name) T *name = (T *)LIB_SYMBOL(lib, #name); \
     if (!name) { printf("DLSYM_FAILED %s\n", #name); return 4; }
 
 int main(int argc, char **argv) {
     if (argc < 6) { fprintf(stderr, "usage: host LIB URI GUID NSTEPS DT [s:VR=V] [g:VR]\n"); return 2; }
-    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-    if (!lib) { printf("DLOPEN_FAILED %s\n", dlerror()); return 3; }
+    library lib = LIB_OPEN(argv[1]);
+    if (!lib) { printf("DLOPEN_FAILED %s\n", LIB_ERROR()); return 3; }
     LOAD(fmi2InstantiateTYPE, fmi2Instantiate)
     LOAD(fmi2SetupExperimentTYPE, fmi2SetupExperiment)
     LOAD(fmi2EnterInitializationModeTYPE, fmi2EnterInitializationMode)
