@@ -28,6 +28,28 @@ def fmus(tmp_path_factory, build_module):
 
 
 @pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory):
+    """Every native FMU with its linux64 and win64 binaries, built once per session by
+    ``taylor_npc.fmi.native.build_native``. Without the mingw-w64 cross-compiler the
+    win64 tests skip, except as root, where ``make toolchains`` (run by ``make test``)
+    must have installed it: there its absence fails."""
+    import os
+    import shutil
+
+    from taylor_npc.fmi.native import build_native
+    from taylor_npc.fmi.toolchains import WIN64_CC, WIN64_PACKAGE
+
+    if shutil.which(WIN64_CC) is None:
+        message = (f"{WIN64_CC} not found: install {WIN64_PACKAGE} (`make toolchains` does, "
+                   f"as root)")
+        if os.geteuid() == 0:
+            pytest.fail(message)
+        pytest.skip(message)
+    dest = tmp_path_factory.mktemp("native_fmus")
+    return {p.stem: p for p in build_native(dest=dest, platforms=("linux64", "win64"))}
+
+
+@pytest.fixture(scope="session")
 def c_host(tmp_path_factory):
     """``tests/c_host/fmi2_host.c`` compiled with gcc against fmpy's FMI 2 headers."""
     fmpy = pytest.importorskip("fmpy")

@@ -35,7 +35,7 @@ from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 __all__ = ["NATIVE_MODELS", "PLATFORMS", "NativeBuildError", "declaration",
-           "model_description", "config_header", "stage_sources", "compile_binary",
+           "model_description", "config_header", "stage_sources", "compile_binary", "default_platforms",
            "build_native"]
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -263,10 +263,27 @@ def _gcc_linux64(sources: Sequence[Path], include: Path, out: Path) -> List[str]
             f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
 
 
+def _mingw_win64(sources: Sequence[Path], include: Path, out: Path) -> List[str]:
+    # FMI2_Export is __declspec(dllexport) on _WIN32 (fmi2Functions.h); -static-libgcc:
+    # the DLL imports only KERNEL32.dll and msvcrt.dll, which every Windows has.
+    from .toolchains import WIN64_CC
+
+    return [WIN64_CC, *CFLAGS, "-shared", "-static-libgcc", "-Wl,--no-undefined",
+            f"-I{include}", *map(str, sources), "-o", str(out)]
+
+
 #: platform -> (binary suffix, compile command builder(sources, include dir, output)).
 PLATFORMS: Dict[str, tuple] = {
     "linux64": (".so", _gcc_linux64),
+    "win64": (".dll", _mingw_win64),  # mingw-w64 cross-compiler: `make toolchains`
 }
+
+
+def default_platforms() -> tuple:
+    """linux64, and win64 where the mingw-w64 cross-compiler is installed."""
+    from .toolchains import WIN64_CC
+
+    return ("linux64", "win64") if shutil.which(WIN64_CC) else ("linux64",)
 
 
 def compile_binary(name: str, platform: str, sources_dir: Path, out_dir: Path) -> Path:
@@ -280,7 +297,9 @@ def compile_binary(name: str, platform: str, sources_dir: Path, out_dir: Path) -
     sources = [sources_dir / p.name for p in _c_sources(name)]
     cmd = command(sources, sources_dir, out)
     if shutil.which(cmd[0]) is None:
-        raise NativeBuildError(f"{name}: compiler {cmd[0]} for {platform} not found")
+        hint = ("; install the Debian package gcc-mingw-w64-x86-64 (`make toolchains` does, "
+                "as root)" if platform == "win64" else "")
+        raise NativeBuildError(f"{name}: compiler {cmd[0]} for {platform} not found{hint}")
     run = subprocess.run(cmd, capture_output=True, text=True)
     if run.returncode != 0:
         raise NativeBuildError(f"{name}: {platform} compilation failed:\n{run.stderr}")
@@ -288,7 +307,7 @@ def compile_binary(name: str, platform: str, sources_dir: Path, out_dir: Path) -
 
 
 def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "build" / "fmus" / "native",
-                 platforms: Sequence[str] = ("linux64",)) -> List[Path]:
+                 platforms: Optional[Sequence[str]] = None) -> List[Path]:
     """Build native source-code FMUs with a binary per platform.
 
     Parameters
@@ -297,8 +316,8 @@ def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "bui
         Model identifiers (default: all of :data:`NATIVE_MODELS`).
     dest : pathlib.Path
         Where ``<Model>.fmu`` is written (default ``build/fmus/native``).
-    platforms : sequence of str
-        Keys of :data:`PLATFORMS`.
+    platforms : sequence of str, optional
+        Keys of :data:`PLATFORMS` (default :func:`default_platforms`).
 
     Returns
     -------
@@ -306,6 +325,7 @@ def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "bui
         The FMUs, in the order of ``names``.
     """
     names = list(NATIVE_MODELS if not names else names)
+    platforms = default_platforms() if platforms is None else tuple(platforms)
     unknown = sorted(set(names) - set(NATIVE_MODELS))
     if unknown:
         raise NativeBuildError(f"no native twin of {', '.join(unknown)}; known: "
