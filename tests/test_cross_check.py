@@ -139,3 +139,29 @@ def test_importer_grid_is_fmpys(fmus):
     # past 1000 intervals fmpy doubles its interval: so must the grid
     assert len(xc.importer_grid(md, 0.0, 3.0)) == 751
     assert math.isclose(grid[1], 1e-3)
+
+
+@pytest.fixture(scope="module")
+def native_tree(tmp_path_factory, native_fmus, signals):
+    out = tmp_path_factory.mktemp("xc_native")
+    packages = []
+    for fmu in native_fmus.values():
+        packages += xc.write_package(fmu, out, signals)
+    return out, packages, xc.check(out, packages)
+
+
+def test_native_packages_for_every_platform_match_the_python_twin(native_tree, native_fmus):
+    out, packages, report = native_tree
+    assert report.problems == []
+    platforms = {}
+    for p in packages:
+        platforms.setdefault(p.model, set()).add(p.platform)
+        assert p.name == p.model and p.kind == "native"
+        assert validate_test_fmu(str(p.path)) == []
+    assert platforms == {m: {"linux64", "win64", "c-code"} for m in native_fmus}
+    assert report.fmu_count == 3 * len(native_fmus)
+    assert report.result_count == len(native_fmus)  # fmpy runs the linux64 ones here
+    # The reference is the Python twin's: the C twin reproduces it to rounding.
+    worst = max(report.deviation.values())
+    assert worst <= 1e-9
+    print(f"[measured] native packages: max deviation from the Python twin {worst:.3g}")

@@ -549,7 +549,7 @@ def _collect(paths: Sequence[Path]) -> List[Path]:
 
 
 def _build_default(dest: Path) -> List[Path]:
-    """The light pythonfmu FMUs (and the native ones where their build exists)."""
+    """The light pythonfmu FMUs and the native FMUs (win64 too where mingw-w64 is)."""
     import importlib.util
 
     if str(REPO_ROOT) not in sys.path:
@@ -559,11 +559,9 @@ def _build_default(dest: Path) -> List[Path]:
     names = [n for n in build_fmu.ADAPTERS
              if n != "NmpcController" or importlib.util.find_spec("casadi")]
     fmus = build_fmu.build_all(dest / "python", names)
-    try:
-        from taylor_npc.fmi import native
-    except ImportError:  # the native build is not in this tree
-        return fmus
-    return fmus + list(native.build_all(dest / "native"))
+    from taylor_npc.fmi.native import build_native
+
+    return fmus + build_native(dest=dest / "native")
 
 
 def _run(args) -> int:
@@ -595,8 +593,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True,
                    help="vendor tree to write (fmus/2.0/cs/<platform>/taylor-npc/...)")
     p.add_argument("--fmus", type=Path, nargs="+",
-                   help="FMU files or folders (default: build the light pythonfmu FMUs, "
-                        "and the native FMUs where their build is present)")
+                   help="FMU files or folders (default: build the light pythonfmu FMUs "
+                        "and the native FMUs)")
     p.add_argument("--stop-time", type=float, default=STOP_TIME,
                    help=f"StopTime of every run [s] (default {STOP_TIME:g})")
     p.add_argument("--no-check", action="store_true",
