@@ -5,6 +5,7 @@ import math
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -141,13 +142,20 @@ def test_importer_grid_is_fmpys(fmus):
     assert math.isclose(grid[1], 1e-3)
 
 
+#: c-code packages fmpy compiles (CMake, about 3 s each) and simulates here; the command
+#: does it for all of them.
+C_CODE_SIMULATED = ("ArmController", "TwoLinkArm", "UnicycleController")
+
+
 @pytest.fixture(scope="module")
 def native_tree(tmp_path_factory, native_fmus, signals):
     out = tmp_path_factory.mktemp("xc_native")
     packages = []
     for fmu in native_fmus.values():
         packages += xc.write_package(fmu, out, signals)
-    return out, packages, xc.check(out, packages)
+    simulated = [p for p in packages
+                 if p.platform != "c-code" or p.model in C_CODE_SIMULATED]
+    return out, packages, xc.check(out, simulated)
 
 
 def test_native_packages_for_every_platform_match_the_python_twin(native_tree, native_fmus):
@@ -160,7 +168,13 @@ def test_native_packages_for_every_platform_match_the_python_twin(native_tree, n
         assert validate_test_fmu(str(p.path)) == []
     assert platforms == {m: {"linux64", "win64", "c-code"} for m in native_fmus}
     assert report.fmu_count == 3 * len(native_fmus)
-    assert report.result_count == len(native_fmus)  # fmpy runs the linux64 ones here
+    # fmpy runs the linux64 ones, and the c-code ones once its own build compiled them
+    assert report.result_count == len(native_fmus) + len(C_CODE_SIMULATED)
+    assert sum("/c-code/" in k for k in report.deviation) == len(C_CODE_SIMULATED)
+    for p in packages:
+        with zipfile.ZipFile(p.path / f"{p.name}.fmu") as zf:
+            binaries = {n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/")}
+        assert binaries == ({"linux64", "win64"} if p.platform != "c-code" else set())
     # The reference is the Python twin's: the C twin reproduces it to rounding.
     worst = max(report.deviation.values())
     assert worst <= 1e-9

@@ -42,8 +42,11 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+import os
 import shutil
+import subprocess
 import sys
+import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -260,6 +263,14 @@ def _kind(fmu: Path) -> str:
     raise CrossCheckError(f"{fmu}: neither a pythonfmu FMU nor a native FMU with sources")
 
 
+def _without_binaries(fmu: Path, target: Path) -> None:
+    """Copy ``fmu`` to ``target`` without its ``binaries/``: the c-code FMU."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            if not info.filename.startswith("binaries/"):
+                dst.writestr(info, src.read(info))
+
+
 def _platforms(fmu: Path, kind: str) -> List[str]:
     """Cross-check platforms an FMU serves: its binaries, and c-code for sources."""
     with zipfile.ZipFile(fmu) as zf:
@@ -385,7 +396,10 @@ def write_package(fmu: Path, out: Path, signals: Dict[str, Dict[str, np.ndarray]
     for platform in _platforms(fmu, kind):
         folder = out / "fmus" / "2.0" / "cs" / platform / TOOL / version / name
         folder.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(fmu, folder / f"{name}.fmu")
+        if platform == "c-code":  # sources only: an importer compiles them
+            _without_binaries(fmu, folder / f"{name}.fmu")
+        else:
+            shutil.copyfile(fmu, folder / f"{name}.fmu")
         if inputs:
             _write_csv(folder / f"{name}_in.csv", {"time": times, **inputs})
         _write_csv(folder / f"{name}_ref.csv", reference)
@@ -421,12 +435,39 @@ def _read_csv(path: Path):
     return read_csv(str(path))
 
 
-def simulate_back(package: Package):
+def _compile_c_code(fmu: Path, workdir: Path) -> Path:
+    """Extract a source-only FMU and build its binary with fmpy's own build.
+
+    ``fmpy.build.build_platform_binary`` (CMake with fmpy's ``CMakeLists.txt``, the
+    importer's "compile the sources" path) writes ``binaries/<this platform>/`` into
+    the extracted folder, which ``fmpy.simulate_fmu`` then accepts as the FMU.
+    """
+    unzipped = workdir / fmu.stem
+    shutil.rmtree(unzipped, ignore_errors=True)
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(unzipped)
+    build_dir = workdir / f"{fmu.stem}.cmake"
+    build_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from fmpy.build import build_platform_binary; "
+                               "build_platform_binary(sys.argv[1], build_dir=sys.argv[2])",
+         str(unzipped), str(build_dir)],
+        capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise CrossCheckError(f"{fmu}: fmpy's build of the sources failed: "
+                              f"{(proc.stderr or proc.stdout).strip()[-2000:]}")
+    return unzipped
+
+
+def simulate_back(package: Package, workdir: Optional[Path] = None):
     """Simulate a package's FMU with fmpy as its cross-check importer does.
 
     The call is the one of ``python -m fmpy.cross_check --simulate``
     (``fmpy/cross_check/__main__.py``), which cannot be imported (it parses the
-    command line at import).
+    command line at import). A ``c-code`` package is first compiled from its sources
+    by fmpy's own build (:func:`_compile_c_code`, into ``workdir``).
 
     Returns
     -------
@@ -440,8 +481,11 @@ def simulate_back(package: Package):
     opts = read_ref_opt_file(str(folder / f"{name}_ref.opt"))
     in_csv = folder / f"{name}_in.csv"
     reference = _read_csv(folder / f"{name}_ref.csv")
+    filename = str(folder / f"{name}.fmu")
+    if package.platform == "c-code":
+        filename = str(_compile_c_code(folder / f"{name}.fmu", Path(workdir)))
     return fmpy.simulate_fmu(
-        filename=str(folder / f"{name}.fmu"), validate=False,
+        filename=filename, validate=False,
         step_size=None if opts["StepSize"] == 0 else opts["StepSize"],
         stop_time=opts["StopTime"],
         input=fmpy.util.read_csv(str(in_csv)) if in_csv.is_file() else None,
@@ -492,7 +536,8 @@ def check(out: Path, packages: Sequence[Package]) -> CheckReport:
     <version>/<Model>/`` with ``<Model>_out.csv`` and ``passed`` (fmpy's band check,
     ``fmpy.cross_check.validate_result``, found nothing) or ``failed``; then
     ``validate_repo`` checks the FMU folders and every ``passed`` result against its
-    reference. FMUs of another platform (win64, c-code) are validated, not simulated.
+    reference. A ``c-code`` FMU is compiled by fmpy's build first; FMUs of another
+    platform (win64 on Linux) are validated, not simulated.
     """
     import fmpy
     from fmpy import platform as host_platform
@@ -503,12 +548,13 @@ def check(out: Path, packages: Sequence[Package]) -> CheckReport:
     out = Path(out)
     problems: List[str] = []
     deviation: Dict[str, float] = {}
+    work = tempfile.TemporaryDirectory(prefix="npc_xc_build_")
     for package in packages:
-        if package.platform != host_platform:
+        if package.platform not in (host_platform, "c-code"):
             continue
         folder, name = package.path, package.name
         try:
-            result = simulate_back(package)
+            result = simulate_back(package, Path(work.name))
         except Exception as exc:  # fmpy raises plain Exceptions
             problems.append(f"{folder}: fmpy could not simulate {name}.fmu: {exc}")
             continue
@@ -528,6 +574,7 @@ def check(out: Path, packages: Sequence[Package]) -> CheckReport:
         (res_dir / ("passed" if problem is None else "failed")).touch()
         if problem is not None:
             problems.append(f"{res_dir}: {problem}")
+    work.cleanup()
     fmu_count, result_count, repo_problems = validate_repo(str(out))
     return CheckReport(repo_problems + problems, fmu_count, result_count, deviation)
 
