@@ -119,3 +119,10 @@ def test_win64_binary_runs_under_wine_as_the_linux64_one_does(name, native_fmus,
     assert worst <= 1e-9
     report(f"{name} win64 under {Path(loader).name}, {STEPS} steps, max relative "
            f"difference to linux64", f"{worst:.3g}; last row {win[-1][2]}")
+
+
+def test_make_toolchains_is_idempotent_once_the_cross_compiler_is_there(native_fmus):
+    # native_fmus: the cross-compiler is installed (or this skipped / failed already)
+    proc = subprocess.run(["make", "-s", "-C", str(ROOT), "toolchains"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == ""
