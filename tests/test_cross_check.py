@@ -148,17 +148,17 @@ C_CODE_SIMULATED = ("ArmController", "TwoLinkArm", "UnicycleController")
 
 
 @pytest.fixture(scope="module")
-def native_tree(tmp_path_factory, native_fmus, signals):
+def native_tree(tmp_path_factory, win64_fmus, signals):
     out = tmp_path_factory.mktemp("xc_native")
     packages = []
-    for fmu in native_fmus.values():
+    for fmu in win64_fmus.values():
         packages += xc.write_package(fmu, out, signals)
     simulated = [p for p in packages
                  if p.platform != "c-code" or p.model in C_CODE_SIMULATED]
     return out, packages, xc.check(out, simulated)
 
 
-def test_native_packages_for_every_platform_match_the_python_twin(native_tree, native_fmus):
+def test_native_packages_for_every_platform_match_the_python_twin(native_tree, win64_fmus):
     out, packages, report = native_tree
     assert report.problems == []
     platforms = {}
@@ -166,10 +166,10 @@ def test_native_packages_for_every_platform_match_the_python_twin(native_tree, n
         platforms.setdefault(p.model, set()).add(p.platform)
         assert p.name == p.model and p.kind == "native"
         assert validate_test_fmu(str(p.path)) == []
-    assert platforms == {m: {"linux64", "win64", "c-code"} for m in native_fmus}
-    assert report.fmu_count == 3 * len(native_fmus)
+    assert platforms == {m: {"linux64", "win64", "c-code"} for m in win64_fmus}
+    assert report.fmu_count == 3 * len(win64_fmus)
     # fmpy runs the linux64 ones, and the c-code ones once its own build compiled them
-    assert report.result_count == len(native_fmus) + len(C_CODE_SIMULATED)
+    assert report.result_count == len(win64_fmus) + len(C_CODE_SIMULATED)
     assert sum("/c-code/" in k for k in report.deviation) == len(C_CODE_SIMULATED)
     for p in packages:
         with zipfile.ZipFile(p.path / f"{p.name}.fmu") as zf:

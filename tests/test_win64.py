@@ -19,8 +19,8 @@ STEPS, DT = 50, 1e-3
 
 
 def test_every_native_fmu_has_a_win64_dll_that_exports_fmi2_and_needs_only_windows(
-        native_fmus, tmp_path):
-    for name, fmu in native_fmus.items():
+        win64_fmus, tmp_path):
+    for name, fmu in win64_fmus.items():
         with zipfile.ZipFile(fmu) as zf:
             dll = Path(zf.extract(f"binaries/win64/{name}.dll", tmp_path / name))
         exports = toolchains.dll_exports(dll)
@@ -87,14 +87,14 @@ CASES = {
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_win64_binary_runs_under_wine_as_the_linux64_one_does(name, native_fmus, hosts,
+def test_win64_binary_runs_under_wine_as_the_linux64_one_does(name, win64_fmus, hosts,
                                                                wine_env, tmp_path):
     loader, env = wine_env
     values, outputs = CASES[name]
     unzipped = tmp_path / name
-    with zipfile.ZipFile(native_fmus[name]) as zf:
+    with zipfile.ZipFile(win64_fmus[name]) as zf:
         zf.extractall(unzipped)
-    md = fmpy.read_model_description(str(native_fmus[name]))
+    md = fmpy.read_model_description(str(win64_fmus[name]))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     tail = [md.guid, str(STEPS), repr(DT), *(f"s:{vr[n]}={v!r}" for n, v in values.items()),
             *(f"g:{vr[n]}" for n in outputs)]
@@ -121,8 +121,8 @@ def test_win64_binary_runs_under_wine_as_the_linux64_one_does(name, native_fmus,
            f"difference to linux64", f"{worst:.3g}; last row {win[-1][2]}")
 
 
-def test_make_toolchains_is_idempotent_once_the_cross_compiler_is_there(native_fmus):
-    # native_fmus: the cross-compiler is installed (or this skipped / failed already)
+def test_make_toolchains_is_idempotent_once_the_cross_compiler_is_there(win64_fmus):
+    # win64_fmus: the cross-compiler is installed (or this skipped / failed already)
     proc = subprocess.run(["make", "-s", "-C", str(ROOT), "toolchains"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and proc.stdout == "" and proc.stderr == ""
