@@ -175,57 +175,69 @@ def _load(system: Path, fmu_dir: Path | None):
 
 
 def master(built: dict, tmp: Path, t_final: float, repeat: int) -> dict:
-    """The fmpy master on the native arm loop and on the floor loop, with its shares."""
+    """The fmpy master on the native arm loop and on the floor loop, with its shares.
+
+    The two loops run alternately, ``repeat`` times each, so that a change of the
+    machine's load during the run weighs on both alike.
+    """
     from taylor_npc.cosim import run_system
 
-    out = {"t_final": t_final}
-    for key, spec in (("arm", _load(SYSTEM, built["native_dir"])),
-                      ("floor", _load(floor_system(tmp, built["floor_c"]), None))):
-        names = sorted({c.fmu.name for c in spec.components.values()})
+    specs = {"arm": _load(SYSTEM, built["native_dir"]),
+             "floor": _load(floor_system(tmp, built["floor_c"]), None)}
+    fixed, rows = {}, {key: [] for key in specs}
+    for key, spec in specs.items():
         run_system(spec, stop=0.01)  # warm-up: extract the FMUs
-        fixed = statistics.median(run_system(spec, stop=spec.step).info["wall_s"]
-                                  for _ in range(3))
-        rows = []
-        for _ in range(repeat):
+        fixed[key] = statistics.median(run_system(spec, stop=spec.step).info["wall_s"]
+                                       for _ in range(3))
+    for _ in range(repeat):
+        for key, spec in specs.items():
             res = run_system(spec, stop=t_final)
             if res.error is not None:
                 raise SystemExit(f"co-simulation of {key} failed: {res.error}")
             info = res.info
-            rows.append((info["wall_s"], sum(info["do_step_s"].values()), info["fmi_io_s"]))
-        wall = statistics.median(r[0] for r in rows)
-        do_step = statistics.median(r[1] / r[0] for r in rows)
-        io = statistics.median(r[2] / r[0] for r in rows)
+            rows[key].append((info["wall_s"], sum(info["do_step_s"].values()),
+                              info["fmi_io_s"]))
+    out = {"t_final": t_final}
+    for key, spec in specs.items():
+        wall = statistics.median(r[0] for r in rows[key])
+        do_step = statistics.median(r[1] / r[0] for r in rows[key])
+        io = statistics.median(r[2] / r[0] for r in rows[key])
         n = round(t_final / spec.step)
-        out[key] = {"fmus": names, "wall_s": wall, "step_us": wall / n * 1e6,
-                    "rt": t_final / wall, "do_step_share": do_step, "fmi_io_share": io,
-                    "master_share": 1.0 - do_step - io, "fixed_s": fixed, "spec": spec}
+        out[key] = {"fmus": sorted({c.fmu.name for c in spec.components.values()}),
+                    "wall_s": wall, "step_us": wall / n * 1e6, "rt": t_final / wall,
+                    "do_step_share": do_step, "fmi_io_share": io,
+                    "master_share": 1.0 - do_step - io, "fixed_s": fixed[key], "spec": spec}
     return out
 
 
 def libcosim(loops: dict, tmp: Path, t_final: float, repeat: int) -> dict | None:
-    """libcosim (libcosimpy, subprocess) on the exported SSPs of the two loops."""
+    """libcosim (libcosimpy, subprocess) on the exported SSPs of the two loops, run
+    alternately ``repeat`` times each."""
     if importlib.util.find_spec("libcosimpy") is None:
         return None
     from taylor_npc.ssp import export_ssp
 
-    out = {}
-    for key in ("arm", "floor"):
-        spec = loops[key]["spec"]
-        ssp = export_ssp(spec, tmp / f"{key}.ssp")
-        walls = []
-        for _ in range(repeat):
+    keys = ("arm", "floor")
+    ssps = {key: export_ssp(loops[key]["spec"], tmp / f"{key}.ssp") for key in keys}
+    walls = {key: [] for key in keys}
+    for _ in range(repeat):
+        for key in keys:
+            step = loops[key]["spec"].step
             proc = subprocess.run([sys.executable, str(HERE / "cosim.py"), "--libcosim-child",
-                                   str(ssp), repr(spec.step), repr(t_final)],
+                                   str(ssps[key]), repr(step), repr(t_final)],
                                   capture_output=True, text=True)
             try:
-                walls.append(float(proc.stdout.strip().splitlines()[-1]))
+                walls[key].append(float(proc.stdout.strip().splitlines()[-1]))
             except (ValueError, IndexError):
                 print(f"  libcosim run of {key} failed (exit {proc.returncode}): "
                       f"{proc.stderr.strip()[-300:]}")
                 return None
-        wall = statistics.median(walls)
-        n = round(t_final / spec.step)
-        out[key] = {"wall_s": wall, "step_us": wall / n * 1e6, "rt": t_final / wall}
+    out = {}
+    for key in keys:
+        wall = statistics.median(walls[key])
+        n = round(t_final / loops[key]["spec"].step)
+        out[key] = {"wall_s": wall, "step_us": wall / n * 1e6, "rt": t_final / wall,
+                    "walls": walls[key]}
     out["ratio"] = out["arm"]["step_us"] / out["floor"]["step_us"]
     return out
 
@@ -250,7 +262,7 @@ def nmpc() -> dict | None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-final", type=float, default=10.0, help="simulated time of the loops")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per loop (median)")
+    ap.add_argument("--repeat", type=int, default=5, help="runs per loop (median)")
     ap.add_argument("--n", type=int, default=20000, help="timed fmpy cycles per FMU")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args(argv)
