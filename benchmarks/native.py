@@ -141,6 +141,45 @@ def fmu_cycle(built: dict, n: int) -> dict:
         slave.free()
     out["ratio"] = out["arm_native_us"] / out["floor_py_us"]
     out["n"] = n
+    out["rows"] = rows
+    return out
+
+
+def c_cycle(built: dict, tmp: Path, rows: list, passes: int = 21, n: int = 1000) -> dict:
+    """The same cycle called from C (``benchmarks/native/cycle_timing.c``, dlopen): what a
+    C master on a real-time target pays per sample, native ArmController and Floor."""
+    import zipfile
+
+    from fmpy import read_model_description
+
+    work = tmp / "c_cycle"
+    work.mkdir(parents=True, exist_ok=True)
+    exe = work / "cycle_timing"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                    f"-I{ROOT / 'native' / 'include'}", str(HERE / "native" / "cycle_timing.c"),
+                    "-o", str(exe), "-ldl"], check=True)
+    from fmu_step import ARM_INPUTS
+
+    out = {}
+    for key, fmu, ins, outs, table in (
+            ("floor_c_ns", built["floor_c"], ["u1"], ["y1"], [[0.5]]),
+            ("arm_native_ns", built["native"]["ArmController"], ARM_INPUTS,
+             ["tau1", "tau2"], rows)):
+        md = read_model_description(str(fmu))
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        ident = md.coSimulation.modelIdentifier
+        with zipfile.ZipFile(fmu) as zf:
+            lib = zf.extract(f"binaries/linux64/{ident}.so", work / key)
+        data = array("d")
+        for row_values in table:
+            data.extend(row_values)
+        (work / f"{key}.bin").write_bytes(data.tobytes())
+        proc = subprocess.run(
+            [str(exe), lib, md.guid, str(work / f"{key}.bin"), str(len(table)), str(len(ins)),
+             *(str(vr[v]) for v in ins), str(len(outs)), *(str(vr[v]) for v in outs),
+             str(n), str(passes)], capture_output=True, text=True, check=True)
+        out[key] = statistics.median(float(line.split()[1]) for line in proc.stdout.splitlines()
+                                     if line.startswith("PASS "))
     return out
 
 
@@ -285,6 +324,7 @@ def main(argv=None) -> int:
         print(f"   C against Python: max relative difference of tau {f['max_rel_diff_to_python']:.2g}")
 
         f = figures["cycle"] = fmu_cycle(built, args.n)
+        f.update(c_cycle(built, tmp, f.pop("rows")))
         print(f"2. fmpy cycle setReal + doStep + getReal, median of {f['n']} cycles, Ts = 1 ms")
         print(f"   trivial pythonfmu floor (1 in, 1 out)   {f['floor_py_us']:8.2f} us   1.00x")
         print(f"   trivial native floor (1 in, 1 out)      {f['floor_c_us']:8.2f} us   "
@@ -292,6 +332,8 @@ def main(argv=None) -> int:
         print(f"   native ArmController (10 in, 2 out)     {f['arm_native_us']:8.2f} us   "
               f"{f['ratio']:.2f}x   {_verdict(f['ratio'] <= AIMS['cycle_over_floor'])} "
               f"(<= {AIMS['cycle_over_floor']:g}x the pythonfmu floor)")
+        print(f"   the same cycle from C (dlopen, no fmpy): native Floor {f['floor_c_ns']:.0f} ns, "
+              f"native ArmController {f['arm_native_ns']:.0f} ns")
 
         f = master(built, tmp, args.t_final, args.repeat)
         print(f"3. fmpy master (taylor_npc.cosim.run_system), {args.t_final:g} s at 1 ms, median "
