@@ -121,8 +121,11 @@ def test_cli_writes_and_checks_the_tree(tmp_path, fmus):
 def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module):
     pytest.importorskip("pythonfmu")
     fmu = build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", tmp_path / "f")
+    broken = tmp_path / "Broken.fmu"
+    broken.write_bytes(b"not a zip")
     for argv, needle in (([str(fmu)], "NanSource: no Python twin"),
-                         ([str(tmp_path / "missing.fmu")], "missing.fmu: not an FMU")):
+                         ([str(tmp_path / "missing.fmu")], "missing.fmu: not an FMU"),
+                         ([str(broken)], "Broken.fmu: cannot read the FMU")):
         proc = subprocess.run([sys.executable, "-m", "taylor_npc.fmi.cross_check", "--out",
                                str(tmp_path / "xc"), "--fmus", *argv],
                               capture_output=True, text=True, timeout=120)

@@ -354,7 +354,10 @@ def write_package(fmu: Path, out: Path, signals: Dict[str, Dict[str, np.ndarray]
     """
     from fmpy import read_model_description
 
-    md = read_model_description(str(fmu))
+    try:
+        md = read_model_description(str(fmu))
+    except Exception as exc:  # a broken zip or XML: one line, not a traceback
+        raise CrossCheckError(f"{fmu}: cannot read the FMU: {exc}") from None
     if md.fmiVersion != "2.0" or md.coSimulation is None:
         raise CrossCheckError(f"{fmu}: not an FMI 2.0 co-simulation FMU")
     model = md.coSimulation.modelIdentifier
@@ -616,7 +619,10 @@ def _run(args) -> int:
 
     with tempfile.TemporaryDirectory(prefix="npc_xc_") as tmp:
         fmus = _collect(args.fmus) if args.fmus else _build_default(Path(tmp))
-        packages = generate(fmus, args.out, args.stop_time)
+        try:
+            packages = generate(fmus, args.out, args.stop_time)
+        except OSError as exc:
+            raise CrossCheckError(f"cannot write the packages into {args.out}: {exc}") from None
         for package in packages:
             print(f"wrote {package.path}")
     if args.no_check:
