@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv toolchains demo test bench fmus clean
+.PHONY: venv toolchains demo test bench fmus native clean
 
 venv: $(STAMP)
 
@@ -46,6 +46,11 @@ bench: venv
 
 fmus: venv
 	$(PY) build_fmu.py
+
+# The native C twins (source-code FMUs with a linux64 binary, and win64 once
+# `make toolchains` has installed mingw-w64) into build/fmus/native/.
+native: venv toolchains
+	$(PY) build_fmu.py --native
 
 clean:
 	rm -rf build results

@@ -111,6 +111,42 @@ def test_native_twins_equal_python_twins_in_the_master(system, overrides, stop, 
     assert d_input <= 1e-9
 
 
+@pytest.mark.parametrize("system", ["arm", "unicycle"])
+def test_native_twins_in_libcosim_equal_python_twins_in_the_master(system, fmus, native_fmus,
+                                                                   tmp_path, monkeypatch):
+    """export-ssp of the native loop run by libcosim against the Python loop in the master
+    with libcosim's ordering (Jacobi), over the whole run."""
+    pytest.importorskip("libcosimpy")
+    from taylor_npc.cosim import run_system
+    from taylor_npc.ssp import export_ssp
+    from taylor_npc.system import load_system
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    kind = "arm" if system.startswith("arm") else "unicycle"
+    names = STATES[kind] + INPUTS[kind]
+    native = load_system(SYSTEMS / f"{system}.yaml", fmus="native")
+    ssp = export_ssp(native, tmp_path / f"{system}-native.ssp")
+    out = tmp_path / "libcosim.npz"
+    runner = ROOT / "tests" / "libcosim_runner.py"
+    if not runner.is_file():
+        runner = next(ROOT.glob("tests/**/libcosim_runner.py"))
+    proc = subprocess.run([sys.executable, str(runner), str(ssp), repr(native.step),
+                           repr(native.stop), str(out), *names],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(out) as z:
+        theirs = {k: z[k] for k in z.files}
+    ours = run_system(load_system(SYSTEMS / f"{system}.yaml", fmus="python"), exchange="jacobi")
+    assert ours.error is None
+    assert len(theirs["t"]) == len(ours.t) - 1 == round(native.stop / native.step)
+    d_state = max(np.max(np.abs(ours.signals[k][1:] - theirs[k])) for k in STATES[kind])
+    d_input = max(np.max(np.abs(ours.signals[k][1:] - theirs[k])) / np.max(np.abs(ours.signals[k]))
+                  for k in INPUTS[kind])
+    report(f"libcosim native {system} vs master python (jacobi)",
+           f"max |d state| = {d_state:.2e}, max relative |d input| = {d_input:.2e}")
+    assert d_state <= 1e-9 and d_input <= 1e-9
+
+
 # ------------------------------------------------------------------------ gains
 @pytest.fixture(scope="module")
 def core_lib(tmp_path_factory):
@@ -191,8 +227,8 @@ def test_observer_gain_in_c_is_the_solution_of_34(core_lib, rng):
     for theta in [*10 ** rng.uniform(-1, 3, size=20), 50.0]:
         Ts = 10 ** rng.uniform(-4, -2)
         o = _Observer()
-        core_lib.npc_observer_init(ctypes.byref(o), ctypes.c_double(theta), ctypes.c_double(Ts),
-                                   ctypes.byref(p))
+        assert core_lib.npc_observer_init(None, ctypes.byref(o), ctypes.c_double(theta),
+                                          ctypes.c_double(Ts), ctypes.byref(p)) == 0
         assert _rel([o.L1, o.L2], observer_gain(theta)) <= 1e-12
         assert o.substeps == GauthierObserver(ArmParameters(), theta).substeps(Ts)
 
@@ -291,6 +327,52 @@ def test_native_interface_is_the_python_twins(name, fmus, native_fmus):
     assert f"{name}.c" in listed and {f"sources/{f}" for f in listed} <= names
 
 
+def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_path, monkeypatch):
+    """min/max, a TypeDefinition and variability="discrete" added to the declaration (as the
+    Python adapters may add them) appear in the native model description and are enforced."""
+    from xml.etree.ElementTree import Element, SubElement
+
+    from taylor_npc.fmi import native
+
+    original = native.declaration
+
+    def declared(name):
+        root = original(name)
+        types = Element("TypeDefinitions")
+        simple = SubElement(types, "SimpleType", name="Weight")
+        SubElement(simple, "Real", min="1e-3", max="1e9")
+        root.insert(list(root).index(root.find("LogCategories")), types)
+        for sv in root.find("ModelVariables"):
+            if sv.get("name") == "h":
+                sv[0].set("min", "0.005")
+                sv[0].set("max", "0.5")
+            if sv.get("name") == "Q1_11":
+                sv[0].set("declaredType", "Weight")
+            if sv.get("name") == "tau1":
+                sv.set("variability", "discrete")
+        return root
+
+    monkeypatch.setattr(native, "declaration", declared)
+    fmu, = native.build_native(["ArmController"], tmp_path)
+    md = read_model_description(str(fmu))
+    v = {x.name: x for x in md.modelVariables}
+    assert (float(v["h"].min), float(v["h"].max)) == (0.005, 0.5)
+    assert v["Q1_11"].declaredType.name == "Weight" and v["tau1"].variability == "discrete"
+    inst = Instance(fmu, "declared")
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    assert inst.call(lambda: inst.set(h=0.001)) == ERROR
+    assert "h = 0.001 is below its min 0.005" in _last_error(inst)
+    inst.slave.reset()
+    inst.slave.setupExperiment(startTime=0.0)
+    inst.slave.enterInitializationMode()
+    assert inst.call(lambda: inst.set(Q1_11=1e-4)) == ERROR  # the type's min
+    assert "Q1_11 = 0.0001 is below its min 0.001" in _last_error(inst)
+    inst.slave.reset()
+    assert inst.initialize(h=0.02, Q1_11=10.0) == OK and inst.step(0.0, 1e-3) == OK
+    inst.free()
+
+
 @pytest.mark.parametrize("name", NATIVE_MODELS)
 def test_native_fmu_validates_with_fmpy_and_fmutool(name, native_fmus):
     from fmpy.validation import validate_fmu
@@ -349,6 +431,11 @@ def test_closed_loop_in_a_sanitized_c_host_reports_nothing(native_fmus, tmp_path
     import fmpy
 
     san = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all"]
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    if subprocess.run(["gcc", *san, str(probe), "-o", str(tmp_path / "probe")],
+                      capture_output=True).returncode != 0:
+        pytest.skip("gcc cannot link -fsanitize=address,undefined here (libasan/libubsan missing)")
     libs, args = {}, []
     for name in ("ArmController", "TwoLinkArm"):
         with zipfile.ZipFile(native_fmus[name]) as z:
@@ -398,6 +485,103 @@ def test_closed_loop_in_a_sanitized_c_host_reports_nothing(native_fmus, tmp_path
     assert all(map(math.isfinite, result)) and abs(result[0] - 0.1) > 1e-3  # it moved
 
 
+def test_do_step_allocates_nothing(native_fmus, tmp_path):
+    """The shipped binaries in a C host under a malloc counter: 10 or 2000 steps of the
+    closed loop allocate the same number of times."""
+    import fmpy
+
+    counter = tmp_path / "count_alloc.so"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+                    str(ROOT / "tests" / "c_host" / "count_alloc.c"), "-o", str(counter)],
+                   check=True)
+    host = tmp_path / "loop_host"
+    subprocess.run([*STRICT[:-1], f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(ROOT / "tests" / "c_host" / "fmi2_loop_host.c"), "-o", str(host), "-ldl"],
+                   check=True)
+    md, where = {}, {}
+    for name in ("ArmController", "TwoLinkArm"):
+        with zipfile.ZipFile(native_fmus[name]) as z:
+            z.extractall(tmp_path / name)
+        md[name] = read_model_description(str(native_fmus[name]))
+        where[name] = tmp_path / name / "binaries" / "linux64" / f"{name}.so"
+    vr = {n: {v.name: v.valueReference for v in m.modelVariables} for n, m in md.items()}
+    y = ["q1", "q2", "q_dot1", "q_dot2"]
+
+    def allocations(nsteps):
+        args = [str(where["ArmController"]), (tmp_path / "ArmController").as_uri(),
+                md["ArmController"].guid, str(where["TwoLinkArm"]),
+                (tmp_path / "TwoLinkArm").as_uri(), md["TwoLinkArm"].guid, str(nsteps), "0.001",
+                *[str(vr["ArmController"][n]) for n in y], str(vr["ArmController"]["tau1"]),
+                str(vr["ArmController"]["tau2"]), str(vr["TwoLinkArm"]["tau1"]),
+                str(vr["TwoLinkArm"]["tau2"]), *[str(vr["TwoLinkArm"][n]) for n in y]]
+        proc = subprocess.run([str(host), *args], capture_output=True, text=True,
+                              env=dict(os.environ, LD_PRELOAD=str(counter)))
+        assert proc.returncode == 0 and "FREED" in proc.stdout, proc.stdout + proc.stderr
+        return int(proc.stderr.split("ALLOC_CALLS")[1].split()[0])
+
+    few, many = allocations(10), allocations(2000)
+    report("malloc/calloc/realloc calls, closed loop of 10 and 2000 steps", f"{few}, {many}")
+    assert few > 0  # the counter counts (the instances themselves are allocated)
+    assert many == few
+
+
+FUZZ = r"""
+import math, sys
+import numpy as np
+sys.path.insert(0, sys.argv[3])
+from fmpy_tools import Instance, OK, ERROR
+rng = np.random.default_rng(int(sys.argv[2]))
+fmu = Instance(sys.argv[1], "fuzz")
+names = list(fmu.variables)
+values = [0.0, 1.0, -1.0, 1e-3, 1e300, -1e300, math.nan, math.inf, -math.inf, 0.5, 50.0]
+statuses = set()
+state = None
+t = 0.0
+for _ in range(400):
+    op = rng.integers(0, 12)
+    name = names[rng.integers(0, len(names))]
+    vr = int(rng.choice([fmu.vr(name), -1 % 2**32, 10**6]))
+    value = float(rng.choice(values))
+    if op == 0: s = fmu.call(fmu.slave.setReal, [vr], [value])
+    elif op == 1: s = fmu.call(fmu.slave.getReal, [vr])
+    elif op == 2: s = fmu.call(fmu.slave.setBoolean, [vr], [bool(rng.integers(0, 2))])
+    elif op == 3: s = fmu.call(fmu.slave.getBoolean, [vr])
+    elif op == 4:
+        s = fmu.step(t, float(rng.choice([1e-3, 5e-4, 2e-3, 0.0, -1e-3, math.nan])))
+        t += 1e-3
+    elif op == 5: s = fmu.call(fmu.slave.setupExperiment, None, 0.0)
+    elif op == 6: s = fmu.call(fmu.slave.enterInitializationMode)
+    elif op == 7: s = fmu.call(fmu.slave.exitInitializationMode)
+    elif op == 8: s = fmu.call(fmu.slave.reset); t = 0.0
+    elif op == 9:
+        try:
+            state = fmu.slave.getFMUstate(); s = OK
+        except Exception as exc:
+            s = exc.status
+    elif op == 10 and state is not None: s = fmu.call(fmu.slave.setFMUstate, state)
+    elif op == 11: s = fmu.call(fmu.slave.terminate)
+    else: s = OK
+    statuses.add(int(s))
+    assert s in (OK, ERROR), (op, s)
+    if s == ERROR:
+        assert fmu.errors() and fmu.errors()[-1].strip(), "an error without a message"
+fmu.free()
+print("STATUSES", sorted(statuses))
+"""
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_random_fmi_call_sequences_never_crash_and_every_error_has_a_message(name, native_fmus):
+    """400 random calls (bad value references, NaN, inf, illegal order, reset, state) in a
+    subprocess, so that a crash fails this test and only this one."""
+    for seed in (1, 2):
+        proc = subprocess.run([sys.executable, "-c", FUZZ, str(native_fmus[name]), str(seed),
+                               str(Path(__file__).parent)], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+        assert "STATUSES [0, 3]" in proc.stdout
+
+
 # ---------------------------------------------------------------- FMI behaviour
 def _last_error(instance):
     errors = instance.errors()
@@ -442,6 +626,7 @@ def test_bad_values_are_an_error_naming_the_variable(what, action, named, native
     ("ArmController", "h", -1.0, "h must be a finite number > 0"),
     ("ArmController", "Q1_22", 0.0, "Q1_22 must be > 0"),
     ("ArmController", "tau_max1", -5.0, "tau_max1 must be > 0"),
+    ("ArmController", "theta", 1e12, "observer sub-steps per sample"),
     ("TwoLinkArm", "m1", -1.0, "m1 must be a finite number > 0"),
     ("TwoLinkArm", "delta_m2", -6.0, "m2 + delta_m2 must be > 0"),
     ("UnicycleController", "R_11", -1.0, "R_11 must be >= 0"),
@@ -499,3 +684,74 @@ def test_reset_gives_the_run_of_a_fresh_instance(native_fmus):
     assert fmu.initialize(integral=True) == OK
     assert _run(fmu, 0.0, 80) == first
     fmu.free()
+
+
+# ------------------------------------------------------ systems and studies
+def test_one_key_of_a_system_file_selects_the_twins(fmus, native_fmus, tmp_path, monkeypatch):
+    from taylor_npc.system import SystemFileError, load_system
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    text = (SYSTEMS / "arm.yaml").read_text()
+    assert load_system(SYSTEMS / "arm.yaml").fmus == "python"  # the default
+    native = tmp_path / "arm.yaml"
+    native.write_text(text.replace("fmu_dir:", "fmus: native\nfmu_dir:"))
+    spec = load_system(native)
+    assert spec.fmus == "native"
+    assert {c.fmu for c in spec.components.values()} == {
+        native_fmus[n] for n in ("ArmReference", "ArmController", "TwoLinkArm")}
+    assert load_system(native, fmus="python").fmus == "python"  # the argument wins
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("fmu_dir:", "fmus: c\nfmu_dir:"))
+    with pytest.raises(SystemFileError) as err:
+        load_system(bad)
+    assert len(err.value.errors) == 1 and "fmus" in err.value.errors[0]
+    assert err.value.errors[0].startswith(f"{bad}:")
+
+
+def test_a_system_without_built_native_twins_says_how_to_build_them(fmus, tmp_path, monkeypatch):
+    from taylor_npc.system import SystemFileError, load_system
+
+    for name in ("ArmReference", "ArmController", "TwoLinkArm"):
+        shutil.copy(fmus[name], tmp_path / f"{name}.fmu")
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    system = tmp_path / "arm.yaml"
+    system.write_text((SYSTEMS / "arm.yaml").read_text().replace("fmu_dir: ../../build/fmus\n", ""))
+    assert load_system(system).fmus == "python"
+    with pytest.raises(SystemFileError) as err:
+        load_system(system, fmus="native")
+    assert len(err.value.errors) == 3
+    assert all("build_fmu.py --native" in line for line in err.value.errors)
+
+
+def test_the_twins_study_runs_both_twins_on_the_same_cases(fmus, native_fmus, tmp_path,
+                                                           monkeypatch):
+    import yaml
+
+    from taylor_npc.archive import read_run
+    from taylor_npc.study import plan_runs, run_study
+    from taylor_npc.study_schema import load_study
+
+    monkeypatch.setenv("TAYLOR_NPC_FMU_DIR", str(next(iter(fmus.values())).parent))
+    path = ROOT / "studies" / "native" / "arm-twins.yaml"
+    plan = plan_runs(load_study(path))
+    assert [r.labels["fmus"] for r in plan] == ["python", "native"] * 4
+    doc = yaml.safe_load(path.read_text())
+    doc["system"] = str(path.parent / doc["system"])
+    doc["parameters"] = {"experiment.stop": 1.2}
+    short = tmp_path / "twins.yaml"
+    short.write_text(yaml.safe_dump(doc))
+    res = run_study(load_study(short), tmp_path / "out", workers=1, stream=None)
+    assert [r["status"] for r in res.runs] == ["ok"] * 8, [r["error"] for r in res.runs]
+    for py, nat in zip(res.runs[::2], res.runs[1::2]):
+        assert {k: v for k, v in py["parameters"].items() if k != "system.fmus"} == \
+            {k: v for k, v in nat["parameters"].items() if k != "system.fmus"}
+        for metric, value in py["metrics"].items():
+            assert math.isfinite(value) and nat["metrics"][metric] == pytest.approx(value, rel=1e-9, abs=1e-12), metric
+        ran = [read_run(tmp_path / "out" / r["file"]).metadata for r in (py, nat)]
+        assert ['"fmus": "python"' in json_text(m) for m in ran] == [True, False]
+        assert ['"fmus": "native"' in json_text(m) for m in ran] == [False, True]
+
+
+def json_text(metadata) -> str:
+    return " ".join(str(v) for section in metadata.values() for v in section.values())
