@@ -38,7 +38,9 @@ toolchains:
 			"(not root or no apt-get): the native FMUs get no win64 binary and its tests skip"; \
 	fi
 
+# The import-linter contracts of pyproject.toml (the package's layers), then the suite.
 test: venv toolchains
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q
 
 bench: venv

@@ -5,7 +5,7 @@
  *     P = alpha_3 + M R M,  r = f(x) - q_ddot_ref,  f = -M^-1 (C q_dot + G)   (32),
  * saturated per joint; x is the Gauthier observer's estimate (33)-(34) or the
  * measurement. Sampled at t_k = t_start + k Ts, direct feedthrough at a sample instant,
- * zero-order hold in between: fmu_src/ArmController.py and taylor_npc.controllers. */
+ * zero-order hold in between: fmu_src/ArmController.py and taylor_npc.control.controllers. */
 #include <math.h>
 
 #include "npc_fmu.h"

@@ -4,7 +4,7 @@
  * (1 - exp(-a t))(1 + a t)), a sum of {1, t, e^-at, t e^-at}; each joint's prefilter
  * w^2 / (s^2 + 2 xi w s + w^2). Generator and prefilters form one linear system
  * X' = A X, evaluated exactly: X(t + dt) = expm(A dt) X(t), q_ref, q_dot_ref from X and
- * q_ddot_ref from A X. taylor_npc.references.ArmReference and its evaluator. */
+ * q_ddot_ref from A X. taylor_npc.control.references.ArmReference and its evaluator. */
 #include <math.h>
 #include <string.h>
 

@@ -1,7 +1,7 @@
 /* TwoLinkArm: the two-link rigid arm (31) with M, C, G of Section 3.2, payload mismatch
  * and viscous + smoothed Coulomb friction (errata 4 and 5), integrated over each
  * communication step by adaptive Dormand-Prince 5(4) with the torque held:
- * taylor_npc.arm_model, taylor_npc.plant and plants/TwoLinkArm.py. */
+ * taylor_npc.control.arm_model, taylor_npc.control.plant and plants/TwoLinkArm.py. */
 #include "npc_fmu.h"
 
 static int rhs(npc_instance *c, const void *context, const double *x, double *dx) {

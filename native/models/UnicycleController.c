@@ -3,7 +3,7 @@
  *     U = -(G^T Gamma G + R)^-1 G^T (K e - V_1 Z_ref_dot),
  *     K = h^2/2 Q, Gamma = V_1 = h^3/3 Q  (law (7) with r = (1, 1, 1), f = 0),
  *     G(theta) = [[cos, -d sin], [sin, d cos], [0, 1]]                       (28),
- * saturated per input: taylor_npc.law_unicycle and fmu_src/UnicycleController.py. */
+ * saturated per input: taylor_npc.control.law_unicycle and fmu_src/UnicycleController.py. */
 #include <math.h>
 
 #include "npc_fmu.h"

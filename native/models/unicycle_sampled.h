@@ -1,5 +1,5 @@
 /* The sampled unicycle controller shared by UnicycleController and KanayamaController
- * (taylor_npc.controllers.UnicycleController, fmu_src/UnicycleController.py): sampling
+ * (taylor_npc.control.controllers.UnicycleController, fmu_src/UnicycleController.py): sampling
  * at t_k = t_start + k Ts, zero-order hold, no memory but the last error. Included by a
  * model file that defines
  *     static int control(npc_instance *, const ModelState *, const double Z[3],

@@ -1,6 +1,6 @@
 /* The numerics the native models share: the C twin of the taylor_npc core.
  *
- * Every function mirrors one of src/taylor_npc/ (named beside it) operation for
+ * Every function mirrors one of src/taylor_npc/control/ or peers/ (named beside it) operation for
  * operation, so that a native FMU reproduces its Python twin to rounding: the same
  * evaluation order, pow() where the core writes `**`, the same step-size rules. */
 #ifndef NPC_CORE_H
