@@ -77,7 +77,7 @@ def law(tmp: Path, passes: int = 51) -> dict:
     """Law (11) in C and in Python floats over the same recorded closed-loop inputs."""
     from peers import closed_form_us, recorded_inputs
 
-    from taylor_npc import presets
+    from taylor_npc.control import presets
     from taylor_npc.fmi import native
 
     sc = presets.get("arm-nominal-tight")
@@ -122,8 +122,8 @@ def fmu_cycle(built: dict, n: int) -> dict:
     """fmpy set+doStep+get: native ArmController against the trivial floors."""
     from fmu_step import ARM_INPUTS, Slave, median_us, time_cycles
 
-    from taylor_npc import presets
-    from taylor_npc.simulate import simulate_arm
+    from taylor_npc.control import presets
+    from taylor_npc.control.simulate import simulate_arm
 
     scenario = presets.get("arm-nominal-printed")
     res = simulate_arm(scenario)
@@ -199,7 +199,7 @@ def floor_system(tmp: Path, floor_fmu: Path) -> Path:
 
 
 def _load(system: Path, fmu_dir: Path | None):
-    from taylor_npc.system import load_system
+    from taylor_npc.cosim.system import load_system
 
     old = os.environ.get("TAYLOR_NPC_FMU_DIR")
     try:
@@ -219,7 +219,7 @@ def master(built: dict, tmp: Path, t_final: float, repeat: int) -> dict:
     The two loops run alternately, ``repeat`` times each, so that a change of the
     machine's load during the run weighs on both alike.
     """
-    from taylor_npc.cosim import run_system
+    from taylor_npc.cosim.master import run_system
 
     specs = {"arm": _load(SYSTEM, built["native_dir"]),
              "floor": _load(floor_system(tmp, built["floor_c"]), None)}
@@ -254,7 +254,7 @@ def libcosim(loops: dict, tmp: Path, t_final: float, repeat: int) -> dict | None
     alternately ``repeat`` times each."""
     if importlib.util.find_spec("libcosimpy") is None:
         return None
-    from taylor_npc.ssp import export_ssp
+    from taylor_npc.cosim.ssp import export_ssp
 
     keys = ("arm", "floor")
     ssps = {key: export_ssp(loops[key]["spec"], tmp / f"{key}.ssp") for key in keys}
@@ -287,7 +287,7 @@ def nmpc() -> dict | None:
         return None
     from peers import nmpc_us, recorded_inputs
 
-    from taylor_npc import presets
+    from taylor_npc.control import presets
     from taylor_npc.peers.nmpc import ArmNmpc
 
     sc = presets.get("arm-nominal-tight")
@@ -336,7 +336,7 @@ def main(argv=None) -> int:
               f"native ArmController {f['arm_native_ns']:.0f} ns")
 
         f = master(built, tmp, args.t_final, args.repeat)
-        print(f"3. fmpy master (taylor_npc.cosim.run_system), {args.t_final:g} s at 1 ms, median "
+        print(f"3. fmpy master (taylor_npc.cosim.master.run_system), {args.t_final:g} s at 1 ms, median "
               f"of {args.repeat}")
         for key, label in (("arm", "native arm loop " + ", ".join(f["arm"]["fmus"])),
                            ("floor", "floor loop, 3 x Floor.fmu")):

@@ -20,6 +20,7 @@ def _presets(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from . import cosim as cosim_cli, demo, run as study_cli
+    from ..fmi import cross_check
     from ..report import peers as peers_report, document as report
 
     parser = argparse.ArgumentParser(prog="taylor-npc", description=__doc__)
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     study_cli.add_run_parser(sub)
     peers_report.add_parser(sub)
     report.add_parser(sub)
+    cross_check.add_parser(sub)
     return parser
 
 

@@ -16,7 +16,7 @@ exporting tool shows that its FMUs run elsewhere: for each FMU a folder
     what the model is, where the inputs and the reference come from, how to rerun.
 
 **Inputs.** The controllers and plants are fed the signals of a real closed loop: the
-core simulator (:func:`taylor_npc.simulate.simulate`, no FMI) on the preset whose
+core simulator (:func:`taylor_npc.control.simulate.simulate`, no FMI) on the preset whose
 settings are the FMUs' defaults (``arm-nominal-printed``, ``unicycle``), over
 :data:`STOP_TIME`. An importer simulates with the FMU's default start values and these
 inputs, so every package is self-contained.
@@ -55,7 +55,7 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 import taylor_npc
-from taylor_npc.errors import TaylorNPCError
+from ..control.errors import TaylorNPCError
 
 __all__ = ["STOP_TIME", "LOOPS", "Package", "loop_signals", "importer_grid",
            "python_reference", "write_package", "generate", "simulate_back", "check",
@@ -97,8 +97,8 @@ def loop_signals(kind: str, stop_time: float = STOP_TIME) -> Dict[str, np.ndarra
         ``"time"`` and one array per FMU input name the loop provides (the plant's
         outputs, the reference's outputs and the controller's outputs at ``t_k``).
     """
-    from taylor_npc.presets import get as preset
-    from taylor_npc.simulate import simulate
+    from ..control.presets import get as preset
+    from ..control.simulate import simulate
 
     res = simulate(dataclasses.replace(preset(LOOPS[kind]), t_final=stop_time))
     if res.error:
@@ -163,11 +163,9 @@ def importer_grid(model_description, start_time: float, stop_time: float) -> np.
 # ---------------------------------------------------------------------- reference
 def _adapters() -> Dict[str, Path]:
     """Model identifier -> pythonfmu adapter script (the build's own table)."""
-    if str(REPO_ROOT) not in sys.path:
-        sys.path.insert(0, str(REPO_ROOT))
-    import build_fmu
+    from .build import ADAPTERS
 
-    return dict(build_fmu.ADAPTERS)
+    return dict(ADAPTERS)
 
 
 def python_twin(model: str):
@@ -602,16 +600,10 @@ def _build_default(dest: Path) -> List[Path]:
     """The light pythonfmu FMUs and the native FMUs (win64 too where mingw-w64 is)."""
     import importlib.util
 
-    if str(REPO_ROOT) not in sys.path:
-        sys.path.insert(0, str(REPO_ROOT))
-    import build_fmu
+    from .build import ADAPTERS, build_all
 
-    names = [n for n in build_fmu.ADAPTERS
-             if n != "NmpcController" or importlib.util.find_spec("casadi")]
-    fmus = build_fmu.build_all(dest / "python", names)
-    from taylor_npc.fmi.native import build_native
-
-    return fmus + build_native(dest=dest / "native")
+    names = [n for n in ADAPTERS if n != "NmpcController" or importlib.util.find_spec("casadi")]
+    return build_all(dest / "python", names) + build_all(dest / "native", native=True)
 
 
 def _run(args) -> int:

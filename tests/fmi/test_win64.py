@@ -14,7 +14,7 @@ from conftest import report  # noqa: E402
 from taylor_npc.fmi import toolchains  # noqa: E402
 from taylor_npc.fmi.native import NativeBuildError, build_native  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STEPS, DT = 50, 1e-3
 
 

@@ -16,7 +16,7 @@ from fmpy.cross_check.validate_vendor_repo import validate_test_fmu  # noqa: E40
 
 from taylor_npc.fmi import cross_check as xc  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +109,7 @@ def test_fmpys_size_rule_is_enforced(tree, tmp_path):
 def test_cli_writes_and_checks_the_tree(tmp_path, fmus):
     out = tmp_path / "xc"
     picked = [str(fmus["ArmReference"]), str(fmus["Unicycle"])]
-    proc = subprocess.run([sys.executable, "-m", "taylor_npc.fmi.cross_check", "--out",
+    proc = subprocess.run([sys.executable, "-m", "taylor_npc", "cross-check", "--out",
                            str(out), "--fmus", *picked], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
