@@ -28,26 +28,36 @@ def signals():
 
 
 @pytest.fixture(scope="module")
-def tree(tmp_path_factory, fmus, signals):
+def light_fmus(tmp_path_factory):
+    """Every light pythonfmu FMU (the self-contained ones exceed the cross-check's 10 MB),
+    built by the real build."""
+    pytest.importorskip("pythonfmu")
+    from taylor_npc.fmi.build import build_all
+
+    return {p.stem: p for p in build_all(tmp_path_factory.mktemp("light"), light=True)}
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory, light_fmus, signals):
     """Packages of every light pythonfmu FMU, checked once for the module."""
     out = tmp_path_factory.mktemp("xc")
     packages = []
-    for fmu in fmus.values():
+    for fmu in light_fmus.values():
         packages += xc.write_package(fmu, out, signals)
     return out, packages, xc.check(out, packages)
 
 
 def test_every_fmu_gets_a_valid_package_that_fmpy_simulates_back_onto_its_reference(
-        tree, fmus):
+        tree, light_fmus):
     out, packages, report = tree
     assert report.problems == []
-    assert sorted(p.model for p in packages) == sorted(fmus)
+    assert sorted(p.model for p in packages) == sorted(light_fmus)
     assert report.fmu_count == len(packages)
     assert report.result_count == len(packages)  # fmpy simulated every linux64 package
     for package in packages:
         assert package.path.parts[-6:] == ("2.0", "cs", "linux64", "taylor-npc",
                                            xc.taylor_npc.__version__, package.name)
-        assert package.name == package.model + "_py"
+        assert package.name == package.model + "_py" and package.kind == "light"
         assert validate_test_fmu(str(package.path)) == []
         files = {f.name for f in package.path.iterdir()}
         has_inputs = package.model not in ("ArmReference", "UnicycleReference")
@@ -109,9 +119,9 @@ def test_fmpys_size_rule_is_enforced(tree, tmp_path):
     assert len(problems) == 1 and "larger than 1 MB" in problems[0]
 
 
-def test_cli_writes_and_checks_the_tree(tmp_path, fmus):
+def test_cli_writes_and_checks_the_tree(tmp_path, light_fmus):
     out = tmp_path / "xc"
-    picked = [str(fmus["ArmReference"]), str(fmus["Unicycle"])]
+    picked = [str(light_fmus["ArmReference"]), str(light_fmus["Unicycle"])]
     proc = subprocess.run([sys.executable, "-m", "taylor_npc", "cross-check", "--out",
                            str(out), "--fmus", *picked], capture_output=True, text=True,
                           timeout=300)
@@ -123,7 +133,8 @@ def test_cli_writes_and_checks_the_tree(tmp_path, fmus):
 
 def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module):
     pytest.importorskip("pythonfmu")
-    fmu = build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", tmp_path / "f")
+    fmu = build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", tmp_path / "f",
+                                 light=True)
     broken = tmp_path / "Broken.fmu"
     broken.write_bytes(b"not a zip")
     for argv, needle in (([str(fmu)], "NanSource: no Python twin"),
@@ -137,10 +148,10 @@ def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module):
         assert len(lines) == 1 and needle in lines[0], proc.stderr
 
 
-def test_importer_grid_is_fmpys(fmus):
+def test_importer_grid_is_fmpys(light_fmus):
     from fmpy import read_model_description
 
-    md = read_model_description(str(fmus["ArmReference"]))
+    md = read_model_description(str(light_fmus["ArmReference"]))
     grid = xc.importer_grid(md, 0.0, 1.0)
     assert len(grid) == 1001 and grid[-1] == 1.0
     # past 1000 intervals fmpy doubles its interval: so must the grid

@@ -251,9 +251,15 @@ def _write_csv(path: Path, columns: Dict[str, np.ndarray]) -> None:
 
 
 def _kind(fmu: Path) -> str:
-    """``"native"`` (C sources in ``sources/``) or ``"python"`` (a pythonfmu FMU)."""
+    """``"native"`` (C sources), ``"light"`` or ``"bundled"`` (pythonfmu FMUs, as their
+    ``resources/npc_fmu/runtime.cfg`` says), ``"python"`` (a stock pythonfmu FMU)."""
     with zipfile.ZipFile(fmu) as zf:
         names = zf.namelist()
+        if "resources/npc_fmu/runtime.cfg" in names:
+            cfg = zf.read("resources/npc_fmu/runtime.cfg").decode("utf-8", "replace")
+            mode = next((line.split("=", 1)[1].strip() for line in cfg.splitlines()
+                         if line.startswith("mode=")), "")
+            return mode if mode in ("light", "bundled") else "python"
     if "resources/slavemodule.txt" in names:
         return "python"
     if any(n.startswith("sources/") and n.endswith(".c") for n in names):
@@ -386,13 +392,16 @@ def write_package(fmu: Path, out: Path, signals: Dict[str, Dict[str, np.ndarray]
         kind_text = "native C FMU"
         kind_detail = ("Native: C99 sources in `sources/` (listed in the model description), "
                        "no dependency; binaries for the platforms in `binaries/`.")
+    elif kind == "bundled":
+        kind_text = "pythonfmu FMU, self-contained"
+        kind_detail = ("Self-contained pythonfmu FMU: it carries libpython and the modules "
+                       "it imports in `binaries/` and `resources/`.")
     else:
         kind_text = "pythonfmu FMU, light variant"
-        kind_detail = ("Light pythonfmu FMU: its binary is linked to the Python that built "
-                       "it and loads numpy and scipy from that Python's site-packages, so "
-                       "it runs only on a machine with that interpreter at the same path "
-                       "(`resources/npc_fmu_env.json` records it); use the native FMU "
-                       "elsewhere.")
+        kind_detail = ("Light pythonfmu FMU: it runs on the Python that built it and that "
+                       "Python's site-packages (numpy), so only on a machine with that "
+                       "interpreter at the same path (`resources/npc_fmu/runtime.cfg` "
+                       "records it); use the native FMU elsewhere.")
     packages = []
     for platform in _platforms(fmu, kind):
         folder = out / "fmus" / "2.0" / "cs" / platform / TOOL / version / name
@@ -597,13 +606,15 @@ def _collect(paths: Sequence[Path]) -> List[Path]:
 
 
 def _build_default(dest: Path) -> List[Path]:
-    """The light pythonfmu FMUs and the native FMUs (win64 too where mingw-w64 is)."""
+    """The light pythonfmu FMUs (``--light``: the self-contained ones exceed the
+    cross-check's 10 MB) and the native FMUs (win64 too where mingw-w64 is)."""
     import importlib.util
 
     from .build import ADAPTERS, build_all
 
     names = [n for n in ADAPTERS if n != "NmpcController" or importlib.util.find_spec("casadi")]
-    return build_all(dest / "python", names) + build_all(dest / "native", native=True)
+    return (build_all(dest / "python", names, light=True) +
+            build_all(dest / "native", native=True))
 
 
 def _run(args) -> int:
