@@ -65,8 +65,8 @@ def build_all(tmp: Path) -> dict:
     from taylor_npc.fmi.native import build_native
 
     native = {p.stem: p for p in build_native(dest=tmp / "native", platforms=("linux64",))}
-    floor_py = build_fmu.build_fmu(HERE / "FloorSlave.py", tmp / "floor_py", (),
-                                   build_fmu.python_runtime())
+    # as benchmarks/fmu_step.py builds it: the product's default (self-contained) build
+    floor_py = build_fmu.build_fmu(HERE / "FloorSlave.py", tmp / "floor_py")
     floor_c = build_floor(tmp / "floor_c")
     return {"native": native, "floor_py": floor_py, "floor_c": floor_c,
             "native_dir": tmp / "native"}
