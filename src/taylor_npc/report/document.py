@@ -41,7 +41,7 @@ __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
-_OWNED = ("fig[1-8]_*.png", "compare_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
+_OWNED = ("fig[1-8]_*.png", "compare_*.png", "claims_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
           "foxglove_layout_*.json")
 
 _D = "plant.delta_"
@@ -68,7 +68,9 @@ PAPER_VALUES: dict[str, dict[str, float]] = {
 #: names; archives with the older flat names are translated): label -> alternatives,
 #: the first one any run matches is used.
 PAPER_RUNS: dict[str, list[dict[str, float]]] = {
-    "unicycle": [_UNICYCLE],
+    # The literal reading of (29) (the paper's printed one); archives from before the
+    # option (issue 16) have no reference.offset_reading.
+    "unicycle": [{**_UNICYCLE, "reference.offset_reading": 0.0}, _UNICYCLE],
     "arm tight": [{**_ARM, **_NOMINAL, **_TIGHT, "controller.integral": 0.0}],
     "arm printed": [{**_ARM, **_NOMINAL, **_PRINTED, "controller.integral": 0.0}],
     "mismatch": [{**_ARM, **_MISMATCH, **R, "controller.integral": 0.0}
@@ -483,6 +485,9 @@ def build_report(root: str | Path) -> Path:
         md += ["## Presets side by side", ""]
         for f in compare:
             md += _figure_md(f)
+    from .claims import section as claims_section
+
+    md += claims_section(studies, out, _read, Figure)[0]
     md += ["## Studies", ""]
     for st in studies:
         m = st.manifest
