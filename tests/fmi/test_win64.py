@@ -2,6 +2,7 @@
 by the real native build, checked from their PE tables without Windows, and run under
 wine where wine is installed, by the same C host as on Linux, cross-compiled too."""
 import os
+import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -54,6 +55,7 @@ def wine_env(tmp_path_factory):
     server = Path(loader).with_name("wineserver")
     if server.is_file():
         subprocess.run([str(server), "-k"], env=env, timeout=60)
+    shutil.rmtree(prefix, ignore_errors=True)  # a fresh wine prefix is some 700 MB
 
 
 @pytest.fixture(scope="module")
