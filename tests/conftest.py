@@ -30,11 +30,31 @@ def fmus(tmp_path_factory, build_module):
 @pytest.fixture(scope="session")
 def native_fmus(fmus):
     """The native C twins (``taylor_npc.fmi.native.build_native``), built once per session
-    into ``native/`` beside the Python FMUs, where ``fmus: native`` finds them."""
+    into ``native/`` beside the Python FMUs, where ``fmus: native`` finds them; with their
+    win64 binaries where the mingw-w64 cross-compiler is installed (``make toolchains``)."""
     from taylor_npc.fmi.native import build_native
 
     dest = next(iter(fmus.values())).parent / "native"
     return {path.stem: path for path in build_native(dest=dest)}
+
+
+@pytest.fixture(scope="session")
+def win64_fmus(native_fmus):
+    """:func:`native_fmus`, which must then carry win64 binaries. Without the mingw-w64
+    cross-compiler this skips, except as root, where ``make toolchains`` (run by
+    ``make test``) must have installed it: there its absence fails."""
+    import os
+    import shutil
+
+    from taylor_npc.fmi.toolchains import WIN64_CC, WIN64_PACKAGE
+
+    if shutil.which(WIN64_CC) is None:
+        message = (f"{WIN64_CC} not found: install {WIN64_PACKAGE} (`make toolchains` does, "
+                   f"as root)")
+        if os.geteuid() == 0:
+            pytest.fail(message)
+        pytest.skip(message)
+    return native_fmus
 
 
 @pytest.fixture(scope="session")
