@@ -1,5 +1,8 @@
 """A thin test-side wrapper over fmpy's FMU2Slave: names instead of value references,
 captured log messages, and FMI status codes instead of exceptions."""
+import atexit
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -10,6 +13,22 @@ from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,
                        fmi2CallbackLoggerTYPE, free)
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+
+
+_EXTRACTED: dict = {}
+
+
+def _extracted(fmu: Path) -> str:
+    """One extraction per FMU file and test process, removed at exit (a self-contained
+    FMU unpacks to about 60 MB: one per instance would fill the disk)."""
+    key = (str(fmu.resolve()), fmu.stat().st_mtime_ns)
+    if key not in _EXTRACTED:
+        if not _EXTRACTED:
+            root = tempfile.mkdtemp(prefix="npc-test-fmus-")
+            atexit.register(shutil.rmtree, root, ignore_errors=True)
+            _EXTRACTED["root"] = root
+        _EXTRACTED[key] = extract(str(fmu), tempfile.mkdtemp(dir=_EXTRACTED["root"]))
+    return _EXTRACTED[key]
 
 
 class Instance:
@@ -27,7 +46,7 @@ class Instance:
 
     def __init__(self, fmu: Path, name: str = "instance", unzip_dir: Optional[str] = None):
         self.model_description = read_model_description(str(fmu))
-        self.unzip_dir = unzip_dir or extract(str(fmu))
+        self.unzip_dir = unzip_dir or _extracted(Path(fmu))
         self.variables = {v.name: v for v in self.model_description.modelVariables}
         self.messages: List[Tuple[int, str, str]] = []
         self._callbacks = fmi2CallbackFunctions()

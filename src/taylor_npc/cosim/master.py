@@ -25,8 +25,9 @@ FMU, the function or variable and the time; what was recorded is kept.
 
 from __future__ import annotations
 
-import atexit
+import hashlib
 import math
+import os
 import shutil
 import tempfile
 import time
@@ -69,18 +70,40 @@ class CosimResult(RunResult):
     error: str | None = None
 
 
-_UNZIPPED: dict[tuple[str, float], str] = {}
-_TMP = []
+_UNZIPPED: dict[tuple[str, int, int], str] = {}
 
 
 def _unzip(path: Path) -> str:
-    """Extract an FMU once per process (keyed by path and mtime)."""
-    key = (str(path), path.stat().st_mtime)
+    """The extracted folder of an FMU file, shared by every process of this user.
+
+    A self-contained FMU unpacks to about 60 MB, and a study's pool workers and Dask
+    workers end without running ``atexit``: one extraction per process (or per run)
+    would fill ``/tmp`` over a sweep. So each FMU file (by resolved path, mtime and
+    size) is unpacked once into ``$TMPDIR/taylor-npc-fmus-<uid>/<key>/``, atomically
+    (into a temporary folder, then renamed), and reused by every later process; an
+    FMU never writes into its extracted folder.
+    """
+    path = Path(path).resolve()
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
     if key not in _UNZIPPED:
-        if not _TMP:
-            _TMP.append(tempfile.mkdtemp(prefix="taylor-npc-fmus-"))
-            atexit.register(shutil.rmtree, _TMP[0], ignore_errors=True)
-        _UNZIPPED[key] = extract(str(path), unzipdir=tempfile.mkdtemp(dir=_TMP[0]))
+        digest = hashlib.sha256(repr(key).encode()).hexdigest()[:20]
+        root = Path(tempfile.gettempdir()) / f"taylor-npc-fmus-{os.getuid()}"
+        root.mkdir(mode=0o700, exist_ok=True)
+        final = root / digest
+        for _ in range(2):
+            if (final / "modelDescription.xml").is_file():
+                break
+            shutil.rmtree(final, ignore_errors=True)  # a folder left half-deleted
+            tmp = tempfile.mkdtemp(prefix=".tmp-", dir=root)
+            extract(str(path), unzipdir=tmp)
+            try:
+                os.rename(tmp, final)
+            except OSError:  # another process was first
+                shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            raise OSError(f"cannot extract {path} into {final}")
+        _UNZIPPED[key] = str(final)
     return _UNZIPPED[key]
 
 
