@@ -27,6 +27,7 @@ descriptions.  Each problem is one line ``FILE:LINE: KEY.PATH: message``.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -35,7 +36,9 @@ from typing import Any
 
 import jsonschema
 
-from ..common.yaml_marks import YamlFileError, format_path, load_yaml_with_marks
+from ..common.limits import MAX_SAMPLES
+from ..common.yaml_marks import (YamlFileError, first_nonfinite, format_path, load_yaml_with_marks,
+                                 read_yaml_text)
 
 __all__ = [
     "SystemFileError",
@@ -195,14 +198,15 @@ def load_system(path: str | Path, overrides: dict[str, Any] | None = None) -> Sy
     if not path.is_file():
         raise SystemFileError([f"{path}: system file not found"])
     try:
-        data, marks, errors = load_yaml_with_marks(path.read_text(), str(path))
+        data, marks, errors = load_yaml_with_marks(read_yaml_text(path), str(path))
     except YamlFileError as exc:
         raise SystemFileError(exc.errors) from None
     return system_from_dict(data, path, marks, errors, overrides)
 
 
 def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None = None,
-                     overrides: dict[str, Any] | None = None) -> SystemSpec:
+                     overrides: dict[str, Any] | None = None,
+                     max_samples: int = MAX_SAMPLES) -> SystemSpec:
     """Validate an already parsed system document (see :func:`load_system`)."""
     from ..fmi.description import describe_fmu  # fmpy is needed only from here on
 
@@ -217,6 +221,10 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
 
     if not isinstance(data, dict):
         raise SystemFileError([f"{fname}:1: (top level): expected a mapping of system keys"])
+    bad = first_nonfinite(data)
+    if bad is not None:
+        raise SystemFileError([f"{fname}:{line(bad)}: {format_path(bad)}: expected a finite "
+                               "number, got " + repr(_get(data, bad))])
     for e in sorted(jsonschema.Draft7Validator(SCHEMA).iter_errors(data), key=lambda e: list(e.absolute_path)):
         err(tuple(e.absolute_path), _schema_message(e))
     if errors:
@@ -226,6 +234,9 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
     start, stop, step = float(exp.get("start", 0.0)), float(exp["stop"]), float(exp["step"])
     if not stop > start:
         err(("experiment", "stop"), f"stop ({stop:g}) must be greater than start ({start:g})")
+    elif (stop - start) / step > max_samples:
+        err(("experiment", "step"), f"{(stop - start) / step:.6g} samples from start to stop, "
+            f"the limit is {max_samples}")
     base = path.parent
     comps: dict[str, ComponentSpec] = {}
     descs = {}
@@ -258,16 +269,24 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
         comps[name] = ComponentSpec(name, fmu, multiple, params)
         for pname, value in params.items():
             p = ("components", name, "parameters", pname)
+            key = f"{name}.{pname}"
+            if key in (overrides or {}):  # blame the command line, not the file
+                where = lambda msg, key=key: errors.append(f"--set {key}: {msg}")  # noqa: E731
+            else:
+                where = lambda msg, p=p: err(p, msg)  # noqa: E731
             v = descs[name].variables.get(pname)
             if v is None:
-                err(p, f"{c['fmu']} has no variable {pname!r}")
+                where(f"{c['fmu']} has no variable {pname!r}")
             elif v.causality not in ("parameter", "input") and v.initial not in ("exact", "approx"):
-                err(p, f"{c['fmu']}.{pname} is {v.causality} and cannot be set")
+                where(f"{c['fmu']}.{pname} is {v.causality} and cannot be set")
             elif not _type_ok(v.type, value):
-                err(p, f"{c['fmu']}.{pname} is {v.type}, got {type(value).__name__} {value!r}")
+                where(f"{c['fmu']}.{pname} is {v.type}, got {type(value).__name__} {value!r}")
+            elif isinstance(value, float) and not math.isfinite(value):
+                where(f"{c['fmu']}.{pname}: expected a finite number, got {value!r}")
     for key in overrides or {}:
         if key.partition(".")[0] not in data["components"]:
-            errors.append(f"{fname}: override {key!r}: no component {key.partition('.')[0]!r}")
+            errors.append(f"--set {key}: no component {key.partition('.')[0]!r} in {fname} "
+                          f"(components: {', '.join(data['components'])})")
 
     connections: list[Connection] = []
     seen_inputs: dict[tuple[str, str], int] = {}
@@ -316,9 +335,15 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
     )
 
 
+def _get(data: Any, path: tuple) -> Any:
+    for p in path:
+        data = data[p]
+    return data
+
+
 def _type_ok(fmi_type: str, value: Any) -> bool:
-    if fmi_type == "Boolean":
-        return isinstance(value, bool)
+    if fmi_type == "Boolean":  # true/false, or 0/1 from a study's numbers
+        return isinstance(value, bool) or (isinstance(value, (int, float)) and value in (0, 1))
     if fmi_type == "String":
         return isinstance(value, str)
     if isinstance(value, bool) or not isinstance(value, (int, float)):

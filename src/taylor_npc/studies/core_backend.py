@@ -196,6 +196,16 @@ class CoreSystem:
             raise RunFailure(f"simulation stopped at {res.error}", partial)
         return RunResult(res.t, signals, info)
 
+    def time_span(self, parameters: Mapping[str, float]) -> tuple[float, float, float]:
+        """(start, stop, step) of a run with these complete parameters: 0, t_final, Ts."""
+        return 0.0, float(parameters["experiment.stop"]), float(parameters["controller.Ts"])
+
+    def parameter_types(self) -> dict[str, str]:
+        """The flags (0/1 parameters) as ``Boolean``; every other parameter is Real."""
+        flags = ("integral", "printed_alpha", "ping", "observer", "wrap_angle")
+        return {k: "Boolean" for k in self.parameters()
+                if k.split(".", 1)[-1] in flags or k.endswith(".printed_reading")}
+
     # --- mapping of parameters onto the scenario ------------------------------------------
 
     def scenario_for(self, parameters: Mapping[str, float]) -> Any:

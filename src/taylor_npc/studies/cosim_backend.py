@@ -83,6 +83,15 @@ class CosimSystem:
     def fmus(self) -> dict[str, Path]:
         return {n: c.fmu for n, c in self.spec.components.items()}
 
+    def time_span(self, parameters: Mapping[str, float]) -> tuple[float, float, float]:
+        """(start, stop, step) of a run: the file's experiment, ``experiment.stop`` set."""
+        return (self.spec.start, float(parameters.get("experiment.stop", self.spec.stop)),
+                self.spec.step)
+
+    def parameter_types(self) -> dict[str, str]:
+        """FMI type of every parameter (Real, Integer, Boolean)."""
+        return dict(self._types)
+
     def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
         from ..cosim.master import run_system
 

@@ -39,7 +39,9 @@ from typing import Any, Mapping
 
 import jsonschema
 
-from ..common.yaml_marks import Marks, Path_, YamlFileError, format_path, load_yaml_with_marks
+from ..common.limits import MAX_RUNS, MAX_SAMPLES
+from ..common.yaml_marks import (Marks, Path_, YamlFileError, first_nonfinite, format_path,
+                                 load_yaml_with_marks, read_yaml_text)
 from .backends import Group, System, backend_names, backend_spec_schemas, resolve_system
 
 __all__ = ["StudyError", "Study", "load_study", "build_schema"]
@@ -314,6 +316,15 @@ def build_schema(
                 "properties": {
                     "workers": {"type": "integer", "minimum": 1},
                     "scheduler": {"type": "string", "minLength": 1},
+                    "run_timeout": {"type": "number", "minimum": 0},
+                },
+            },
+            "limits": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "runs": {"type": "integer", "minimum": 1},
+                    "samples": {"type": "integer", "minimum": 1},
                 },
             },
         },
@@ -557,6 +568,87 @@ def _semantic_checks(
     return out
 
 
+def _at(data: Any, path: Path_) -> Any:
+    for p in path:
+        data = data[p]
+    return data
+
+
+def _range_size(r: Any) -> float:
+    if isinstance(r, dict):
+        if "step" in r:
+            return max(0.0, math.floor((r["stop"] - r["start"]) / r["step"] + 1e-9) + 1)
+        return float(r["num"])
+    return float(len(r)) if isinstance(r, list) else 1.0
+
+
+def design_size(d: Mapping[str, Any], groups: Mapping[str, Group]) -> float:
+    """Number of cases of a validated design, computed without expanding it."""
+    (kind, body), = d.items()
+    if kind == "grid":
+        return math.prod(_range_size(r) for r in body.values())
+    if kind == "zip":
+        return max(_range_size(r) for r in body.values())
+    if kind == "list":
+        return float(len(body))
+    if kind in ("random", "lhs", "sobol"):
+        return float(body["n"])
+    return math.prod(design_size(x, groups) for x in body)
+
+
+def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Group],
+                marks: Marks, max_samples: int) -> list[tuple[Path_, bool, str]]:
+    """Checks of every case of the (already size-checked) design against the system.
+
+    A Boolean FMU parameter takes true/false (0/1); an Integer one a whole number; the
+    run's time span must be non-empty and not exceed ``max_samples``; a metric window
+    must lie inside the run.
+    """
+    from .designs import expand_design
+
+    out: list[tuple[Path_, bool, str]] = []
+    types = getattr(system, "parameter_types", lambda: {})()
+    span = getattr(system, "time_span", None)
+    fixed = _fixed_values(data.get("parameters") or {}, groups)
+    defaults = system.parameters()
+
+    def where(key: str) -> Path_:
+        if key in (data.get("parameters") or {}):
+            return ("parameters", key)
+        return ("design",)
+
+    seen: set[tuple[str, float]] = set()
+    spans: set[tuple[float, float, float]] = set()
+    for case in expand_design(data["design"], groups, int(data.get("seed", 0))):
+        values = {**fixed, **case.parameters}
+        for key, v in values.items():
+            if (key, v) in seen:
+                continue
+            seen.add((key, v))
+            kind = types.get(key)
+            if kind == "Boolean" and v not in (0.0, 1.0):
+                out.append((where(key), False, f"{key} is a Boolean (true/false or 0/1), got {v:g}"))
+            elif kind == "Integer" and not float(v).is_integer():
+                out.append((where(key), False, f"{key} is an Integer, got {v:g}"))
+        if span is not None:
+            spans.add(tuple(span({**defaults, **values})))
+    for start, stop, step in sorted(spans):
+        where_t = where("experiment.stop")
+        if not stop > start:
+            out.append((where_t, False, f"experiment.stop {stop:g} must be greater than "
+                        f"start {start:g}"))
+        elif (stop - start) / step > max_samples:
+            out.append((where_t, False, f"{(stop - start) / step:.6g} samples per run "
+                        f"(stop {stop:g} s, step {step:g} s), the limit is {max_samples} "
+                        "(raise it with limits.samples or --max-samples)"))
+        for mname, m in (data.get("metrics") or {}).items():
+            w = m.get("window") if isinstance(m, dict) else None
+            if w and (w[0] < start or w[0] >= stop):
+                out.append((("metrics", mname, "window"), False,
+                            f"window {w} starts outside the run [{start:g}, {stop:g}] s"))
+    return sorted(set(out), key=lambda m: (m[0] != ("design",), str(m)))[:20]
+
+
 def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict[str, float]:
     """The study's fixed values, groups expanded (``mismatch: paper``)."""
     out: dict[str, float] = {}
@@ -569,12 +661,16 @@ def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict
     return out
 
 
-def load_study(path: str | Path) -> Study:
+def load_study(path: str | Path, max_runs: int | None = None,
+               max_samples: int | None = None) -> Study:
     """Read and validate a study file.
 
     Parameters
     ----------
     path : str or Path
+    max_runs, max_samples : int, optional
+        Limits on the design's runs and on the samples of one run; default the study's
+        ``limits`` key, else :mod:`taylor_npc.common.limits`.
 
     Returns
     -------
@@ -588,10 +684,7 @@ def load_study(path: str | Path) -> Study:
     path = Path(path)
     fname = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise StudyError([f"{fname}: cannot read: {exc.strerror}"]) from None
-    try:
+        text = read_yaml_text(path, fname)
         data, marks, errors = load_yaml_with_marks(text, fname)
     except YamlFileError as exc:
         raise StudyError(exc.errors) from None
@@ -603,8 +696,12 @@ def load_study(path: str | Path) -> Study:
         return [f"{fname}:{line}: {m}" for line, m in sorted(set(rows))]
 
     if not isinstance(data, dict):
-        raise StudyError(errors + [f"{fname}:1: a study file is a mapping with keys "
-                                   "study, system, design"])
+        raise StudyError(errors + [f"{fname}:1: (top level): a study file is a mapping with "
+                                   "keys study, system, design"])
+    bad = first_nonfinite(data)
+    if bad is not None:
+        raise StudyError(errors + fmt([(bad, False, "expected a finite number, got "
+                                        f"{_at(data, bad)!r}")]))
 
     # The system first: its parameter and signal names go into the schema.
     system = None
@@ -662,8 +759,19 @@ def load_study(path: str | Path) -> Study:
     errors += fmt(schema_errors)
     if errors:
         raise StudyError(errors)
-
     assert system is not None
+    limits = dict(data.get("limits") or {})
+    max_runs = int(max_runs if max_runs is not None else limits.get("runs", MAX_RUNS))
+    max_samples = int(max_samples if max_samples is not None
+                      else limits.get("samples", MAX_SAMPLES))
+    n_runs = design_size(data["design"], groups)
+    if n_runs > max_runs:
+        raise StudyError(fmt([(("design",), True, f"{n_runs:.6g} runs, the limit is {max_runs} "
+                               "(raise it with limits.runs or --max-runs)")]))
+    errors += fmt(_run_checks(data, system, groups, marks, max_samples))
+    if errors:
+        raise StudyError(errors)
+
     return Study(
         name=data["study"],
         description=data.get("description", ""),
