@@ -102,7 +102,7 @@ def test_failed_runs_are_recorded_and_the_others_go_on(tmp_path):
     errs = [r["error"] for r in res.runs]
     assert errs[1] == "toy failure on purpose"
     assert errs[2].startswith("diverged: plant.x is [nan] at t = 0.5 s")
-    assert errs[3] == "worker process died while running this case"
+    assert errs[3] == "worker process died while running this case (exit code 3)"
     for r in res.runs:
         back = read_run(out / r["file"])
         assert back.run["status"] == r["status"] and back.run["error"] == r["error"]

@@ -35,14 +35,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def guarded(args: argparse.Namespace) -> int:
+    """Run a subcommand's handler; an error that escapes it is one line, never a traceback.
+
+    Invalid input is exit 2; a file that cannot be read or written (an OSError) exit 1
+    with the path and the OS error; Ctrl-C 130. Anything else is a bug of ours, reported
+    in one line (``TAYLOR_NPC_TRACEBACK=1`` shows the traceback).
+    """
+    import os
+
+    cmd = getattr(args, "command", None) or "taylor-npc"
     try:
         return int(args.func(args) or 0)
     except (TaylorNPCError, FileNotFoundError, KeyError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"taylor-npc {args.command}: error: {msg}", file=sys.stderr)
+        print(f"taylor-npc {cmd}: error: {msg}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"\ntaylor-npc {cmd}: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"taylor-npc {cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # noqa: BLE001 - the last line of defence
+        if os.environ.get("TAYLOR_NPC_TRACEBACK"):
+            raise
+        print(f"taylor-npc {cmd}: internal error: {type(exc).__name__}: {exc} "
+              "(please report it; TAYLOR_NPC_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status (argparse's usage errors give 2)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line naming it)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    return guarded(args)
 
 
 if __name__ == "__main__":

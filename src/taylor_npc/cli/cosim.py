@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -20,8 +22,31 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
         key, sep, text = item.partition("=")
         if not sep or "." not in key:
             raise ValueError(f"--set {item!r}: expected component.parameter=value")
-        out[key.strip()] = yaml.safe_load(text)
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ValueError(f"--set {item!r}: the value is not valid YAML: {problem}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"--set {item!r}: expected a finite number, got {value!r}")
+        if not isinstance(value, (bool, int, float, str)):
+            raise ValueError(f"--set {item!r}: expected a number, true/false or a string, "
+                             f"got {type(value).__name__}")
+        out[key.strip()] = value
     return out
+
+
+def check_out_file(out: Path, option: str = "--out") -> None:
+    """A file to write: not an existing folder, its folder not a file. ValueError if not."""
+    if out.is_dir():
+        raise ValueError(f"{option} {out}: is a folder; give the file to write")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{option} {out}: {parent} is not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise ValueError(f"{option} {out}: cannot write in {parent}")
+            break
 
 
 def add_system_arguments(p: argparse.ArgumentParser, out_help: str, set_help: str) -> None:
@@ -35,7 +60,13 @@ def print_system_error(system: str, exc: Exception) -> int:
     """One line per problem of a bad system file (or a bad --set) on stderr; exit status 2."""
     from ..cosim.system import SystemFileError
 
-    for line in exc.errors if isinstance(exc, SystemFileError) else [f"{system}: {exc}"]:
+    if isinstance(exc, SystemFileError):
+        lines = exc.errors
+    elif str(exc).startswith("--"):  # an option's value: name the option, not the file
+        lines = [f"taylor-npc: {exc}"]
+    else:
+        lines = [f"{system}: {exc}"]
+    for line in lines:
         print(line, file=sys.stderr)
     return 2
 
@@ -43,11 +74,19 @@ def print_system_error(system: str, exc: Exception) -> int:
 def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None):
     """Validate, run and archive; returns the :class:`~taylor_npc.cosim.master.CosimResult`."""
     from ..archive.runs import provenance, write_run
+    from ..common.limits import MAX_SAMPLES
     from ..fmi.description import fmu_model_description, fmu_sha256
     from ..cosim.master import run_system
     from ..cosim.system import load_system
 
     spec = load_system(system_path, overrides)
+    if stop is not None:
+        if not stop > spec.start:
+            raise ValueError(f"--stop {stop:g}: must be greater than the start time "
+                             f"{spec.start:g} s of {system_path}")
+        if (stop - spec.start) / spec.step > MAX_SAMPLES:
+            raise ValueError(f"--stop {stop:g}: {(stop - spec.start) / spec.step:.6g} samples "
+                             f"of {spec.step:g} s, the limit is {MAX_SAMPLES}")
     res = run_system(spec, stop=stop)
     fmus = {name: c.fmu for name, c in spec.components.items()}
     meta = {
@@ -71,9 +110,14 @@ def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], st
 def _main(args: argparse.Namespace) -> int:
     try:
         overrides = parse_assignments(args.set or [])
+        check_out_file(Path(args.out))
         res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop)
     except ValueError as exc:  # SystemFileError, AlgebraicLoopError, a bad --set
         return print_system_error(args.system, exc)
+    except OSError as exc:
+        print(f"taylor-npc simulate: cannot write {exc.filename or args.out}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return 1
     n = len(res.t)
     if res.error is not None:
         print(f"{args.system}: run failed: {res.error}; {n} rows up to t = {res.t[-1] if n else float('nan'):g} "
@@ -85,10 +129,22 @@ def _main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _finite(text: str) -> float:
+    """argparse type: a finite number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file")
     add_system_arguments(p, "MCAP file to write", "override a parameter (repeatable)")
-    p.add_argument("--stop", type=float, default=None, help="stop time instead of the file's")
+    p.add_argument("--stop", type=_finite, default=None, metavar="S",
+                   help="stop time instead of the file's")
     p.set_defaults(func=_main)
 
 
@@ -98,6 +154,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
 
     try:
         overrides = parse_assignments(args.set or [])
+        check_out_file(Path(args.out))
         spec = load_system(args.system, overrides)
         out = export_ssp(spec, args.out)
     except (ValueError, OSError) as exc:  # SystemFileError is a ValueError

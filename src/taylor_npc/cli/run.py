@@ -4,9 +4,11 @@
 also runs on its own: ``python -m taylor_npc.cli.run run STUDY.yaml --out DIR``.
 
 Exit status: 0 every run ok; 1 the study finished with failed runs (each recorded with
-its reason); 2 an invalid study file (nothing written), an unusable output folder or
-an unreachable Dask scheduler; 130 interrupted (finished runs are kept, a restart
-resumes).
+its reason), or a write to the output folder failed during the study (disk full,
+read-only: one line naming the path and the error; the runs not written stay pending);
+2 an invalid study file or option (nothing written), an unusable output folder or an
+unreachable Dask scheduler; 130 interrupted by SIGINT, SIGTERM or SIGHUP (finished
+runs are kept, the runs in flight stay pending, the same command resumes).
 """
 
 from __future__ import annotations
@@ -15,7 +17,33 @@ import argparse
 import sys
 from typing import Any
 
+from ..common.limits import MAX_RUNS, MAX_SAMPLES, RUN_TIMEOUT_S
+
 __all__ = ["add_run_parser", "cmd_run", "main"]
+
+
+def _seconds(text: str) -> float:
+    """argparse type: a finite number of seconds >= 0."""
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"expected finite seconds >= 0, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -30,12 +58,20 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("study", metavar="STUDY.yaml", help="the study file")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--workers", type=int, metavar="N",
+    p.add_argument("--workers", type=_positive_int, metavar="N",
                    help="local worker processes (default: the study's, else all CPUs)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask distributed scheduler address, e.g. tcp://host:8786")
     p.add_argument("--retry-failed", action="store_true",
                    help="run the runs recorded as failed again")
+    p.add_argument("--run-timeout", type=_seconds, metavar="S",
+                   help="wall-clock limit of one run in seconds, 0 for none (default: the "
+                        f"study's executor.run_timeout, else {RUN_TIMEOUT_S:g})")
+    p.add_argument("--max-runs", type=_positive_int, metavar="N",
+                   help=f"refuse a design of more runs (default: limits.runs, else {MAX_RUNS})")
+    p.add_argument("--max-samples", type=_positive_int, metavar="N",
+                   help="refuse runs of more samples, (stop - start) / step (default: "
+                        f"limits.samples, else {MAX_SAMPLES})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
     return p
@@ -43,14 +79,12 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Handler of ``run``; returns the exit status."""
-    from ..studies.runner import ExecutorError, StudyDirError, run_study, summary_table
+    from ..studies.runner import (ExecutorError, StorageError, StudyDirError, run_study,
+                                  summary_table)
     from ..studies.schema import StudyError, load_study
 
-    if args.workers is not None and args.workers < 1:
-        print(f"taylor-npc run: --workers must be >= 1, got {args.workers}", file=sys.stderr)
-        return EXIT_USAGE
     try:
-        study = load_study(args.study)
+        study = load_study(args.study, max_runs=args.max_runs, max_samples=args.max_samples)
     except StudyError as exc:
         for line in exc.errors:
             print(line, file=sys.stderr)
@@ -58,13 +92,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         outcome = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
                             retry_failed=args.retry_failed,
-                            stream=None if args.quiet else sys.stderr)
+                            stream=None if args.quiet else sys.stderr,
+                            run_timeout=args.run_timeout)
     except (StudyDirError, ExecutorError) as exc:
         print(f"taylor-npc run: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("\ninterrupted: finished runs are kept; run the same command to resume",
-              file=sys.stderr)
+    except StorageError as exc:
+        print(f"taylor-npc run: cannot write {exc}; the runs not written stay pending, "
+              "run the same command again once this is fixed", file=sys.stderr)
+        return EXIT_FAILED_RUNS
+    except KeyboardInterrupt as exc:
+        why = f" ({exc.args[0]})" if exc.args else ""
+        print(f"\ninterrupted{why}: finished runs are kept; runs in flight stay pending; "
+              "run the same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(summary_table(study, outcome))
     return EXIT_FAILED_RUNS if outcome.n_failed else EXIT_OK
@@ -76,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     add_run_parser(sub)
     args = parser.parse_args(argv)
-    return args.func(args)
+    from . import guarded
+
+    return guarded(args)
 
 
 if __name__ == "__main__":

@@ -30,8 +30,6 @@ import os
 import sys
 import time
 import traceback
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -40,15 +38,17 @@ from typing import IO, Any, Iterator, Mapping
 import numpy as np
 
 from ..archive import runs as archive
+from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunFailure, RunResult, canonical_json, jsonable
 from ..fmi.description import fmu_model_description, fmu_sha256
 from .backends import resolve_system, run_case
 from .designs import expand_design
 from .metrics import compute_metrics
 from .schema import Study
+from .workers import StorageFault, WorkerPool, set_parent_death_signal
 
 __all__ = ["PlannedRun", "RunTask", "StudyOutcome", "plan_runs", "run_id", "run_study",
-           "execute_run", "StudyDirError", "ExecutorError"]
+           "execute_run", "StudyDirError", "ExecutorError", "StorageError"]
 
 RUNS_SUBDIR = "runs"
 MANIFEST = "manifest.json"
@@ -61,6 +61,11 @@ class StudyDirError(Exception):
 
 class ExecutorError(Exception):
     """The executor cannot be used (a Dask scheduler that does not answer)."""
+
+
+class StorageError(Exception):
+    """Writing to the output folder failed (disk full, read-only, ...): one line naming
+    the path and the OS error. Runs not written stay pending; a rerun completes them."""
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
@@ -435,17 +440,80 @@ def scan_finished(runs_dir: Path) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _start_time(pid: int) -> str | None:
+    """Start time of a process (clock ticks since boot, /proc/PID/stat field 22); None
+    when there is no such process. Compared with the recorded one, so that a new process
+    that got a dead runner's pid is not taken for it."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[19]
+
+
 class _Lock:
-    """Exclusive lock on an output folder, so that two runners never share one."""
+    """Exclusive lock on an output folder, so that two runners never share one.
+
+    ``DIR/.lock`` holds ``flock`` for as long as the runner lives, and says who holds
+    it: host, pid and that process's start time. When the lock is held but its recorded
+    owner is gone (a process left behind by a runner that was killed), the lock file is
+    replaced by a new one, which the orphan does not hold: the folder is taken over.
+    """
 
     def __init__(self, out_dir: Path) -> None:
         self.path = out_dir / ".lock"
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        for _ in range(5):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                owner = self._owner(fd)
+                # A runner that has just taken the lock writes its record right after;
+                # look again for a moment before taking a held lock from a dead owner.
+                for _ in range(5):
+                    if owner is None or not self._gone(owner):
+                        break
+                    time.sleep(0.05)
+                    owner = self._owner(fd)
+                os.close(fd)
+                if owner is None or not self._gone(owner):
+                    who = (f" (pid {owner['pid']} on {owner['host']})" if owner else "")
+                    raise StudyDirError(f"{out_dir} is in use by another taylor-npc run{who}") from None
+                self._replace()
+                continue
+            if os.fstat(fd).st_ino != os.stat(self.path).st_ino:
+                os.close(fd)  # replaced by another runner taking over meanwhile: retry
+                continue
+            self.fd = fd
+            me = {"host": os.uname().nodename, "pid": os.getpid(),
+                  "start": _start_time(os.getpid())}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(me) + "\n").encode(), 0)
+            return
+        raise StudyDirError(f"{out_dir}: could not take the lock {self.path}")
+
+    @staticmethod
+    def _owner(fd: int) -> dict[str, Any] | None:
         try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self.fd)
-            raise StudyDirError(f"{out_dir} is in use by another taylor-npc run") from None
+            rec = json.loads(os.pread(fd, 4096, 0).decode() or "null")
+            return rec if isinstance(rec, dict) and "pid" in rec else None
+        except (ValueError, OSError):
+            return None
+
+    @staticmethod
+    def _gone(owner: dict[str, Any]) -> bool:
+        if owner.get("host") != os.uname().nodename:
+            return False  # another machine's process: cannot tell, so it is alive
+        try:
+            started = _start_time(int(owner["pid"]))
+        except (TypeError, ValueError):
+            return False
+        return started is None or started != owner.get("start")
+
+    def _replace(self) -> None:
+        tmp = self.path.with_name(f".lock.{os.getpid()}")
+        tmp.write_text("")
+        os.replace(tmp, self.path)
 
     def release(self) -> None:
         fcntl.flock(self.fd, fcntl.LOCK_UN)
@@ -472,45 +540,16 @@ def _died(task: RunTask, reason: str) -> Outcome:
             "file": Path(task.out_path).name}
 
 
-def _run_local(tasks: list[RunTask], workers: int) -> Iterator[Outcome]:
-    """Process pool with at most twice as many runs in flight as workers.
+def _run_local(tasks: list[RunTask], workers: int, timeout: float,
+               lock_fd: int) -> Iterator[Outcome | None]:
+    """Local worker processes (:class:`~taylor_npc.studies.workers.WorkerPool`).
 
-    A worker that dies (segfault in an FMU, os._exit, out of memory) breaks the pool and
-    every run in flight with it; keeping few in flight bounds how many that is. Each
-    of them is then run again alone in a fresh process, and a run that kills its
-    process again is recorded as failed. One queued run per worker hides the latency
-    between a result and the next submission.
+    A worker that dies (segfault in an FMU, os._exit, out of memory) takes only the run
+    it was executing with it, which is recorded failed; so does a run past ``timeout``.
     """
-    ctx = _mp_context()
-    pending = list(reversed(tasks))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_one_blas_thread)
-    inflight: dict[Future, RunTask] = {}
-    try:
-        while pending or inflight:
-            while pending and len(inflight) < 2 * workers:
-                t = pending.pop()
-                inflight[pool.submit(execute_run, t)] = t
-            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-            broken = False
-            for f in done:
-                t = inflight.pop(f)
-                exc = f.exception()
-                if exc is None:
-                    yield f.result()
-                elif isinstance(exc, BrokenProcessPool):
-                    broken = True
-                    inflight[f] = t  # re-examined below with the others in flight
-                else:
-                    yield _died(t, f"runner error: {type(exc).__name__}: {exc}")
-            if broken:
-                suspects = list(inflight.values())
-                inflight.clear()
-                pool.shutdown(wait=True, cancel_futures=True)
-                for t in suspects:
-                    yield _run_isolated(t, ctx)
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_one_blas_thread)
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)
+    pool = WorkerPool(_mp_context(), workers, execute_run, _one_blas_thread, _died,
+                      timeout=timeout, close_fds=(lock_fd,))
+    yield from pool.run(tasks)
 
 
 _BLAS_LIMIT: Any = None
@@ -548,28 +587,81 @@ def _mp_context() -> Any:
     return get_context("spawn")
 
 
-def _run_isolated(task: RunTask, ctx: Any) -> Outcome:
-    with ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_one_blas_thread) as solo:
-        try:
-            return solo.submit(execute_run, task).result()
-        except BrokenProcessPool:
-            return _died(task, "worker process died while running this case")
-        except Exception as exc:
-            return _died(task, f"runner error: {type(exc).__name__}: {exc}")
+def execute_run_limited(task: RunTask, timeout: float) -> Outcome:
+    """:func:`execute_run` in a child process killed after ``timeout`` seconds.
+
+    What a Dask worker calls: a thread of a Dask worker cannot be interrupted, so a run
+    that hangs would hold the worker forever. The child is a fresh interpreter (a Dask
+    worker is a daemon process, which multiprocessing does not let have children); it
+    gets the task on stdin and sends the outcome back on stdout, both pickled.
+    """
+    import pickle
+    import subprocess
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "taylor_npc.studies.runner", "--worker"],
+                              input=pickle.dumps(task), capture_output=True, env=env,
+                              timeout=timeout if timeout > 0 else None)
+    except subprocess.TimeoutExpired:
+        return _died(task, f"timed out after {timeout:g} s (executor.run_timeout, --run-timeout)")
+    if proc.returncode != 0 or not proc.stdout:
+        tail = proc.stderr.decode(errors="replace").strip().splitlines()[-1:] or [""]
+        return _died(task, f"worker process died while running this case "
+                           f"(exit code {proc.returncode}) {tail[0]}".strip())
+    kind, body = pickle.loads(proc.stdout)
+    if kind == "storage":
+        raise StorageFault(body)
+    return body if kind == "ok" else _died(task, f"runner error: {body}")
 
 
-def _run_dask(tasks: list[RunTask], scheduler: str) -> Iterator[Outcome]:
-    from distributed import Client, as_completed
+def _worker_subprocess() -> int:
+    """``python -m taylor_npc.studies.runner --worker``: one pickled task, stdin -> stdout."""
+    import pickle
+
+    set_parent_death_signal()
+    task = pickle.loads(sys.stdin.buffer.read())
+    _one_blas_thread()
+    try:
+        msg: tuple[str, Any] = ("ok", execute_run(task))
+    except OSError as exc:
+        msg = ("storage", f"{exc.filename or task.out_path}: {exc.strerror or exc}")
+    except Exception as exc:  # noqa: BLE001 - this run's result
+        msg = ("error", f"{type(exc).__name__}: {exc}")
+    sys.stdout.buffer.write(pickle.dumps(msg))
+    return 0
+
+
+def _quiet_distributed() -> None:
+    """Dask's own log lines (connection retries, worker restarts) are not ours to print."""
+    import logging
+
+    for name in ("distributed", "distributed.client", "distributed.comm", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
+def connect_dask(scheduler: str, timeout_s: float = 10.0) -> Any:
+    """A Dask client, or :class:`ExecutorError` with one line after ``timeout_s``."""
+    _quiet_distributed()
+    from distributed import Client
 
     try:
-        client = Client(scheduler, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
-        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        return Client(scheduler, set_as_default=False, timeout=timeout_s)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: "
+                            f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+
+
+def _run_dask(tasks: list[RunTask], client: Any, timeout: float) -> Iterator[Outcome]:
+    from distributed import as_completed
+
     try:
         by_key = {}
         futures = []
         for t in tasks:
-            fut = client.submit(execute_run, t, key=f"taylor-npc-run-{t.run.id}", pure=False)
+            fut = client.submit(execute_run_limited, t, timeout,
+                                key=f"taylor-npc-run-{t.run.id}", pure=False)
             by_key[fut.key] = t
             futures.append(fut)
         try:
@@ -580,6 +672,8 @@ def _run_dask(tasks: list[RunTask], scheduler: str) -> Iterator[Outcome]:
                 else:
                     exc = fut.exception()
                     name = type(exc).__name__
+                    if isinstance(exc, StorageFault):
+                        raise exc
                     if name == "KilledWorker":
                         yield _died(t, "Dask worker died while running this case "
                                        "(KilledWorker)")
@@ -588,7 +682,7 @@ def _run_dask(tasks: list[RunTask], scheduler: str) -> Iterator[Outcome]:
         finally:
             client.cancel(futures)
     finally:
-        client.close()
+        pass
 
 
 # --- the runner -------------------------------------------------------------------------
@@ -601,6 +695,7 @@ def run_study(
     scheduler: str | None = None,
     retry_failed: bool = False,
     stream: IO[str] | None = sys.stderr,
+    run_timeout: float | None = None,
 ) -> StudyOutcome:
     """Run every unfinished run of a study and archive it in ``out_dir``.
 
@@ -621,75 +716,172 @@ def run_study(
         Run the runs recorded as failed again.
     stream : text stream or None
         Where the progress bar goes; None for silence.
+    run_timeout : float, optional
+        Wall-clock seconds per run, 0 for no limit; default the study's
+        ``executor.run_timeout``, else :data:`taylor_npc.common.limits.RUN_TIMEOUT_S`.
 
     Returns
     -------
     StudyOutcome
+
+    Raises
+    ------
+    StudyDirError
+        The folder cannot be used (found before any run: nothing is run).
+    ExecutorError
+        The Dask scheduler does not answer (found before anything is written).
+    StorageError
+        A write failed during the study; every run not written stays pending.
+    KeyboardInterrupt
+        On SIGINT, SIGTERM or SIGHUP: the runs in flight are stopped and stay pending.
     """
     t_start = time.monotonic()
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise StudyDirError(f"{out_dir} exists and is not a folder")
+    timeout = float(run_timeout if run_timeout is not None
+                    else study.executor.get("run_timeout", RUN_TIMEOUT_S))
+    scheduler = scheduler or study.executor.get("scheduler")
     plan = plan_runs(study)
-    runs_dir = out_dir / RUNS_SUBDIR
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    lock = _Lock(out_dir)
+    client = connect_dask(scheduler) if scheduler else None  # before anything is written
     try:
-        study_copy = out_dir / "study.yaml"
-        if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
-            _atomic_write_text(study_copy, study.text)
-        finished = scan_finished(runs_dir)
-        foreign = set(finished) - {r.id for r in plan}
-        if foreign and stream is not None:
-            stream.write(f"note: {runs_dir} also holds {len(foreign)} runs that are not part of "
-                         f"this study; they are kept and left out of its index\n")
-        entries: dict[str, dict[str, Any]] = {}
-        todo: list[PlannedRun] = []
-        for r in plan:
-            rec = finished.get(r.id)
-            if rec is None or (retry_failed and rec["status"] == "failed"):
-                entries[r.id] = _entry(r)
-                todo.append(r)
-            else:
-                metrics = rec.get("metrics")
-                if rec.get("metric_specs") != canonical_json(study.metrics):
-                    # The study's metrics changed since this run: compute them again
-                    # from its archived signals; the simulation is not repeated.
-                    metrics = _metrics_from_file(study, runs_dir / f"{r.id}.mcap",
-                                                 rec["status"])
-                entries[r.id] = _entry(r, rec["status"], rec.get("error", ""),
-                                       metrics, rec.get("timings"))
-        ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
-        write_index(study, out_dir, ordered())
+        runs_dir = _prepare_dir(out_dir)
+        lock = _Lock(out_dir)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
+    previous = _stop_signals_interrupt()
+    try:
+        try:
+            return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
+                               retry_failed, stream, timeout, t_start)
+        except OSError as exc:
+            raise StorageError(_os_error_line(exc, out_dir)) from None
+        except StorageFault as exc:
+            raise StorageError(str(exc)) from None
+    finally:
+        _restore_signals(previous)
+        lock.release()
+        if client is not None:
+            client.close()
 
-        tasks = _make_tasks(study, todo, runs_dir)
-        progress = Progress(len(plan), len(plan) - len(todo), stream)
-        scheduler = scheduler or study.executor.get("scheduler")
-        workers = workers or study.executor.get("workers") or os.cpu_count() or 1
-        if tasks:
-            it = (_run_dask(tasks, scheduler) if scheduler
-                  else _run_local(tasks, max(1, min(int(workers), len(tasks)))))
-            last_index = time.monotonic()
-            try:
-                for out in it:
+
+def _os_error_line(exc: OSError, fallback: Path) -> str:
+    return f"{exc.filename or fallback}: {exc.strerror or exc}"
+
+
+def _prepare_dir(out_dir: Path) -> Path:
+    """Create the output folder and check it can be written, before any run.
+
+    Raises
+    ------
+    StudyDirError
+        With one line naming the path and the OS error.
+    """
+    runs_dir = out_dir / RUNS_SUBDIR
+    for p in [*reversed(out_dir.parents), out_dir, runs_dir]:
+        if p.exists() and not p.is_dir():
+            raise StudyDirError(f"{p} exists and is not a folder")
+    try:
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        for d in (out_dir, runs_dir):
+            probe = d / f"{archive.TMP_PREFIX}probe-{os.getpid()}"
+            with open(probe, "wb") as f:
+                f.write(b"taylor-npc")
+            probe.unlink()
+    except OSError as exc:
+        raise StudyDirError(_os_error_line(exc, out_dir)) from None
+    return runs_dir
+
+
+class _Stop(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, handled like Ctrl-C."""
+
+
+def _stop_signals_interrupt() -> dict[int, Any]:
+    """SIGTERM and SIGHUP raise KeyboardInterrupt in the runner (main thread only)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum: int, frame: Any) -> None:
+        raise _Stop(signal.Signals(signum).name)
+
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        previous[sig] = signal.signal(sig, handler)
+    return previous
+
+
+def _restore_signals(previous: dict[int, Any]) -> None:
+    import signal
+
+    for sig, h in previous.items():
+        signal.signal(sig, h)
+
+
+def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: Path,
+                lock: _Lock, client: Any, workers: int | None, retry_failed: bool,
+                stream: IO[str] | None, timeout: float, t_start: float) -> StudyOutcome:
+    study_copy = out_dir / "study.yaml"
+    if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
+        _atomic_write_text(study_copy, study.text)
+    finished = scan_finished(runs_dir)
+    foreign = set(finished) - {r.id for r in plan}
+    if foreign and stream is not None:
+        stream.write(f"note: {runs_dir} also holds {len(foreign)} runs that are not part of "
+                     f"this study; they are kept and left out of its index\n")
+    entries: dict[str, dict[str, Any]] = {}
+    todo: list[PlannedRun] = []
+    for r in plan:
+        rec = finished.get(r.id)
+        if rec is None or (retry_failed and rec["status"] == "failed"):
+            entries[r.id] = _entry(r)
+            todo.append(r)
+        else:
+            metrics = rec.get("metrics")
+            if rec.get("metric_specs") != canonical_json(study.metrics):
+                # The study's metrics changed since this run: compute them again
+                # from its archived signals; the simulation is not repeated.
+                metrics = _metrics_from_file(study, runs_dir / f"{r.id}.mcap",
+                                             rec["status"])
+            entries[r.id] = _entry(r, rec["status"], rec.get("error", ""),
+                                   metrics, rec.get("timings"))
+    ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
+    write_index(study, out_dir, ordered())
+
+    tasks = _make_tasks(study, todo, runs_dir)
+    progress = Progress(len(plan), len(plan) - len(todo), stream)
+    workers = workers or study.executor.get("workers") or os.cpu_count() or 1
+    if tasks:
+        it = (_run_dask(tasks, client, timeout) if client is not None
+              else _run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
+        last_index = time.monotonic()
+        clean = False
+        try:
+            for out in it:
+                if out is not None:
                     e = entries[out["id"]]
                     e.update(status=out["status"], error=out["error"], metrics=out["metrics"],
                              timings=out["timings"])
                     progress.update(out["status"] == "ok")
-                    if time.monotonic() - last_index > 1.0:
-                        write_index(study, out_dir, ordered())
-                        last_index = time.monotonic()
-            finally:
+                if time.monotonic() - last_index > 1.0:  # at least every 2 s while waiting
+                    write_index(study, out_dir, ordered())
+                    last_index = time.monotonic()
+            clean = True
+        finally:
+            try:
                 write_index(study, out_dir, ordered())
-        if tasks:
-            progress.update(True, final=True)
-        elif stream is not None:
-            stream.write(f"nothing to run: all {len(plan)} runs of {study.name!r} are in "
-                         f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
-                         " failed; --retry-failed runs those again)\n")
-        return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
-    finally:
-        lock.release()
+            except OSError:
+                if clean:
+                    raise  # otherwise the error on its way out says what happened
+        progress.update(True, final=True)
+    elif stream is not None:
+        stream.write(f"nothing to run: all {len(plan)} runs of {study.name!r} are in "
+                     f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
+                     " failed; --retry-failed runs those again)\n")
+    return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
 
 
 def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:
@@ -744,3 +936,7 @@ def summary_table(study: Study, outcome: StudyOutcome) -> str:
              f"Results in {outcome.out_dir}/{SUMMARY}")
     return text
 
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--worker"]:
+    sys.exit(_worker_subprocess())

@@ -1,0 +1,200 @@
+"""Local worker processes of a study: one run at a time each, killed with their runner.
+
+Why not :class:`concurrent.futures.ProcessPoolExecutor`: it cannot say which run a
+worker is executing, so it can neither kill one run that exceeds its time limit nor
+tell which run killed a worker; its workers outlive a runner killed with ``kill -9``
+(and hold its lock), and its queue threads print "Exception ignored" at exit after a
+worker died. Here each worker is a process with a pipe of its own:
+
+- the runner sends one task, the worker answers with one message, so the runner knows
+  what every worker is doing and since when;
+- a worker asks the kernel for SIGKILL when its parent dies (``PR_SET_PDEATHSIG``,
+  Linux), and exits when the pipe to the runner reads end-of-file (any POSIX system);
+- a worker ignores SIGINT, SIGTERM and SIGHUP: the runner, which gets them too when a
+  terminal or a batch system signals the process group, stops its workers itself and
+  keeps their runs pending, so an interruption is never recorded as a run's failure;
+- a run past its wall-clock limit is stopped by killing its worker (a hung FMU cannot
+  be interrupted any other way) and recorded failed; a new worker takes its place.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import time
+from collections import deque
+from multiprocessing.connection import wait as wait_ready
+from typing import Any, Callable, Iterator
+
+__all__ = ["StorageFault", "WorkerPool", "set_parent_death_signal"]
+
+_PR_SET_PDEATHSIG = 1
+
+
+class StorageFault(Exception):
+    """Writing a run's file failed (disk full, read-only, permissions): not a run result."""
+
+
+def set_parent_death_signal(sig: int = signal.SIGKILL) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent exits (Linux).
+
+    Returns
+    -------
+    bool
+        False where ``prctl`` is not available (then only the pipe ends a worker).
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _storage_message(exc: OSError, fallback: str) -> str:
+    where = exc.filename or fallback
+    return f"{where}: {exc.strerror or exc}"
+
+
+def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
+                execute: Callable[[Any], dict[str, Any]], init: Callable[[], None]) -> None:
+    """Body of a worker process: run the tasks the pipe brings until it closes."""
+    set_parent_death_signal(signal.SIGKILL)
+    if os.getppid() != parent_pid:  # the runner died before the line above took effect
+        os._exit(0)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    for fd in close_fds:  # the runner's lock, inherited through fork
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    init()
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            os._exit(0)
+        if task is None:
+            os._exit(0)
+        try:
+            msg: tuple[str, Any] = ("ok", execute(task))
+        except OSError as exc:
+            msg = ("storage", _storage_message(exc, getattr(task, "out_path", "?")))
+        except BaseException as exc:  # noqa: BLE001 - reported to the runner as this run's
+            msg = ("error", f"{type(exc).__name__}: {exc}")
+        try:
+            conn.send(msg)
+        except (OSError, EOFError):
+            os._exit(0)
+
+
+class _Worker:
+    def __init__(self, ctx: Any, close_fds: tuple[int, ...], execute: Callable, init: Callable):
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=worker_main, daemon=True,
+                                args=(child, os.getpid(), close_fds, execute, init))
+        self.proc.start()
+        child.close()
+        self.task: Any = None
+        self.since = 0.0
+
+    def give(self, task: Any) -> None:
+        self.conn.send(task)
+        self.task, self.since = task, time.monotonic()
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join()
+        self.conn.close()
+
+
+class WorkerPool:
+    """N single-run worker processes (see the module docstring).
+
+    Parameters
+    ----------
+    ctx : multiprocessing context
+    workers : int
+    execute : callable
+        ``execute(task) -> outcome``, picklable (module level).
+    init : callable
+        Run once in each worker before its first task.
+    on_died : callable
+        ``on_died(task, reason) -> outcome`` in the runner, for a run that killed its
+        worker or exceeded the limit.
+    timeout : float
+        Wall-clock seconds per run; 0 for no limit.
+    close_fds : tuple of int
+        File descriptors a forked worker must not keep (the runner's lock).
+    """
+
+    def __init__(self, ctx: Any, workers: int, execute: Callable, init: Callable,
+                 on_died: Callable[[Any, str], dict[str, Any]], timeout: float = 0.0,
+                 close_fds: tuple[int, ...] = ()) -> None:
+        self.ctx, self.n, self.execute, self.init = ctx, workers, execute, init
+        self.on_died, self.timeout, self.close_fds = on_died, float(timeout), close_fds
+
+    def _new(self) -> _Worker:
+        return _Worker(self.ctx, self.close_fds, self.execute, self.init)
+
+    def run(self, tasks: list[Any], heartbeat_s: float = 2.0) -> Iterator[dict[str, Any] | None]:
+        """Yield the outcome of every task, and None every ``heartbeat_s`` while waiting.
+
+        Raises
+        ------
+        StorageFault
+            A worker could not write a run's file; the other runs in flight are stopped
+            (their workers killed) and stay unfinished.
+        """
+        pending = deque(tasks)
+        pool = [self._new() for _ in range(min(self.n, len(tasks)))]
+        try:
+            while pending or any(w.task is not None for w in pool):
+                for w in pool:
+                    if w.task is None and pending:
+                        w.give(pending.popleft())
+                busy = [w for w in pool if w.task is not None]
+                now = time.monotonic()
+                wait_s = heartbeat_s
+                if self.timeout > 0:
+                    wait_s = min(wait_s, max(0.0, min(w.since + self.timeout for w in busy) - now))
+                ready = set(wait_ready([w.conn for w in busy] + [w.proc.sentinel for w in busy],
+                                       wait_s))
+                progressed = False
+                for i, w in enumerate(pool):
+                    if w.task is None:
+                        continue
+                    task = w.task
+                    if w.conn in ready or w.proc.sentinel in ready:
+                        try:
+                            msg = w.conn.recv() if w.conn.poll() else None
+                        except (EOFError, OSError):
+                            msg = None
+                        if msg is None:  # the run killed its worker
+                            w.kill()
+                            code = w.proc.exitcode
+                            how = (f"signal {signal.Signals(-code).name}" if code and code < 0
+                                   else f"exit code {code}")
+                            pool[i] = self._new()
+                            yield self.on_died(task, "worker process died while running this "
+                                                     f"case ({how})")
+                        else:
+                            w.task = None
+                            kind, body = msg
+                            if kind == "storage":
+                                raise StorageFault(body)
+                            yield body if kind == "ok" else self.on_died(task, f"runner error: {body}")
+                        progressed = True
+                    elif self.timeout > 0 and time.monotonic() - w.since >= self.timeout:
+                        w.kill()
+                        pool[i] = self._new()
+                        yield self.on_died(task, f"timed out after {self.timeout:g} s "
+                                                 "(executor.run_timeout, --run-timeout)")
+                        progressed = True
+                if not progressed:
+                    yield None
+        finally:
+            for w in pool:
+                w.kill()
