@@ -55,7 +55,7 @@ def test_unknown_key_wrong_type_empty_range_unknown_parameter(tmp_path):
     f = str(p)
     assert errs == [
         f"{f}:3: colour: unknown key 'colour' (expected one of: description, design, "
-        "executor, groups, metrics, parameters, seed, study, system)",
+        "executor, groups, limits, metrics, parameters, seed, study, system)",
         f"{f}:4: seed: expected an integer, got string 'three'",
         f"{f}:7: design.product[0].grid.k: empty list: at least one value is needed",
         f"{f}:8: design.product[1].grid.not_a_parameter: unknown parameter 'not_a_parameter'",

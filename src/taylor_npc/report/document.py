@@ -27,6 +27,7 @@ import json
 import math
 import os
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -122,19 +123,76 @@ class StudyIndex:
         return self.dir / run["file"]
 
 
-def load_index(study_dir: str | Path) -> StudyIndex:
-    """Read a study folder's ``manifest.json`` and the ``run`` record of each run file."""
+class UnreadableIndex(Exception):
+    """A study folder whose ``manifest.json`` cannot be used; one line saying why."""
+
+
+_RUN_KEYS = {"id": str, "status": str, "file": str}
+
+
+def load_index(study_dir: str | Path, problems: list[str] | None = None) -> StudyIndex:
+    """Read a study folder's ``manifest.json`` and the ``run`` record of each run file.
+
+    Parameters
+    ----------
+    study_dir : str or Path
+    problems : list of str, optional
+        Receives one line per run whose file is missing or unreadable; such a run gets
+        the status ``missing`` or ``unreadable`` (never counted as ok).
+
+    Raises
+    ------
+    UnreadableIndex
+        When ``manifest.json`` is not a readable study index.
+    """
     study_dir = Path(study_dir)
-    manifest = json.loads((study_dir / "manifest.json").read_text(encoding="utf-8"))
-    for r in manifest.get("runs", []):
+    problems = problems if problems is not None else []
+    mpath = study_dir / "manifest.json"
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise UnreadableIndex(f"{mpath}: cannot read the study index: "
+                              f"{getattr(exc, 'strerror', None) or exc}") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("runs", []), list):
+        raise UnreadableIndex(f"{mpath}: not a study index (expected a mapping with a "
+                              "list 'runs')")
+    for k in ("metrics", "counts"):
+        if not isinstance(manifest.get(k, {}), dict):
+            raise UnreadableIndex(f"{mpath}: {k}: expected a mapping")
+    for i, r in enumerate(manifest.get("runs", [])):
+        if not isinstance(r, dict) or any(not isinstance(r.get(k), t) for k, t in _RUN_KEYS.items()):
+            raise UnreadableIndex(f"{mpath}: runs[{i}]: expected a run entry with id, "
+                                  "status and file")
+        for k in ("metrics", "parameters", "timings", "labels"):
+            if not isinstance(r.get(k, {}), dict):
+                raise UnreadableIndex(f"{mpath}: runs[{i}].{k}: expected a mapping")
+        r.setdefault("labels", {})
+        r.setdefault("error", "")
         for k in ("metrics", "parameters", "timings"):
-            r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}
+            try:
+                r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}
+            except (TypeError, ValueError):
+                raise UnreadableIndex(f"{mpath}: runs[{i}].{k}: not numbers") from None
     index = StudyIndex(study_dir, manifest)
     for r in index.runs:
         path = index.file(r)
-        if r["status"] != "pending" and path.exists():
+        if r["status"] == "pending":
+            continue
+        if not path.is_file():
+            problems.append(f"{path}: run file missing (listed {r['status']} in {mpath})")
+            r["status"], r["error"] = "missing", "run file missing"
+            continue
+        try:
             rec = archive.decode_run_record(archive.read_run_metadata(path)["run"])
-            index.parameters[r["id"]] = canonical_parameters(rec.get("parameters", {}))
+        except Exception as exc:  # noqa: BLE001 - any corruption of a file is one skipped run
+            problems.append(f"{path}: unreadable run file ({type(exc).__name__}: {exc})")
+            r["status"], r["error"] = "unreadable", "run file unreadable"
+            continue
+        index.parameters[r["id"]] = canonical_parameters(rec.get("parameters", {}))
+    index.manifest["counts"] = {s: sum(r["status"] == s for r in index.runs)
+                                for s in ("ok", "failed", "pending", "missing", "unreadable")
+                                if s in ("ok", "failed", "pending")
+                                or any(r["status"] == s for r in index.runs)}
     return index
 
 
@@ -314,7 +372,7 @@ def _kind(st: StudyIndex) -> str | None:
     from .foxglove import read_schemas, schema_signal_names
 
     for r in st.runs:
-        if r["status"] != "pending" and st.file(r).exists():
+        if r["status"] in ("ok", "failed") and st.file(r).exists():
             return kind_of(schema_signal_names(read_schemas(st.file(r))))
     return None
 
@@ -333,7 +391,7 @@ def sweep_figures(st: StudyIndex, out: Path) -> list[Figure]:
     """Each metric against each swept parameter of one study."""
     from . import plots, sweeps as sweep_plots
 
-    runs = [r for r in st.runs if r["status"] != "pending"]
+    runs = [r for r in st.runs if r["status"] in ("ok", "failed")]
     # A list design may set a key in some cases only: the others ran with the default.
     keys = sweep_plots.swept_keys(runs, together=False)
     runs = [{**r, "labels": {**_values(st.parameters.get(r["id"], {}), keys), **r["labels"]}}
@@ -379,7 +437,7 @@ def foxglove_layouts(studies: Sequence[StudyIndex], out: Path) -> list[tuple[str
     for st in studies:
         for r in st.runs:
             path = st.file(r)
-            if r["status"] == "pending" or not path.exists():
+            if r["status"] not in ("ok", "failed") or not path.exists():
                 continue
             schemas = read_schemas(path)
             kind = kind_of(schema_signal_names(schemas))
@@ -416,7 +474,7 @@ def _table(st: StudyIndex) -> list[str]:
         keys += [k for k in r["labels"] if k not in keys]
     keys = [k for k in keys if len({json.dumps(r["labels"].get(k), default=str) for r in runs}) > 1]
     metrics = list(st.metrics)
-    failed = any(r["status"] == "failed" for r in runs)
+    failed = any(r["status"] not in ("ok", "pending") for r in runs)
     cols = ["run_id", "status"] + keys + metrics + (["error"] if failed else [])
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in runs:
@@ -454,17 +512,30 @@ def build_report(root: str | Path) -> Path:
     if not dirs:
         raise FileNotFoundError(f"{root}: no manifest.json here or in a sub-folder "
                                 "(write one with `taylor-npc run STUDY.yaml --out DIR`)")
-    studies = [load_index(d) for d in dirs]
+    problems: list[str] = []
+    studies = []
+    for d in dirs:
+        try:
+            studies.append(load_index(d, problems))
+        except UnreadableIndex as exc:
+            problems.append(f"{exc} (study skipped)")
     for st in studies:
         st.root = root
+
+    def drawn(what: str, make: Any, default: Any) -> Any:
+        try:
+            return make()
+        except Exception as exc:  # noqa: BLE001 - a bad archive skips its figures only
+            problems.append(f"{what} not drawn: {type(exc).__name__}: {exc}")
+            return default
     # The report owns these names in root: a figure it no longer draws must not linger.
     for pattern in _OWNED:
         for stale in root.glob(pattern):
             stale.unlink()
     out = root
-    paper, missing = paper_figures(studies, out)
-    compare = comparison_figures(studies, out)
-    layouts = foxglove_layouts(studies, out)
+    paper, missing = drawn("the paper's figures", lambda: paper_figures(studies, out), ([], []))
+    compare = drawn("the preset comparison", lambda: comparison_figures(studies, out), [])
+    layouts = drawn("the Foxglove layouts", lambda: foxglove_layouts(studies, out), [])
     n_ok = sum(r["status"] == "ok" for s in studies for r in s.runs)
     n_failed = sum(r["status"] == "failed" for s in studies for r in s.runs)
     n_pending = sum(r["status"] == "pending" for s in studies for r in s.runs)
@@ -495,7 +566,7 @@ def build_report(root: str | Path) -> Path:
                 f"`{k}` {v.get('description') or v.get('type', '')}" for k, v in st.metrics.items())
                 + ".", ""]
         md += _table(st) + [""]
-        for f in sweep_figures(st, out):
+        for f in drawn(f"the sweep figures of {st.name}", lambda st=st: sweep_figures(st, out), []):
             md += _figure_md(f)
     if layouts:
         md += ["## Foxglove", "",
@@ -503,16 +574,27 @@ def build_report(root: str | Path) -> Path:
                "loop (Layouts, Import from file): it plots the same signals against the "
                "simulated time. Every run file of the same loop has the same fields.", ""]
         md += [f"* [`{name}`]({name}), made from `{example}`" for name, example in layouts] + [""]
+    if problems:
+        md += ["## Skipped", "",
+               f"{len(problems)} item(s) of the archive could not be read and are left out "
+               "of this report:", ""] + [f"* {p}" for p in problems] + [""]
     path = out / REPORT
     path.write_text("\n".join(md), encoding="utf-8")
+    _LAST_PROBLEMS[:] = problems
     return path
+
+
+_LAST_PROBLEMS: list[str] = []  # what the last build_report skipped, for the CLI
 
 
 def _main(args: argparse.Namespace) -> int:
     path = build_report(args.dir)
     pngs = sorted(p.name for p in path.parent.glob("*.png"))
-    print(f"report written to {path.resolve()} ({len(pngs)} figures)")
-    return 0
+    for line in _LAST_PROBLEMS:
+        print(f"taylor-npc report: skipped: {line}", file=sys.stderr)
+    print(f"report written to {path.resolve()} ({len(pngs)} figures"
+          + (f", {len(_LAST_PROBLEMS)} item(s) skipped" if _LAST_PROBLEMS else "") + ")")
+    return 1 if _LAST_PROBLEMS else 0
 
 
 def add_parser(sub) -> None:
