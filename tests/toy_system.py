@@ -5,12 +5,18 @@ every Ts: x(t) = r + (x0 - r) exp(-k t) exactly. The "control" is u = k (r - x).
 Parameters that make it misbehave on purpose: ``fail`` (raise RunFailure with partial
 signals), ``blowup`` (a NaN in the signals), ``crash`` (the worker process exits),
 ``sleep`` (seconds of wall time, for the kill tests), ``noise`` (seeded measurement
-noise, so the seed matters).
+noise, so the seed matters), ``hang`` (never returns: for the per-run time limit).
+
+The fault tests hold runs in flight without depending on wall time: with the
+environment variable ``TOY_GATE`` set to a path, every run first writes
+``TOY_GATE.started.<pid>`` and then waits until the file ``TOY_GATE`` exists. The
+variable is not a parameter, so a gated run has the same id as an ungated one.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -30,7 +36,7 @@ class ToySystem:
 
     def parameters(self):
         return {"k": 2.0, "r": 1.0, "x0": 0.0, "Ts": 0.01, "fail": 0.0, "blowup": 0.0,
-                "crash": 0.0, "sleep": 0.0, "noise": 0.0, "gain_a": 1.0, "gain_b": 1.0}
+                "crash": 0.0, "sleep": 0.0, "hang": 0.0, "noise": 0.0, "gain_a": 1.0, "gain_b": 1.0}
 
     def groups(self):
         return {"gains": Group(("gain_a", "gain_b"), {"low": (0.5, 0.25), "high": (2.0, 4.0)})}
@@ -43,6 +49,13 @@ class ToySystem:
 
     def run(self, parameters, seed):
         p = {**self.parameters(), **parameters}
+        gate = os.environ.get("TOY_GATE")
+        if gate:
+            Path(f"{gate}.started.{os.getpid()}").write_text("")
+            while not Path(gate).exists():
+                time.sleep(0.01)
+        if p["hang"]:
+            threading.Event().wait()
         if p["sleep"]:
             time.sleep(p["sleep"])
         if p["crash"]:
