@@ -619,8 +619,9 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
 
     seen: set[tuple[str, float]] = set()
     spans: set[tuple[float, float, float]] = set()
-    for case in expand_design(data["design"], groups, int(data.get("seed", 0))):
-        values = {**fixed, **case.parameters}
+    cases = [c.parameters for c in expand_design(data["design"], groups, int(data.get("seed", 0)))]
+    for values in [fixed] + [{**fixed, **c} for c in cases]:  # a fixed value the design
+        # overrides is as meaningless when it is out of range
         for key, v in values.items():
             if (key, v) in seen:
                 continue
@@ -750,7 +751,7 @@ def load_study(path: str | Path, max_runs: int | None = None,
     if system is not None:
         try:
             semantic = _semantic_checks(data, groups, set(params))
-        except (KeyError, TypeError, AttributeError, ValueError):
+        except (KeyError, TypeError, AttributeError, ValueError, ArithmeticError):
             # Only reached when the schema already failed on that part: its message
             # says what is wrong there.
             semantic = []
