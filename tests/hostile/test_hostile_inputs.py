@@ -224,10 +224,10 @@ def test_study_file_text_mutant(tree, tmp_path, capsys, study, mutant):
     assert lines[0].startswith(f"{bad}:")
 
 
-# Every data mutant on one study of each backend (co-simulated, core, python), a third
+# Every data mutant on the co-simulated arm and unicycle and on a python-backend study, a third
 # of them on each other study (a different third per file): every file and every
 # mutant are covered, in a third of the time of the full cross product.
-_ALL_ON = {"arm-sweep-h.yaml", "arm-nominal-observer.yaml", "peers/arm.yaml"}
+_ALL_ON = {"arm-sweep-h.yaml", "unicycle.yaml", "peers/arm.yaml"}
 _NAMES = [n for n, _ in _study_mutants({"real": "P", "boolean": "B", "windowed": "W"})]
 STUDY_DATA_CASES = [(s, n) for j, s in enumerate(STUDIES) for i, n in enumerate(_NAMES)
                     if s in _ALL_ON or (i + j) % 3 == 0]

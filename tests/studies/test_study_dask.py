@@ -60,7 +60,12 @@ def test_dask_and_local_give_identical_results(tmp_path, cluster):
         for k in fa.signals:
             np.testing.assert_array_equal(fa.signals[k], fb.signals[k])
     crashed = [r for r in dsk.runs if r["parameters"].get("crash")]
-    assert all("Dask worker died" in r["error"] for r in crashed)
+    # Each run executes in a child of the Dask worker (so that the time limit can kill
+    # it): a crash takes the child, the Dask worker lives on; same reason as locally.
+    assert crashed and all(r["error"] == "worker process died while running this case "
+                           "(exit code 3)" for r in crashed)
+    assert [r["error"] for r in crashed] == [r["error"] for r in local.runs
+                                             if r["parameters"].get("crash")]
     failed = [r for r in dsk.runs if r["parameters"].get("fail")]
     assert all(r["error"] == "toy failure on purpose" for r in failed)
     # Resuming on the cluster recomputes nothing.
@@ -79,7 +84,43 @@ def test_cli_scheduler_option(tmp_path, cluster):
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "3 runs: 3 ok, 0 failed; 3 executed now" in proc.stdout
-    pids = {read_run(f).metadata["run"]["pid"] for f in (tmp_path / "out" / "runs").iterdir()}
+    # Each run executes in a child process of a Dask worker (the per-run time limit).
+    pids = {read_run(f).metadata["run"]["parent_pid"]
+            for f in (tmp_path / "out" / "runs").iterdir()}
     with distributed.Client(cluster) as client:
         worker_pids = {str(pid) for pid in client.run(os.getpid).values()}
     assert pids <= worker_pids  # run by the cluster's workers, not by local processes
+
+
+def test_a_hanging_run_on_dask_is_killed_by_the_limit(tmp_path, cluster):
+    s = load_study(write_study(tmp_path, """\
+        executor: {run_timeout: 2}
+        design: {list: [{k: 1}, {k: 2, hang: 1}]}
+        """))
+    out = run_study(s, tmp_path / "dask", scheduler=cluster.scheduler_address, stream=None)
+    by_k = {r["parameters"]["k"]: r for r in out.runs}
+    assert by_k[1.0]["status"] == "ok", by_k[1.0]["error"]
+    assert by_k[2.0]["status"] == "failed"
+    assert by_k[2.0]["error"].startswith("timed out after 2 s")
+
+
+def test_an_unreachable_scheduler_fails_in_one_line_and_writes_nothing(tmp_path):
+    import socket
+    import subprocess
+
+    from study_helpers import cli, cli_env
+
+    with socket.socket() as sock:  # a port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    p = write_study(tmp_path, "design: {list: [{k: 1}]}\n")
+    out = tmp_path / "out"
+    proc = subprocess.run(cli("run", str(p), "--out", str(out), "--scheduler",
+                              f"tcp://127.0.0.1:{port}"),
+                          env=cli_env(), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith(f"taylor-npc run: cannot reach the Dask scheduler at "
+                               f"tcp://127.0.0.1:{port}")
+    assert not out.exists()

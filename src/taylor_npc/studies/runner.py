@@ -251,6 +251,10 @@ def execute_run(task: RunTask) -> dict[str, Any]:
                            sort_keys=True, default=str),
         "host": os.uname().nodename,
         "pid": str(os.getpid()),
+        # The process that started this one: the runner for a local worker, the Dask
+        # worker for a run on a cluster (each executes in a child, see
+        # execute_run_limited).
+        "parent_pid": str(os.getppid()),
     }
     write_s = archive.write_run(
         task.out_path, result,
@@ -600,17 +604,32 @@ def execute_run_limited(task: RunTask, timeout: float) -> Outcome:
 
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    proc = subprocess.Popen([sys.executable, "-m", "taylor_npc.studies.runner", "--worker"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env)
     try:
-        proc = subprocess.run([sys.executable, "-m", "taylor_npc.studies.runner", "--worker"],
-                              input=pickle.dumps(task), capture_output=True, env=env,
-                              timeout=timeout if timeout > 0 else None)
-    except subprocess.TimeoutExpired:
-        return _died(task, f"timed out after {timeout:g} s (executor.run_timeout, --run-timeout)")
-    if proc.returncode != 0 or not proc.stdout:
-        tail = proc.stderr.decode(errors="replace").strip().splitlines()[-1:] or [""]
+        proc.stdin.write(pickle.dumps(task))
+        proc.stdin.close()
+        proc.stdin = None  # communicate() would flush it
+        # The limit counts from when the child has imported everything and read the
+        # task: starting an interpreter on a loaded node is not the run's time.
+        ready = proc.stdout.readline()
+        try:
+            out, err = proc.communicate(timeout=timeout if timeout > 0 else None)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            return _died(task, f"timed out after {timeout:g} s "
+                               "(executor.run_timeout, --run-timeout)")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    if ready != b"ready\n" or proc.returncode != 0 or not out:
+        tail = err.decode(errors="replace").strip().splitlines()[-1:] or [""]
         return _died(task, f"worker process died while running this case "
                            f"(exit code {proc.returncode}) {tail[0]}".strip())
-    kind, body = pickle.loads(proc.stdout)
+    kind, body = pickle.loads(out)
     if kind == "storage":
         raise StorageFault(body)
     return body if kind == "ok" else _died(task, f"runner error: {body}")
@@ -623,6 +642,8 @@ def _worker_subprocess() -> int:
     set_parent_death_signal()
     task = pickle.loads(sys.stdin.buffer.read())
     _one_blas_thread()
+    sys.stdout.buffer.write(b"ready\n")
+    sys.stdout.buffer.flush()
     try:
         msg: tuple[str, Any] = ("ok", execute_run(task))
     except OSError as exc:
@@ -641,7 +662,7 @@ def _quiet_distributed() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-def connect_dask(scheduler: str, timeout_s: float = 10.0) -> Any:
+def connect_dask(scheduler: str, timeout_s: float = 5.0) -> Any:
     """A Dask client, or :class:`ExecutorError` with one line after ``timeout_s``."""
     _quiet_distributed()
     from distributed import Client
