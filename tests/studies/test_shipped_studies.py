@@ -69,6 +69,9 @@ def test_a_cosimulated_run_archives_its_fmus(tmp_path):
     doc = yaml.safe_load((STUDIES / "arm-nominal-observer.yaml").read_text())
     doc["system"] = str(STUDIES / doc["system"])
     doc["parameters"] = {"experiment.stop": 0.05}
+    # A window that starts after a 0.05 s run is refused at validation (issue 13).
+    doc["metrics"] = {k: {kk: v for kk, v in m.items() if kk != "window"}
+                      for k, m in doc["metrics"].items()}
     p = tmp_path / "short.yaml"
     p.write_text(yaml.safe_dump(doc))
     s = load_study(p)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..control.errors import TaylorNPCError
+from .guard import guarded
 
 __all__ = ["main"]
 
@@ -33,37 +33,6 @@ def build_parser() -> argparse.ArgumentParser:
     peers_report.add_parser(sub)
     report.add_parser(sub)
     return parser
-
-
-def guarded(args: argparse.Namespace) -> int:
-    """Run a subcommand's handler; an error that escapes it is one line, never a traceback.
-
-    Invalid input is exit 2; a file that cannot be read or written (an OSError) exit 1
-    with the path and the OS error; Ctrl-C 130. Anything else is a bug of ours, reported
-    in one line (``TAYLOR_NPC_TRACEBACK=1`` shows the traceback).
-    """
-    import os
-
-    cmd = getattr(args, "command", None) or "taylor-npc"
-    try:
-        return int(args.func(args) or 0)
-    except (TaylorNPCError, FileNotFoundError, KeyError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"taylor-npc {cmd}: error: {msg}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"\ntaylor-npc {cmd}: interrupted", file=sys.stderr)
-        return 130
-    except OSError as exc:
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"taylor-npc {cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        return 1
-    except Exception as exc:  # noqa: BLE001 - the last line of defence
-        if os.environ.get("TAYLOR_NPC_TRACEBACK"):
-            raise
-        print(f"taylor-npc {cmd}: internal error: {type(exc).__name__}: {exc} "
-              "(please report it; TAYLOR_NPC_TRACEBACK=1 shows where)", file=sys.stderr)
-        return 1
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     add_run_parser(sub)
     args = parser.parse_args(argv)
-    from . import guarded
+    from .guard import guarded
 
     return guarded(args)
 

@@ -342,8 +342,8 @@ def _get(data: Any, path: tuple) -> Any:
 
 
 def _type_ok(fmi_type: str, value: Any) -> bool:
-    if fmi_type == "Boolean":  # true/false, or 0/1 from a study's numbers
-        return isinstance(value, bool) or (isinstance(value, (int, float)) and value in (0, 1))
+    if fmi_type == "Boolean":  # true/false, or the integers 0/1
+        return isinstance(value, bool) or (type(value) is int and value in (0, 1))
     if fmi_type == "String":
         return isinstance(value, str)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
