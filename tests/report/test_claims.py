@@ -32,6 +32,11 @@ def archive(tmp_path_factory):
         doc = yaml.safe_load((STUDIES / name).read_text())
         doc["system"] = system
         doc["parameters"] = {**doc.get("parameters", {}), "experiment.stop": stop}
+        # A metric window that starts after the shortened run is refused at validation
+        # (issue 13): those metrics are taken over the whole short run instead.
+        for m in (doc.get("metrics") or {}).values():
+            if "window" in m and m["window"][0] >= stop:
+                del m["window"]
         path = root / name
         path.write_text(yaml.safe_dump(doc))
         res = run_study(load_study(path), root / doc["study"], workers=1, stream=None)
