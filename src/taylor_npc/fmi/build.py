@@ -3,6 +3,7 @@
 Usage::
 
     python build_fmu.py [--dest DIR] [--light] [NAME ...]
+    python build_fmu.py --native [--dest DIR] [NAME ...]   # the C twins (fmi/native.py)
 
 (``build_fmu.py`` at the top of the repository is a thin script over this module.)
 
@@ -175,9 +176,27 @@ def copy_package_subset(modules: Iterable[str], dest: Path) -> Path:
     return root
 
 
-def build_all(dest_dir: Path = ROOT / "build" / "fmus",
-              names: Optional[Sequence[str]] = None, light: bool = False) -> List[Path]:
-    """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``."""
+def build_all(dest_dir: Optional[Path] = None, names: Optional[Sequence[str]] = None,
+              light: bool = False, native: bool = False) -> List[Path]:
+    """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``.
+
+    Parameters
+    ----------
+    dest_dir : pathlib.Path, optional
+        Default ``build/fmus`` (``build/fmus/native`` with ``native``).
+    names : sequence of str, optional
+        Model identifiers; default all (all that have a native twin, with ``native``).
+    light : bool
+        Without the bundled Python (pythonfmu FMUs only).
+    native : bool
+        Build the native C twins (:func:`taylor_npc.fmi.native.build_native`, linux64)
+        instead of the pythonfmu FMUs.
+    """
+    if native:
+        from .native import build_native
+
+        return build_native(names or None, dest_dir or ROOT / "build" / "fmus" / "native")
+    dest_dir = dest_dir or ROOT / "build" / "fmus"
     names = list(ADAPTERS) if not names else list(names)
     unknown = sorted(set(names) - set(ADAPTERS))
     if unknown:
@@ -194,14 +213,20 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
                                                  f"{', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("--dest", type=Path, default=None,
+                        help="output folder (default build/fmus, with --native build/fmus/native)")
     parser.add_argument("--light", action="store_true",
                         help="without the bundled Python: runs only where the build "
                              "machine's Python is installed at the same path")
+    parser.add_argument("--native", action="store_true",
+                        help="build the native C twins (source-code FMUs with a linux64 "
+                             "binary; taylor_npc.fmi.native) instead of the pythonfmu FMUs")
     args = parser.parse_args(argv)
+    from .native import NativeBuildError
+
     try:
-        fmus = build_all(args.dest, args.names, light=args.light)
-    except (runtime.BundleError, ValueError) as exc:
+        fmus = build_all(args.dest, args.names, light=args.light, native=args.native)
+    except (runtime.BundleError, NativeBuildError, ValueError) as exc:
         print(f"build_fmu.py: {exc}", file=sys.stderr)
         return 1
     for fmu in fmus:
