@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..control.errors import TaylorNPCError
+from .guard import guarded
 
 __all__ = ["main"]
 
@@ -38,13 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Entry point; returns the exit status (argparse's usage errors give 2)."""
     try:
-        return int(args.func(args) or 0)
-    except (TaylorNPCError, FileNotFoundError, KeyError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"taylor-npc {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line naming it)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    return guarded(args)
 
 
 if __name__ == "__main__":
