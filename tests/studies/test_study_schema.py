@@ -173,3 +173,20 @@ def test_fixed_parameters_may_name_a_group(tmp_path):
     errs = errors_of(p)
     assert errs == [f"{p}:3: parameters.gains: group 'gains' has no level 'loud' (levels: high, low)",
                     f"{p}:3: parameters.r: parameter 'r' takes a number, got string 'x'"]
+
+
+@pytest.mark.parametrize("n, warned", [(3, "n a power of 2"), (2, "corners"), (8, None)])
+def test_doubtful_sobol_design_is_run_with_a_warning(tmp_path, n, warned):
+    """A Sobol design of n = 3 is valid, but not silently: the study says what it loses."""
+    path = write_study(tmp_path, f"""\
+        design:
+          sobol: {{n: {n}, seed: 1, parameters: {{k: {{low: 1, high: 3}},
+                                               noise: {{low: 0, high: 0.1}},
+                                               r: {{low: 0.5, high: 1.5}}}}}}
+        """)
+    study = load_study(path)
+    if warned is None:
+        assert study.warnings == []
+    else:
+        (line,) = study.warnings
+        assert line.startswith(f"{path}:4: design.sobol.n: warning:") and warned in line

@@ -89,6 +89,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         for line in exc.errors:
             print(line, file=sys.stderr)
         return EXIT_USAGE
+    for line in study.warnings:
+        print(line, file=sys.stderr)
     try:
         outcome = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
                             retry_failed=args.retry_failed,

@@ -438,11 +438,34 @@ class Study:
     executor: dict[str, Any]
     description: str = ""
     marks: Marks = field(default_factory=Marks)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def base_dir(self) -> Path:
         """Folder of the study file; relative paths in it resolve against this."""
         return self.path.parent
+
+
+def _design_warnings(design: Any, path: Path_ = ("design",)) -> list[tuple[Path_, bool, str]]:
+    """Valid but doubtful designs: a study runs them, and says so."""
+    out: list[tuple[Path_, bool, str]] = []
+    if isinstance(design, dict):
+        for kind, body in design.items():
+            sub = path + (kind,)
+            if kind == "sobol" and isinstance(body, dict) and isinstance(body.get("n"), int):
+                n, dim = body["n"], len(body.get("parameters") or {})
+                if n & (n - 1):
+                    m = max(n.bit_length() - 1, 1)
+                    out.append((sub + ("n",), False, f"warning: Sobol points are balanced only "
+                                f"for n a power of 2; n = {n} loses that (use {2 ** m} or "
+                                f"{2 ** (m + 1)})"))
+                elif n < 2 ** max(dim, 1):
+                    out.append((sub + ("n",), False, f"warning: n = {n} Sobol points for {dim} "
+                                f"parameters leave most of the 2^{dim} corners of the box unvisited"))
+            elif kind == "product" and isinstance(body, list):
+                for i, item in enumerate(body):
+                    out += _design_warnings(item, sub + (i,))
+    return out
 
 
 def _semantic_checks(
@@ -787,4 +810,5 @@ def load_study(path: str | Path, max_runs: int | None = None,
         metrics=data.get("metrics") or {},
         executor=data.get("executor") or {},
         marks=marks,
+        warnings=fmt(_design_warnings(data["design"])),
     )
