@@ -286,7 +286,7 @@ def test_demo_falls_back_to_the_core_presets_without_study_files(tmp_path, monke
     from taylor_npc.cli import demo
 
     called = []
-    monkeypatch.setattr(demo, "run_demo", lambda out: called.append(out) or [])
+    monkeypatch.setattr(demo, "run_demo", lambda out, stream=None: called.append(out) or [])
     assert cli.main(["demo", "--out", str(tmp_path / "r"), "--studies", str(tmp_path)]) == 0
     assert called == [tmp_path / "r"]
     assert "core simulator" in capsys.readouterr().out

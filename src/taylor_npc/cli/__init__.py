@@ -1,4 +1,11 @@
-"""The `taylor-npc` command line; each subcommand is owned by its module."""
+"""taylor-npc: closed-form nonlinear predictive control (Taylor approximation), its
+studies, FMU co-simulations and reports.
+
+Start with 'taylor-npc presets' (the named scenarios), then
+'taylor-npc run studies/arm-nominal-observer.yaml --out results/arm' (a study, archived
+in MCAP) and 'taylor-npc report results/arm'. 'taylor-npc COMMAND --help' describes
+each command; docs/cli.md has them all.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +14,7 @@ import sys
 
 from ..control.errors import TaylorNPCError
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser"]
 
 
 def _presets(args: argparse.Namespace) -> int:
@@ -19,23 +26,31 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import cosim as cosim_cli, demo, run as study_cli
-    from ..report import peers as peers_report, document as report
+    """The whole command line as one ``argparse`` parser (the CLI reference is made from it)."""
+    from .. import __version__
+    from . import cosim as cosim_cli, demo, peers, report, run as study_cli
 
-    parser = argparse.ArgumentParser(prog="taylor-npc", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("presets", help="list the named scenarios")
+    parser = argparse.ArgumentParser(
+        prog="taylor-npc", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"taylor-npc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser("presets", help="list the named scenarios (the paper's cases)",
+                       description="List the named scenarios of taylor_npc.control.presets "
+                                   "with their plant, stop time and sample period; a study "
+                                   "or presets.get(NAME) takes them by name.")
     p.set_defaults(func=_presets)
     demo.add_parser(sub)
+    study_cli.add_run_parser(sub)
+    report.add_parser(sub)
     cosim_cli.add_parser(sub)
     cosim_cli.add_ssp_parser(sub)
-    study_cli.add_run_parser(sub)
-    peers_report.add_parser(sub)
-    report.add_parser(sub)
+    peers.add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

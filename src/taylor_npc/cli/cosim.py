@@ -29,6 +29,7 @@ def add_system_arguments(p: argparse.ArgumentParser, out_help: str, set_help: st
     p.add_argument("system", help="system file (YAML)")
     p.add_argument("--out", required=True, help=out_help)
     p.add_argument("--set", action="append", metavar="COMPONENT.PARAMETER=VALUE", help=set_help)
+    p.add_argument("--quiet", action="store_true", help="no summary line on success")
 
 
 def print_system_error(system: str, exc: Exception) -> int:
@@ -80,15 +81,24 @@ def _main(args: argparse.Namespace) -> int:
               f"kept in {args.out}", file=sys.stderr)
         return 1
     wall = res.info["wall_s"]
-    print(f"{args.system}: {n} rows to t = {res.t[-1]:g} s in {wall:.2f} s "
-          f"({(res.t[-1] - res.t[0]) / wall:.1f}x real time) -> {args.out}")
+    if not args.quiet:
+        print(f"{args.system}: {n} rows to t = {res.t[-1]:g} s in {wall:.2f} s "
+              f"({(res.t[-1] - res.t[0]) / wall:.1f}x real time) -> {args.out}")
     return 0
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file")
+    """Add ``simulate`` to the CLI's subparsers."""
+    from .options import add_stop_argument
+
+    p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file",
+                       description="Load the FMUs of a system file (docs/systems.md), "
+                                   "co-simulate them with the fmpy master and write the run "
+                                   "(signals, parameters, provenance, the system file and "
+                                   "model descriptions) as one MCAP file. Exit 1 if the run "
+                                   "failed (what was simulated is kept), 2 on a bad file.")
     add_system_arguments(p, "MCAP file to write", "override a parameter (repeatable)")
-    p.add_argument("--stop", type=float, default=None, help="stop time instead of the file's")
+    add_stop_argument(p, "stop time, s (default: the system file's experiment.stop)")
     p.set_defaults(func=_main)
 
 
@@ -102,12 +112,19 @@ def _export_ssp(args: argparse.Namespace) -> int:
         out = export_ssp(spec, args.out)
     except (ValueError, OSError) as exc:  # SystemFileError is a ValueError
         return print_system_error(args.system, exc)
-    print(f"{args.system}: {len(spec.components)} FMUs, {len(spec.connections)} connections, "
-          f"{sum(len(c.parameters) for c in spec.components.values())} parameter values -> {out}")
+    if not args.quiet:
+        print(f"{args.system}: {len(spec.components)} FMUs, {len(spec.connections)} connections, "
+              f"{sum(len(c.parameters) for c in spec.components.values())} parameter values -> {out}")
     return 0
 
 
 def add_ssp_parser(sub) -> None:
-    p = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 package (FMUs, SSD)")
+    """Add ``export-ssp`` to the CLI's subparsers."""
+    p = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 package (FMUs, SSD)",
+                       description="Write a system file as an SSP 1.0 package: "
+                                   "SystemStructure.ssd (components, connections, parameter "
+                                   "values, start and stop time, OSP's fixed-step annotation) "
+                                   "and the FMUs under resources/, so libcosim and other SSP "
+                                   "tools run the same closed loop (docs/fmus.md).")
     add_system_arguments(p, "SSP file to write", "override a parameter (repeatable); written into the SSD")
     p.set_defaults(func=_export_ssp)

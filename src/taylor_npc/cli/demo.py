@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 import time
 from pathlib import Path
 
@@ -40,17 +41,20 @@ def summarise(name: str, r: SimResult, wall: float) -> dict:
     return row
 
 
-def run_demo(out: Path) -> list[dict]:
+def run_demo(out: Path, stream=sys.stderr) -> list[dict]:
+    """Run every core preset, write ``fig1..fig8`` and ``summary.csv`` into ``out``."""
     from ..report import plots
+    from .progress import Progress
 
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[str, SimResult] = {}
     rows = []
+    progress = Progress(len(presets.PRESETS), stream)
     for name in presets.PRESETS:
         t0 = time.perf_counter()
         runs[name] = simulate(presets.get(name))
         rows.append(summarise(name, runs[name], time.perf_counter() - t0))
-        print(f"  {name:36s} {rows[-1]['status']}  ({rows[-1]['wall_s']} s)")
+        progress.step(f"{name}: {rows[-1]['status']} ({rows[-1]['wall_s']} s)")
     u = runs["unicycle"]
     figs = {
         "fig1_unicycle_path.png": plots.fig1_unicycle_path(u.t, u.signals),
@@ -79,14 +83,13 @@ def run_demo(out: Path) -> list[dict]:
     return rows
 
 
-def run_studies(files: list[Path], out: Path, workers: int | None = None) -> list[str]:
+def run_studies(files: list[Path], out: Path, workers: int | None = None,
+                stream=sys.stderr) -> list[str]:
     """Run each study file into ``out/<study name>``; returns the names of those that ran.
 
     An invalid study file is reported and skipped; failed runs are kept in the archive
     (the report shows them).
     """
-    import sys
-
     from ..studies.runner import StudyDirError, run_study
     from ..studies.schema import StudyError, load_study
 
@@ -100,7 +103,7 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None) -> lis
             continue
         t0 = time.perf_counter()
         try:
-            outcome = run_study(study, out / study.name, workers=workers, stream=sys.stderr)
+            outcome = run_study(study, out / study.name, workers=workers, stream=stream)
         except StudyDirError as exc:
             print(f"  {f.name}: {exc}, skipped")
             continue
@@ -117,27 +120,36 @@ def _main(args: argparse.Namespace) -> int:
     if files:
         print(f"running {len(files)} studies from {args.studies}/ into {out}/")
         out.mkdir(parents=True, exist_ok=True)
-        if run_studies(files, out, args.workers):
-            from ..report.document import build_report
+        stream = None if args.quiet else sys.stderr
+        if run_studies(files, out, args.workers, stream):
+            from ..report.document import build_report, report_steps
+            from .progress import Progress
 
-            path = build_report(out)
+            path = build_report(out, progress=Progress(report_steps(out), stream).step)
             print(f"report written to {path.resolve()}")
             return 0
         print("no study ran; falling back to the core presets")
     elif not args.presets:
         print(f"no study files in {args.studies}/; falling back to the core presets")
     print(f"running {len(presets.PRESETS)} paper scenarios on the core simulator")
-    run_demo(out)
+    run_demo(out, None if args.quiet else sys.stderr)
     print(f"figures and summary.csv written to {out.resolve()}")
     return 0
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("demo", help="run the paper's studies and write the report to --out")
+    """Add ``demo`` to the CLI's subparsers."""
+    p = sub.add_parser("demo", help="run the paper's studies and write the report to --out",
+                       description="Run every study file in --studies into OUT/<study>/ "
+                                   "(finished runs are kept, so a second demo only reports), "
+                                   "then write OUT/report.md with the paper's figures. With "
+                                   "no study file, or --presets, run the core presets only "
+                                   "(fig1..fig8 and summary.csv, no archive).")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--studies", default="studies",
                    help="folder of study files to run (default: studies)")
     p.add_argument("--workers", type=int, metavar="N", help="worker processes per study")
     p.add_argument("--presets", action="store_true",
                    help="run the core presets only (no studies, no archive)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_main)

@@ -310,9 +310,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
                                                  f"{', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus")
+    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus", metavar="DIR",
+                        help="folder to write the FMUs into (default: build/fmus)")
     args = parser.parse_args(argv)
-    for fmu in build_all(args.dest, args.names):
+    try:
+        built = build_all(args.dest, args.names)
+    except ValueError as exc:  # an unknown FMU name
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    for fmu in built:
         print(fmu)
     return 0
 

@@ -21,7 +21,6 @@ of all of them are pooled for the paper's figures. Written into ``DIR``:
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import math
@@ -29,7 +28,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -37,7 +36,7 @@ from ..archive import runs as archive
 from ..common.records import unjson_float
 from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
-__all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser",
+__all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "report_steps",
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
@@ -436,13 +435,19 @@ def _figure_md(f: Figure) -> list[str]:
     return lines + [""]
 
 
-def build_report(root: str | Path) -> Path:
-    """Write the figures, the layouts and ``report.md`` into ``root``; returns report.md.
+def build_report(root: str | Path, out: str | Path | None = None,
+                 progress: Callable[[str], None] | None = None) -> Path:
+    """Write the figures, the layouts and ``report.md`` into ``out``; returns report.md.
 
     Parameters
     ----------
     root : str or Path
         A study output folder, or a folder of them.
+    out : str or Path, optional
+        Folder to write into (default: ``root``); run links in report.md are relative
+        to it.
+    progress : callable, optional
+        Called with a label after each step (:func:`report_steps` steps in all).
 
     Raises
     ------
@@ -454,17 +459,24 @@ def build_report(root: str | Path) -> Path:
     if not dirs:
         raise FileNotFoundError(f"{root}: no manifest.json here or in a sub-folder "
                                 "(write one with `taylor-npc run STUDY.yaml --out DIR`)")
-    studies = [load_index(d) for d in dirs]
-    for st in studies:
-        st.root = root
-    # The report owns these names in root: a figure it no longer draws must not linger.
+    out = root if out is None else Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    step = progress or (lambda label: None)
+    studies = []
+    for d in dirs:
+        studies.append(load_index(d))
+        studies[-1].root = out
+        step(f"read {d.name}")
+    # The report owns these names in out: a figure it no longer draws must not linger.
     for pattern in _OWNED:
-        for stale in root.glob(pattern):
+        for stale in out.glob(pattern):
             stale.unlink()
-    out = root
     paper, missing = paper_figures(studies, out)
+    step("paper's figures")
     compare = comparison_figures(studies, out)
+    step("comparison figures")
     layouts = foxglove_layouts(studies, out)
+    step("Foxglove layouts")
     n_ok = sum(r["status"] == "ok" for s in studies for r in s.runs)
     n_failed = sum(r["status"] == "failed" for s in studies for r in s.runs)
     n_pending = sum(r["status"] == "pending" for s in studies for r in s.runs)
@@ -474,11 +486,12 @@ def build_report(root: str | Path) -> Path:
           + (f", {n_pending} not run yet" if n_pending else "") + ". "
           "Numbers are rounded to 4 significant digits; `summary.csv` of each study has "
           "them in full.", ""]
-    md += ["## The paper's figures", ""]
-    for f in paper:
-        md += _figure_md(f)
-    if missing:
-        md += ["Not drawn, for want of runs:", ""] + [f"* {m}" for m in missing] + [""]
+    if paper:
+        md += ["## The paper's figures", ""]
+        for f in paper:
+            md += _figure_md(f)
+        if missing:
+            md += ["Not drawn, for want of runs:", ""] + [f"* {m}" for m in missing] + [""]
     if compare:
         md += ["## Presets side by side", ""]
         for f in compare:
@@ -488,7 +501,7 @@ def build_report(root: str | Path) -> Path:
         m = st.manifest
         description = " ".join(str(m.get("description") or "").split())
         md += [f"### {st.name}", ""] + ([description, ""] if description else []) + [
-               f"Folder `{os.path.relpath(st.dir, root)}/`: {len(st.runs)} runs, "
+               f"Folder `{os.path.relpath(st.dir, out)}/`: {len(st.runs)} runs, "
                + ", ".join(f"{v} {k}" for k, v in m.get("counts", {}).items()) + ".", ""]
         if st.metrics:
             md += ["Metrics: " + "; ".join(
@@ -497,29 +510,24 @@ def build_report(root: str | Path) -> Path:
         md += _table(st) + [""]
         for f in sweep_figures(st, out):
             md += _figure_md(f)
+        step(f"figures of {st.name}")
     if layouts:
         md += ["## Foxglove", "",
                "Open a run file in Foxglove (or Lichtblick), then import the layout of its "
                "loop (Layouts, Import from file): it plots the same signals against the "
                "simulated time. Every run file of the same loop has the same fields.", ""]
         md += [f"* [`{name}`]({name}), made from `{example}`" for name, example in layouts] + [""]
+    if not paper:
+        md += ["## The paper's figures", "",
+               "None drawn: no runs in this archive have the paper's parameters "
+               "(`taylor_npc.report.document.PAPER_RUNS`; `make demo` makes them).", ""]
     path = out / REPORT
     path.write_text("\n".join(md), encoding="utf-8")
     return path
 
 
-def _main(args: argparse.Namespace) -> int:
-    path = build_report(args.dir)
-    pngs = sorted(p.name for p in path.parent.glob("*.png"))
-    print(f"report written to {path.resolve()} ({len(pngs)} figures)")
-    return 0
-
-
-def add_parser(sub) -> None:
-    """Add the ``report`` subcommand to the CLI's subparsers."""
-    p = sub.add_parser("report", help="figures and report.md from archived studies in DIR",
-                       description="Read the study index and run files in DIR (one study's "
-                                   "output folder, or a folder of them) and write PNG "
-                                   "figures, Foxglove layouts and report.md there.")
-    p.add_argument("dir", metavar="DIR", help="study output folder, or a folder of them")
-    p.set_defaults(func=_main)
+def report_steps(root: str | Path) -> int:
+    """How many times :func:`build_report` calls ``progress`` for ``root``."""
+    root = Path(root)
+    n = len(study_dirs(root)) if root.is_dir() else 0
+    return 2 * n + 3

@@ -1,0 +1,37 @@
+"""``taylor-npc report DIR [--out OUT]``: figures and report.md from the archive alone."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+__all__ = ["add_parser", "cmd_report"]
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Handler of ``report``; returns the exit status."""
+    from ..report.document import build_report, report_steps
+    from .progress import Progress
+
+    progress = Progress(report_steps(args.dir), None if args.quiet else sys.stderr)
+    path = build_report(args.dir, args.out, progress=progress.step)
+    pngs = sorted(p.name for p in path.parent.glob("*.png"))
+    if not args.quiet:
+        print(f"report written to {path.resolve()} ({len(pngs)} figures)")
+    return 0
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Add ``report`` to the CLI's subparsers; returns the new parser."""
+    p = sub.add_parser("report", help="figures and report.md from archived studies in DIR",
+                       description="Read the study index and run files in DIR (one study's "
+                                   "output folder, or a folder of them) and write PNG "
+                                   "figures, Foxglove layouts and report.md into --out "
+                                   "(default: DIR). Reads the archive only; runs nothing.")
+    p.add_argument("dir", metavar="DIR", help="study output folder, or a folder of them")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="folder to write the report into (default: DIR)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines, no summary line")
+    p.set_defaults(func=cmd_report)
+    return p
