@@ -34,9 +34,13 @@ class ArmController(SampledSlave):
         p("Q1_22", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (2,2)")
         p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (1,1)")
         p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (2,2)")
-        p("R_11", 1e-8, None, "R (torque weight of (10)/(22)), entry (1,1); printed value, "
-                              "see erratum 6")
-        p("R_22", 1e-8, None, "R (torque weight of (10)/(22)), entry (2,2)")
+        # The printed R stays the start value: the FMU reproduces the paper's case as
+        # printed, and a tracking set is one parameter line away (docs/fmus.md, "Defaults").
+        p("R_11", 1e-8, None, "R (torque weight of (10)/(22)), entry (1,1); 1e-8 is the printed "
+                              "value, which does not track (M R M dominates P, erratum 6): "
+                              "set R_11 = R_22 = 1e-12 for tight tracking (docs/fmus.md)")
+        p("R_22", 1e-8, None, "R (torque weight of (10)/(22)), entry (2,2); printed 1e-8 does not "
+                              "track, 1e-12 does (see R_11)")
         p("Q0_11", 1e4, None, "Q0 (integral error weight of (22)), entry (1,1); used if integral")
         p("Q0_22", 1e4, None, "Q0 (integral error weight of (22)), entry (2,2); used if integral")
         p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "

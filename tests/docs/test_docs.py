@@ -1,0 +1,101 @@
+"""Every command and snippet of README.md, docs/ and examples/ runs, and prints what the
+text says it prints (numbers within the printed precision; markup: ``docmarks.py``).
+
+Each page runs in its own working folder, in which ``studies``, ``examples``,
+``benchmarks``, ``build_fmu.py`` and ``build`` are links into the checkout, with the
+project's environment first on ``PATH`` (as after ``source .venv/bin/activate``).
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from docmarks import find_missing, parse
+
+ROOT = Path(__file__).resolve().parents[2]
+PAGES = ["README.md", *sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").glob("*.md")),
+         "examples/README.md"]
+LINKED = ["studies", "examples", "benchmarks", "build_fmu.py", "build", "docs"]
+BLOCK_TIMEOUT = 900  # s; a block that hangs fails instead of stalling the suite
+
+
+@pytest.fixture(scope="module")
+def built_fmus():
+    """``python build_fmu.py`` (README, install), once, if ``build/fmus`` lacks an FMU."""
+    sys.path.insert(0, str(ROOT))
+    from taylor_npc.fmi.build import ADAPTERS
+
+    dest = ROOT / "build" / "fmus"
+    if not all((dest / f"{n}.fmu").is_file() for n in ADAPTERS):
+        subprocess.run([sys.executable, str(ROOT / "build_fmu.py")], check=True, cwd=ROOT,
+                       capture_output=True)
+    return dest
+
+
+def _env(extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env.pop("TAYLOR_NPC_FMU_DIR", None)
+    env["MPLBACKEND"] = "Agg"
+    for item in shlex.split(extra):
+        key, _, value = item.partition("=")
+        env[key] = value
+    return env
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_every_block_of_the_page_runs_and_prints_what_it_says(page, tmp_path, built_fmus):
+    text = (ROOT / page).read_text(encoding="utf-8")
+    for name in LINKED:
+        (tmp_path / name).symlink_to(ROOT / name)
+    ran = 0
+    for block in parse(text):
+        where = f"{page}:{block.line}"
+        if "skip" in block.marks:
+            assert block.marks["skip"].strip(), f"{where}: a skip needs a reason"
+            continue
+        if "file" in block.marks:
+            target = tmp_path / block.marks["file"]
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(block.text, encoding="utf-8")
+            continue
+        if not block.runs:
+            continue
+        if block.lang == "sh":
+            cmd = ["bash", "-e", "-o", "pipefail", "-c", block.text]
+        else:
+            script = tmp_path / f"_block_{block.line}.py"
+            script.write_text(block.text, encoding="utf-8")
+            cmd = [sys.executable, str(script)]
+        proc = subprocess.run(cmd, cwd=tmp_path, env=_env(block.marks.get("env", "")),
+                              capture_output=True, text=True, timeout=BLOCK_TIMEOUT)
+        printed = proc.stdout + proc.stderr
+        assert proc.returncode == 0, f"{where}: exit {proc.returncode}\n{printed[-3000:]}"
+        if block.output is not None:
+            missing = find_missing(block.output, printed)
+            assert not missing, (f"{where}: the text says it prints\n  " + "\n  ".join(missing)
+                                 + f"\nbut it printed\n{printed[-3000:]}")
+        ran += 1
+    runnable = [b for b in parse(text) if b.lang in ("sh", "python")]
+    assert ran or not runnable, f"{page}: every command block is skipped"
+
+
+def test_the_cli_reference_is_current():
+    from taylor_npc.cli.reference import cli_reference
+
+    assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == cli_reference(), \
+        "docs/cli.md is stale: python -m taylor_npc.cli.reference > docs/cli.md"
+
+
+def test_every_page_is_linked_from_the_readme_or_the_docs_index():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for page in (ROOT / "docs").glob("*.md"):
+        if page.name != "index.md":
+            assert f"docs/{page.name}" in readme, f"README.md does not link docs/{page.name}"
+    assert "examples/" in readme
