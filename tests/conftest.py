@@ -47,3 +47,29 @@ def rng():
 def report(label: str, value) -> None:
     """Print a measured figure so that `pytest -s` shows what a test measured."""
     print(f"[measured] {label}: {value}")
+
+
+@pytest.fixture(scope="session")
+def wheel(tmp_path_factory):
+    """The project built as a wheel (``pip wheel --no-deps .``), once per session."""
+    out = tmp_path_factory.mktemp("wheel")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                           "-q", "-w", str(out), str(ROOT)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (path,) = out.glob("taylor_npc-*.whl")
+    return path
+
+
+@pytest.fixture(scope="session")
+def wheel_venv(tmp_path_factory, wheel):
+    """A fresh venv with the wheel installed (not editable), as ``pip install`` gives it.
+
+    Returns the venv's ``bin`` folder. The dependencies come from the package index (or
+    pip's cache), as on a user's machine.
+    """
+    venv = tmp_path_factory.mktemp("venv") / "env"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    proc = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", str(wheel)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return venv / "bin"

@@ -99,3 +99,12 @@ def test_every_page_is_linked_from_the_readme_or_the_docs_index():
         if page.name != "index.md":
             assert f"docs/{page.name}" in readme, f"README.md does not link docs/{page.name}"
     assert "examples/" in readme
+
+
+def test_the_api_reference_covers_every_public_name():
+    import taylor_npc
+
+    api = (ROOT / "docs" / "api.md").read_text(encoding="utf-8")
+    for name, (module, attr) in taylor_npc._API.items():
+        target = module if attr is None else f"{module}.{attr}"
+        assert f"### `{name}`" in api and f"::: {target}" in api, f"docs/api.md lacks {name}"

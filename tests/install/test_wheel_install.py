@@ -1,0 +1,57 @@
+"""``pip install`` of the wheel into a fresh venv gives a working CLI and the quick start.
+
+Nothing of the checkout is importable there: the commands run in a folder that holds only
+links to ``studies/`` and the built FMUs, with the fresh venv's ``bin`` first on PATH.
+"""
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(bin_dir, cwd, *cmd):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["PATH"] = f"{bin_dir}{os.pathsep}{env.get('PATH', '')}"
+    env["MPLBACKEND"] = "Agg"
+    return subprocess.run(list(cmd), cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+
+
+def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv, tmp_path):
+    out = _run(wheel_venv, tmp_path, "python", "-c", "import taylor_npc, fmpy, pythonfmu; print(taylor_npc.__file__)")
+    assert out.returncode == 0, out.stderr
+    assert str(wheel_venv.parent) in out.stdout and str(ROOT / "src") not in out.stdout
+
+
+def test_the_quick_start_runs_from_the_wheel(wheel_venv, tmp_path, fmus):
+    (tmp_path / "studies").symlink_to(ROOT / "studies")
+    (tmp_path / "build").mkdir()
+    (tmp_path / "build" / "fmus").symlink_to(next(iter(fmus.values())).parent)
+    version = _run(wheel_venv, tmp_path, "taylor-npc", "--version")
+    assert version.returncode == 0 and version.stdout.startswith("taylor-npc ")
+    presets = _run(wheel_venv, tmp_path, "taylor-npc", "presets")
+    assert presets.returncode == 0 and "arm-nominal-tight" in presets.stdout
+    run = _run(wheel_venv, tmp_path, "taylor-npc", "run", "studies/arm-nominal-observer.yaml",
+               "--out", "results/arm", "--quiet")
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "2 runs: 2 ok, 0 failed" in run.stdout
+    report = _run(wheel_venv, tmp_path, "taylor-npc", "report", "results/arm", "--quiet")
+    assert report.returncode == 0, report.stderr[-2000:]
+    assert (tmp_path / "results" / "arm" / "report.md").is_file()
+    py = _run(wheel_venv, tmp_path, "python", "-c",
+              "from taylor_npc import presets, simulate\n"
+              "res = simulate(presets.get('arm-nominal-tight').with_(t_final=0.5))\n"
+              "print(len(res.t))")
+    assert py.returncode == 0 and py.stdout.strip() == "501", py.stderr
+
+
+def test_no_setuptools_deprecation_warning_when_building(tmp_path):
+    pytest.importorskip("setuptools")
+    out = subprocess.run([str(Path(os.sys.executable)), "-m", "pip", "wheel", "-v", "--no-deps", "-w",
+                          str(tmp_path), str(ROOT)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "SetuptoolsDeprecationWarning" not in out.stdout + out.stderr
+    assert "BuildBackendWarning" not in out.stdout + out.stderr  # e.g. license as a TOML table
