@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench fmus docs clean
+.PHONY: venv toolchains demo test bench fmus native docs clean
 
 venv: $(STAMP)
 
@@ -20,9 +20,27 @@ demo: venv
 	$(PY) build_fmu.py
 	$(VENV)/bin/taylor-npc demo --out results --studies studies
 
+# The C cross-compiler for the native FMUs' win64 binaries (binaries/win64/<id>.dll).
+# Installed with apt-get when missing (CI runs as root on Debian); does nothing when the
+# compiler is on PATH. Elsewhere it says what to install, and the win64 tests skip.
+MINGW_CC := x86_64-w64-mingw32-gcc
+MINGW_PKG := gcc-mingw-w64-x86-64
+
+toolchains:
+	@if command -v $(MINGW_CC) >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing $(MINGW_PKG) (for the win64 binaries of the native FMUs)"; \
+		DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+			$(MINGW_PKG) >/dev/null && command -v $(MINGW_CC) >/dev/null; \
+	else \
+		echo "make toolchains: $(MINGW_CC) not found and cannot apt-get install $(MINGW_PKG)" \
+			"(not root or no apt-get): the native FMUs get no win64 binary and its tests skip"; \
+	fi
+
 # The import-linter contracts of pyproject.toml (the package's layers), the API reference
 # built with warnings as errors (into a temporary folder), then the suite.
-test: venv
+test: venv toolchains
 	$(VENV)/bin/lint-imports
 	$(MAKE) --no-print-directory docs SITE=$$(mktemp -d)
 	$(PY) -m pytest -q
@@ -38,6 +56,11 @@ bench: venv
 
 fmus: venv
 	$(PY) build_fmu.py
+
+# The native C twins (source-code FMUs with a linux64 binary, and win64 once
+# `make toolchains` has installed mingw-w64) into build/fmus/native/.
+native: venv toolchains
+	$(PY) build_fmu.py --native
 
 clean:
 	rm -rf build results site

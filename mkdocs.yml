@@ -11,6 +11,7 @@ nav:
   - Studies: studies.md
   - Command line: cli.md
   - Python API: api.md
+  - Native twins: native.md
   - Derivation and errata: derivation.md
   - Performance: performance.md
 plugins:

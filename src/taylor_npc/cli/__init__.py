@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The whole command line as one ``argparse`` parser (the CLI reference is made from it)."""
     from .. import __version__
     from . import cosim as cosim_cli, demo, peers, report, run as study_cli
+    from ..fmi import cross_check
 
     parser = argparse.ArgumentParser(
         prog="taylor-npc", description=__doc__,
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     cosim_cli.add_parser(sub)
     cosim_cli.add_ssp_parser(sub)
     peers.add_parser(sub)
+    cross_check.add_parser(sub)
     return parser
 
 
