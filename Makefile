@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv toolchains demo test bench fmus native clean
+.PHONY: venv toolchains demo test bench fmus native docs clean
 
 venv: $(STAMP)
 
@@ -38,11 +38,19 @@ toolchains:
 			"(not root or no apt-get): the native FMUs get no win64 binary and its tests skip"; \
 	fi
 
-# The import-linter contracts of pyproject.toml (the package's layers), then the suite.
+# The import-linter contracts of pyproject.toml (the package's layers), the API reference
+# built with warnings as errors (into a temporary folder), then the suite.
 test: venv toolchains
 	$(VENV)/bin/lint-imports
+	$(MAKE) --no-print-directory docs SITE=$$(mktemp -d)
 	$(PY) -m pytest -q
 
+# The documentation site (docs/, the API reference from the docstrings) into $(SITE).
+SITE ?= site
+docs: venv
+	$(VENV)/bin/mkdocs build --strict --quiet --site-dir $(SITE)
+
+# Every benchmark, each in its own interpreter; fails if one fails (docs/performance.md).
 bench: venv
 	$(PY) benchmarks/run.py
 
@@ -55,4 +63,4 @@ native: venv toolchains
 	$(PY) build_fmu.py --native
 
 clean:
-	rm -rf build results
+	rm -rf build results site

@@ -1,6 +1,5 @@
 """The two readings of the unicycle reference (29) (erratum 7, derivation section 9)."""
 
-import math
 
 import numpy as np
 import pytest

@@ -6,7 +6,6 @@ Every host here is a real process started with an environment built explicitly
 compiled from ``tests/c_host/`` by gcc in the test, the Python hosts are this venv's
 fmpy, another pyenv Python (other minor version) and the system's Python 3.11.
 """
-import json
 import os
 import shutil
 import subprocess

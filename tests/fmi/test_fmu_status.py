@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from fmpy_tools import ERROR, FATAL, OK, Instance
+from fmpy_tools import ERROR, OK, Instance
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 1e-3

@@ -213,8 +213,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
                                                  f"{', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=None,
-                        help="output folder (default build/fmus, with --native build/fmus/native)")
+    parser.add_argument("--dest", type=Path, default=None, metavar="DIR",
+                        help="folder to write the FMUs into (default: build/fmus, with --native "
+                             "build/fmus/native)")
     parser.add_argument("--light", action="store_true",
                         help="without the bundled Python: runs only where the build "
                              "machine's Python is installed at the same path")
@@ -226,8 +227,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
     try:
         fmus = build_all(args.dest, args.names, light=args.light, native=args.native)
-    except (runtime.BundleError, NativeBuildError, ValueError) as exc:
-        print(f"build_fmu.py: {exc}", file=sys.stderr)
+    except ValueError as exc:  # an unknown FMU name: a usage error
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except (runtime.BundleError, NativeBuildError) as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 1
     for fmu in fmus:
         print(fmu)

@@ -21,16 +21,14 @@ of all of them are pooled for the paper's figures. Written into ``DIR``:
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import math
 import os
 import re
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -38,7 +36,7 @@ from ..archive import runs as archive
 from ..common.records import unjson_float
 from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
-__all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "add_parser",
+__all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "report_steps",
            "PAPER_RUNS", "format_value"]
 
 REPORT = "report.md"
@@ -496,13 +494,31 @@ def _figure_md(f: Figure) -> list[str]:
     return lines + [""]
 
 
-def build_report(root: str | Path) -> Path:
-    """Write the figures, the layouts and ``report.md`` into ``root``; returns report.md.
+def report_steps(root: str | Path) -> int:
+    """How many times :func:`build_report` calls ``progress`` for ``root``."""
+    root = Path(root)
+    n = len(study_dirs(root)) if root.is_dir() else 0
+    return 2 * n + 3
+
+
+def build_report(root: str | Path, out: str | Path | None = None,
+                 progress: Callable[[str], None] | None = None,
+                 skipped: list[str] | None = None) -> Path:
+    """Write the figures, the layouts and ``report.md`` into ``out``; returns report.md.
 
     Parameters
     ----------
     root : str or Path
         A study output folder, or a folder of them.
+    out : str or Path, optional
+        Folder to write into (default: ``root``); run links in report.md are relative
+        to it.
+    progress : callable, optional
+        Called with a label after each step (:func:`report_steps` steps in all).
+    skipped : list, optional
+        Filled with one line per item of the archive that could not be read (an
+        unreadable index, a missing or damaged run file): report.md lists them too,
+        and none of them counts as ok.
 
     Raises
     ------
@@ -514,6 +530,9 @@ def build_report(root: str | Path) -> Path:
     if not dirs:
         raise FileNotFoundError(f"{root}: no manifest.json here or in a sub-folder "
                                 "(write one with `taylor-npc run STUDY.yaml --out DIR`)")
+    out = root if out is None else Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    step = progress or (lambda label: None)
     problems: list[str] = []
     studies = []
     for d in dirs:
@@ -521,8 +540,9 @@ def build_report(root: str | Path) -> Path:
             studies.append(load_index(d, problems))
         except UnreadableIndex as exc:
             problems.append(f"{exc} (study skipped)")
-    for st in studies:
-        st.root = root
+            continue
+        studies[-1].root = out
+        step(f"read {d.name}")
 
     def drawn(what: str, make: Any, default: Any) -> Any:
         try:
@@ -530,14 +550,16 @@ def build_report(root: str | Path) -> Path:
         except Exception as exc:  # noqa: BLE001 - a bad archive skips its figures only
             problems.append(f"{what} not drawn: {type(exc).__name__}: {exc}")
             return default
-    # The report owns these names in root: a figure it no longer draws must not linger.
+    # The report owns these names in out: a figure it no longer draws must not linger.
     for pattern in _OWNED:
-        for stale in root.glob(pattern):
+        for stale in out.glob(pattern):
             stale.unlink()
-    out = root
     paper, missing = drawn("the paper's figures", lambda: paper_figures(studies, out), ([], []))
+    step("paper's figures")
     compare = drawn("the preset comparison", lambda: comparison_figures(studies, out), [])
+    step("comparison figures")
     layouts = drawn("the Foxglove layouts", lambda: foxglove_layouts(studies, out), [])
+    step("Foxglove layouts")
     n_ok = sum(r["status"] == "ok" for s in studies for r in s.runs)
     n_failed = sum(r["status"] == "failed" for s in studies for r in s.runs)
     n_pending = sum(r["status"] == "pending" for s in studies for r in s.runs)
@@ -547,11 +569,12 @@ def build_report(root: str | Path) -> Path:
           + (f", {n_pending} not run yet" if n_pending else "") + ". "
           "Numbers are rounded to 4 significant digits; `summary.csv` of each study has "
           "them in full.", ""]
-    md += ["## The paper's figures", ""]
-    for f in paper:
-        md += _figure_md(f)
-    if missing:
-        md += ["Not drawn, for want of runs:", ""] + [f"* {m}" for m in missing] + [""]
+    if paper:
+        md += ["## The paper's figures", ""]
+        for f in paper:
+            md += _figure_md(f)
+        if missing:
+            md += ["Not drawn, for want of runs:", ""] + [f"* {m}" for m in missing] + [""]
     if compare:
         md += ["## Presets side by side", ""]
         for f in compare:
@@ -564,7 +587,7 @@ def build_report(root: str | Path) -> Path:
         m = st.manifest
         description = " ".join(str(m.get("description") or "").split())
         md += [f"### {st.name}", ""] + ([description, ""] if description else []) + [
-               f"Folder `{os.path.relpath(st.dir, root)}/`: {len(st.runs)} runs, "
+               f"Folder `{os.path.relpath(st.dir, out)}/`: {len(st.runs)} runs, "
                + ", ".join(f"{v} {k}" for k, v in m.get("counts", {}).items()) + ".", ""]
         if st.metrics:
             md += ["Metrics: " + "; ".join(
@@ -573,40 +596,23 @@ def build_report(root: str | Path) -> Path:
         md += _table(st) + [""]
         for f in drawn(f"the sweep figures of {st.name}", lambda st=st: sweep_figures(st, out), []):
             md += _figure_md(f)
+        step(f"figures of {st.name}")
     if layouts:
         md += ["## Foxglove", "",
                "Open a run file in Foxglove (or Lichtblick), then import the layout of its "
                "loop (Layouts, Import from file): it plots the same signals against the "
                "simulated time. Every run file of the same loop has the same fields.", ""]
         md += [f"* [`{name}`]({name}), made from `{example}`" for name, example in layouts] + [""]
+    if not paper:
+        md += ["## The paper's figures", "",
+               "None drawn: no runs in this archive have the paper's parameters "
+               "(`taylor_npc.report.document.PAPER_RUNS`; `make demo` makes them).", ""]
     if problems:
         md += ["## Skipped", "",
                f"{len(problems)} item(s) of the archive could not be read and are left out "
                "of this report:", ""] + [f"* {p}" for p in problems] + [""]
     path = out / REPORT
     path.write_text("\n".join(md), encoding="utf-8")
-    _LAST_PROBLEMS[:] = problems
+    if skipped is not None:
+        skipped[:] = problems
     return path
-
-
-_LAST_PROBLEMS: list[str] = []  # what the last build_report skipped, for the CLI
-
-
-def _main(args: argparse.Namespace) -> int:
-    path = build_report(args.dir)
-    pngs = sorted(p.name for p in path.parent.glob("*.png"))
-    for line in _LAST_PROBLEMS:
-        print(f"taylor-npc report: skipped: {line}", file=sys.stderr)
-    print(f"report written to {path.resolve()} ({len(pngs)} figures"
-          + (f", {len(_LAST_PROBLEMS)} item(s) skipped" if _LAST_PROBLEMS else "") + ")")
-    return 1 if _LAST_PROBLEMS else 0
-
-
-def add_parser(sub) -> None:
-    """Add the ``report`` subcommand to the CLI's subparsers."""
-    p = sub.add_parser("report", help="figures and report.md from archived studies in DIR",
-                       description="Read the study index and run files in DIR (one study's "
-                                   "output folder, or a folder of them) and write PNG "
-                                   "figures, Foxglove layouts and report.md there.")
-    p.add_argument("dir", metavar="DIR", help="study output folder, or a folder of them")
-    p.set_defaults(func=_main)
