@@ -91,7 +91,7 @@ def main() -> None:
     print()
     print("controller step in the closed loop (law + observer (33)), median")
     steps = {}
-    for name in ("npc", "computed_torque") + (("nmpc-ipopt", "nmpc-sqp", "nmpc-rti")
+    for name in ("npc", "computed_torque") + (("nmpc_ipopt", "nmpc_sqp", "nmpc_rti")
                                                if nmpc_medians else ()):
         _, times = simulate_timed(peer_of(sc.with_(t_final=(SAMPLES - 1) * sc.Ts), name))
         steps[name] = statistics.median(times[1:]) * 1e6

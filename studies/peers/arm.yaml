@@ -19,7 +19,7 @@ design:
         - {mismatch: nominal, controller.observer: 1, controller.tau_max1: 1000.0,
            controller.tau_max2: 1000.0}
         - {mismatch: paper, controller.observer: 1}
-    - grid: {controller: [npc, computed_torque, nmpc-ipopt, nmpc-sqp, nmpc-rti]}
+    - grid: {controller: [npc, computed_torque, nmpc_ipopt, nmpc_sqp, nmpc_rti]}
 metrics:
   e_rms: {type: rms_error, signals: [plant.q1, plant.q2],
           references: [reference.q_ref1, reference.q_ref2]}

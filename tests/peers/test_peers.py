@@ -223,7 +223,7 @@ def test_timed_simulation_is_the_plain_simulation():
 def test_report_rows_and_table():
     rows = [run_case("nominal", "arm-nominal-tight", {}, c, t_final=0.6)
             for c in ("npc", "computed_torque")]
-    rows.append(run_case("mismatch, integral action", "arm-integral-tight", {}, "nmpc-rti", 0.6))
+    rows.append(run_case("mismatch, integral action", "arm-integral-tight", {}, "nmpc_rti", 0.6))
     rows.append(run_case("paper", "unicycle", {}, "kanayama", 0.6))
     assert [r["status"] for r in rows[:2]] == ["ok", "ok"]
     assert rows[2]["status"].startswith("n/a")
@@ -258,7 +258,7 @@ def test_core_and_classic_peers_run_without_casadi():
         r = simulate(peer_of(presets.get('arm-nominal-tight').with_(t_final=0.05), 'computed_torque'))
         assert r.error is None
         try:
-            peer_of(presets.get('arm-nominal-tight'), 'nmpc-rti').controller()
+            peer_of(presets.get('arm-nominal-tight'), 'nmpc_rti').controller()
         except ImportError as exc:
             assert 'casadi' in str(exc), exc
         else:
@@ -320,7 +320,7 @@ def test_peer_system_rejects_a_bad_controller_index():
     from taylor_npc.studies.peer_backend import PeerSystem
 
     s = PeerSystem("arm-nominal-tight")
-    assert s.groups()["controller"].levels["nmpc-rti"] == (4.0,)
+    assert s.groups()["controller"].levels["nmpc_rti"] == (4.0,)
     with pytest.raises(RunFailure, match="controller must be an index"):
         s.run({"controller.peer": 7.0, "experiment.stop": 0.01}, 0)
     with pytest.raises(ValueError, match="controller must be one of"):
@@ -349,5 +349,14 @@ def test_report_says_when_casadi_is_missing(monkeypatch):
     real = importlib.util.find_spec
     monkeypatch.setattr(peers_report.importlib.util, "find_spec",
                         lambda name, *a: None if name == "casadi" else real(name, *a))
-    row = run_case("nominal", "arm-nominal-tight", {}, "nmpc-rti", t_final=0.1)
+    row = run_case("nominal", "arm-nominal-tight", {}, "nmpc_rti", t_final=0.1)
     assert row["status"] == "n/a (pip install taylor-npc[peers])"
+
+
+def test_hyphenated_nmpc_names_of_0_1_0_are_still_accepted():
+    from taylor_npc.peers.scenarios import ARM_PEERS, DEPRECATED_NAMES, peer_of
+
+    assert all("-" not in n for n in ARM_PEERS)
+    sc = presets.get("arm-nominal-tight")
+    for old, new in DEPRECATED_NAMES.items():
+        assert peer_of(sc, old) == peer_of(sc, new)

@@ -208,7 +208,7 @@ def test_nmpc_fmu_matches_the_core(fmus, solver):
     r = run_system(load_system(SYSTEMS / "arm-nmpc.yaml", overrides), stop=0.3)
     assert r.error is None
     sc = presets.get("arm-nominal-tight").with_(t_final=0.3, tau_max=(1000.0, 1000.0))
-    core = simulate(peer_of(sc, f"nmpc-{solver}"))
+    core = simulate(peer_of(sc, f"nmpc_{solver}"))
     q = np.c_[r.signals["plant.q1"], r.signals["plant.q2"]]
     tau = np.c_[r.signals["controller.tau1"], r.signals["controller.tau2"]]
     dq = np.abs(q - core["q"]).max()

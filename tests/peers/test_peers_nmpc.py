@@ -105,7 +105,7 @@ def test_torque_limits_are_constraints():
 def test_closed_loop_nmpc_tracks_like_law_11():
     sc = TIGHT.with_(t_final=0.3)
     npc = simulate(sc)
-    for name in ("nmpc-rti", "nmpc-ipopt"):
+    for name in ("nmpc_rti", "nmpc_ipopt"):
         r = simulate(peer_of(sc, name))
         assert r.error is None
         dq = np.abs(r["q"] - npc["q"]).max()
@@ -114,7 +114,7 @@ def test_closed_loop_nmpc_tracks_like_law_11():
         assert dq < 5e-3 * 0.1
 
 
-@pytest.mark.parametrize("name", ["nmpc-ipopt", "nmpc-rti"])
+@pytest.mark.parametrize("name", ["nmpc_ipopt", "nmpc_rti"])
 def test_nmpc_controller_convention(name):
     """evaluate is pure, set_state rolls back; RTI to rounding (qpOASES hot start)."""
     sc = peer_of(TIGHT, name)
@@ -124,7 +124,7 @@ def test_nmpc_controller_convention(name):
     y = [0.1, 0.1]
     c.step(y, *ref.at(0))
     state = c.get_state()
-    same = (lambda a, b: a == b) if name == "nmpc-ipopt" else (
+    same = (lambda a, b: a == b) if name == "nmpc_ipopt" else (
         lambda a, b: np.allclose(a, b, rtol=1e-12, atol=0.0))
     a = c.evaluate(y, *ref.at(1))[0]
     assert same(c.evaluate(y, *ref.at(1))[0], a) and c.get_state() == state
@@ -141,5 +141,5 @@ def test_nmpc_validates_its_settings():
         with pytest.raises(ParameterError, match=name):
             ArmNmpc(sc.model, sc.h, sc.Q1, sc.Q2, sc.R, **kw)
     with pytest.raises(ParameterError, match="integral"):
-        peer_of(presets.get("arm-integral-tight"), "nmpc-ipopt").controller()
+        peer_of(presets.get("arm-integral-tight"), "nmpc_ipopt").controller()
     assert math.isinf(solver("rti").tau_max[0])

@@ -21,7 +21,7 @@ def _presets(args: argparse.Namespace) -> int:
     from ..control import presets
 
     for name, sc in presets.PRESETS.items():
-        print(f"{name:36s} {sc.kind:9s} t_final={sc.t_final:g} s  Ts={sc.Ts:g} s")
+        print(f"{name:36s} {sc.kind:9s} stop={sc.t_final:g} s  Ts={sc.Ts:g} s")
     return 0
 
 

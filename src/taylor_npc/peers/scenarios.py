@@ -12,7 +12,7 @@ Controllers
     :class:`~taylor_npc.peers.computed_torque.ComputedTorqueLaw`; gains default to the
     limit R = 0, Q2 -> 0 of the preset's law (``Kp = 10/(3 h^2)``, ``Kd = 5/(2 h)``,
     and ``Ki`` from (23) when the preset has integral action).
-``nmpc-ipopt``, ``nmpc-sqp``, ``nmpc-rti`` (arm, extra ``taylor-npc[peers]``)
+``nmpc_ipopt``, ``nmpc_sqp``, ``nmpc_rti`` (arm, extra ``taylor-npc[peers]``)
     :class:`~taylor_npc.peers.nmpc.ArmNmpc` with the preset's h, Q1, Q2, R; casadi is
     imported only when the controller is built.
 ``kanayama`` (unicycle)
@@ -33,8 +33,10 @@ from ..control.scenarios import ArmScenario, UnicycleScenario
 __all__ = ["ARM_PEERS", "UNICYCLE_PEERS", "ComputedTorqueScenario", "NmpcScenario",
            "KanayamaScenario", "peer_of"]
 
-ARM_PEERS = ("npc", "computed_torque", "nmpc-ipopt", "nmpc-sqp", "nmpc-rti")
+ARM_PEERS = ("npc", "computed_torque", "nmpc_ipopt", "nmpc_sqp", "nmpc_rti")
 UNICYCLE_PEERS = ("npc", "kanayama")
+#: spellings of 0.1.0 (hyphenated), still accepted: old name -> name
+DEPRECATED_NAMES = {f"nmpc-{s}": f"nmpc_{s}" for s in ("ipopt", "sqp", "rti")}
 
 
 def _observer(sc: ArmScenario) -> GauthierObserver | None:
@@ -104,13 +106,14 @@ def peer_of(sc: ArmScenario | UnicycleScenario, controller: str, **options):
 
     ``options`` set the peer's own fields (``Kp``, ``solver``, ``d_law``...).
     """
+    controller = DEPRECATED_NAMES.get(controller, controller)
     base = {f.name: getattr(sc, f.name) for f in fields(sc)}
     if isinstance(sc, ArmScenario):
         if controller == "npc":
             cls, extra = ArmScenario, {}
         elif controller == "computed_torque":
             cls, extra = ComputedTorqueScenario, {}
-        elif controller.startswith("nmpc-") and controller in ARM_PEERS:
+        elif controller.startswith("nmpc_") and controller in ARM_PEERS:
             cls, extra = NmpcScenario, {"solver": controller[5:]}
         else:
             raise ParameterError(f"arm controller must be one of {ARM_PEERS}, got {controller!r}")

@@ -73,12 +73,12 @@ UNICYCLE_CASES = [
     ("v_max = 30 m/s, w_max = 20 rad/s", "unicycle", {"u_max": (30.0, 20.0)},
      {"controller.v_max": 30.0, "controller.w_max": 20.0}),
 ]
-NMPC = tuple(c for c in ARM_PEERS if c.startswith("nmpc-"))
+NMPC = tuple(c for c in ARM_PEERS if c.startswith("nmpc_"))
 #: Controller -> (system file in studies/systems, FMU parameters) for ``--via master``.
 MASTER_SYSTEMS = {
     "arm": {"npc": ("arm.yaml", {}), "computed_torque": ("arm-computed-torque.yaml", {}),
-            "nmpc-ipopt": ("arm-nmpc.yaml", {"controller.rti": False}),
-            "nmpc-rti": ("arm-nmpc.yaml", {"controller.rti": True})},
+            "nmpc_ipopt": ("arm-nmpc.yaml", {"controller.rti": False}),
+            "nmpc_rti": ("arm-nmpc.yaml", {"controller.rti": True})},
     "unicycle": {"npc": ("unicycle.yaml", {}), "kanayama": ("unicycle-kanayama.yaml", {})},
 }
 SYSTEMS_DIR = Path(__file__).resolve().parents[3] / "studies" / "systems"

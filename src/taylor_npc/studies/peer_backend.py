@@ -11,8 +11,8 @@ Study file (``studies/peers.yaml``)::
 Parameters are those of the core backend (:mod:`taylor_npc.studies.core_backend`, named like
 the co-simulated system's FMU variables) plus ``controller.peer``, the index of the
 controller in :data:`ARM_PEERS` or :data:`UNICYCLE_PEERS`; the group ``controller``
-names its levels (``npc``, ``computed_torque``, ``nmpc-ipopt``, ``nmpc-sqp``,
-``nmpc-rti``; ``npc``, ``kanayama``), so a design writes
+names its levels (``npc``, ``computed_torque``, ``nmpc_ipopt``, ``nmpc_sqp``,
+``nmpc_rti``; ``npc``, ``kanayama``), so a design writes
 ``controller: computed_torque``.  The NMPC levels need the extra
 ``taylor-npc[peers]``.  The peers' own settings are those of
 :func:`taylor_npc.peers.scenarios.peer_of`'s defaults (gains matched to the preset's
@@ -33,7 +33,7 @@ import numpy as np
 from .system_api import Group
 from ..common.records import RunFailure, RunResult
 from .core_backend import CoreSystem
-from ..peers.scenarios import ARM_PEERS, UNICYCLE_PEERS, peer_of
+from ..peers.scenarios import ARM_PEERS, DEPRECATED_NAMES, UNICYCLE_PEERS, peer_of
 from ..peers.controllers import simulate_timed
 
 __all__ = ["PEER", "PeerSystem", "system"]
@@ -62,7 +62,10 @@ class PeerSystem(CoreSystem):
 
     def groups(self) -> dict[str, Group]:
         return {**super().groups(),
-                "controller": Group((PEER,), {n: (float(i),) for i, n in enumerate(self.names)})}
+                "controller": Group((PEER,), {
+                    **{old: (float(self.names.index(new)),)  # 0.1.0 spellings
+                       for old, new in DEPRECATED_NAMES.items() if new in self.names},
+                    **{n: (float(i),) for i, n in enumerate(self.names)}})}
 
     def signal_names(self) -> list[str]:
         return [*super().signal_names(), "controller.compute_time"]
