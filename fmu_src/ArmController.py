@@ -29,21 +29,23 @@ class ArmController(SampledSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         p = self.parameter
-        p("h", 0.01, "s", "Prediction horizon h of costs (10) and (22)")
-        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (1,1)")
-        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (2,2)")
-        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (1,1)")
-        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (2,2)")
+        p("h", 0.01, "s", "Prediction horizon h of costs (10) and (22)", above=0)
+        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (1,1)", above=0)
+        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (2,2)", above=0)
+        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (1,1)", above=0)
+        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (2,2)", above=0)
         p("R_11", 1e-8, None, "R (torque weight of (10)/(22)), entry (1,1); printed value, "
-                              "see erratum 6")
-        p("R_22", 1e-8, None, "R (torque weight of (10)/(22)), entry (2,2)")
-        p("Q0_11", 1e4, None, "Q0 (integral error weight of (22)), entry (1,1); used if integral")
-        p("Q0_22", 1e4, None, "Q0 (integral error weight of (22)), entry (2,2); used if integral")
+                              "see erratum 6", min=0)
+        p("R_22", 1e-8, None, "R (torque weight of (10)/(22)), entry (2,2)", min=0)
+        p("Q0_11", 1e4, None, "Q0 (integral error weight of (22)), entry (1,1); used if integral",
+          above=0)
+        p("Q0_22", 1e4, None, "Q0 (integral error weight of (22)), entry (2,2); used if integral",
+          above=0)
         p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
-                                "(not given in the paper; the core's default)")
-        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
-        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)")
-        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)")
+                                "(not given in the paper; the core's default)", above=0)
+        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED, above=0)
+        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)", min=0)
+        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)", min=0)
         self.flag("integral", False, "Law (23) with integral action instead of law (11)")
         self.flag("observer", True, "Estimate velocities with the observer (33); false: "
                                     "use the measured q_dot1, q_dot2")

@@ -27,10 +27,12 @@ class ArmReference(NpcSlave):
         d = CoreArmReference()
         p = self.parameter
         p("amplitude", d.amplitude, "rad", "Final value A of the set-point r(t) (paper: 1.5)")
-        p("a", d.a, "1/s", "Rate a of the set-point r(t) (paper: 5)")
-        p("xi", d.xi, None, "Damping xi of both prefilters (paper: 1)")
-        p("w1", d.w1, "rad/s", "Natural frequency of the prefilter of joint 1 (paper: 10)")
-        p("w2", d.w2, "rad/s", "Natural frequency of the prefilter of joint 2 (paper: 10)")
+        p("a", d.a, "1/s", "Rate a of the set-point r(t) (paper: 5)", above=0)
+        p("xi", d.xi, None, "Damping xi of both prefilters (paper: 1)", min=0)
+        p("w1", d.w1, "rad/s", "Natural frequency of the prefilter of joint 1 (paper: 10)",
+          above=0)
+        p("w2", d.w2, "rad/s", "Natural frequency of the prefilter of joint 2 (paper: 10)",
+          above=0)
         self.flag("printed_reading", False, "Use r(t) as printed, 1.5 (1 - exp(-5t))(1 + 5t), "
                                             "which grows without bound (erratum 2)")
         o = self.output

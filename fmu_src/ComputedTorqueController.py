@@ -42,21 +42,21 @@ class ComputedTorqueController(ArmController):
         for j in (1, 2):
             jj = f"{j}{j}"
             p(f"Kp_{jj}", pd.Kp[j - 1, j - 1], "1/s2",
-              f"Position gain Kp, entry ({j},{j}) (start: 10/(3 h^2) at h = 0.01 s)")
+              f"Position gain Kp, entry ({j},{j}) (start: 10/(3 h^2) at h = 0.01 s)", above=0)
         for j in (1, 2):
             jj = f"{j}{j}"
             p(f"Kd_{jj}", pd.Kd[j - 1, j - 1], "1/s",
-              f"Velocity gain Kd, entry ({j},{j}) (start: 5/(2 h) at h = 0.01 s)")
+              f"Velocity gain Kd, entry ({j},{j}) (start: 5/(2 h) at h = 0.01 s)", above=0)
         for j in (1, 2):
             jj = f"{j}{j}"
             p(f"Ki_{jj}", pid.Ki[j - 1, j - 1], "1/s3",
               f"Integral gain Ki, entry ({j},{j}); used if integral (start: law (23) at "
-              f"h = 0.01 s, Q1 = 2e2, Q0 = 1e4)")
+              f"h = 0.01 s, Q1 = 2e2, Q0 = 1e4)", min=0)
         p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
-                                "(not given in the paper; the core's default)")
-        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
-        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)")
-        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)")
+                                "(not given in the paper; the core's default)", above=0)
+        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED, above=0)
+        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)", min=0)
+        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)", min=0)
         self.flag("integral", False, "PID (integral action with Ki) instead of PD")
         self.flag("observer", True, "Estimate velocities with the observer (33); false: "
                                     "use the measured q_dot1, q_dot2")

@@ -28,15 +28,17 @@ class KanayamaController(UnicycleController):
         SampledSlave.__init__(self, **kwargs)  # UnicycleController's weights do not apply
         d = KanayamaScenario()
         p = self.parameter
-        p("Kx", KANAYAMA_GAINS[0], "1/s", "Longitudinal gain Kx (Kanayama et al. 1990: 10 1/s)")
-        p("Ky", KANAYAMA_GAINS[1], "1/m2", "Lateral gain Ky (Kanayama et al. 1990: 6.4e-3 1/cm2)")
+        p("Kx", KANAYAMA_GAINS[0], "1/s", "Longitudinal gain Kx (Kanayama et al. 1990: 10 1/s)",
+          above=0)
+        p("Ky", KANAYAMA_GAINS[1], "1/m2", "Lateral gain Ky (Kanayama et al. 1990: 6.4e-3 1/cm2)",
+          above=0)
         p("Ktheta", KANAYAMA_GAINS[2], "1/m", "Heading gain Ktheta (Kanayama et al. 1990: "
-                                               "0.16 1/cm)")
+                                               "0.16 1/cm)", above=0)
         p("d", d.d_law, "m", "Offset of the measured point ahead of the axle used by the law "
-                             "(0: the measured point is taken as the axle centre)")
-        p("Ts", d.Ts, "s", "Sample period of the controller (zero-order hold)", FIXED)
-        p("v_max", 0.0, "m/s", "Saturation of v (0: no limit)")
-        p("w_max", 0.0, "rad/s", "Saturation of w (0: no limit)")
+                             "(0: the measured point is taken as the axle centre)", min=0)
+        p("Ts", d.Ts, "s", "Sample period of the controller (zero-order hold)", FIXED, above=0)
+        p("v_max", 0.0, "m/s", "Saturation of v (0: no limit)", min=0)
+        p("w_max", 0.0, "rad/s", "Saturation of w (0: no limit)", min=0)
         self.declare_unicycle_controller_io("Kanayama's law")
 
     def scenario(self) -> KanayamaScenario:

@@ -38,22 +38,23 @@ class NmpcController(ArmController):
         SampledSlave.__init__(self, **kwargs)
         d = NmpcScenario()
         p = self.parameter
-        p("h", d.h, "s", "Prediction horizon h of cost (10)")
-        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)), entry (1,1)")
-        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)), entry (2,2)")
-        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)), entry (1,1)")
-        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)), entry (2,2)")
+        p("h", d.h, "s", "Prediction horizon h of cost (10)", above=0)
+        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)), entry (1,1)", above=0)
+        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)), entry (2,2)", above=0)
+        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)), entry (1,1)", above=0)
+        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)), entry (2,2)", above=0)
         p("R_11", 1e-12, None, "R (torque weight of (10)), entry (1,1); the tight preset's "
-                               "value (erratum 6)")
-        p("R_22", 1e-12, None, "R (torque weight of (10)), entry (2,2)")
-        p("N", float(d.N), None, "Shooting intervals over the horizon (even integer)", FIXED)
+                               "value (erratum 6)", min=0)
+        p("R_22", 1e-12, None, "R (torque weight of (10)), entry (2,2)", min=0)
+        p("N", float(d.N), None, "Shooting intervals over the horizon (even integer)", FIXED,
+          min=2)
         p("moves", float(d.moves), None, "Control moves over the horizon (1: the input held "
-                                         "constant, as in the paper's derivation)", FIXED)
+                                         "constant, as in the paper's derivation)", FIXED, min=1)
         p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
-                                "(not given in the paper; the core's default)")
-        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
-        p("tau_max1", 0.0, "N.m", "Limit of |tau1|, a constraint of the NLP (0: no limit)")
-        p("tau_max2", 0.0, "N.m", "Limit of |tau2|, a constraint of the NLP (0: no limit)")
+                                "(not given in the paper; the core's default)", above=0)
+        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED, above=0)
+        p("tau_max1", 0.0, "N.m", "Limit of |tau1|, a constraint of the NLP (0: no limit)", min=0)
+        p("tau_max2", 0.0, "N.m", "Limit of |tau2|, a constraint of the NLP (0: no limit)", min=0)
         self.flag("rti", False, "One Gauss-Newton real-time iteration (qpOASES) per sample "
                                 "instead of IPOPT to convergence (faster; repeated "
                                 "evaluations then agree to rounding, not bitwise)")

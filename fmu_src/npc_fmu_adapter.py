@@ -60,6 +60,39 @@ UNITS: Dict[str, Dict[str, int]] = {
     "m/s2": {"m": 1, "s": -2},
 }
 
+#: Display units a tool offers besides the unit itself (FMI 2.0 ``<DisplayUnit>``):
+#: unit -> (display unit, factor), value_display = factor * value.
+DISPLAY_UNITS: Dict[str, tuple] = {
+    "rad": ("deg", 180.0 / math.pi),
+    "rad/s": ("deg/s", 180.0 / math.pi),
+    "rad/s2": ("deg/s2", 180.0 / math.pi),
+}
+
+#: The ``<SimpleType>`` of every variable with this unit: unit -> (type name, quantity);
+#: a type's ``displayUnit`` is :data:`DISPLAY_UNITS`' entry for its unit, if any.
+TYPES: Dict[str, tuple] = {
+    "rad": ("Angle", "Angle"),
+    "rad/s": ("AngularVelocity", "AngularVelocity"),
+    "rad/s2": ("AngularAcceleration", "AngularAcceleration"),
+    "N.m": ("Torque", "Torque"),
+    "m": ("Length", "Length"),
+    "m/s": ("Velocity", "Velocity"),
+    "m/s2": ("Acceleration", "Acceleration"),
+    "kg": ("Mass", "Mass"),
+    "kg.m2": ("Inertia", "MomentOfInertia"),
+    "s": ("Time", "Time"),
+    "1/s": ("Rate", "Frequency"),
+    "N.m.s/rad": ("RotationalDamping", "RotationalDampingConstant"),
+}
+
+
+def _range_text(lo: Optional[float], hi: Optional[float]) -> str:
+    if hi is None:
+        return f">= {lo:g}"
+    if lo is None:
+        return f"<= {hi:g}"
+    return f"{lo:g} .. {hi:g}"
+
 
 class NpcFmuError(ValueError):
     """A value the FMU cannot use; the message names the variable."""
@@ -78,14 +111,31 @@ class UnitReal(Real):
         Passed to :class:`pythonfmu.Real`.
     """
 
-    def __init__(self, name: str, unit: Optional[str] = None, **kwargs: Any):
+    def __init__(self, name: str, unit: Optional[str] = None, min: Optional[float] = None,
+                 max: Optional[float] = None, open_min: bool = False, **kwargs: Any):
         super().__init__(name, **kwargs)
         self.unit = unit
+        self.min = None if min is None else float(min)
+        self.max = None if max is None else float(max)
+        #: Whether ``min`` is an open bound (the value must be > min; FMI's is inclusive).
+        self.open_min = bool(open_min)
+        #: The ``<SimpleType>`` of :data:`TYPES` the unit maps to (None: no type).
+        self.declared_type = TYPES[unit][0] if unit in TYPES else None
 
     def to_xml(self):  # noqa: D102 - see pythonfmu.Real.to_xml
         node = super().to_xml()
+        real = node.find("Real")
+        start = real.attrib.pop("start", None)  # FMI 2.0 attribute order: start after min/max
+        if self.declared_type:
+            real.set("declaredType", self.declared_type)
         if self.unit:
-            node.find("Real").set("unit", self.unit)
+            real.set("unit", self.unit)
+        if self.min is not None:
+            real.set("min", f"{self.min:.16g}")
+        if self.max is not None:
+            real.set("max", f"{self.max:.16g}")
+        if start is not None:
+            real.set("start", start)
         return node
 
 
@@ -100,6 +150,10 @@ class NpcSlave(Fmi2Slave):
     """
 
     DIRECT_FEEDTHROUGH: ClassVar[bool] = False
+    #: ``discrete`` for the outputs of a sampled controller (zero-order hold: they change
+    #: only at sample instants, which are communication points; FMI 2.0 section 2.2.7 and
+    #: docs/fmus.md), ``continuous`` otherwise.
+    OUTPUT_VARIABILITY: ClassVar[Fmi2Variability] = Fmi2Variability.continuous
     author = "taylor-npc"
     license = "MIT"
     version = "0.1.0"
@@ -129,7 +183,9 @@ class NpcSlave(Fmi2Slave):
 
     # ----------------------------------------------------------------- declarations
     def parameter(self, name: str, start: float, unit: Optional[str], description: str,
-                  variability: Fmi2Variability = Fmi2Variability.tunable) -> None:
+                  variability: Fmi2Variability = Fmi2Variability.tunable, *,
+                  min: Optional[float] = None, max: Optional[float] = None,
+                  above: Optional[float] = None) -> None:
         """Declare a Real parameter stored as attribute ``name``.
 
         Parameters
@@ -144,12 +200,27 @@ class NpcSlave(Fmi2Slave):
             What it is, with the equation it enters.
         variability : pythonfmu.Fmi2Variability
             ``tunable`` (default) or ``fixed``.
+        min, max : float, optional
+            Inclusive range the core requires (FMI 2.0 ``min``/``max``).
+        above : float, optional
+            Open lower bound (the value must be > ``above``): written as the inclusive
+            ``min`` FMI knows, with "> above; above itself is refused" added to the
+            description. The core refuses the bound itself (``configure`` raises).
         """
+        if above is not None:
+            if min is not None:
+                raise ValueError(f"{name}: give min or above, not both")
+            min = above
+            description = f"{description} (> {above:g}; {above:g} itself is refused)"
+        elif min is not None or max is not None:
+            description = f"{description} (range {_range_text(min, max)})"
         setattr(self, name, float(start))
         self._parameter_names.append(name)
         self.register_variable(UnitReal(
-            name, unit=unit, causality=Fmi2Causality.parameter, variability=variability,
-            description=description, setter=self._parameter_setter(name)))
+            name, unit=unit, min=min, max=max, open_min=above is not None,
+            causality=Fmi2Causality.parameter,
+            variability=variability, description=description,
+            setter=self._parameter_setter(name)))
 
     def flag(self, name: str, start: bool, description: str) -> None:
         """Declare a Boolean (fixed) parameter stored as attribute ``name``."""
@@ -179,15 +250,15 @@ class NpcSlave(Fmi2Slave):
 
         m = ArmParameters()
         p, fixed = self.parameter, Fmi2Variability.fixed
-        p("m1", m.m1, "kg", "Model (Table 1): mass of link 1")
-        p("m2", m.m2, "kg", "Model (Table 1): mass of link 2")
-        p("l1", m.l1, "m", "Model (Table 1): length of link 1")
-        p("l2", m.l2, "m", "Model (Table 1): length of link 2")
-        p("lc1", m.lc1, "m", "Model (Table 1): centre of mass of link 1")
-        p("lc2", m.lc2, "m", "Model (Table 1): centre of mass of link 2")
-        p("I1", m.I1, "kg.m2", "Model (Table 1): inertia of link 1")
-        p("I2", m.I2, "kg.m2", "Model (Table 1): inertia of link 2")
-        p("g", m.g, "m/s2", "Model: gravity")
+        p("m1", m.m1, "kg", "Model (Table 1): mass of link 1", above=0)
+        p("m2", m.m2, "kg", "Model (Table 1): mass of link 2", above=0)
+        p("l1", m.l1, "m", "Model (Table 1): length of link 1", above=0)
+        p("l2", m.l2, "m", "Model (Table 1): length of link 2", above=0)
+        p("lc1", m.lc1, "m", "Model (Table 1): centre of mass of link 1", above=0)
+        p("lc2", m.lc2, "m", "Model (Table 1): centre of mass of link 2", min=0)
+        p("I1", m.I1, "kg.m2", "Model (Table 1): inertia of link 1", min=0)
+        p("I2", m.I2, "kg.m2", "Model (Table 1): inertia of link 2", min=0)
+        p("g", m.g, "m/s2", "Model: gravity", above=0)
         p("q_hat0_1", 0.0, "rad", "Observer initial estimate of q1 (paper: 0)", fixed)
         p("q_hat0_2", 0.0, "rad", "Observer initial estimate of q2 (paper: 0)", fixed)
         p("q_dot_hat0_1", 0.0, "rad/s", "Observer initial estimate of q_dot1 (paper: 0)", fixed)
@@ -250,7 +321,7 @@ class NpcSlave(Fmi2Slave):
         o("e_theta", "rad", "Tracking error theta - theta_ref (raw)")
 
     def output(self, name: str, unit: Optional[str], description: str) -> None:
-        """Declare a continuous Real output stored as attribute ``name``.
+        """Declare a Real output (:attr:`OUTPUT_VARIABILITY`) stored as attribute ``name``.
 
         With :attr:`DIRECT_FEEDTHROUGH` its getter first calls
         :meth:`refresh_outputs` if an input or the state changed since the last call;
@@ -271,7 +342,7 @@ class NpcSlave(Fmi2Slave):
                 return getattr(self, name)
         self.register_variable(UnitReal(
             name, unit=unit, causality=Fmi2Causality.output,
-            variability=Fmi2Variability.continuous, description=description, getter=getter))
+            variability=self.OUTPUT_VARIABILITY, description=description, getter=getter))
 
     def _refresh(self) -> None:
         self._stale = False
@@ -320,13 +391,30 @@ class NpcSlave(Fmi2Slave):
 
         used = sorted({v.unit for v in self.vars.values()
                        if isinstance(v, UnitReal) and v.unit})
+        position = list(root).index(root.find("CoSimulation")) + 1
         if used:
             units = Element("UnitDefinitions")
             for name in used:
                 unit = SubElement(units, "Unit", name=name)
                 SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
-            position = list(root).index(root.find("CoSimulation")) + 1
+                if name in DISPLAY_UNITS:
+                    display, factor = DISPLAY_UNITS[name]
+                    SubElement(unit, "DisplayUnit", name=display, factor=f"{factor:.17g}")
             root.insert(position, units)
+            position += 1
+        types = sorted({v.unit for v in self.vars.values()
+                        if isinstance(v, UnitReal) and v.declared_type},
+                       key=lambda u: TYPES[u][0])
+        if types:
+            node = Element("TypeDefinitions")
+            for unit in types:
+                type_name, quantity = TYPES[unit]
+                simple = SubElement(node, "SimpleType", name=type_name)
+                attrs = {"quantity": quantity, "unit": unit}
+                if unit in DISPLAY_UNITS:
+                    attrs["displayUnit"] = DISPLAY_UNITS[unit][0]
+                SubElement(simple, "Real", attrs)
+            root.insert(position, node)
         return root
 
     # ------------------------------------------------------------ adapter hooks
@@ -365,11 +453,34 @@ class NpcSlave(Fmi2Slave):
         plant's initial state.
         """
         if not self._configured:
+            self.check_ranges()
             self.configure()
             self._configured = True
             self._stale = True
             if not self._started:
                 self.initial_outputs()
+
+    def check_ranges(self) -> None:
+        """Refuse a parameter outside its declared ``min``/``max`` (or at an open ``min``).
+
+        Raises
+        ------
+        NpcFmuError
+            Naming the first parameter out of range, its value and its range.
+        """
+        for var in self.vars.values():
+            if not isinstance(var, UnitReal) or var.causality != Fmi2Causality.parameter:
+                continue
+            low, high = var.min, var.max
+            if low is None and high is None:
+                continue
+            value = getattr(self, var.name)
+            below = low is not None and not (value > low if var.open_min else value >= low)
+            if below or (high is not None and not value <= high):
+                bound = " and ".join(
+                    ([f"> {low:g}" if var.open_min else f">= {low:g}"] if low is not None else [])
+                    + ([f"<= {high:g}"] if high is not None else []))
+                raise NpcFmuError(f"{var.name} = {value!r} is out of its range ({bound})")
 
     def _initial_preview(self) -> None:
         try:
@@ -559,6 +670,7 @@ class SampledSlave(NpcSlave):
     """
 
     DIRECT_FEEDTHROUGH = True
+    OUTPUT_VARIABILITY = Fmi2Variability.discrete
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -31,30 +31,33 @@ class TwoLinkArm(NpcSlave):
         m = ArmParameters()
         s = ArmScenario()
         p = self.parameter
-        p("m1", m.m1, "kg", "Mass of link 1 (Table 1)")
-        p("m2", m.m2, "kg", "Mass of link 2 (Table 1)")
-        p("l1", m.l1, "m", "Length of link 1 (Table 1)")
-        p("l2", m.l2, "m", "Length of link 2 (Table 1)")
-        p("lc1", m.lc1, "m", "Centre of mass of link 1 (Table 1)")
-        p("lc2", m.lc2, "m", "Centre of mass of link 2 (Table 1)")
-        p("I1", m.I1, "kg.m2", "Inertia of link 1 (Table 1)")
-        p("I2", m.I2, "kg.m2", "Inertia of link 2 (Table 1)")
-        p("g", m.g, "m/s2", "Gravity")
+        p("m1", m.m1, "kg", "Mass of link 1 (Table 1)", above=0)
+        p("m2", m.m2, "kg", "Mass of link 2 (Table 1); m2 + delta_m2 > 0", above=0)
+        p("l1", m.l1, "m", "Length of link 1 (Table 1)", above=0)
+        p("l2", m.l2, "m", "Length of link 2 (Table 1)", above=0)
+        p("lc1", m.lc1, "m", "Centre of mass of link 1 (Table 1)", above=0)
+        p("lc2", m.lc2, "m", "Centre of mass of link 2 (Table 1)", min=0)
+        p("I1", m.I1, "kg.m2", "Inertia of link 1 (Table 1)", min=0)
+        p("I2", m.I2, "kg.m2", "Inertia of link 2 (Table 1)", min=0)
+        p("g", m.g, "m/s2", "Gravity", above=0)
         p("delta_m2", m.delta_m2, "kg", "Payload mismatch on link 2 (paper's mismatch case: 5)")
         p("delta_l2", m.delta_l2, "m", "Length change of link 2, moves lc2 by delta_l2/2 "
                                        "(erratum 5; paper's mismatch case: 0.3)")
         p("delta_I2", m.delta_I2, "kg.m2", "Inertia mismatch of link 2 "
-                                           "(paper's mismatch case: 1/6)")
-        p("f_v", m.f_v, "N.m.s/rad", "Viscous friction f (erratum 4; paper's mismatch case: 10)")
-        p("f_c", m.f_c, "N.m", "Coulomb friction f_bar (erratum 4; paper's mismatch case: 10)")
+                                           "(paper's mismatch case: 1/6); I2 + delta_I2 >= 0")
+        p("f_v", m.f_v, "N.m.s/rad", "Viscous friction f (erratum 4; paper's mismatch case: 10)",
+          min=0)
+        p("f_c", m.f_c, "N.m", "Coulomb friction f_bar (erratum 4; paper's mismatch case: 10)",
+          min=0)
         p("coulomb_width", m.coulomb_width, "rad/s", "Width of tanh(q_dot / width), the "
-                                                     "smoothed sign() of the Coulomb term")
+                                                     "smoothed sign() of the Coulomb term",
+          above=0)
         p("q1_0", s.x0[0], "rad", "Initial q1 (paper: 0.1)", FIXED)
         p("q2_0", s.x0[1], "rad", "Initial q2 (paper: 0.1)", FIXED)
         p("q_dot1_0", s.x0[2], "rad/s", "Initial q_dot1 (paper: 0)", FIXED)
         p("q_dot2_0", s.x0[3], "rad/s", "Initial q_dot2 (paper: 0)", FIXED)
-        p("rtol", s.rtol, None, "Relative tolerance of the integrator, per step", FIXED)
-        p("atol", s.atol, None, "Absolute tolerance of the integrator, per step", FIXED)
+        p("rtol", s.rtol, None, "Relative tolerance of the integrator, per step", FIXED, above=0)
+        p("atol", s.atol, None, "Absolute tolerance of the integrator, per step", FIXED, above=0)
         self.input("tau1", 0.0, "N.m", "Joint torque tau1, held over the step")
         self.input("tau2", 0.0, "N.m", "Joint torque tau2, held over the step")
         o = self.output

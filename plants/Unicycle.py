@@ -27,12 +27,12 @@ class Unicycle(NpcSlave):
         super().__init__(**kwargs)
         s = UnicycleScenario()
         p = self.parameter
-        p("d", s.plant.d, "m", "Off-axis distance d of (28) (paper: 0.5)")
+        p("d", s.plant.d, "m", "Off-axis distance d of (28) (paper: 0.5)", min=0)
         p("x_0", s.x0[0], "m", "Initial x (paper: 0)", FIXED)
         p("y_0", s.x0[1], "m", "Initial y (paper: 4)", FIXED)
         p("theta_0", s.x0[2], "rad", "Initial heading theta (paper: -pi)", FIXED)
-        p("rtol", s.rtol, None, "Relative tolerance of the integrator, per step", FIXED)
-        p("atol", s.atol, None, "Absolute tolerance of the integrator, per step", FIXED)
+        p("rtol", s.rtol, None, "Relative tolerance of the integrator, per step", FIXED, above=0)
+        p("atol", s.atol, None, "Absolute tolerance of the integrator, per step", FIXED, above=0)
         self.input("v", 0.0, "m/s", "Linear speed v, held over the step")
         self.input("w", 0.0, "rad/s", "Angular speed w, held over the step")
         o = self.output

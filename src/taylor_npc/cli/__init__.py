@@ -19,7 +19,7 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import cosim as cosim_cli, demo, run as study_cli
+    from . import cosim as cosim_cli, demo, fmus, run as study_cli
     from ..report import peers as peers_report, document as report
 
     parser = argparse.ArgumentParser(prog="taylor-npc", description=__doc__)
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("presets", help="list the named scenarios")
     p.set_defaults(func=_presets)
     demo.add_parser(sub)
+    fmus.add_parser(sub)
     cosim_cli.add_parser(sub)
     cosim_cli.add_ssp_parser(sub)
     study_cli.add_run_parser(sub)

@@ -233,7 +233,7 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
         fmu = find_fmu(c["fmu"], base, data.get("fmu_dir"))
         if fmu is None:
             err(("components", name, "fmu"), f"FMU {c['fmu']!r} not found (looked next to the file, in "
-                "$TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; run `python build_fmu.py`)")
+                "$TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; build them with `taylor-npc build-fmus`)")
             continue
         try:
             descs[name] = describe_fmu(fmu)

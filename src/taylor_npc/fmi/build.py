@@ -2,9 +2,16 @@
 
 Usage::
 
-    python build_fmu.py [--dest DIR] [NAME ...]
+    taylor-npc build-fmus [NAME ...] [--dest DIR] [--light]
+    python build_fmu.py [NAME ...] [--dest DIR] [--light]   # in a source checkout
 
-(``build_fmu.py`` at the top of the repository is a thin script over this module.)
+(``build_fmu.py`` at the top of the repository is a thin script over this module.) The
+adapters are ``fmu_src/`` and ``plants/`` of the repository; a wheel carries the same
+files as package data under ``taylor_npc/fmi/adapters/`` (``setup.py`` maps them), so an
+installed package builds the same FMUs. Builds are byte-reproducible
+(:mod:`taylor_npc.fmi.reproducible`), and every FMU carries a
+``documentation/index.html`` generated from its declaration
+(:mod:`taylor_npc.fmi.documentation`).
 
 Each FMU is a pythonfmu co-simulation FMU whose ``resources/`` carry the adapter, the
 shared FMI glue (``fmu_src/npc_fmu_adapter.py``), the bootstrap and a copy of the
@@ -40,12 +47,33 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, List, Optional, Sequence
+from typing import Dict, Iterable, List, Optional, Sequence
 
-ROOT = Path(__file__).resolve().parents[3]  # the repository: fmu_src/, plants/, src/
+from .documentation import documentation_html
+from .reproducible import normalise_model_description, write_fmu
+
+PACKAGE = Path(__file__).resolve().parents[1]  # src/taylor_npc (or site-packages/taylor_npc)
+
+
+def adapter_root() -> Path:
+    """The folder holding ``fmu_src/`` and ``plants/``.
+
+    In an installed wheel: the package data ``taylor_npc/fmi/adapters/``; in a source
+    checkout (editable install or ``build_fmu.py``): the repository, the one copy of the
+    adapters.
+    """
+    packaged = Path(__file__).resolve().parent / "adapters"
+    if (packaged / "fmu_src").is_dir() and (packaged / "plants").is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[3]
+
+
+ROOT = adapter_root()
 FMU_SRC = ROOT / "fmu_src"
 PLANTS = ROOT / "plants"
-PACKAGE = Path(__file__).resolve().parents[1]  # src/taylor_npc
+#: Where build_fmu.py writes by default; ``taylor-npc build-fmus`` writes to
+#: ``./build/fmus`` (where a system file looks for FMUs, :func:`taylor_npc.cosim.system.find_fmu`).
+DEFAULT_DEST = Path("build") / "fmus"
 SHIM_SOURCE = FMU_SRC / "native" / "npc_pyglobal.c"
 SHIM_NAME = "libnpc_pyglobal.so"
 ENV_FILE_NAME = "npc_fmu_env.json"
@@ -154,12 +182,34 @@ def patch_binary(binary: Path, runtime: PythonRuntime) -> None:
                     str(binary)], check=True)
 
 
-def _rewrite_zip(built: Path, target: Path, runtime: PythonRuntime, shim: Path) -> None:
+def adapter_summary(script: Path) -> str:
+    """The adapter module's docstring (what the FMU computes, with equation numbers)."""
+    return ast.get_docstring(ast.parse(Path(script).read_text(encoding="utf-8"))) or ""
+
+
+def finish_fmu(entries: Dict[str, bytes], target: Path, summary: str) -> Path:
+    """Write the product's FMU ``target`` from its members ``entries`` (arcname -> bytes).
+
+    The one place the final zip is written: adds ``documentation/index.html`` (from the
+    model description and ``summary``) and writes reproducibly
+    (:func:`taylor_npc.fmi.reproducible.write_fmu`: content GUID, no generation date,
+    fixed timestamps, sorted members).
+    """
+    entries = {n: d for n, d in entries.items() if not n.startswith("documentation/")}
+    entries["documentation/index.html"] = documentation_html(
+        normalise_model_description(entries["modelDescription.xml"]), summary)
+    return write_fmu(target, entries)
+
+
+def _rewrite_zip(built: Path, target: Path, runtime: PythonRuntime, shim: Path,
+                 summary: str = "") -> None:
+    entries: Dict[str, bytes] = {}
     with tempfile.TemporaryDirectory(prefix="npc_patch_") as tmp, \
-            zipfile.ZipFile(built) as src, \
-            zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+            zipfile.ZipFile(built) as src:
         for info in src.infolist():
             name = info.filename
+            if info.is_dir():
+                continue
             if name.startswith("binaries/") and not name.startswith("binaries/linux64/"):
                 continue  # built and patched for this Linux machine only
             data = src.read(info)
@@ -168,8 +218,9 @@ def _rewrite_zip(built: Path, target: Path, runtime: PythonRuntime, shim: Path) 
                 binary.write_bytes(data)
                 patch_binary(binary, runtime)
                 data = binary.read_bytes()
-            dst.writestr(name, data)
-        dst.write(shim, f"binaries/linux64/{SHIM_NAME}")
+            entries[name] = data
+    entries[f"binaries/linux64/{SHIM_NAME}"] = Path(shim).read_bytes()
+    finish_fmu(entries, target, summary)
 
 
 def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
@@ -217,7 +268,7 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
             script, dest=tmp / "stock", project_files=[*map(Path, project_files), env_file],
             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         target = dest_dir / built.name
-        _rewrite_zip(built, target, runtime, shim)
+        _rewrite_zip(built, target, runtime, shim, adapter_summary(script))
     return target
 
 
@@ -286,14 +337,36 @@ def copy_package_subset(modules: Iterable[str], dest: Path) -> Path:
     return root
 
 
-def build_all(dest_dir: Path = ROOT / "build" / "fmus",
-              names: Optional[Sequence[str]] = None) -> List[Path]:
-    """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``."""
-    runtime = python_runtime()
-    names = list(ADAPTERS) if not names else list(names)
-    unknown = sorted(set(names) - set(ADAPTERS))
+class UnknownFmuError(ValueError):
+    """A requested FMU name that is not one of :data:`ADAPTERS`."""
+
+
+def build_all(dest_dir: Path = DEFAULT_DEST, names: Optional[Sequence[str]] = None,
+              light: bool = False) -> List[Path]:
+    """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``.
+
+    Parameters
+    ----------
+    dest_dir : pathlib.Path
+        Output folder (created).
+    names : sequence of str, optional
+        Model identifiers, keys of :data:`ADAPTERS`; default: all.
+    light : bool
+        The variant linked to this machine's Python (see the ``portable`` build in
+        :mod:`taylor_npc.fmi.runtime` where it exists); the build of this module is
+        always that variant.
+
+    Raises
+    ------
+    UnknownFmuError
+        If a name is not a known FMU (the message lists the known ones).
+    """
+    names = list(ADAPTERS) if not names else list(dict.fromkeys(names))
+    unknown = [n for n in names if n not in ADAPTERS]
     if unknown:
-        raise ValueError(f"unknown FMU(s) {unknown}; known: {sorted(ADAPTERS)}")
+        raise UnknownFmuError(f"unknown FMU {', '.join(unknown)}; known: "
+                              f"{', '.join(ADAPTERS)}")
+    runtime = python_runtime()
     with tempfile.TemporaryDirectory(prefix="npc_shim_") as tmp:
         tmp = Path(tmp)
         shim = compile_pyglobal(runtime, tmp)
@@ -305,16 +378,37 @@ def build_all(dest_dir: Path = ROOT / "build" / "fmus",
         return built
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Command-line entry point."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
-                                                 f"{', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "fmus")
-    args = parser.parse_args(argv)
-    for fmu in build_all(args.dest, args.names):
+def add_arguments(parser: argparse.ArgumentParser, default_dest: Path) -> None:
+    """The arguments of ``build_fmu.py`` and ``taylor-npc build-fmus`` (one definition)."""
+    parser.add_argument("names", nargs="*", metavar="NAME",
+                        help=f"FMUs to build (default: all of {', '.join(ADAPTERS)})")
+    parser.add_argument("--dest", type=Path, default=default_dest,
+                        help=f"output folder (default: {default_dest})")
+    parser.add_argument("--light", action="store_true",
+                        help="the variant linked to this machine's Python (runs only "
+                             "where that Python and its packages are installed)")
+
+
+def run(args: argparse.Namespace, prog: str = "build_fmu.py") -> int:
+    """Build what ``args`` asks; one line and status 2 for an unknown name."""
+    try:
+        built = build_all(args.dest, args.names, light=args.light)
+    except UnknownFmuError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # a missing tool or a Python without libpython
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
+    for fmu in built:
         print(fmu)
     return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Command-line entry point of ``build_fmu.py`` (default folder: the repository's)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser, Path(__file__).resolve().parents[3] / DEFAULT_DEST)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

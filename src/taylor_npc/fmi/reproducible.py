@@ -1,0 +1,128 @@
+"""Byte-reproducible FMU files: content GUID, fixed zip timestamps, order and modes.
+
+Two builds from the same sources and the same environment write the same bytes, so the
+FMU's SHA-256 (which the study runner puts into every run id) changes only when what the
+FMU computes may have changed, and a second ``make demo`` finds every run archived.
+
+What a stock pythonfmu build varies and how :func:`write_fmu` fixes it:
+
+* ``guid`` (``uuid1()``, i.e. time and MAC address): replaced by :func:`content_guid`, a
+  UUID made of the SHA-256 of the model description written with an empty GUID plus
+  every other file of the FMU (name and bytes, in archive order). Any change of a source,
+  a binary or a declaration changes the GUID; nothing else does.
+* ``generationDateAndTime`` (the build's wall clock): removed (the attribute is optional,
+  FMI 2.0 section 2.2.1).
+* zip members: written in sorted order (``modelDescription.xml`` first), each dated
+  1980-01-01 00:00:00 (the zip format's epoch), mode 0644 (0755 for ``binaries/``),
+  deflated at a fixed level.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Mapping, Optional, Tuple
+
+__all__ = ["ZIP_DATE", "content_guid", "normalise_model_description", "write_fmu",
+           "fmu_entries"]
+
+#: Timestamp of every member: the earliest date a zip file can carry.
+ZIP_DATE: Tuple[int, int, int, int, int, int] = (1980, 1, 1, 0, 0, 0)
+MODEL_DESCRIPTION = "modelDescription.xml"
+_COMPRESS_LEVEL = 9
+
+_GUID = re.compile(rb'(<fmiModelDescription\b[^>]*?\sguid=")([^"]*)(")', re.S)
+_DATE = re.compile(rb'\s+generationDateAndTime="[^"]*"')
+
+
+def normalise_model_description(xml: bytes, guid: str = "") -> bytes:
+    """``xml`` without ``generationDateAndTime`` and with ``guid`` as its GUID.
+
+    Parameters
+    ----------
+    xml : bytes
+        A ``modelDescription.xml``.
+    guid : str
+        The GUID to write (empty: the form hashed by :func:`content_guid`).
+
+    Raises
+    ------
+    ValueError
+        If ``xml`` has no ``fmiModelDescription`` element with a ``guid`` attribute.
+    """
+    xml = _DATE.sub(b"", xml, count=1)
+    xml, n = _GUID.subn(lambda m: m.group(1) + guid.encode("ascii") + m.group(3), xml,
+                        count=1)
+    if n != 1:
+        raise ValueError("modelDescription.xml: no fmiModelDescription element with a "
+                         "guid attribute")
+    return xml
+
+
+def content_guid(entries: Mapping[str, bytes]) -> str:
+    """The GUID of an FMU whose members are ``entries`` (arcname -> bytes).
+
+    A UUID (version 5 layout) of the SHA-256 over the model description written with an
+    empty GUID and every other member, sorted by name; see the module docstring.
+    """
+    digest = hashlib.sha256()
+    for name in sorted(entries):
+        data = entries[name]
+        if name == MODEL_DESCRIPTION:
+            data = normalise_model_description(data)
+        digest.update(name.encode("utf-8") + b"\0")
+        digest.update(len(data).to_bytes(8, "little"))
+        digest.update(data)
+    return f"{{{uuid.UUID(bytes=digest.digest()[:16], version=5)}}}"
+
+
+def _order(name: str) -> Tuple[int, str]:
+    return (0 if name == MODEL_DESCRIPTION else 1, name)
+
+
+def write_fmu(target: Path, entries: Mapping[str, bytes],
+              executable: Optional[set] = None) -> Path:
+    """Write the FMU ``target`` from ``entries`` (arcname -> bytes), reproducibly.
+
+    Parameters
+    ----------
+    target : pathlib.Path
+        The ``.fmu`` file to write (its folder is created).
+    entries : mapping of str to bytes
+        Every member; must hold ``modelDescription.xml``. Its GUID is replaced by
+        :func:`content_guid` and its ``generationDateAndTime`` removed.
+    executable : set of str, optional
+        Members stored with mode 0755; default: everything under ``binaries/``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``target``.
+    """
+    if MODEL_DESCRIPTION not in entries:
+        raise ValueError(f"{target}: no {MODEL_DESCRIPTION} among the FMU's files")
+    entries = dict(entries)
+    entries[MODEL_DESCRIPTION] = normalise_model_description(
+        entries[MODEL_DESCRIPTION], content_guid(entries))
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    partial = target.with_name(target.name + ".partial")
+    with zipfile.ZipFile(partial, "w") as out:
+        for name in sorted(entries, key=_order):
+            info = zipfile.ZipInfo(name, ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3  # Unix: the mode below is meaningful
+            is_exec = name in executable if executable is not None \
+                else name.startswith("binaries/")
+            info.external_attr = (0o100755 if is_exec else 0o100644) << 16
+            out.writestr(info, entries[name], compresslevel=_COMPRESS_LEVEL)
+    partial.replace(target)  # a reader never sees a half-written FMU
+    return target
+
+
+def fmu_entries(path: Path) -> dict:
+    """Every file member of the FMU ``path``: arcname -> bytes (folders skipped)."""
+    with zipfile.ZipFile(path) as z:
+        return {i.filename: z.read(i) for i in z.infolist() if not i.is_dir()}
