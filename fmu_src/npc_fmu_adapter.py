@@ -480,7 +480,8 @@ class NpcSlave(Fmi2Slave):
                 bound = " and ".join(
                     ([f"> {low:g}" if var.open_min else f">= {low:g}"] if low is not None else [])
                     + ([f"<= {high:g}"] if high is not None else []))
-                raise NpcFmuError(f"{var.name} = {value!r} is out of its range ({bound})")
+                # the core's wording (taylor_npc.control.errors.require_positive)
+                raise NpcFmuError(f"{var.name} must be a finite number {bound}, got {value!r}")
 
     def _initial_preview(self) -> None:
         try:

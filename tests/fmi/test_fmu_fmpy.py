@@ -382,9 +382,9 @@ def test_state_rollback_and_serialisation_reproduce_the_trajectory(fmus, name):
 # ------------------------------------------------------------------ bad values
 BAD = [  # (FMU, values set in initialisation, inputs set before the step, message, fix)
     ("ArmController", {"h": -1.0}, {}, "h must be a finite number > 0", {"h": 0.01}),
-    ("ArmController", {"Q1_22": -5.0}, {}, "Q1 must be positive definite", {"Q1_22": 200.0}),
-    ("ArmController", {"R_11": -1e-8}, {}, "R must be positive semi-definite", {"R_11": 1e-8}),
-    ("ArmController", {"Q0_11": -1.0, "integral": True}, {}, "Q0 must be positive definite",
+    ("ArmController", {"Q1_22": -5.0}, {}, "Q1_22 must be a finite number > 0", {"Q1_22": 200.0}),
+    ("ArmController", {"R_11": -1e-8}, {}, "R_11 must be a finite number >= 0", {"R_11": 1e-8}),
+    ("ArmController", {"Q0_11": -1.0, "integral": True}, {}, "Q0_11 must be a finite number > 0",
      {"Q0_11": 1e4}),
     ("ArmController", {"theta": 0.0}, {}, "theta must be a finite number > 0", {"theta": 50.0}),
     ("ArmController", {}, {"q1": math.nan}, "input q1 = nan is not finite", {"q1": 0.0}),
@@ -397,7 +397,7 @@ BAD = [  # (FMU, values set in initialisation, inputs set before the step, messa
     ("TwoLinkArm", {}, {"tau1": 1e30}, "the plant diverged", {"tau1": 0.0}),
     ("TwoLinkArm", {}, {"tau2": math.nan}, "input tau2 = nan is not finite", {"tau2": 0.0}),
     ("UnicycleController", {"h": 0.0}, {}, "h must be a finite number > 0", {"h": 0.01}),
-    ("UnicycleController", {"Q_33": -1.0}, {}, "Q must be positive definite", {"Q_33": 1e4}),
+    ("UnicycleController", {"Q_33": -1.0}, {}, "Q_33 must be a finite number > 0", {"Q_33": 1e4}),
     ("Unicycle", {}, {"v": math.inf}, "input v = inf is not finite", {"v": 1.0}),
     ("Unicycle", {"d": -0.5}, {}, "d must be a finite number >= 0", {"d": 0.5}),
     ("ArmReference", {"w1": -10.0}, {}, "w1 must be a finite number > 0", {"w1": 10.0}),

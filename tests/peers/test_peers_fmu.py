@@ -162,7 +162,7 @@ def test_peer_fmu_state_rollback_and_serialisation(fmus, name):
 
 
 BAD = [  # (FMU, values set in initialisation, inputs set before the step, message, fix)
-    ("ComputedTorqueController", {"Kd_22": -1.0}, {}, "Kd must be positive definite",
+    ("ComputedTorqueController", {"Kd_22": -1.0}, {}, "Kd_22 must be a finite number > 0",
      {"Kd_22": 250.0}),
     ("ComputedTorqueController", {"theta": 0.0}, {}, "theta must be a finite number > 0",
      {"theta": 50.0}),
