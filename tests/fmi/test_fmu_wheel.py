@@ -82,7 +82,7 @@ def test_wheel_builds_every_fmu_and_runs_the_arm_system(wheel_env, fmus):
 def test_wheel_build_fmus_refuses_an_unknown_name(wheel_env):
     tmp, venv = wheel_env
     proc = subprocess.run([str(venv / "bin" / "taylor-npc"), "build-fmus", "ArmControler"],
-                          capture_output=True, text=True, cwd=tmp)
+                          check=False, capture_output=True, text=True, cwd=tmp)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "ArmControler" in lines[0] and "ArmController" in lines[0]

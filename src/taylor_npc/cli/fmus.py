@@ -7,7 +7,6 @@ package: a wheel carries the adapters as package data.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 __all__ = ["add_parser"]
 
