@@ -81,12 +81,13 @@ def test_guid_changes_when_a_source_changes(fmus, build_module, tmp_path):
     hash); an unchanged rebuild gets the same GUID."""
     b = build_module
     name = "ArmReference"
-    scripts = [b.ADAPTERS[name], *b.COMMON_FILES]
-    core = b.copy_package_subset(b.package_modules(scripts), tmp_path / "core")
-    same = b.build_fmu(b.ADAPTERS[name], tmp_path / "same", [*scripts[1:], core])
+    support = [*b.COMMON_FILES, *b.ADAPTER_BASES.get(name, ())]
+    core = tmp_path / "core" / "taylor_npc"
+    shutil.copytree(b.CORE, core, ignore=shutil.ignore_patterns("__pycache__"))
+    same = b.build_fmu(b.ADAPTERS[name], tmp_path / "same", support, core=core)
     refs = core / "control" / "references.py"
     refs.write_text(refs.read_text() + "\n# a changed line\n")
-    changed = b.build_fmu(b.ADAPTERS[name], tmp_path / "changed", [*scripts[1:], core])
+    changed = b.build_fmu(b.ADAPTERS[name], tmp_path / "changed", support, core=core)
     guid = {p: model_description(p).get("guid") for p in (fmus[name], same, changed)}
     report("GUIDs (built, rebuilt, changed source)", list(guid.values()))
     assert guid[same] == guid[fmus[name]]

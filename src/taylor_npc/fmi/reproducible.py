@@ -18,6 +18,7 @@ What a stock pythonfmu build varies and how :func:`write_fmu` fixes it:
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import re
 import uuid
@@ -25,8 +26,8 @@ import zipfile
 from pathlib import Path
 from typing import Mapping, Optional, Tuple
 
-__all__ = ["ZIP_DATE", "content_guid", "normalise_model_description", "write_fmu",
-           "fmu_entries"]
+__all__ = ["ZIP_DATE", "adapter_root", "adapter_summary", "content_guid", "finish_fmu",
+           "fmu_entries", "normalise_model_description", "write_fmu"]
 
 #: Timestamp of every member: the earliest date a zip file can carry.
 ZIP_DATE: Tuple[int, int, int, int, int, int] = (1980, 1, 1, 0, 0, 0)
@@ -126,3 +127,37 @@ def fmu_entries(path: Path) -> dict:
     """Every file member of the FMU ``path``: arcname -> bytes (folders skipped)."""
     with zipfile.ZipFile(path) as z:
         return {i.filename: z.read(i) for i in z.infolist() if not i.is_dir()}
+
+
+def adapter_root() -> Path:
+    """The folder holding the adapters ``fmu_src/`` and ``plants/``.
+
+    In an installed wheel: the package data ``taylor_npc/fmi/adapters/`` (``setup.py``);
+    in a source checkout (editable install, ``build_fmu.py``): the repository, which holds
+    the one copy of the adapters.
+    """
+    packaged = Path(__file__).resolve().parent / "adapters"
+    if (packaged / "fmu_src").is_dir() and (packaged / "plants").is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[3]
+
+
+def adapter_summary(script: Path) -> str:
+    """The adapter module's docstring (what the FMU computes, with equation numbers)."""
+    return ast.get_docstring(ast.parse(Path(script).read_text(encoding="utf-8"))) or ""
+
+
+def finish_fmu(entries: Mapping[str, bytes], target: Path, summary: str = "") -> Path:
+    """Write the product's FMU ``target`` from its members ``entries`` (arcname -> bytes).
+
+    The one place the final zip of every FMU is written: replaces any
+    ``documentation/`` by ``documentation/index.html`` generated from the model
+    description and ``summary`` (:func:`taylor_npc.fmi.documentation.documentation_html`)
+    and writes reproducibly (:func:`write_fmu`).
+    """
+    from .documentation import documentation_html
+
+    entries = {n: d for n, d in entries.items() if not n.startswith("documentation/")}
+    entries["documentation/index.html"] = documentation_html(
+        normalise_model_description(entries[MODEL_DESCRIPTION]), summary)
+    return write_fmu(target, entries)
