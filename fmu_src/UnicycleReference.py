@@ -30,7 +30,7 @@ class UnicycleReference(NpcSlave):
         p("y_ref0", d.y0, "m", "Initial y of the reference (not given in the paper)")
         p("theta_ref0", d.theta0, "rad", "Initial heading of the reference (not given)")
         p("d", d.d, "m", "Off-axis distance d of the reference unicycle (used with "
-                         "offset_reading only; paper's plant: 0.5)")
+                         "offset_reading only; paper's plant: 0.5)", min=0)
         self.flag("offset_reading", d.reading == "offset",
                   "Reference as the off-axis point of a reference unicycle, "
                   "Z_ref_dot = G(theta_ref) U_ref with the d terms of (28); false: (29) "

@@ -195,7 +195,7 @@ def test_every_parameter_the_core_validates_has_a_declared_min(fmus, name):
             with pytest.raises(ValueError, match=re.escape(var.name)):
                 t.check_ranges()
     report(f"{name}: parameters the core validates", checked)
-    assert checked > 0 or name == "UnicycleReference"  # its parameters are free
+    assert checked > 0
 
 
 @pytest.mark.parametrize("name", ALL)
