@@ -359,10 +359,17 @@ def stage_package(src: Sources, resources: Path) -> str:
 
 def _compile_tree(root: Path) -> None:
     """Unchecked-hash .pyc beside every .py (in __pycache__): nothing to compile or write
-    at instantiate, and the same bytes on every build."""
-    for py in sorted(root.rglob("*.py")):
-        py_compile.compile(str(py), dfile=str(py.relative_to(root.parent)), doraise=True,
-                           invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+    at instantiate, and the same bytes on every build.
+
+    Compiled in a fresh interpreter: marshal marks an object as shared (FLAG_REF) by its
+    reference count, so the same source compiled in a process that already holds some of
+    its constants (a second build in one process) gives other .pyc bytes.
+    """
+    code = ("import py_compile, sys\nfrom pathlib import Path\nroot = Path(sys.argv[1])\n"
+            "for py in sorted(root.rglob('*.py')):\n"
+            "    py_compile.compile(str(py), dfile=str(py.relative_to(root.parent)), "
+            "doraise=True, invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)\n")
+    subprocess.run([sys.executable, "-I", "-c", code, str(root)], check=True)
 
 
 # ---------------------------------------------------------------------- the trace
