@@ -28,30 +28,33 @@ class ArmController(SampledSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         p = self.parameter
-        p("h", 0.01, "s", "Prediction horizon h of costs (10) and (22)")
-        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (1,1)")
-        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (2,2)")
-        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (1,1)")
-        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (2,2)")
+        p("h", 0.01, "s", "Prediction horizon h of costs (10) and (22)", above=0)
+        p("Q1_11", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (1,1)", above=0)
+        p("Q1_22", 2e2, None, "Q1 (position error weight of (10)/(22)), entry (2,2)", above=0)
+        p("Q2_11", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (1,1)", above=0)
+        p("Q2_22", 2e2, None, "Q2 (velocity error weight of (10)/(22)), entry (2,2)", above=0)
         # The printed R stays the start value: the FMU reproduces the paper's case as
         # printed, and a tracking set is one parameter line away (docs/fmus.md, "Defaults").
         p("R_11", 1e-8, None, "R (torque weight of (10)/(22)), entry (1,1); 1e-8 is the printed "
                               "value, which does not track (M R M dominates P, erratum 6): "
-                              "set R_11 = R_22 = 1e-12 for tight tracking (docs/fmus.md)")
+                              "set R_11 = R_22 = 1e-12 for tight tracking (docs/fmus.md)", min=0)
         p("R_22", 1e-8, None, "R (torque weight of (10)/(22)), entry (2,2); printed 1e-8 does not "
-                              "track, 1e-12 does (see R_11)")
-        p("Q0_11", 1e4, None, "Q0 (integral error weight of (22)), entry (1,1); used if integral")
-        p("Q0_22", 1e4, None, "Q0 (integral error weight of (22)), entry (2,2); used if integral")
+                              "track, 1e-12 does (see R_11)", min=0)
+        p("Q0_11", 1e4, None, "Q0 (integral error weight of (22)), entry (1,1); used if integral",
+          above=0)
+        p("Q0_22", 1e4, None, "Q0 (integral error weight of (22)), entry (2,2); used if integral",
+          above=0)
         p("theta", 50.0, "1/s", "High-gain factor theta of the observer (33)-(34) "
-                                "(not given in the paper; the core's default)")
-        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED)
+                                "(not given in the paper; the core's default)", above=0)
+        p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED, above=0)
         p("observer_substeps", 0.0, None, "RK4 sub-steps of the observer (33) per sample "
-                                          "(integer; 0: automatic, theta Ts / n <= 0.25)", FIXED)
+                                          "(integer; 0: automatic, theta Ts / n <= 0.25)", FIXED,
+          min=0)
         self.flag("observer_cubic", False, "Observer (33) driven by the cubic through the last "
                                            "four measurements instead of the line through the "
                                            "last two (interpolation error O(Ts^4), not O(Ts^2))")
-        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)")
-        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)")
+        p("tau_max1", 0.0, "N.m", "Saturation of tau1 (0: no limit)", min=0)
+        p("tau_max2", 0.0, "N.m", "Saturation of tau2 (0: no limit)", min=0)
         self.flag("integral", False, "Law (23) with integral action instead of law (11)")
         self.flag("observer", True, "Estimate velocities with the observer (33); false: "
                                     "use the measured q_dot1, q_dot2")

@@ -28,7 +28,7 @@ def _presets(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The whole command line as one ``argparse`` parser (the CLI reference is made from it)."""
     from .. import __version__
-    from . import cosim as cosim_cli, demo, peers, report, run as study_cli
+    from . import cosim as cosim_cli, demo, fmus, peers, report, run as study_cli
     from ..fmi import cross_check
 
     parser = argparse.ArgumentParser(
@@ -44,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_parser(sub)
     study_cli.add_run_parser(sub)
     report.add_parser(sub)
+    fmus.add_parser(sub)
     cosim_cli.add_parser(sub)
     cosim_cli.add_ssp_parser(sub)
     peers.add_parser(sub)

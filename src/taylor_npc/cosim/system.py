@@ -262,7 +262,8 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
         if fmu is None:
             where, build = ("native/ of ", " --native") if twins == "native" else ("", "")
             err(("components", name, "fmu"), f"FMU {c['fmu']!r} not found (looked in {where}the file's "
-                f"folder, $TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; run `python build_fmu.py{build}`)")
+                f"folder, $TAYLOR_NPC_FMU_DIR, fmu_dir and ./build/fmus; build them with "
+                f"`taylor-npc build-fmus{build}`)")
             continue
         try:
             descs[name] = describe_fmu(fmu)

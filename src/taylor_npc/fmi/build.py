@@ -2,10 +2,17 @@
 
 Usage::
 
-    python build_fmu.py [--dest DIR] [--light] [NAME ...]
-    python build_fmu.py --native [--dest DIR] [NAME ...]   # the C twins (fmi/native.py)
+    taylor-npc build-fmus [NAME ...] [--dest DIR] [--light]
+    taylor-npc build-fmus --native [NAME ...] [--dest DIR]   # the C twins (fmi/native.py)
+    python build_fmu.py ...                                  # the same, in a source checkout
 
-(``build_fmu.py`` at the top of the repository is a thin script over this module.)
+(``build_fmu.py`` at the top of the repository is a thin script over this module.) The
+adapters are ``fmu_src/`` and ``plants/`` of the repository; a wheel carries the same
+files as package data under ``taylor_npc/fmi/adapters/`` (``setup.py`` maps them), so an
+installed package builds the same FMUs (:func:`adapter_root`). Builds are
+byte-reproducible (:mod:`taylor_npc.fmi.reproducible`: content GUID, fixed zip order and
+dates), and every FMU carries a ``documentation/index.html`` generated from its
+declaration (:mod:`taylor_npc.fmi.documentation`).
 
 pythonfmu writes each FMU's model description from its adapter (``NpcSlave.to_xml``:
 units, output dependencies, InitialUnknowns); :func:`taylor_npc.fmi.runtime.package_fmu`
@@ -31,12 +38,17 @@ from pathlib import Path
 from typing import Iterable, List, Optional, Sequence
 
 from . import runtime
+from .reproducible import adapter_root
 
-ROOT = Path(__file__).resolve().parents[3]  # the repository: fmu_src/, plants/, src/
+ROOT = adapter_root()  # the repository, or the installed package's adapters/
 FMU_SRC = ROOT / "fmu_src"
 PLANTS = ROOT / "plants"
-PACKAGE = Path(__file__).resolve().parents[1]  # src/taylor_npc
+PACKAGE = Path(__file__).resolve().parents[1]  # src/taylor_npc (or site-packages/taylor_npc)
 CORE = PACKAGE
+#: Where ``taylor-npc build-fmus`` writes by default (relative to the working directory,
+#: where a system file looks for FMUs: :func:`taylor_npc.cosim.system.find_fmu`);
+#: ``build_fmu.py`` writes to the repository's ``build/fmus``.
+DEFAULT_DEST = Path("build") / "fmus"
 
 #: Every FMU of the product: model identifier -> adapter script.
 ADAPTERS = {
@@ -176,6 +188,10 @@ def copy_package_subset(modules: Iterable[str], dest: Path) -> Path:
     return root
 
 
+class UnknownFmuError(ValueError):
+    """A requested FMU name that is not one of :data:`ADAPTERS`."""
+
+
 def build_all(dest_dir: Optional[Path] = None, names: Optional[Sequence[str]] = None,
               light: bool = False, native: bool = False) -> List[Path]:
     """Build the product's FMUs (all, or those in ``names``) into ``dest_dir``.
@@ -189,18 +205,24 @@ def build_all(dest_dir: Optional[Path] = None, names: Optional[Sequence[str]] = 
     light : bool
         Without the bundled Python (pythonfmu FMUs only).
     native : bool
-        Build the native C twins (:func:`taylor_npc.fmi.native.build_native`, linux64)
-        instead of the pythonfmu FMUs.
+        Build the native C twins (:func:`taylor_npc.fmi.native.build_native`) instead
+        of the pythonfmu FMUs.
+
+    Raises
+    ------
+    UnknownFmuError
+        If a name is not a known FMU (the message lists the known ones).
     """
     if native:
         from .native import build_native
 
-        return build_native(names or None, dest_dir or ROOT / "build" / "fmus" / "native")
-    dest_dir = dest_dir or ROOT / "build" / "fmus"
-    names = list(ADAPTERS) if not names else list(names)
-    unknown = sorted(set(names) - set(ADAPTERS))
+        return build_native(names or None, Path(dest_dir) if dest_dir else DEFAULT_DEST / "native")
+    dest_dir = Path(dest_dir) if dest_dir else DEFAULT_DEST
+    names = list(ADAPTERS) if not names else list(dict.fromkeys(names))
+    unknown = [n for n in names if n not in ADAPTERS]
     if unknown:
-        raise ValueError(f"unknown FMU(s) {unknown}; known: {sorted(ADAPTERS)}")
+        raise UnknownFmuError(f"unknown FMU {', '.join(unknown)}; known: "
+                              f"{', '.join(ADAPTERS)}")
     with tempfile.TemporaryDirectory(prefix="npc_export_") as tmp:
         library = runtime.compile_export_library(Path(tmp) / "npc_fmi2.so")
         return [build_fmu(ADAPTERS[name], dest_dir, [*COMMON_FILES, *ADAPTER_BASES.get(name, ())],
@@ -208,34 +230,45 @@ def build_all(dest_dir: Optional[Path] = None, names: Optional[Sequence[str]] = 
                 for name in names]
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Command-line entry point."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("names", nargs="*", help=f"FMUs to build (default: all of "
-                                                 f"{', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=None, metavar="DIR",
-                        help="folder to write the FMUs into (default: build/fmus, with --native "
-                             "build/fmus/native)")
+def add_arguments(parser: argparse.ArgumentParser, default_dest: Path) -> None:
+    """The arguments of ``build_fmu.py`` and ``taylor-npc build-fmus`` (one definition)."""
+    parser.add_argument("names", nargs="*", metavar="NAME",
+                        help=f"FMUs to build (default: all of {', '.join(ADAPTERS)})")
+    parser.add_argument("--dest", type=Path, default=default_dest,
+                        help=f"output folder (default: {default_dest})")
     parser.add_argument("--light", action="store_true",
                         help="without the bundled Python: runs only where the build "
                              "machine's Python is installed at the same path")
     parser.add_argument("--native", action="store_true",
-                        help="build the native C twins (source-code FMUs with a linux64 "
-                             "binary; taylor_npc.fmi.native) instead of the pythonfmu FMUs")
-    args = parser.parse_args(argv)
+                        help="build the native C twins (source-code FMUs with linux64 and, "
+                             "where mingw-w64 is installed, win64 binaries) instead of the "
+                             "pythonfmu FMUs; default folder DEST/native")
+
+
+def run(args: argparse.Namespace, prog: str = "build_fmu.py") -> int:
+    """Build what ``args`` asks: one line and status 2 for an unknown name, 1 for a
+    build that cannot be done (a missing tool, a Python without libpython)."""
     from .native import NativeBuildError
 
+    dest = args.dest / "native" if args.native else args.dest
     try:
-        fmus = build_all(args.dest, args.names, light=args.light, native=args.native)
-    except ValueError as exc:  # an unknown FMU name: a usage error
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        fmus = build_all(dest, args.names, light=args.light, native=args.native)
+    except UnknownFmuError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    except (runtime.BundleError, NativeBuildError) as exc:
-        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+    except (runtime.BundleError, NativeBuildError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
     for fmu in fmus:
         print(fmu)
     return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Command-line entry point of ``build_fmu.py`` (default folder: the repository's)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser, Path(__file__).resolve().parents[3] / DEFAULT_DEST)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Set, Tuple
+from .reproducible import adapter_root, adapter_summary, finish_fmu
 
 #: Third-party packages an FMU imports from the build machine instead of bundling them.
 EXTERNAL = frozenset({"casadi"})
@@ -64,7 +65,7 @@ PYTHONFMU_RUNTIME = ("_version", "default_experiment", "enums", "fmi2slave", "lo
 #: Communication steps of the tracing run (the issue's C-host run: 50 steps of 1 ms).
 TRACE_STEPS, TRACE_DT = 50, 1e-3
 
-EXPORT_DIR = Path(__file__).resolve().parents[3] / "fmu_src" / "export"
+EXPORT_DIR = adapter_root() / "fmu_src" / "export"  # the repository's, or the wheel's
 
 
 class BundleError(RuntimeError):
@@ -357,10 +358,17 @@ def stage_package(src: Sources, resources: Path) -> str:
 
 def _compile_tree(root: Path) -> None:
     """Unchecked-hash .pyc beside every .py (in __pycache__): nothing to compile or write
-    at instantiate, and the same bytes on every build."""
-    for py in sorted(root.rglob("*.py")):
-        py_compile.compile(str(py), dfile=str(py.relative_to(root.parent)), doraise=True,
-                           invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+    at instantiate, and the same bytes on every build.
+
+    Compiled in a fresh interpreter: marshal marks an object as shared (FLAG_REF) by its
+    reference count, so the same source compiled in a process that already holds some of
+    its constants (a second build in one process) gives other .pyc bytes.
+    """
+    code = ("import py_compile, sys\nfrom pathlib import Path\nroot = Path(sys.argv[1])\n"
+            "for py in sorted(root.rglob('*.py')):\n"
+            "    py_compile.compile(str(py), dfile=str(py.relative_to(root.parent)), "
+            "doraise=True, invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)\n")
+    subprocess.run([sys.executable, "-I", "-c", code, str(root)], check=True)
 
 
 # ---------------------------------------------------------------------- the trace
@@ -665,7 +673,7 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
             subprocess.run([_tool("strip"), "--strip-unneeded", str(lib)], check=True)
             for dependency in runtime.libraries:
                 shutil.copy2(dependency.resolve(), binaries / dependency.name)
-        _write_zip(stock, target, tmp)
+        _write_zip(stock, target, tmp, adapter_summary(adapter))
     info.update(package=package, modules=len(pkg_modules), external=external, light=light,
                 size=target.stat().st_size)
     return info
@@ -687,23 +695,15 @@ def _slave_class(adapter: Path) -> str:
     return adapter.stem
 
 
-def _write_zip(stock: Path, target: Path, tree: Path) -> None:
-    """The FMU: the stock FMU's model description and documentation, plus ``tree``."""
-    target.parent.mkdir(parents=True, exist_ok=True)
+def _write_zip(stock: Path, target: Path, tree: Path, summary: str = "") -> None:
+    """The FMU: the stock FMU's model description, plus ``tree``, written reproducibly
+    with its generated documentation (:func:`taylor_npc.fmi.reproducible.finish_fmu`)."""
     entries: Dict[str, bytes] = {}
     with zipfile.ZipFile(stock) as zf:
         for info in zf.infolist():
             if not info.filename.startswith(("binaries/", "resources/")) and not info.is_dir():
                 entries[info.filename] = zf.read(info)
-    files = {str(p.relative_to(tree)): p for p in tree.rglob("*") if p.is_file()}
-    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as out:
-        for name in sorted(set(entries) | set(files)):
-            info = zipfile.ZipInfo(name, ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            if name in files:
-                mode = files[name].stat().st_mode & 0o777
-                info.external_attr = (0o100000 | (mode | 0o644)) << 16
-                out.writestr(info, files[name].read_bytes())
-            else:
-                info.external_attr = (0o100644) << 16
-                out.writestr(info, entries[name])
+    for path in sorted(tree.rglob("*")):
+        if path.is_file():
+            entries[str(path.relative_to(tree))] = path.read_bytes()
+    finish_fmu(entries, target, summary)
