@@ -1,4 +1,4 @@
-"""`taylor-npc build-fmus [NAME ...] [--dest DIR] [--light]`: build the product's FMUs.
+"""`taylor-npc build-fmus [NAME ...] [--out DIR] [--light]`: build the product's FMUs.
 
 The same build as ``build_fmu.py`` (:mod:`taylor_npc.fmi.build`), from the installed
 package: a wheel carries the adapters as package data.

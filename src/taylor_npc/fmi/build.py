@@ -2,8 +2,8 @@
 
 Usage::
 
-    taylor-npc build-fmus [NAME ...] [--dest DIR] [--light]
-    taylor-npc build-fmus --native [NAME ...] [--dest DIR]   # the C twins (fmi/native.py)
+    taylor-npc build-fmus [NAME ...] [--out DIR] [--light]
+    taylor-npc build-fmus --native [NAME ...] [--out DIR]   # the C twins (fmi/native.py)
     python build_fmu.py ...                                  # the same, in a source checkout
 
 (``build_fmu.py`` at the top of the repository is a thin script over this module.) The
@@ -234,8 +234,10 @@ def add_arguments(parser: argparse.ArgumentParser, default_dest: Path) -> None:
     """The arguments of ``build_fmu.py`` and ``taylor-npc build-fmus`` (one definition)."""
     parser.add_argument("names", nargs="*", metavar="NAME",
                         help=f"FMUs to build (default: all of {', '.join(ADAPTERS)})")
-    parser.add_argument("--dest", type=Path, default=default_dest,
-                        help=f"output folder (default: {default_dest})")
+    parser.add_argument("--out", dest="dest", type=Path, default=default_dest, metavar="DIR",
+                        help=f"output folder (default: {default_dest}; --dest DIR is the same)")
+    # --dest: the FMU build's own name for it (build_fmu.py since 0.1.0), kept as an alias
+    parser.add_argument("--dest", dest="dest", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--light", action="store_true",
                         help="without the bundled Python: runs only where the build "
                              "machine's Python is installed at the same path")
