@@ -21,8 +21,9 @@ _EXTRACTED: dict = {}
 def _extracted(fmu: Path) -> str:
     """One extraction per FMU file and test process, removed at exit (a self-contained
     FMU unpacks to about 60 MB: one per instance would fill the disk)."""
-    key = (str(fmu.resolve()), fmu.stat().st_mtime_ns)
-    if key not in _EXTRACTED:
+    key = (str(fmu.resolve()), fmu.stat().st_mtime_ns, fmu.stat().st_size)
+    if key not in _EXTRACTED or not Path(_EXTRACTED[key], "modelDescription.xml").is_file():
+        # (a test may delete an instance's folder after freeing it: isolation tests do)
         if not _EXTRACTED:
             root = tempfile.mkdtemp(prefix="npc-test-fmus-")
             atexit.register(shutil.rmtree, root, ignore_errors=True)
