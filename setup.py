@@ -5,11 +5,17 @@ wheel carries them as package data ``taylor_npc/fmi/adapters/{fmu_src,plants}/``
 ``taylor-npc build-fmus`` works from an installed package (see
 ``taylor_npc.fmi.build.adapter_root``). Everything else is in pyproject.toml.
 """
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
+#: package name -> folder, for fmu_src/, plants/ and each folder below them (fmu_src/export
+#: holds boot.py: a folder of data files that setuptools must be told is a package)
 ADAPTERS = {
-    "taylor_npc.fmi.adapters.fmu_src": "fmu_src",
-    "taylor_npc.fmi.adapters.plants": "plants",
+    "taylor_npc.fmi.adapters." + ".".join(d.parts): d.as_posix()
+    for top in ("fmu_src", "plants")
+    for d in [Path(top), *sorted(p for p in Path(top).rglob("*") if p.is_dir())]
+    if "__pycache__" not in d.parts
 }
 
 setup(

@@ -180,7 +180,7 @@ static int check_vr(npc_instance *c, fmi2ValueReference vr, int type) {
                     type == NPC_INTEGER ? "n" : "", names[type], MODEL_NAME);
 }
 
-/* May `vr` be set to `value` now? (FMI 2.0 table 4.2.4 and the declaration's min/max) */
+/* May `vr` be set to `value` now? (FMI 2.0 table 4.2.4) */
 static int check_set(npc_instance *c, fmi2ValueReference vr, double value) {
     const npc_variable *v = &VARIABLES[vr];
     if (v->causality != NPC_PARAMETER && v->causality != NPC_INPUT)
@@ -192,10 +192,9 @@ static int check_set(npc_instance *c, fmi2ValueReference vr, double value) {
         return npc_fail(c, "%s is a constant: it cannot be set", v->name);
     if (v->type == NPC_REAL && !isfinite(value))
         return npc_fail(c, "%s = %.17g is not finite", v->name, value);
-    if (v->has_min && value < v->min)
-        return npc_fail(c, "%s = %.17g is below its min %.17g", v->name, value, v->min);
-    if (v->has_max && value > v->max)
-        return npc_fail(c, "%s = %.17g is above its max %.17g", v->name, value, v->max);
+    /* The declared min/max are refused where the Python twin refuses them: by the
+       model's own checks (at fmi2ExitInitializationMode, or when a tunable parameter is
+       set afterwards), with the core's wording, so both twins answer alike. */
     return 0;
 }
 

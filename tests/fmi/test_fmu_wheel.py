@@ -59,7 +59,10 @@ def test_wheel_builds_every_fmu_and_runs_the_arm_system(wheel_env, fmus):
     built = run([venv / "bin" / "taylor-npc", "build-fmus"], cwd=work)
     paths = [Path(line) for line in built.stdout.split()]
     report("FMUs built from the wheel", len(paths))
-    assert sorted(p.stem for p in paths) == sorted(fmus)
+    # The wheel is installed without the [peers] extra: no casadi, so NmpcController is
+    # left out of "all", with one note saying why and what to install.
+    assert sorted(p.stem for p in paths) == sorted(set(fmus) - {"NmpcController"})
+    assert "NmpcController skipped: it needs casadi" in built.stderr
     assert all((work / "build" / "fmus" / p.name).is_file() for p in paths)
     # The same FMUs as build_fmu.py: same model description and bundled core, only the
     # recorded environment (and so the content GUID) differ.

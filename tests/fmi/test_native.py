@@ -327,7 +327,9 @@ def test_native_interface_is_the_python_twins(name, fmus, native_fmus):
 
 def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_path, monkeypatch):
     """min/max, a TypeDefinition and variability="discrete" added to the declaration (as the
-    Python adapters may add them) appear in the native model description and are enforced."""
+    Python adapters may add them) appear in the native model description, which stays
+    valid; an Integer parameter added there works. Ranges are enforced where the Python
+    twin enforces them, by the model's own checks (test_a_bad_parameter_fails_...)."""
     from xml.etree.ElementTree import Element, SubElement
 
     from taylor_npc.fmi import native
@@ -336,10 +338,12 @@ def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_pat
 
     def declared(name):
         root = original(name)
-        types = Element("TypeDefinitions")
+        types = root.find("TypeDefinitions")
+        if types is None:
+            types = Element("TypeDefinitions")
+            root.insert(list(root).index(root.find("LogCategories")), types)
         simple = SubElement(types, "SimpleType", name="Weight")
         SubElement(simple, "Real", min="1e-3", max="1e9")
-        root.insert(list(root).index(root.find("LogCategories")), types)
         for sv in root.find("ModelVariables"):
             if sv.get("name") == "h":
                 sv[0].set("min", "0.005")
@@ -357,27 +361,15 @@ def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_pat
 
     monkeypatch.setattr(native, "declaration", declared)
     fmu, = native.build_native(["ArmController"], tmp_path)
-    md = read_model_description(str(fmu))
+    md = read_model_description(str(fmu), validate=True)
     v = {x.name: x for x in md.modelVariables}
     assert (float(v["h"].min), float(v["h"].max)) == (0.005, 0.5)
     assert v["Q1_11"].declaredType.name == "Weight" and v["tau1"].variability == "discrete"
     inst = Instance(fmu, "declared")
-    inst.slave.setupExperiment(startTime=0.0)
-    inst.slave.enterInitializationMode()
-    assert inst.call(lambda: inst.set(h=0.001)) == ERROR
-    assert "h = 0.001 is below its min 0.005" in _last_error(inst)
-    inst.slave.reset()
-    inst.slave.setupExperiment(startTime=0.0)
-    inst.slave.enterInitializationMode()
-    assert inst.call(lambda: inst.set(Q1_11=1e-4)) == ERROR  # the type's min
-    assert "Q1_11 = 0.0001 is below its min 0.001" in _last_error(inst)
-    inst.slave.reset()
     assert inst.initialize(h=0.02, Q1_11=10.0) == OK and inst.step(0.0, 1e-3) == OK
     assert inst.slave.getInteger([inst.vr("extra_count")]) == [3]  # an Integer, too
     inst.slave.setInteger([inst.vr("extra_count")], [9])
     assert inst.slave.getInteger([inst.vr("extra_count")]) == [9]
-    assert inst.call(inst.slave.setInteger, [inst.vr("extra_count")], [12]) == ERROR
-    assert "extra_count = 12 is above its max 9" in _last_error(inst)
     inst.free()
 
 
@@ -744,7 +736,7 @@ def test_a_system_without_built_native_twins_says_how_to_build_them(fmus, tmp_pa
     with pytest.raises(SystemFileError) as err:
         load_system(system, fmus="native")
     assert len(err.value.errors) == 3
-    assert all("build_fmu.py --native" in line for line in err.value.errors)
+    assert all("taylor-npc build-fmus --native" in line for line in err.value.errors)
 
 
 def test_the_twins_study_runs_both_twins_on_the_same_cases(fmus, native_fmus, tmp_path,

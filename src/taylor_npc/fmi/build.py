@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import importlib.util
 import shutil
 import sys
 import tempfile
@@ -63,6 +64,9 @@ ADAPTERS = {
     "KanayamaController": FMU_SRC / "KanayamaController.py",
     "NmpcController": FMU_SRC / "NmpcController.py",  # runs only with casadi installed
 }
+
+#: FMUs whose code path imports casadi (the optional extra ``[peers]``).
+NEEDS_CASADI = ("NmpcController",)
 
 #: Adapters a peer adapter subclasses, bundled beside it.
 ADAPTER_BASES = {
@@ -253,8 +257,14 @@ def run(args: argparse.Namespace, prog: str = "build_fmu.py") -> int:
     from .native import NativeBuildError
 
     dest = args.dest / "native" if args.native else args.dest
+    names = list(args.names)
+    if not names and not args.native and importlib.util.find_spec("casadi") is None:
+        # NmpcController runs on CasADi (the [peers] extra): "all" means all that can be built
+        names = [n for n in ADAPTERS if n not in NEEDS_CASADI]
+        print(f"{prog}: note: {', '.join(NEEDS_CASADI)} skipped: it needs casadi "
+              "(pip install 'taylor-npc[peers]')", file=sys.stderr)
     try:
-        fmus = build_all(dest, args.names, light=args.light, native=args.native)
+        fmus = build_all(dest, names, light=args.light, native=args.native)
     except UnknownFmuError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
