@@ -72,8 +72,11 @@ def test_wheel_builds_every_fmu_and_runs_the_arm_system(wheel_env, fmus):
         with zipfile.ZipFile(work / p) as a, zipfile.ZipFile(fmus[p.stem]) as b:
             assert normalise_model_description(a.read("modelDescription.xml")) == \
                 normalise_model_description(b.read("modelDescription.xml")), p.stem
-            core = [n for n in b.namelist() if n.startswith("resources/taylor_npc/")]
-            assert core and all(a.read(n) == b.read(n) for n in core), p.stem
+            # the bundled core, under the FMU's content-hashed package (fmi/runtime.py)
+            core = [n for n in b.namelist() if n.startswith("resources/npc_fmu_")
+                    and "/taylor_npc/" in n and n.endswith(".py")]
+            assert core and set(core) <= set(a.namelist()), p.stem
+            assert all(a.read(n) == b.read(n) for n in core), p.stem
     system = work / "arm.yaml"
     system.write_text((ROOT / "studies" / "systems" / "arm.yaml").read_text()
                       .replace("fmu_dir: ../../build/fmus", "fmu_dir: build/fmus"))
