@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib.util
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -179,17 +178,6 @@ def package_modules(scripts: Iterable[Path]) -> List[str]:
         todo |= _imports(ast.parse(path.read_text(encoding="utf-8")), module,
                          path.name == "__init__.py") - seen
     return sorted(seen)
-
-
-def copy_package_subset(modules: Iterable[str], dest: Path) -> Path:
-    """Copy the source files of ``modules`` into ``dest/taylor_npc``; return that folder."""
-    root = Path(dest) / "taylor_npc"
-    for module in modules:
-        src = module_file(module)
-        target = root / src.relative_to(PACKAGE)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, target)
-    return root
 
 
 class UnknownFmuError(ValueError):
