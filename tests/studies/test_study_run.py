@@ -174,12 +174,13 @@ def test_cli_summary_table_and_exit_status(tmp_path):
 
 
 def test_second_runner_on_the_same_folder_is_refused(tmp_path):
-    from taylor_npc.studies.runner import StudyDirError, _Lock
+    from taylor_npc.studies.lock import OutputLock
+    from taylor_npc.studies.runner import StudyDirError
 
     s = study(tmp_path, "design: {grid: {k: [1]}}\n")
     out = tmp_path / "out"
     out.mkdir()
-    lock = _Lock(out)
+    lock = OutputLock(out)
     try:
         with pytest.raises(StudyDirError, match="in use"):
             run_study(s, out, workers=1, stream=None)

@@ -25,20 +25,14 @@ FMU, the function or variable and the time; what was recorded is kept.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import ctypes
 
 import numpy as np
-from fmpy import extract
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -52,6 +46,7 @@ from fmpy.fmi2 import (
 
 from ..common.records import RunResult
 from ..fmi.description import FmuDescription, describe_fmu
+from ..fmi.extraction import extracted_folder
 from .system import SystemSpec
 
 __all__ = ["AlgebraicLoopError", "CosimResult", "Plan", "plan", "run_system"]
@@ -70,43 +65,6 @@ class CosimResult(RunResult):
     error: str | None = None
 
 
-_UNZIPPED: dict[tuple[str, int, int], str] = {}
-
-
-def _unzip(path: Path) -> str:
-    """The extracted folder of an FMU file, shared by every process of this user.
-
-    A self-contained FMU unpacks to about 60 MB, and a study's pool workers and Dask
-    workers end without running ``atexit``: one extraction per process (or per run)
-    would fill ``/tmp`` over a sweep. So each FMU file (by resolved path, mtime and
-    size) is unpacked once into ``$TMPDIR/taylor-npc-fmus-<uid>/<key>/``, atomically
-    (into a temporary folder, then renamed), and reused by every later process; an
-    FMU never writes into its extracted folder.
-    """
-    path = Path(path).resolve()
-    st = path.stat()
-    key = (str(path), st.st_mtime_ns, st.st_size)
-    if key not in _UNZIPPED:
-        digest = hashlib.sha256(repr(key).encode()).hexdigest()[:20]
-        root = Path(tempfile.gettempdir()) / f"taylor-npc-fmus-{os.getuid()}"
-        root.mkdir(mode=0o700, exist_ok=True)
-        final = root / digest
-        for _ in range(2):
-            if (final / "modelDescription.xml").is_file():
-                break
-            shutil.rmtree(final, ignore_errors=True)  # a folder left half-deleted
-            tmp = tempfile.mkdtemp(prefix=".tmp-", dir=root)
-            extract(str(path), unzipdir=tmp)
-            try:
-                os.rename(tmp, final)
-            except OSError:  # another process was first
-                shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            raise OSError(f"cannot extract {path} into {final}")
-        _UNZIPPED[key] = str(final)
-    return _UNZIPPED[key]
-
-
 class Instance:
     """One FMU instance: fmpy's FMU2Slave with names, captured log and status text."""
 
@@ -120,7 +78,7 @@ class Instance:
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self.slave = FMU2Slave(
             guid=desc.guid,
-            unzipDirectory=_unzip(desc.path),
+            unzipDirectory=extracted_folder(desc.path),
             modelIdentifier=desc.model_identifier,
             instanceName=name,
         )

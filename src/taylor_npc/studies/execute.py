@@ -1,0 +1,166 @@
+"""One run of a study, executed and archived: the function every executor calls.
+
+A failure of the simulation or of a metric is this run's result (status ``failed``,
+with its reason, in its file); only a failure to write the file propagates.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..archive import runs as archive
+from ..common.records import RunFailure, RunResult, canonical_json, jsonable
+from .backends import resolve_system, run_case
+from .metrics import compute_metrics
+from .plan import PlannedRun
+
+__all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics"]
+
+Outcome = dict[str, Any]
+
+
+@dataclass
+class RunTask:
+    """Everything a worker needs for one run; plain data, picklable."""
+
+    run: PlannedRun
+    system_spec: Any
+    base_dir: str
+    metrics: dict[str, Any]
+    out_path: str
+    study_record: dict[str, str]
+    provenance: dict[str, str]
+    attachments: dict[str, tuple[str, bytes]]
+
+
+_SYSTEM_CACHE: dict[str, Any] = {}
+
+
+def _system_for(spec: Any, base_dir: str) -> Any:
+    key = canonical_json({"spec": spec, "base": base_dir})
+    if key not in _SYSTEM_CACHE:
+        _SYSTEM_CACHE[key] = resolve_system(spec, Path(base_dir))
+    return _SYSTEM_CACHE[key]
+
+
+def _first_nonfinite(result: RunResult) -> str | None:
+    for name, a in result.signals.items():
+        bad = ~np.isfinite(a)
+        if bad.any():
+            i = int(np.argmax(bad.reshape(a.shape[0], -1).any(axis=1)))
+            return f"diverged: {name} is {a.reshape(a.shape[0], -1)[i].tolist()} at t = {result.t[i]:g} s"
+    return None
+
+
+def failed_metrics(specs: Mapping[str, Any]) -> dict[str, float]:
+    """Metrics of a failed run: NaN, and 0 for every met_limits flag.
+
+    A failed run's partial signals are archived, but metrics over them would make a
+    run that diverged at t = 0.5 s look like a good one in a sweep.
+    """
+    return {k: (0.0 if s["type"] == "met_limits" else math.nan) for k, s in specs.items()}
+
+
+def execute_run(task: RunTask) -> dict[str, Any]:
+    """Run one case and archive it: the function every executor calls.
+
+    Parameters
+    ----------
+    task : RunTask
+
+    Returns
+    -------
+    dict
+        The outcome: id, status, error, metrics, timings, file.
+
+    Notes
+    -----
+    A failure of the simulation or of a metric is recorded (status ``failed``, with its
+    reason) in the run's file; only a failure to write the file propagates.
+    """
+    run = task.run
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    status, error, result = "ok", "", None
+    try:
+        system = _system_for(task.system_spec, task.base_dir)
+        timings["setup_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        try:
+            result = run_case(system, run.parameters, run.seed)
+        finally:
+            timings["simulate_s"] = time.perf_counter() - t1
+        reason = _first_nonfinite(result)
+        if reason:
+            status, error = "failed", reason
+    except RunFailure as exc:
+        status, error, result = "failed", exc.reason, exc.partial
+        if result is not None:
+            result.info["partial"] = True
+    except Exception as exc:  # any error of the simulation is this run's result
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+        tb = traceback.extract_tb(exc.__traceback__)
+        if tb:
+            error += f" ({Path(tb[-1].filename).name}:{tb[-1].lineno})"
+    t2 = time.perf_counter()
+    metrics = failed_metrics(task.metrics)
+    if status == "ok":
+        try:
+            metrics = compute_metrics(task.metrics, result)
+        except Exception as exc:
+            status, error = "failed", f"metric: {type(exc).__name__}: {exc}"
+    timings["metrics_s"] = time.perf_counter() - t2
+    record = {
+        "id": run.id,
+        "status": status,
+        "error": error,
+        "seed": str(run.seed),
+        "parameters": canonical_json(run.parameters),
+        "labels": canonical_json(run.labels),
+        "metrics": canonical_json(metrics),
+        "metric_specs": canonical_json(task.metrics),
+        "timings": canonical_json(timings),
+        "info": json.dumps(jsonable(result.info if result is not None else {}),
+                           sort_keys=True, default=str),
+        "host": os.uname().nodename,
+        "pid": str(os.getpid()),
+        # The process that started this one: the runner for a local worker, the Dask
+        # worker for a run on a cluster (each executes in a child, see
+        # execute_run_limited).
+        "parent_pid": str(os.getppid()),
+    }
+    write_s = archive.write_run(
+        task.out_path, result,
+        {"study": task.study_record, "run": record, "provenance": task.provenance},
+        task.attachments,
+    )
+    timings["write_s"] = write_s
+    timings["total_s"] = time.perf_counter() - t0
+    return {"id": run.id, "status": status, "error": error, "metrics": metrics,
+            "timings": timings, "file": Path(task.out_path).name}
+
+
+def record_died(task: RunTask, reason: str) -> Outcome:
+    """Record a run whose worker died: a file with status failed and no signals."""
+    record = {"id": task.run.id, "status": "failed", "error": reason,
+              "seed": str(task.run.seed), "parameters": canonical_json(task.run.parameters),
+              "labels": canonical_json(task.run.labels),
+              "metrics": canonical_json(failed_metrics(task.metrics)),
+              "metric_specs": canonical_json(task.metrics),
+              "timings": "{}", "info": "{}"}
+    archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
+                                            "provenance": task.provenance}, task.attachments)
+    return {"id": task.run.id, "status": "failed", "error": reason,
+            "metrics": archive.decode_run_record(record)["metrics"], "timings": {},
+            "file": Path(task.out_path).name}
+
+

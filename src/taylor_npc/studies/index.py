@@ -1,0 +1,148 @@
+"""The study index: ``manifest.json`` and ``summary.csv``, rebuilt from the run files.
+
+Output folder layout
+--------------------
+::
+
+    DIR/study.yaml        copy of the study file
+    DIR/manifest.json     the study index: every planned run, its status and metrics
+    DIR/summary.csv       one row per run: id, status, design values, metrics
+    DIR/runs/<id>.mcap    one archive per finished run (ok or failed)
+
+The run files are the source of truth. A run is finished when ``runs/<id>.mcap``
+exists under its final name (it is renamed there only when complete); the index files
+are rewritten from them and can always be rebuilt.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from ..archive import runs as archive
+from ..common.records import jsonable
+from .plan import PlannedRun, fmu_hashes
+from .schema import Study
+
+__all__ = ["RUNS_SUBDIR", "MANIFEST", "SUMMARY", "StudyOutcome", "atomic_write_text",
+           "summary_columns", "write_index", "entry", "scan_finished"]
+
+RUNS_SUBDIR = "runs"
+MANIFEST = "manifest.json"
+SUMMARY = "summary.csv"
+
+
+@dataclass
+class StudyOutcome:
+    """What a call of :func:`run_study` did.
+
+    Attributes
+    ----------
+    runs : list of dict
+        One entry per planned run, in design order: id, status, error, seed, labels,
+        parameters (set by the study), metrics, timings, file.
+    executed : int
+        Runs executed by this call (the rest were already finished).
+    wall_s : float
+    """
+
+    runs: list[dict[str, Any]]
+    executed: int
+    wall_s: float
+    out_dir: Path = field(default_factory=Path)
+
+    @property
+    def n_failed(self) -> int:
+        return sum(r["status"] == "failed" for r in self.runs)
+
+    @property
+    def n_ok(self) -> int:
+        return sum(r["status"] == "ok" for r in self.runs)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(archive.TMP_PREFIX + path.name)
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def summary_columns(study: Study, runs: list[dict[str, Any]]) -> tuple[list[str], list[str]]:
+    keys: list[str] = []
+    for r in runs:
+        for k in list(r["labels"]) + list(r["parameters"]):
+            if k not in keys:
+                keys.append(k)
+    return keys, list(study.metrics)
+
+
+def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]]) -> None:
+    """Write ``manifest.json`` and ``summary.csv`` for the given run entries."""
+    manifest = {
+        "study": study.name,
+        "description": study.description,
+        "study_file": str(study.path),
+        "study_sha256": hashlib.sha256(study.text.encode()).hexdigest(),
+        "system": study.system.identity(),
+        "fmu_sha256": fmu_hashes(study),
+        "metrics": study.metrics,
+        "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "counts": {s: sum(r["status"] == s for r in runs) for s in ("ok", "failed", "pending")},
+        "runs": runs,
+    }
+    atomic_write_text(out_dir / MANIFEST, json.dumps(jsonable(manifest), indent=1,
+                                                      allow_nan=False) + "\n")
+    keys, metric_names = summary_columns(study, runs)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["run_id", "status"] + keys + ["seed"] + metric_names + ["wall_s", "error", "file"])
+    for r in runs:
+        vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
+        mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
+        w.writerow([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]] + mets
+                   + [_fmt_csv(r["timings"].get("total_s", "")), r["error"], r["file"]])
+    atomic_write_text(out_dir / SUMMARY, buf.getvalue())
+
+
+def _fmt_csv(v: Any) -> Any:
+    return repr(v) if isinstance(v, float) else v
+
+
+def entry(run: PlannedRun, status: str = "pending", error: str = "",
+           metrics: Mapping[str, float] | None = None,
+           timings: Mapping[str, float] | None = None) -> dict[str, Any]:
+    return {"id": run.id, "status": status, "error": error, "seed": run.seed,
+            "labels": dict(run.labels), "parameters": dict(run.study_set),
+            "metrics": dict(metrics or {}), "timings": dict(timings or {}),
+            "file": f"{RUNS_SUBDIR}/{run.id}.mcap"}
+
+
+def scan_finished(runs_dir: Path) -> dict[str, dict[str, Any]]:
+    """Finished runs in a folder: id -> decoded ``run`` record. Removes temporary files.
+
+    A file that is not a complete MCAP file (which the atomic rename should make
+    impossible) is not taken as finished: it is renamed ``*.unreadable`` and rerun.
+    """
+    out = {}
+    for p in sorted(runs_dir.iterdir()):
+        if archive.is_temporary(p):
+            p.unlink()
+            continue
+        if p.suffix != ".mcap":
+            continue
+        try:
+            rec = archive.decode_run_record(archive.read_run_metadata(p)["run"])
+        except Exception:
+            p.rename(p.with_suffix(".mcap.unreadable"))
+            continue
+        if rec.get("id") == p.stem:
+            out[p.stem] = rec
+    return out
+
+

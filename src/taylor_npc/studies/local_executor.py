@@ -1,0 +1,65 @@
+"""The local executor: a study's runs on worker processes of this machine.
+
+The pool itself (:mod:`taylor_npc.studies.workers`) knows nothing of studies; this
+module gives it :func:`~taylor_npc.studies.execute.execute_run`, the per-worker set-up
+and the record of a run whose worker died.
+"""
+
+from __future__ import annotations
+
+from multiprocessing import get_context
+from typing import Any, Iterator
+
+from .execute import Outcome, RunTask, execute_run, record_died
+from .workers import WorkerPool
+
+__all__ = ["run_local", "one_blas_thread"]
+
+
+def run_local(tasks: list[RunTask], workers: int, timeout: float,
+               lock_fd: int) -> Iterator[Outcome | None]:
+    """Local worker processes (:class:`~taylor_npc.studies.workers.WorkerPool`).
+
+    A worker that dies (segfault in an FMU, os._exit, out of memory) takes only the run
+    it was executing with it, which is recorded failed; so does a run past ``timeout``.
+    """
+    pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread, record_died,
+                      timeout=timeout, close_fds=(lock_fd,))
+    yield from pool.run(tasks)
+
+
+_BLAS_LIMIT: Any = None
+
+
+def one_blas_thread() -> None:
+    """Worker initializer: one BLAS thread per worker process.
+
+    The runs multiply 8 x 8 matrices at most; with OpenBLAS's default of one thread
+    per core, N workers on N cores oversubscribe the machine and a co-simulated run
+    took 1.7 times as long with two workers as alone (benchmarks/study_throughput.py:
+    speed-up 1.19x, 1.87x with this limit). Dask's nanny sets the same limit for its
+    workers through the environment.
+    """
+    global _BLAS_LIMIT
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMIT = threadpool_limits(limits=1)
+
+
+def mp_context() -> Any:
+    """fork when this process has a single thread, else spawn.
+
+    A forked worker starts at once and sees the runner exactly as it is (environment,
+    working folder, sys.path, imported modules); forking a process with other threads
+    (a Dask client, a test's LocalCluster) can deadlock the child, so then the workers
+    are spawned (about a second per pool to import the package). A fork server is not
+    used: it keeps the environment of the first study a process runs.
+    """
+    import multiprocessing as mp
+    import threading
+
+    if "fork" in mp.get_all_start_methods() and threading.active_count() == 1:
+        return get_context("fork")
+    return get_context("spawn")
+
+
