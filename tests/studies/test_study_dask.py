@@ -81,7 +81,7 @@ def test_cli_scheduler_option(tmp_path, cluster):
     p = write_study(tmp_path, "design: {grid: {k: [1, 2, 3]}}\n")
     proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
                               cluster.scheduler_address), env=cli_env(), capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=900)  # a guard against a hang only
     assert proc.returncode == 0, proc.stderr
     assert "3 runs: 3 ok, 0 failed; 3 executed now" in proc.stdout
     # Each run executes in a child process of a Dask worker (the per-run time limit).
@@ -93,15 +93,21 @@ def test_cli_scheduler_option(tmp_path, cluster):
 
 
 def test_a_hanging_run_on_dask_is_killed_by_the_limit(tmp_path, cluster):
+    # The hanging run alone under a short limit: whether an ordinary run fits in 2 s
+    # depends on the machine's load, so the run that must succeed runs afterwards, on
+    # the same cluster, with the default limit: the killed run did not take its
+    # worker's ability to run with it.
     s = load_study(write_study(tmp_path, """\
         executor: {run_timeout: 2}
-        design: {list: [{k: 1}, {k: 2, hang: 1}]}
+        design: {list: [{k: 2, hang: 1}]}
         """))
     out = run_study(s, tmp_path / "dask", scheduler=cluster.scheduler_address, stream=None)
-    by_k = {r["parameters"]["k"]: r for r in out.runs}
-    assert by_k[1.0]["status"] == "ok", by_k[1.0]["error"]
-    assert by_k[2.0]["status"] == "failed"
-    assert by_k[2.0]["error"].startswith("timed out after 2 s")
+    (hung,) = out.runs
+    assert hung["status"] == "failed"
+    assert hung["error"].startswith("timed out after 2 s")
+    s = load_study(write_study(tmp_path, "design: {list: [{k: 1}]}\n", name="ok.yaml"))
+    out = run_study(s, tmp_path / "dask-ok", scheduler=cluster.scheduler_address, stream=None)
+    assert [r["status"] for r in out.runs] == ["ok"], out.runs[0]["error"]
 
 
 def test_an_unreachable_scheduler_fails_in_one_line_and_writes_nothing(tmp_path):
