@@ -20,22 +20,38 @@ demo: venv
 	$(PY) build_fmu.py
 	$(VENV)/bin/taylor-npc demo --out results --studies studies
 
-# The C cross-compiler for the native FMUs' win64 binaries (binaries/win64/<id>.dll).
-# Installed with apt-get when missing (CI runs as root on Debian); does nothing when the
-# compiler is on PATH. Elsewhere it says what to install, and the win64 tests skip.
+# Debian packages the tests need beyond Python: the C cross-compiler for the native FMUs'
+# win64 binaries (binaries/win64/<id>.dll), and oneTBB's runtime, which ecospy's bundled
+# libecosc.so links against (libtbb.so.12; ecos is the third co-simulation master of
+# tests/cosim/test_ssp_ecos.py). Each is installed with apt-get when missing (CI runs as
+# root on Debian) and left alone when present. Elsewhere it says what to install, and the
+# tests that need it skip with that reason.
 MINGW_CC := x86_64-w64-mingw32-gcc
 MINGW_PKG := gcc-mingw-w64-x86-64
+TBB_LIB := libtbb.so.12
+TBB_PKG := libtbb12
+APT_GET := DEBIAN_FRONTEND=noninteractive apt-get
 
 toolchains:
 	@if command -v $(MINGW_CC) >/dev/null 2>&1; then :; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 		echo "installing $(MINGW_PKG) (for the win64 binaries of the native FMUs)"; \
-		DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
-		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-			$(MINGW_PKG) >/dev/null && command -v $(MINGW_CC) >/dev/null; \
+		$(APT_GET) update -qq && \
+		$(APT_GET) install -y -qq --no-install-recommends $(MINGW_PKG) >/dev/null && \
+		command -v $(MINGW_CC) >/dev/null; \
 	else \
 		echo "make toolchains: $(MINGW_CC) not found and cannot apt-get install $(MINGW_PKG)" \
 			"(not root or no apt-get): the native FMUs get no win64 binary and its tests skip"; \
+	fi
+	@if /sbin/ldconfig -p 2>/dev/null | grep -q '$(TBB_LIB)'; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing $(TBB_PKG) (oneTBB's runtime, for ecospy's libecosc.so)"; \
+		$(APT_GET) update -qq && \
+		$(APT_GET) install -y -qq --no-install-recommends $(TBB_PKG) >/dev/null && \
+		/sbin/ldconfig -p | grep -q '$(TBB_LIB)'; \
+	else \
+		echo "make toolchains: $(TBB_LIB) not found and cannot apt-get install $(TBB_PKG)" \
+			"(not root or no apt-get): ecospy cannot load and the ecos tests skip"; \
 	fi
 
 # The import-linter contracts of pyproject.toml (the package's layers), the API reference

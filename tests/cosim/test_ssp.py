@@ -23,6 +23,7 @@ structural: a parameter not applied changes the trajectories by 2e-2 relative or
 our default Gauss-Seidel ordering differs from libcosim by about 1e-2 relative on the
 arm and 0.05 to 0.8 on the unicycle (``test_gauss_seidel_differs_from_libcosim``).
 """
+import re
 import subprocess
 import sys
 import zipfile
@@ -41,7 +42,7 @@ pytest.importorskip("libcosimpy")
 from taylor_npc.cli import main as cli_main  # noqa: E402
 from taylor_npc.cosim.master import run_system  # noqa: E402
 from taylor_npc.fmi.description import describe_fmu  # noqa: E402
-from taylor_npc.cosim.ssp import NS, SSD_NAME, export_ssp  # noqa: E402
+from taylor_npc.cosim.ssp import NS, PARAMETER_SET, SSD_NAME, export_ssp, ssd_name  # noqa: E402
 from taylor_npc.cosim.system import system_from_dict  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -129,6 +130,7 @@ def test_ssd_valid_against_ssp_schemas(exported, name):
     assert len(sets) == sum(1 for c in spec.components.values() if c.parameters)
     for pset in sets:
         assert ssv_schema.validate(etree.ElementTree(pset)), ssv_schema.error_log
+        assert pset.get("name") == PARAMETER_SET  # one name: ecos applies one set per init
 
 
 @pytest.mark.parametrize("name", list(SIGNALS))
@@ -140,6 +142,7 @@ def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
         root = ET.fromstring(z.read(SSD_NAME))
         files = {i.filename: z.read(i.filename) for i in z.infolist()}
     assert root.tag == q("ssd:SystemStructureDescription") and root.get("version") == "1.0"
+    assert root.get("name") == root.find(q("ssd:System")).get("name") == ssd_name(spec.name)
     comps = {c.get("name"): c for c in root.iter(q("ssd:Component"))}
     units = {u.get("name"): u.find(q("ssc:BaseUnit")).attrib for u in root.iter(q("ssc:Unit"))}
     assert list(comps) == list(spec.components)
@@ -177,7 +180,10 @@ def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
             else:
                 assert float(text) == float(value)  # exact: repr round-trips the double
         hint = el.find(f"{q('ssd:Annotations')}/{q('ssc:Annotation')}/{q('osp:StepSizeHint')}")
-        assert float(hint.get("value")) == comp.step * spec.step
+        if comp.step == 1:  # the base step is every importer's default; OMSimulator refuses the hint
+            assert el.find(q("ssd:Annotations")) is None
+        else:
+            assert float(hint.get("value")) == comp.step * spec.step
     conns = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
              for c in root.iter(q("ssd:Connection"))]
     assert conns == [(c.src, c.output, c.dst, c.input) for c in spec.connections]
@@ -187,6 +193,85 @@ def test_ssd_has_every_fmu_connection_and_parameter(exported, name):
     assert ann.get("type") == "com.opensimulationplatform"
     algo = ann.find(f"{q('osp:Algorithm')}/{q('osp:FixedStepAlgorithm')}")
     assert float(algo.get("baseStepSize")) == spec.step
+
+
+#: What OMSimulator's classic importer (oms_importFile, the OMSimulator command) accepts
+#: as children, from its sources: Model::importFromSnapshot (the SSD's root),
+#: System::importFromSnapshot (a system), ComponentFMUCS::NewComponent (an FMU); anything
+#: else is "wrong xml schema detected" and the import fails.
+OMS_CHILDREN = {
+    "root": {"ssd:System", "ssd:Units", "ssd:Enumerations", "ssd:DefaultExperiment"},
+    "system": {"ssd:ElementGeometry", "ssd:ParameterBindings", "ssd:Connections", "ssd:Connectors",
+               "ssd:Elements", "ssd:Annotations"},
+    "component": {"ssd:Connectors", "ssd:ElementGeometry", "ssd:ParameterBindings"},
+}
+IDENT = re.compile(r"^[a-zA-Z][a-zA-Z0-9_]*$")  # OMSimulator's ComRef::isValidIdent
+
+
+def omsimulator_refusals(root: ET.Element) -> list[str]:
+    """Why OMSimulator's classic importer would refuse the SSD ``root`` (empty: it would not)."""
+    local = {f"{{{uri}}}": f"{prefix}:" for prefix, uri in NS.items()}
+
+    def tag(el):
+        for uri, prefix in local.items():
+            if el.tag.startswith(uri):
+                return prefix + el.tag[len(uri):]
+        return el.tag
+
+    refusals = [f"root: {tag(c)}" for c in root if tag(c) not in OMS_CHILDREN["root"]]
+    system = root.find(q("ssd:System"))
+    refusals += [f"system: {tag(c)}" for c in system if tag(c) not in OMS_CHILDREN["system"]]
+    for comp in system.iter(q("ssd:Component")):
+        refusals += [f"{comp.get('name')}: {tag(c)}" for c in comp if tag(c) not in OMS_CHILDREN["component"]]
+    names = [root.get("name"), system.get("name"), *(c.get("name") for c in system.iter(q("ssd:Component")))]
+    refusals += [f"name {n!r}" for n in names if not IDENT.match(n)]
+    # Model::getSystemType: the system's *first* ssc:Annotation, of type org.openmodelica,
+    # with oms:Annotations/oms:SimulationInformation; else no type ("[NewSystem] internal error").
+    first = system.find(f"{q('ssd:Annotations')}/{q('ssc:Annotation')}")
+    if first is None or first.get("type") != "org.openmodelica" or \
+            first.find(f"{q('oms:Annotations')}/{q('oms:SimulationInformation')}") is None:
+        refusals.append("system: no org.openmodelica SimulationInformation first")
+    return refusals
+
+
+@pytest.mark.parametrize("name", list(SIGNALS))
+def test_ssd_is_what_every_importer_reads(exported, name):
+    """OMSimulator's classic importer: only the children it knows, identifiers, its system
+    annotation first with the fixed-step master at the base step (and oms3's solver of the
+    same settings); a multirate component's step hint is the one thing it refuses.
+    libcosim: every default-experiment annotation has a type, OSP's has its algorithm."""
+    spec, ssp = exported[name]
+    with zipfile.ZipFile(ssp) as z:
+        root = ET.fromstring(z.read(SSD_NAME))
+    multirate = [c for c, comp in spec.components.items() if comp.step != 1]
+    assert omsimulator_refusals(root) == [f"{c}: ssd:Annotations" for c in multirate]
+    info = root.find(f"{q('ssd:System')}/{q('ssd:Annotations')}/{q('ssc:Annotation')}/"
+                     f"{q('oms:Annotations')}/{q('oms:SimulationInformation')}")
+    master = info.find(q("oms:FixedStepMaster"))
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == spec.step
+    assert float(master.get("relativeTolerance")) > 0  # OMSimulator passes it to fmi2SetupExperiment
+    assert (info.get("name"), info.get("method"), float(info.get("fixedStepSize"))) == \
+        ("oms_ma_default", "oms_ma", spec.step)
+    annotations = root.findall(f"{q('ssd:DefaultExperiment')}/{q('ssd:Annotations')}/{q('ssc:Annotation')}")
+    assert all(a.get("type") for a in annotations)
+    osp = [a for a in annotations if a.get("type") == "com.opensimulationplatform"]
+    assert len(osp) == 1 and osp[0].find(f"{q('osp:Algorithm')}/{q('osp:FixedStepAlgorithm')}") is not None
+
+
+def test_refusals_are_found():
+    """The check above finds what OMSimulator refuses: the export before issue 21."""
+    root = ET.fromstring(f"""<ssd:SystemStructureDescription xmlns:ssd="{NS['ssd']}" xmlns:ssc="{NS['ssc']}"
+        xmlns:osp="{NS['osp']}" name="arm-1" version="1.0"><ssd:System name="arm-1"><ssd:Elements>
+        <ssd:Component name="plant" source="resources/TwoLinkArm.fmu"><ssd:Annotations>
+        <ssc:Annotation type="com.opensimulationplatform"><osp:StepSizeHint value="0.001"/></ssc:Annotation>
+        </ssd:Annotations></ssd:Component></ssd:Elements></ssd:System></ssd:SystemStructureDescription>""")
+    assert omsimulator_refusals(root) == ["plant: ssd:Annotations", "name 'arm-1'", "name 'arm-1'",
+                                          "system: no org.openmodelica SimulationInformation first"]
+
+
+def test_ssd_name_is_an_identifier():
+    assert [ssd_name(n) for n in ("arm", "two-references", "3arm", "arm v2")] == \
+        ["arm", "two_references", "s_3arm", "arm_v2"]
 
 
 def test_initialisation_mode_outputs_are_the_initial_values(fmus):

@@ -173,8 +173,10 @@ def add_ssp_parser(sub) -> None:
     p = sub.add_parser("export-ssp", help="write a system file as an SSP 1.0 package (FMUs, SSD)",
                        description="Write a system file as an SSP 1.0 package: "
                                    "SystemStructure.ssd (components, connections, parameter "
-                                   "values, start and stop time, OSP's fixed-step annotation) "
-                                   "and the FMUs under resources/, so libcosim and other SSP "
-                                   "tools run the same closed loop (docs/fmus.md).")
+                                   "values, start and stop time, the base step for libcosim "
+                                   "and OMSimulator) and the FMUs under resources/, so "
+                                   "libcosim, OMSimulator and ecos run the same closed loop "
+                                   "with every parameter value applied (ecos: init with "
+                                   "parameter_set=\"initialValues\"; docs/fmus.md).")
     add_system_arguments(p, "SSP file to write", "override a parameter (repeatable); written into the SSD")
     p.set_defaults(func=_export_ssp)

@@ -5,28 +5,64 @@
 * ``SystemStructure.ssd``: one ``ssd:Component`` per component
   (``type="application/x-fmu-sharedlibrary"``, ``source="resources/X.fmu"``) with its
   connectors (every input, output and parameter of the FMU, with its FMI type and
-  unit; the units are defined once in ``ssd:Units`` from the FMUs' ``UnitDefinitions``),
-  the system file's parameter values as an inline ``ssv:ParameterSet`` in
-  ``ssd:ParameterBindings``, the connections, and an ``ssd:DefaultExperiment``
-  (start and stop time) carrying OSP's annotation
-  ``<osp:Algorithm><osp:FixedStepAlgorithm baseStepSize=.../></osp:Algorithm>``;
-  a component stepping every m base steps carries ``osp:StepSizeHint``;
+  unit; the units are defined once in ``ssd:Units`` from the FMUs' ``UnitDefinitions``)
+  and the system file's parameter values as an inline ``ssv:ParameterSet`` in
+  ``ssd:ParameterBindings``; the connections; the system's ``ssd:Annotations`` with
+  OMSimulator's fixed-step master; an ``ssd:DefaultExperiment`` (start and stop time)
+  carrying OSP's ``<osp:FixedStepAlgorithm baseStepSize=.../>``; and, only on a
+  component that steps every m > 1 base steps, OSP's ``osp:StepSizeHint``;
 * ``resources/X.fmu``: the FMUs, byte for byte.
 
-libcosim reads the SSD with boost's property tree, which matches element names
-*with their prefixes* (``ssd:``, ``ssc:``, ``ssv:``, ``osp:``) and ignores the
-namespace URIs; the prefixes written here are therefore the standard's own and
-must not change.  The namespaces are those of the SSP 1.0 schemas (as shipped
-with fmpy) and of OSP's annotation (``http://opensimulationplatform.com/SSP/OSPAnnotations``).
+One package for every importer
+------------------------------
+What each importer reads was checked in its source (references below); the SSD is
+written to the intersection, so no importer needs an option to run it with every
+parameter applied:
+
+* **Parameters.** SSP 1.0 applies every binding of a component.  libcosim applies the
+  first parameter set of each component by default and ignores bindings on the system;
+  OMSimulator applies every inline set; ecos merges the sets *of the same name* across
+  components and applies one of them only when ``init`` names it (it has no default).
+  So each component carries one inline set, all named :data:`PARAMETER_SET`
+  (``initialValues``, the name ecos' own SSP examples use): libcosim and OMSimulator
+  apply it as it is, ecos with ``init(parameter_set="initialValues")``.
+* **The system's type and step.**  OMSimulator's classic importer (``oms_importFile``
+  and its command-line tool) needs an ``org.openmodelica`` annotation as the *first*
+  ``ssc:Annotation`` of the system, with ``oms:SimulationInformation``; without it the
+  system has no type (``[NewSystem] internal error``).  It carries the fixed-step master
+  ``oms-ma`` with the base step.  The same element's attributes are the form OMSimulator's
+  ``oms3`` Python API reads solver definitions in; named ``oms_ma_default``, the name
+  ``oms3`` gives the solver of co-simulation FMUs that name none, it sets their step too.
+  libcosim and ecos do not read the system's annotations.
+* **OSP's annotations.** libcosim takes the base step from the default experiment's
+  ``com.opensimulationplatform`` annotation (when ``from_ssp_file`` is given no step);
+  OMSimulator reads only the first annotation there when it is its own, ecos only its
+  scenario annotation: all three tolerate it.  On a component, OMSimulator's classic
+  importer refuses any ``ssd:Annotations`` (``ComponentFMUCS::NewComponent``), so
+  ``osp:StepSizeHint`` is written only where it changes something: a component stepping
+  every m > 1 base steps, which libcosim and ecos decimate by it and OMSimulator (one
+  step for a whole system) cannot run as such.
+
+libcosim reads the SSD with boost's property tree and OMSimulator's classic importer and
+ecos with pugixml: all three match element names *with their prefixes* (``ssd:``,
+``ssc:``, ``ssv:``, ``osp:``, ``oms:``) and ignore the namespace URIs; the prefixes
+written here are therefore the standard's and the vendors' own and must not change.
+OMSimulator also requires the model, system and component names to be identifiers
+(``^[a-zA-Z][a-zA-Z0-9_]*$``): the SSD names the system :func:`ssd_name` of the
+system file's name.
 
 References
 ----------
 Modelica Association, *System Structure and Parameterization 1.0* (2019).
 libcosim, ``src/cosim/ssp/ssp_parser.cpp`` and ``ssp_loader.cpp``.
+OMSimulator, ``src/OMSimulatorLib/Model.cpp`` (``importFromSnapshot``, ``getSystemType``),
+``System.cpp``, ``ComponentFMUCS.cpp``, ``Values.cpp``; ``src/OMSimulatorPython/utils.py``.
+ecos 0.7.2, ``src/ecos/ssp/ssp.cpp`` and ``ssp_loader.cpp``, ``src/ecos/simulation.cpp``.
 """
 
 from __future__ import annotations
 
+import re
 import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,18 +72,26 @@ if TYPE_CHECKING:  # fmpy is imported only when an SSD is built: `taylor-npc --h
     from ..fmi.description import FmuDescription
     from .system import SystemSpec
 
-__all__ = ["NS", "SSD_NAME", "build_ssd", "export_ssp"]
+__all__ = ["NS", "PARAMETER_SET", "SSD_NAME", "build_ssd", "export_ssp", "ssd_name"]
 
-#: The prefixes libcosim's parser matches literally, with the SSP 1.0 namespaces.
+#: The prefixes the importers match literally, with the SSP 1.0 and vendor namespaces.
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 SSD_NAME = "SystemStructure.ssd"
 FMU_MIME = "application/x-fmu-sharedlibrary"
 OSP_ANNOTATION = "com.opensimulationplatform"
+OMS_ANNOTATION = "org.openmodelica"
+#: The name of every component's parameter set (the one set ecos' ``init`` is to name).
+PARAMETER_SET = "initialValues"
+#: oms3's name for the solver of co-simulation FMUs that name none (module docstring).
+OMS3_DEFAULT_SOLVER = "oms_ma_default"
+#: OMSimulator's default relative tolerance; it passes it to fmi2SetupExperiment.
+OMS_TOLERANCE = 1e-4
 #: FMI 2.0 type -> SSP connector / parameter type element (local name).
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 _KINDS = ("input", "output", "parameter")
@@ -95,9 +139,27 @@ def _value_text(fmi_type: str, value: Any) -> str:
     return str(value)
 
 
-def _annotation(parent: ET.Element) -> ET.Element:
+def _annotation(parent: ET.Element, vendor: str = OSP_ANNOTATION) -> ET.Element:
     annotations = _el(parent, "ssd:Annotations")
-    return _el(annotations, "ssc:Annotation", type=OSP_ANNOTATION)
+    return _el(annotations, "ssc:Annotation", type=vendor)
+
+
+def ssd_name(name: str) -> str:
+    """``name`` as an identifier OMSimulator accepts for a model or system.
+
+    Parameters
+    ----------
+    name : str
+        A system file's ``system`` name.
+
+    Returns
+    -------
+    str
+        ``name`` with every character outside ``[A-Za-z0-9_]`` replaced by ``_``,
+        prefixed with ``s_`` unless it then starts with a letter.
+    """
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return ident if ident[:1].isalpha() else f"s_{ident}"
 
 
 def build_ssd(spec: "SystemSpec", descs: "dict[str, FmuDescription] | None" = None,
@@ -129,8 +191,9 @@ def build_ssd(spec: "SystemSpec", descs: "dict[str, FmuDescription] | None" = No
     sources = sources or {name: f"resources/{c.fmu.name}" for name, c in spec.components.items()}
     for prefix, uri in NS.items():  # the prefixes libcosim matches (module docstring)
         ET.register_namespace(prefix, uri)
-    root = _el(None, "ssd:SystemStructureDescription", name=spec.name, version="1.0")
-    system = _el(root, "ssd:System", name=spec.name)
+    ident = ssd_name(spec.name)
+    root = _el(None, "ssd:SystemStructureDescription", name=ident, version="1.0")
+    system = _el(root, "ssd:System", name=ident)
     if spec.description:
         system.set("description", spec.description)
     elements = _el(system, "ssd:Elements")
@@ -167,19 +230,26 @@ def build_ssd(spec: "SystemSpec", descs: "dict[str, FmuDescription] | None" = No
         if comp.parameters:
             values = _el(_el(_el(element, "ssd:ParameterBindings"), "ssd:ParameterBinding"),
                          "ssd:ParameterValues")
-            pset = _el(values, "ssv:ParameterSet", version="1.0", name=f"{spec.name}.{name}")
+            pset = _el(values, "ssv:ParameterSet", version="1.0", name=PARAMETER_SET)
             params = _el(pset, "ssv:Parameters")
             for pname, value in comp.parameters.items():
                 fmi_type = desc.variables[pname].type
                 p = _el(params, "ssv:Parameter", name=pname)
                 _el(p, f"ssv:{_TYPES[fmi_type]}", value=_value_text(fmi_type, value))
-        # The step as a duration: libcosim divides it by the base step (decimation factor).
-        _el(_annotation(element), "osp:StepSizeHint", value=repr(comp.step * spec.step))
+        if comp.step != 1:  # OMSimulator refuses a component's annotations (module docstring)
+            # The step as a duration: libcosim and ecos divide it by the base step.
+            _el(_annotation(element), "osp:StepSizeHint", value=repr(comp.step * spec.step))
     if spec.connections:
         connections = _el(system, "ssd:Connections")
         for c in spec.connections:
             _el(connections, "ssd:Connection", startElement=c.src, startConnector=c.output,
                 endElement=c.dst, endConnector=c.input)
+    # OMSimulator's system type and step; the attributes are oms3's solver (module docstring).
+    information = _el(_el(_annotation(system, OMS_ANNOTATION), "oms:Annotations"), "oms:SimulationInformation",
+                      name=OMS3_DEFAULT_SOLVER, method="oms_ma", fixedStepSize=repr(spec.step),
+                      relativeTolerance=repr(OMS_TOLERANCE))
+    _el(information, "oms:FixedStepMaster", description="oms-ma", stepSize=repr(spec.step),
+        relativeTolerance=repr(OMS_TOLERANCE))
     if used_units:
         units = _el(root, "ssd:Units")
         for unit in used_units:
