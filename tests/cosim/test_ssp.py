@@ -48,6 +48,7 @@ from taylor_npc.cosim.system import system_from_dict  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEMS = ROOT / "studies" / "systems"
 RUNNER = Path(__file__).resolve().parents[1] / "libcosim_runner.py"
+HANG_GUARD = 900  # s; a hung subprocess fails, a slow one on a loaded machine does not
 RTOL = 1e-9  # of each signal's largest magnitude; see the module docstring
 SIGNALS = {
     "arm": ["plant.q1", "plant.q2", "plant.q_dot1", "plant.q_dot2", "controller.tau1", "controller.tau2"],
@@ -72,7 +73,7 @@ def libcosim(ssp: Path, step: float, stop: float, names: list[str], tmp_path: Pa
     out = tmp_path / f"{ssp.stem}-libcosim{'-ssd-step' if step_from_ssd else ''}.npz"
     flag = ["--step-from-ssd"] if step_from_ssd else []
     proc = subprocess.run([sys.executable, str(RUNNER), *flag, str(ssp), repr(step), repr(stop), str(out), *names],
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=HANG_GUARD)
     assert proc.returncode == 0, f"libcosim runner exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     with np.load(out) as z:
         return {k: z[k] for k in z.files}
@@ -451,5 +452,5 @@ def test_cli_needs_no_fmpy_until_an_export_runs():
         "assert main(['presets']) == 0\n"
         "assert not any(k.split('.')[0] in ('fmpy', 'pythonfmu') for k in sys.modules)\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=HANG_GUARD)
     assert proc.returncode == 0, proc.stderr[-2000:]

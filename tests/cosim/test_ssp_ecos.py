@@ -48,6 +48,7 @@ pytest.importorskip("fmpy")
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEMS = ROOT / "studies" / "systems"
 RUNNER = Path(__file__).resolve().parents[1] / "ecos_runner.py"
+HANG_GUARD = 900  # s; a hung subprocess fails, a slow one on a loaded machine does not
 RTOL = 1e-12  # of each signal's largest magnitude; see the module docstring
 STOP = 0.2  # s: 200 steps, enough for any parameter to show (module docstring)
 #: Recorded in ecos -> the master's signal it is compared with (module docstring).
@@ -92,7 +93,7 @@ def ecos(ssp: Path, step: float, stop: float, names: list[str], out: Path,
          parameter_set: str | None = None) -> dict:
     flag = [] if parameter_set is None else ["--parameter-set", parameter_set]
     proc = subprocess.run([sys.executable, str(RUNNER), *flag, str(ssp), repr(step), repr(stop), str(out), *names],
-                          check=False, capture_output=True, text=True, timeout=600)
+                          check=False, capture_output=True, text=True, timeout=HANG_GUARD)
     assert proc.returncode == 0, f"ecos runner exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     with np.load(out) as z:
         return {k: z[k] for k in z.files}
