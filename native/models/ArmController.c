@@ -3,7 +3,9 @@
  * Law (11) for cost (10), or (23) with integral action for cost (22):
  *     u = -M(x) P^-1 (alpha_0 e0 + alpha_1 e1 + alpha_2 e2 + alpha_3 r),
  *     P = alpha_3 + M R M,  r = f(x) - q_ddot_ref,  f = -M^-1 (C q_dot + G)   (32),
- * saturated per joint; x is the Gauthier observer's estimate (33)-(34) or the
+ * saturated per joint; x is the Gauthier observer's estimate (33)-(34) (RK4 in
+ * observer_substeps steps per sample, y between samples the line through the last two
+ * measurements or, with observer_cubic, the cubic through the last four) or the
  * measurement. Sampled at t_k = t_start + k Ts, direct feedthrough at a sample instant,
  * zero-order hold in between: fmu_src/ArmController.py and taylor_npc.control.controllers. */
 #include <math.h>
@@ -58,7 +60,10 @@ int model_configure(npc_instance *c) {
                    s->alpha);
     s->R[0] = R(c, R_11), s->R[1] = 0.0, s->R[2] = 0.0, s->R[3] = R(c, R_22);
     npc_arm_model_init(&s->model, &p);
-    if (B(c, observer) && npc_observer_init(c, &s->observer, R(c, theta), R(c, Ts), &p)) return 1;
+    if (B(c, observer) &&
+        (npc_observer_init(c, &s->observer, R(c, theta), R(c, Ts), &p) ||
+         npc_observer_options(c, &s->observer, R(c, observer_substeps), B(c, observer_cubic))))
+        return 1;
     if (s->k_next == 0) { /* a fresh controller; tuning mid-run keeps the state */
         double x_hat0[4];
         x_hat0[0] = R(c, q_hat0_1), x_hat0[1] = R(c, q_hat0_2);

@@ -171,13 +171,46 @@ int npc_observer_init(npc_instance *c, npc_observer *o, double theta, double Ts,
     o->L1 = 2.0 * theta;
     o->L2 = theta * theta;
     o->substeps = n < 1.0 ? 1 : (int)n;
+    o->cubic = 0;
     npc_arm_model_init(&o->model, nominal);
     return 0;
 }
 
+int npc_observer_options(npc_instance *c, npc_observer *o, double substeps, int cubic) {
+    if (!(substeps >= 0.0 && substeps == floor(substeps)))
+        return npc_fail(c, "observer_substeps must be an integer >= 0, got %.17g", substeps);
+    /* the core has no bound; here the count must fit an int and a step must end */
+    if (!(substeps <= NPC_MAX_OBSERVER_SUBSTEPS))
+        return npc_fail(c, "observer_substeps = %.17g is more than %d", substeps,
+                        NPC_MAX_OBSERVER_SUBSTEPS);
+    if (substeps > 0.0) o->substeps = (int)substeps;
+    o->cubic = cubic != 0;
+    return 0;
+}
+
+void npc_observer_polynomial(const double y_hist[][2], int n, int cubic, double p[2][4]) {
+    int j;
+    for (j = 0; j < 2; j++) {
+        if (cubic && n >= 4) { /* Lagrange cubic on the nodes u = -2, -1, 0, 1, monomial form */
+            double ym2 = y_hist[n - 4][j], ym1 = y_hist[n - 3][j];
+            double y0 = y_hist[n - 2][j], y1 = y_hist[n - 1][j];
+            p[j][0] = y0;
+            p[j][1] = ym2 / 6.0 - ym1 + 0.5 * y0 + y1 / 3.0;
+            p[j][2] = 0.5 * ym1 - y0 + 0.5 * y1;
+            p[j][3] = -ym2 / 6.0 + 0.5 * ym1 - 0.5 * y0 + y1 / 6.0;
+        } else { /* the line through the last two (the cubic's start, too) */
+            double y0 = y_hist[n - 2][j], y1 = y_hist[n - 1][j];
+            p[j][0] = y0;
+            p[j][1] = y1 - y0;
+            p[j][2] = 0.0;
+            p[j][3] = 0.0;
+        }
+    }
+}
+
 /* GauthierObserver.rhs: eq. (33) with the correction sign of erratum 3. */
 static int observer_rhs(npc_instance *c, const npc_observer *o, const double x[4],
-                        double y1, double y2, const double tau[2], double dx[4]) {
+                        const double y[2], const double tau[2], double dx[4]) {
     double M11, M12, M22, b1, b2, det, r1, r2, d1, d2;
     npc_arm_terms(&o->model, x, &M11, &M12, &M22, &b1, &b2);
     det = M11 * M22 - M12 * M12;
@@ -189,37 +222,42 @@ static int observer_rhs(npc_instance *c, const npc_observer *o, const double x[4
     }
     r1 = tau[0] - b1; /* f + P tau = M^-1 (tau - C q_dot - G) */
     r2 = tau[1] - b2;
-    d1 = y1 - x[0];
-    d2 = y2 - x[1];
-    dx[0] = x[2] + o->L1 * d1;
+    d1 = y[0] - x[0];
+    d2 = y[1] - x[1];
+    dx[0] = x[2] + o->L1 * d1; /* Eq. (33) */
     dx[1] = x[3] + o->L1 * d2;
     dx[2] = (M22 * r1 - M12 * r2) / det + o->L2 * d1;
     dx[3] = (M11 * r2 - M12 * r1) / det + o->L2 * d2;
     return 0;
 }
 
-/* GauthierObserver.advance: RK4 over dt, tau held, y linear from y_start to y_end. */
+/* measurement_polynomial's y(u), Horner as the core evaluates it */
+static void y_at(const double p[2][4], double u, double y[2]) {
+    y[0] = p[0][0] + u * (p[0][1] + u * (p[0][2] + u * p[0][3]));
+    y[1] = p[1][0] + u * (p[1][1] + u * (p[1][2] + u * p[1][3]));
+}
+
+/* GauthierObserver.advance_polynomial: RK4 over dt in o->substeps steps, tau held,
+ * y(u) the polynomial p with u = t / dt. */
 int npc_observer_advance(npc_instance *c, const npc_observer *o, const double x_hat[4],
-                         const double y_start[2], const double y_end[2],
-                         const double tau[2], double dt, double x_out[4]) {
+                         const double p[2][4], const double tau[2], double dt,
+                         double x_out[4]) {
     int n = o->substeps, j, i;
     double hstep = dt / n;
-    double half = 0.5 * hstep, sixth = hstep / 6.0;
-    double x[4], k[4], b[4], cc[4], d[4], t[4];
-    double a1 = y_start[0], a2 = y_start[1];
-    double s1 = (y_end[0] - a1) / n, s2 = (y_end[1] - a2) / n;
+    double half = 0.5 * hstep, sixth = hstep / 6.0, inv = 1.0 / n;
+    double x[4], k[4], b[4], cc[4], d[4], t[4], ya[2], ym[2], yb[2];
     for (i = 0; i < 4; i++) x[i] = x_hat[i];
     for (j = 0; j < n; j++) {
-        double ya1 = a1 + j * s1, ya2 = a2 + j * s2;
-        double ym1 = ya1 + 0.5 * s1, ym2 = ya2 + 0.5 * s2;
-        double yb1 = ya1 + s1, yb2 = ya2 + s2;
-        if (observer_rhs(c, o, x, ya1, ya2, tau, k)) return 1;
+        y_at(p, j * inv, ya);
+        y_at(p, (j + 0.5) * inv, ym);
+        y_at(p, (j + 1) * inv, yb);
+        if (observer_rhs(c, o, x, ya, tau, k)) return 1;
         for (i = 0; i < 4; i++) t[i] = x[i] + half * k[i];
-        if (observer_rhs(c, o, t, ym1, ym2, tau, b)) return 1;
+        if (observer_rhs(c, o, t, ym, tau, b)) return 1;
         for (i = 0; i < 4; i++) t[i] = x[i] + half * b[i];
-        if (observer_rhs(c, o, t, ym1, ym2, tau, cc)) return 1;
+        if (observer_rhs(c, o, t, ym, tau, cc)) return 1;
         for (i = 0; i < 4; i++) t[i] = x[i] + hstep * cc[i];
-        if (observer_rhs(c, o, t, yb1, yb2, tau, d)) return 1;
+        if (observer_rhs(c, o, t, yb, tau, d)) return 1;
         for (i = 0; i < 4; i++) x[i] += sixth * (k[i] + 2.0 * b[i] + 2.0 * cc[i] + d[i]);
     }
     for (i = 0; i < 4; i++) x_out[i] = x[i];
@@ -236,17 +274,25 @@ void npc_arm_sampler_reset(npc_arm_sampler *s, int observer, const double x_hat0
 
 int npc_arm_estimate(npc_instance *c, const npc_arm_sampler *s, const npc_observer *o,
                      int observer, double Ts, const double y[4], double x[4]) {
+    double hist[NPC_Y_HISTORY + 1][2], p[2][4];
     int i;
     if (!observer) {
         for (i = 0; i < 4; i++) x[i] = y[i];
         return 0;
     }
-    if (!s->has_y_prev) {
+    if (s->n_hist == 0) {
         for (i = 0; i < 4; i++) x[i] = s->x_hat[i];
         return 0;
     }
     /* (33) integrated over the last period up to this measurement (docs/derivation.md) */
-    return npc_observer_advance(c, o, s->x_hat, s->y_prev, y, s->tau_prev, Ts, x);
+    for (i = 0; i < s->n_hist; i++) {
+        hist[i][0] = s->y_hist[i][0];
+        hist[i][1] = s->y_hist[i][1];
+    }
+    hist[s->n_hist][0] = y[0];
+    hist[s->n_hist][1] = y[1];
+    npc_observer_polynomial((const double(*)[2])hist, s->n_hist + 1, o->cubic, p);
+    return npc_observer_advance(c, o, s->x_hat, (const double(*)[4])p, s->tau_prev, Ts, x);
 }
 
 void npc_arm_commit(npc_arm_sampler *s, int observer, int integral, double Ts,
@@ -261,10 +307,17 @@ void npc_arm_commit(npc_arm_sampler *s, int observer, int integral, double Ts,
         s->e0[0] = s->e0[0] + Ts * (y[0] - x[0] + e[0]);
         s->e0[1] = s->e0[1] + Ts * (y[1] - x[1] + e[1]);
     }
-    if (observer) {
-        s->y_prev[0] = y[0];
-        s->y_prev[1] = y[1];
-        s->has_y_prev = 1;
+    if (observer) { /* keep the last NPC_Y_HISTORY measurements, oldest first */
+        if (s->n_hist == NPC_Y_HISTORY) {
+            for (i = 1; i < NPC_Y_HISTORY; i++) {
+                s->y_hist[i - 1][0] = s->y_hist[i][0];
+                s->y_hist[i - 1][1] = s->y_hist[i][1];
+            }
+            s->n_hist--;
+        }
+        s->y_hist[s->n_hist][0] = y[0];
+        s->y_hist[s->n_hist][1] = y[1];
+        s->n_hist++;
     }
     s->tau_prev[0] = tau[0];
     s->tau_prev[1] = tau[1];

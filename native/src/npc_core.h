@@ -41,22 +41,32 @@ void npc_unicycle_gains(double h, const double Q[3], double K[9], double Gamma[9
 
 typedef struct {
     double L1, L2; /* S^-1 C^T of (34): [2 theta, theta^2] */
-    int substeps;  /* RK4 sub-steps over Ts, theta dt <= 0.25 */
+    int substeps;  /* RK4 sub-steps over Ts: observer_substeps, or theta dt <= 0.25 */
+    int cubic;     /* y between samples: the cubic through the last four measurements
+                      (1) or the line through the last two (0) */
     npc_arm_model model;
 } npc_observer;
 
 #define NPC_MAX_OBSERVER_SUBSTEPS 100000
+/* GauthierObserver(model, theta): gains, automatic sub-steps, linear interpolation. */
 int npc_observer_init(npc_instance *c, npc_observer *o, double theta, double Ts,
                       const npc_arm_parameters *nominal);
+/* GauthierObserver(substeps=, interpolation=): substeps 0 keeps the automatic count. */
+int npc_observer_options(npc_instance *c, npc_observer *o, double substeps, int cubic);
+/* measurement_polynomial: per joint y(u) = p0 + p1 u + p2 u^2 + p3 u^3 over the last
+ * period, u = 0 at y_hist[n - 2] and 1 at y_hist[n - 1] (oldest first, n >= 2). */
+void npc_observer_polynomial(const double y_hist[][2], int n, int cubic, double p[2][4]);
 int npc_observer_advance(npc_instance *c, const npc_observer *o, const double x_hat[4],
-                         const double y_start[2], const double y_end[2],
-                         const double tau[2], double dt, double x_out[4]);
+                         const double p[2][4], const double tau[2], double dt,
+                         double x_out[4]);
 
 /* -------------------------------- sampled arm controller (controllers.py) */
 
+#define NPC_Y_HISTORY 3 /* past measurements the cubic needs besides the current one */
 typedef struct {
-    double x_hat[4], e0[2], e[4], y_prev[2], tau_prev[2];
-    int has_y_prev;
+    double x_hat[4], e0[2], e[4], tau_prev[2];
+    double y_hist[NPC_Y_HISTORY][2]; /* past measurements, oldest first */
+    int n_hist;                      /* how many of them (0: no measurement yet) */
 } npc_arm_sampler;
 
 void npc_arm_sampler_reset(npc_arm_sampler *s, int observer, const double x_hat0[4]);
