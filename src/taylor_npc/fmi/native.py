@@ -14,29 +14,47 @@ One declaration
 Build
     :func:`build_native` writes, per model, ``<Model>.fmu`` with ``sources/`` (the glue
     ``native/src``, the model ``native/models/<Model>.c``, the standard FMI headers and
-    the generated ``config.h``: C99, no other dependency) and a binary per platform
+    the generated ``config.h``: C99, no other dependency), a binary per platform
     (``linux64`` with gcc here; :data:`PLATFORMS` maps a platform to its compiler
-    command, so another platform is one entry).
+    command, so another platform is one entry) and ``documentation/index.html``
+    generated from the model description and the model file's header comment.
+
+Reproducible
+    Two builds write the same bytes (the rules of :mod:`taylor_npc.fmi.reproducible`:
+    sorted members, fixed dates and modes, no generation date). The compiler runs in
+    ``sources/`` on relative names, so no temporary path reaches a binary; the win64
+    linker writes no time stamp and takes its default image base (not one hashed from
+    the output path). The GUID is compiled into
+    the binaries (``fmi2Instantiate`` checks it), so it cannot be a hash of them: it is
+    the content GUID (:func:`taylor_npc.fmi.reproducible.content_guid`) of every member
+    as built with an empty GUID, binaries included; the binaries are then built again
+    with it. A changed source, declaration, flag or compiler changes it; nothing else.
+
+glibc floor
+    The linux64 binaries need no symbol version above GLIBC_2.17 (manylinux2014):
+    ``native/platform/glibc_2_17.h``, force-included by the build, binds the libm
+    functions that glibc 2.29 versioned anew to their base versions.
 """
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
-import uuid
-import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence
 from xml.dom import minidom
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-__all__ = ["NATIVE_MODELS", "PLATFORMS", "NativeBuildError", "declaration",
-           "model_description", "config_header", "stage_sources", "compile_binary", "default_platforms",
-           "build_native"]
+from .reproducible import (MODEL_DESCRIPTION, content_guid, normalise_model_description,
+                           with_documentation, write_fmu)
+
+__all__ = ["NATIVE_MODELS", "PLATFORMS", "GLIBC_FLOOR", "NativeBuildError", "declaration",
+           "model_description", "model_summary", "config_header", "stage_sources",
+           "compile_binary", "default_platforms", "build_native"]
 
 ROOT = Path(__file__).resolve().parents[3]
 NATIVE = ROOT / "native"
@@ -53,6 +71,10 @@ NATIVE_MODELS = ("ArmController", "UnicycleController", "ArmReference", "Unicycl
 #: and flags; those two only keep the binaries equal to the Python twin to the bit.
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-ffp-contract=off",
           "-fno-builtin-pow")
+
+#: The oldest glibc the linux64 binaries run with, and the header that makes it so.
+GLIBC_FLOOR = (2, 17)
+GLIBC_HEADER = NATIVE / "platform" / "glibc_2_17.h"
 
 GENERATION_TOOL = "taylor-npc native (declaration from the pythonfmu adapter)"
 _TYPES = {"Real": "NPC_REAL", "Boolean": "NPC_BOOLEAN", "Integer": "NPC_INTEGER",
@@ -114,8 +136,8 @@ def model_description(name: str, declared: Optional[Element] = None) -> str:
 
     Kept verbatim: units, type definitions, log categories, default experiment, every
     ``ScalarVariable`` and the model structure. Changed: the generation tool, the GUID
-    (a hash of the description, so an unchanged model keeps it) and ``<CoSimulation>``
-    (no execution tool; FMU state get/set and serialisation; the ``<SourceFiles>``).
+    (empty: :func:`build_native` writes the content GUID) and ``<CoSimulation>`` (no
+    execution tool; FMU state get/set and serialisation; the ``<SourceFiles>``).
     """
     root = declared if declared is not None else declaration(name)
     root.set("generationTool", GENERATION_TOOL)
@@ -139,9 +161,7 @@ def model_description(name: str, declared: Optional[Element] = None) -> str:
     files = SubElement(cs, "SourceFiles")
     for source in _c_sources(name):
         SubElement(files, "File", name=source.name)
-    root.set("guid", "{00000000-0000-0000-0000-000000000000}")
-    digest = hashlib.sha256(tostring(root)).hexdigest()
-    root.set("guid", "{" + str(uuid.UUID(digest[:32])) + "}")
+    root.set("guid", "")
     return _pretty(root)
 
 
@@ -261,22 +281,42 @@ def stage_sources(name: str, sources_dir: Path, description_xml: str) -> List[Pa
     return [sources_dir / p.name for p in _c_sources(name)]
 
 
+def model_summary(name: str) -> str:
+    """What the native model computes: the header comment of ``native/models/<name>.c``
+    (its equations, with the paper's numbers), for ``documentation/index.html``."""
+    text = (NATIVE / "models" / f"{name}.c").read_text(encoding="utf-8")
+    if not text.startswith("/*") or "*/" not in text:
+        raise NativeBuildError(f"{name}: native/models/{name}.c does not start with a "
+                               f"comment saying what it computes")
+    lines = text[2:text.index("*/")].splitlines()
+    body = [line.strip()[2:] if line.strip().startswith("* ") else line.strip().lstrip("*")
+            for line in lines]
+    return "\n".join(body).strip() + (
+        "\n\nNative C twin of the Python FMU of the same name: the same variables and "
+        "behaviour, C99 sources in sources/.")
+
+
 # ------------------------------------------------------------------ binaries
-def _gcc_linux64(sources: Sequence[Path], include: Path, out: Path) -> List[str]:
+def _gcc_linux64(sources: Sequence[str], include: str, out: Path) -> List[str]:
     return ["gcc", *CFLAGS, "-fPIC", "-shared", "-fvisibility=hidden",
-            f"-I{include}", *map(str, sources), "-o", str(out), "-lm"]
+            "-include", str(GLIBC_HEADER), f"-I{include}", *sources, "-o", str(out), "-lm"]
 
 
-def _mingw_win64(sources: Sequence[Path], include: Path, out: Path) -> List[str]:
+def _mingw_win64(sources: Sequence[str], include: str, out: Path) -> List[str]:
     # FMI2_Export is __declspec(dllexport) on _WIN32 (fmi2Functions.h); -static-libgcc:
     # the DLL imports only KERNEL32.dll and msvcrt.dll, which every Windows has.
+    # Reproducible: no time stamp in the PE header, and the default image base instead
+    # of one hashed from the output path (the DLL is DYNAMIC_BASE: Windows relocates it
+    # anyway).
     from .toolchains import WIN64_CC
 
     return [WIN64_CC, *CFLAGS, "-shared", "-static-libgcc", "-Wl,--no-undefined",
-            f"-I{include}", *map(str, sources), "-o", str(out)]
+            "-Wl,--no-insert-timestamp", "-Wl,--disable-auto-image-base",
+            f"-I{include}", *sources, "-o", str(out)]
 
 
-#: platform -> (binary suffix, compile command builder(sources, include dir, output)).
+#: platform -> (binary suffix, compile command builder(source names, include dir,
+#: output)); the command runs in the sources folder.
 PLATFORMS: Dict[str, tuple] = {
     "linux64": (".so", _gcc_linux64),
     "win64": (".dll", _mingw_win64),  # mingw-w64 cross-compiler: `make toolchains`
@@ -297,22 +337,37 @@ def compile_binary(name: str, platform: str, sources_dir: Path, out_dir: Path) -
                                f"{', '.join(PLATFORMS)}")
     suffix, command = PLATFORMS[platform]
     out_dir.mkdir(parents=True, exist_ok=True)
-    out = out_dir / f"{name}{suffix}"
-    sources = [sources_dir / p.name for p in _c_sources(name)]
-    cmd = command(sources, sources_dir, out)
+    out = Path(out_dir).resolve() / f"{name}{suffix}"
+    # relative names, run in sources/: the binary records no path of this build
+    cmd = command([p.name for p in _c_sources(name)], ".", out)
     if shutil.which(cmd[0]) is None:
         hint = ("; install the Debian package gcc-mingw-w64-x86-64 (`make toolchains` does, "
                 "as root)" if platform == "win64" else "")
         raise NativeBuildError(f"{name}: compiler {cmd[0]} for {platform} not found{hint}")
-    run = subprocess.run(cmd, capture_output=True, text=True)
+    run = subprocess.run(cmd, capture_output=True, text=True, cwd=sources_dir)
     if run.returncode != 0:
         raise NativeBuildError(f"{name}: {platform} compilation failed:\n{run.stderr}")
     return out
 
 
+def _members(name: str, xml: str, platforms: Sequence[str], summary: str,
+             folder: Path) -> Dict[str, bytes]:
+    """Every member of the FMU for the model description ``xml`` (whose GUID config.h
+    gets), staged and compiled in ``folder``: arcname -> bytes."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    stage_sources(name, folder / "sources", xml)
+    for platform in platforms:
+        compile_binary(name, platform, folder / "sources", folder / "binaries" / platform)
+    entries = {path.relative_to(folder).as_posix(): path.read_bytes()
+               for path in sorted(folder.rglob("*")) if path.is_file()}
+    entries[MODEL_DESCRIPTION] = xml.encode("utf-8")
+    return with_documentation(entries, summary)
+
+
 def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "build" / "fmus" / "native",
                  platforms: Optional[Sequence[str]] = None) -> List[Path]:
-    """Build native source-code FMUs with a binary per platform.
+    """Build native source-code FMUs with a binary per platform, reproducibly.
 
     Parameters
     ----------
@@ -327,6 +382,11 @@ def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "bui
     -------
     list of pathlib.Path
         The FMUs, in the order of ``names``.
+
+    Notes
+    -----
+    The GUID is the content GUID of the members built with an empty GUID (the module
+    docstring, "Reproducible"), so every binary is compiled twice.
     """
     names = list(NATIVE_MODELS if not names else names)
     platforms = default_platforms() if platforms is None else tuple(platforms)
@@ -336,21 +396,20 @@ def build_native(names: Optional[Iterable[str]] = None, dest: Path = ROOT / "bui
                                f"{', '.join(NATIVE_MODELS)}")
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    built = []
-    for name in names:
-        xml = model_description(name)
-        with tempfile.TemporaryDirectory(prefix=f"npc_native_{name}_") as tmp:
-            tmp = Path(tmp)
-            stage_sources(name, tmp / "sources", xml)
-            (tmp / "modelDescription.xml").write_text(xml, encoding="utf-8")
-            for platform in platforms:
-                compile_binary(name, platform, tmp / "sources", tmp / "binaries" / platform)
-            target = dest / f"{name}.fmu"
-            partial = target.with_suffix(".fmu.part")
-            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
-                for path in sorted(tmp.rglob("*")):
-                    if path.is_file():
-                        z.write(path, path.relative_to(tmp).as_posix())
-            os.replace(partial, target)
-        built.append(target)
-    return built
+    # the declarations import the Python adapters: here, in this thread; the compilers
+    # then run one model per core
+    declared = [(name, model_description(name), model_summary(name)) for name in names]
+    with ThreadPoolExecutor(max_workers=max(1, min(len(names), os.cpu_count() or 1))) as pool:
+        futures = [pool.submit(_build_one, name, xml, summary, platforms, dest)
+                   for name, xml, summary in declared]
+        return [future.result() for future in futures]
+
+
+def _build_one(name: str, xml: str, summary: str, platforms: Sequence[str],
+               dest: Path) -> Path:
+    with tempfile.TemporaryDirectory(prefix=f"npc_native_{name}_") as tmp:
+        folder = Path(tmp) / "fmu"
+        guid = content_guid(_members(name, xml, platforms, summary, folder))  # empty GUID
+        final = normalise_model_description(xml.encode("utf-8"), guid).decode("utf-8")
+        entries = _members(name, final, platforms, summary, folder)
+    return write_fmu(dest / f"{name}.fmu", entries, guid=guid)

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Mapping, Optional, Tuple
 
 __all__ = ["ZIP_DATE", "adapter_root", "adapter_summary", "content_guid", "finish_fmu",
-           "fmu_entries", "normalise_model_description", "write_fmu"]
+           "fmu_entries", "normalise_model_description", "with_documentation", "write_fmu"]
 
 #: Timestamp of every member: the earliest date a zip file can carry.
 ZIP_DATE: Tuple[int, int, int, int, int, int] = (1980, 1, 1, 0, 0, 0)
@@ -84,7 +84,7 @@ def _order(name: str) -> Tuple[int, str]:
 
 
 def write_fmu(target: Path, entries: Mapping[str, bytes],
-              executable: Optional[set] = None) -> Path:
+              executable: Optional[set] = None, guid: Optional[str] = None) -> Path:
     """Write the FMU ``target`` from ``entries`` (arcname -> bytes), reproducibly.
 
     Parameters
@@ -93,9 +93,13 @@ def write_fmu(target: Path, entries: Mapping[str, bytes],
         The ``.fmu`` file to write (its folder is created).
     entries : mapping of str to bytes
         Every member; must hold ``modelDescription.xml``. Its GUID is replaced by
-        :func:`content_guid` and its ``generationDateAndTime`` removed.
+        ``guid`` and its ``generationDateAndTime`` removed.
     executable : set of str, optional
         Members stored with mode 0755; default: everything under ``binaries/``.
+    guid : str, optional
+        The GUID; default :func:`content_guid` of ``entries``. A native FMU compiles its
+        GUID into its binaries, so it passes the content GUID of its members as built
+        with an empty GUID (:func:`taylor_npc.fmi.native.build_native`).
 
     Returns
     -------
@@ -106,7 +110,7 @@ def write_fmu(target: Path, entries: Mapping[str, bytes],
         raise ValueError(f"{target}: no {MODEL_DESCRIPTION} among the FMU's files")
     entries = dict(entries)
     entries[MODEL_DESCRIPTION] = normalise_model_description(
-        entries[MODEL_DESCRIPTION], content_guid(entries))
+        entries[MODEL_DESCRIPTION], content_guid(entries) if guid is None else guid)
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(target.name + ".partial")
@@ -147,17 +151,22 @@ def adapter_summary(script: Path) -> str:
     return ast.get_docstring(ast.parse(Path(script).read_text(encoding="utf-8"))) or ""
 
 
+def with_documentation(entries: Mapping[str, bytes], summary: str = "") -> dict:
+    """``entries`` with any ``documentation/`` replaced by ``documentation/index.html``
+    generated from the model description and ``summary``
+    (:func:`taylor_npc.fmi.documentation.documentation_html`)."""
+    from .documentation import documentation_html
+
+    out = {n: d for n, d in entries.items() if not n.startswith("documentation/")}
+    out["documentation/index.html"] = documentation_html(
+        normalise_model_description(out[MODEL_DESCRIPTION]), summary)
+    return out
+
+
 def finish_fmu(entries: Mapping[str, bytes], target: Path, summary: str = "") -> Path:
     """Write the product's FMU ``target`` from its members ``entries`` (arcname -> bytes).
 
-    The one place the final zip of every FMU is written: replaces any
-    ``documentation/`` by ``documentation/index.html`` generated from the model
-    description and ``summary`` (:func:`taylor_npc.fmi.documentation.documentation_html`)
-    and writes reproducibly (:func:`write_fmu`).
+    The one place the final zip of every pythonfmu FMU is written: its generated
+    documentation (:func:`with_documentation`), written reproducibly (:func:`write_fmu`).
     """
-    from .documentation import documentation_html
-
-    entries = {n: d for n, d in entries.items() if not n.startswith("documentation/")}
-    entries["documentation/index.html"] = documentation_html(
-        normalise_model_description(entries[MODEL_DESCRIPTION]), summary)
-    return write_fmu(target, entries)
+    return write_fmu(target, with_documentation(entries, summary))
