@@ -29,8 +29,10 @@ Coverage
 """
 from __future__ import annotations
 
+import ctypes
 import itertools
 import math
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 from typing import Dict, FrozenSet, List, Optional, Tuple
@@ -42,7 +44,7 @@ pytest.importorskip("fmpy")
 from fmpy import read_model_description  # noqa: E402
 
 from conftest import report  # noqa: E402
-from taylor_npc.fmi.native import NATIVE_MODELS  # noqa: E402
+from taylor_npc.fmi.native import CFLAGS, NATIVE, NATIVE_MODELS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEMS = ROOT / "studies" / "systems"
@@ -312,3 +314,91 @@ def test_every_parameter_changes_the_native_closed_loop(system, loops):
            + "; ".join(f"{k}: {w}" for k, w in how.items() if not w.startswith("reverted in []")))
     assert not missing, ("declared parameters that change nothing in the native closed "
                          f"loop ({system}): {', '.join(missing)}")
+
+
+# ------------------------------------------------ the observer's options, one sample
+@pytest.fixture(scope="module")
+def core(tmp_path_factory):
+    """``npc_core.c`` as a shared library, with the native build's flags (and a stand-in
+    for the glue's npc_fail)."""
+    out = tmp_path_factory.mktemp("npc_core")
+    stub = out / "stub.c"
+    stub.write_text('#include "npc_status.h"\nint npc_fail(npc_instance *c, const char *f, '
+                    '...) { (void)c; (void)f; return 1; }\n')
+    lib = out / "libnpc_core.so"
+    subprocess.run(["gcc", *CFLAGS, "-Werror", "-fPIC", "-shared", f"-I{NATIVE / 'src'}",
+                    str(NATIVE / "src" / "npc_core.c"), str(stub), "-o", str(lib), "-lm"],
+                   check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def test_observer_options_in_c_equal_the_core_to_the_bit(core, rng):
+    """One sample of the observer (33), sub-steps fixed or automatic, the line or the
+    cubic, with 2 to 4 measurements: ``npc_observer_polynomial`` and
+    ``npc_observer_advance`` against ``GauthierObserver.advance_history``. The gains
+    L = S^-1 C^T are set to the core's (its linear solve differs from the closed form
+    [2 theta, theta^2] in the last bit), so that this compares the discretisation."""
+    from taylor_npc.control.arm_model import ArmParameters
+    from taylor_npc.control.observer import GauthierObserver
+
+    class Params(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_double) for n in ArmParameters.names()]
+
+    class Observer(ctypes.Structure):
+        _fields_ = [("L1", ctypes.c_double), ("L2", ctypes.c_double),
+                    ("substeps", ctypes.c_int), ("cubic", ctypes.c_int),
+                    ("model", ctypes.c_double * 8)]
+
+    doubles = lambda v: (ctypes.c_double * len(v))(*v)  # noqa: E731
+    model = ArmParameters()
+    params = Params(*[getattr(model, n) for n in ArmParameters.names()])
+    cases = 0
+    for _ in range(60):
+        theta, Ts = 10 ** rng.uniform(1, 2.7), 10 ** rng.uniform(-4, -2)
+        t0 = rng.uniform(0, 3)
+        hist = [[0.1 + np.sin(2 * (t0 + k * Ts)), 0.1 + np.cos(3 * (t0 + k * Ts))]
+                for k in range(int(rng.integers(2, 5)))]
+        x_hat = [*(np.array(hist[-2]) + rng.normal(0, 1e-3, 2)), *rng.normal(0, 2, 2)]
+        tau = rng.normal(0, 300, 2).tolist()
+        for substeps in (0, 1, 3, 7):
+            for cubic in (False, True):
+                py = GauthierObserver(model, theta, substeps=substeps,
+                                      interpolation="cubic" if cubic else "linear")
+                expected = py.advance_history(x_hat, hist, tau, Ts)
+                o = Observer()
+                assert core.npc_observer_init(None, ctypes.byref(o), ctypes.c_double(theta),
+                                              ctypes.c_double(Ts), ctypes.byref(params)) == 0
+                assert core.npc_observer_options(None, ctypes.byref(o),
+                                                 ctypes.c_double(substeps), int(cubic)) == 0
+                assert o.substeps == py.substeps(Ts) and o.cubic == int(cubic)
+                o.L1, o.L2 = py.L1, py.L2
+                poly, out = (ctypes.c_double * 8)(), (ctypes.c_double * 4)()
+                core.npc_observer_polynomial(doubles([v for y in hist for v in y]),
+                                             len(hist), int(cubic), poly)
+                expected_poly = py.measurement_polynomial(hist, py.interpolation)
+                assert list(poly) == [c for joint in expected_poly for c in joint]
+                assert core.npc_observer_advance(None, ctypes.byref(o), doubles(x_hat), poly,
+                                                 doubles(tau), ctypes.c_double(Ts), out) == 0
+                assert list(out) == expected, (theta, Ts, substeps, cubic, len(hist))
+                cases += 1
+    report("observer samples equal to the bit (C against the core)", cases)
+
+
+@pytest.mark.parametrize("twins", ["python", "native"])
+@pytest.mark.parametrize("value, words", [
+    (2.5, "observer_substeps must be an integer >= 0, got 2.5"),
+    (1e6, "observer_substeps = 1000000 is more than 100000")])
+def test_a_bad_observer_substeps_fails_initialisation_naming_it(fmus, native_fmus, twins,
+                                                                value, words):
+    """Both twins refuse a fractional count with the same words; only the native one
+    bounds it (an int must hold it), the Python twin takes a million sub-steps."""
+    from fmpy_tools import ERROR, OK, Instance
+
+    fmu = Instance((native_fmus if twins == "native" else fmus)["ArmController"], "substeps")
+    status = fmu.initialize(observer_substeps=value)
+    if twins == "python" and value == 1e6:
+        assert status == OK
+    else:
+        assert status == ERROR
+        assert any(words in m for m in fmu.errors()), fmu.errors()
+    fmu.free()

@@ -15,6 +15,10 @@ What a stock pythonfmu build varies and how :func:`write_fmu` fixes it:
 * zip members: written in sorted order (``modelDescription.xml`` first), each dated
   1980-01-01 00:00:00 (the zip format's epoch), mode 0644 (0755 for ``binaries/``),
   deflated at a fixed level.
+
+The native twins (:mod:`taylor_npc.fmi.native`) are written by :func:`write_fmu` too,
+with :func:`with_documentation`; their GUID is compiled into their binaries, so the
+build passes it (the content GUID of the members as built with an empty GUID).
 """
 from __future__ import annotations
 
