@@ -109,6 +109,10 @@ def cmd_run(args: argparse.Namespace) -> int:
               "run the same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(summary_table(study, outcome))
+    from ..studies.optimize import summary_lines  # the best trial of an optimisation
+
+    for line in summary_lines(outcome.out_dir) if "optimize" in study.design else []:
+        print(line)
     return EXIT_FAILED_RUNS if outcome.n_failed else EXIT_OK
 
 

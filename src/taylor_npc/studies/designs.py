@@ -14,6 +14,11 @@ A design is a mapping with exactly one key:
     the study's seed, so a sample is the same on every machine.
 ``product: [DESIGN, ...]``
     Cartesian product of designs, e.g. mismatch cases x integral action x h values.
+``optimize: {parameters, objectives, constraints, trials, batch, sampler, seed, baselines}``
+    No fixed cases: an optimiser (:mod:`taylor_npc.studies.optimize`) chooses each
+    trial's values from the results of the trials before it. Only at the top level.
+    This module turns a trial's values into a :class:`Case` (:func:`trial_case`) and
+    reads the constraints (:func:`parse_constraint`).
 
 A RANGE is a list of values, a single value, ``{start, stop, num, scale}`` (``num``
 points, ends included, ``scale: log`` for geometric spacing) or ``{start, stop, step}``.
@@ -25,6 +30,8 @@ from __future__ import annotations
 
 import inspect
 import itertools
+import math
+import re
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
@@ -34,7 +41,11 @@ from scipy.stats import qmc
 
 from .backends import Group
 
-__all__ = ["Case", "expand_design", "range_values"]
+__all__ = ["Case", "expand_design", "range_values", "Constraint", "parse_constraint",
+           "trial_case", "probe_cases", "OPTIMIZE"]
+
+#: The design kind whose cases an optimiser chooses while the study runs.
+OPTIMIZE = "optimize"
 
 
 @dataclass(frozen=True)
@@ -177,4 +188,95 @@ def expand_design(
     if kind == "product":
         factors = [expand_design(d, groups, seed) for d in body]
         return [_combine(combo) for combo in itertools.product(*factors)]
+    if kind == OPTIMIZE:
+        raise ValueError("an optimize design has no fixed cases: its trials are chosen while "
+                         "the study runs (taylor_npc.studies.optimize)")
     raise ValueError(f"unknown design kind {kind!r}")
+
+
+# --- optimize -----------------------------------------------------------------------------
+
+_CONSTRAINT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=)\s*"
+                         r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*$")
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """``metric <= limit`` or ``metric >= limit`` on a metric of the study.
+
+    Attributes
+    ----------
+    metric : str
+    op : str
+        ``"<="`` or ``">="``.
+    limit : float
+    """
+
+    metric: str
+    op: str
+    limit: float
+
+    @property
+    def text(self) -> str:
+        return f"{self.metric} {self.op} {self.limit:g}"
+
+    def violation(self, metrics: Mapping[str, float]) -> float:
+        """Optuna's convention: <= 0 when met, else by how much it is missed; inf when
+        the metric is missing or not finite (a run that cannot show it meets nothing)."""
+        v = float(metrics.get(self.metric, math.nan))
+        if not math.isfinite(v):
+            return math.inf
+        return v - self.limit if self.op == "<=" else self.limit - v
+
+    def met(self, metrics: Mapping[str, float]) -> bool:
+        return self.violation(metrics) <= 0.0
+
+
+def parse_constraint(text: Any) -> Constraint | None:
+    """A :class:`Constraint` from ``"tau_max <= 1000"``; None when it is not one."""
+    m = _CONSTRAINT.match(text) if isinstance(text, str) else None
+    if m is None:
+        return None
+    limit = float(m.group(3))
+    return Constraint(m.group(1), m.group(2), limit) if math.isfinite(limit) else None
+
+
+def trial_case(parameters: Mapping[str, Mapping[str, Any]], values: Mapping[str, Any],
+               groups: Mapping[str, Group]) -> Case:
+    """The case one trial runs: what its values set, labelled by the optimiser's names.
+
+    Parameters
+    ----------
+    parameters : mapping
+        The ``optimize.parameters`` of a (validated) study: name -> ``{low, high, scale,
+        type, step}`` or ``{choices}``, either with ``sets: [parameter, ...]`` when the
+        name is one of its own (``R`` setting ``controller.R_11`` and ``R_22``).
+    values : mapping
+        One value per name (a number, or a group's level name).
+    groups : mapping of str to Group
+
+    Returns
+    -------
+    Case
+    """
+    out = Case()
+    for name, spec in parameters.items():
+        v = values[name]
+        if "sets" in spec:
+            out = out.merged(Case({p: float(v) for p in spec["sets"]}, {name: float(v)}))
+        else:
+            out = out.merged(_point(name, v, groups))
+    return out
+
+
+def probe_cases(body: Mapping[str, Any], groups: Mapping[str, Group]) -> list[Case]:
+    """Cases that validation checks against the system before an optimisation starts:
+    each end of every range, every choice, every baseline."""
+    params = body.get("parameters", {})
+    out = []
+    for name, spec in params.items():
+        ends = spec["choices"] if "choices" in spec else [spec["low"], spec["high"]]
+        out += [trial_case({name: spec}, {name: v}, groups) for v in ends]
+    for values in (body.get("baselines") or {}).values():
+        out.append(trial_case(params, values, groups))
+    return out

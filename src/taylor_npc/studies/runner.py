@@ -1,5 +1,8 @@
 """Running a study: plan, execute locally or on Dask, archive, resume.
 
+An ``optimize`` design is one branch: :mod:`~taylor_npc.studies.optimize` asks
+Optuna for trials and runs them on the same executors, archive, lock and index.
+
 The parts, one module each: :mod:`~taylor_npc.studies.plan` (the runs and their
 content-derived ids), :mod:`~taylor_npc.studies.execute` (one run, executed and
 archived), :mod:`~taylor_npc.studies.local_executor` and
@@ -20,7 +23,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Callable, Iterator
 
 from ..archive import runs as archive
 from ..common.limits import RUN_TIMEOUT_S
@@ -33,6 +36,7 @@ from .index import RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, scan_fin
 from .local_executor import run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
+from .optimize import is_optimization, run_optimization
 from .plan import PlannedRun, fmu_hashes, plan_runs, run_id
 from .progress import Progress, summary_table
 from .schema import Study
@@ -95,7 +99,8 @@ def run_study(
     timeout = float(run_timeout if run_timeout is not None
                     else study.executor.get("run_timeout", RUN_TIMEOUT_S))
     scheduler = scheduler or study.executor.get("scheduler")
-    plan = plan_runs(study)
+    optimizing = is_optimization(study)
+    plan = [] if optimizing else plan_runs(study)  # an optimisation plans as it goes
     client = connect_dask(scheduler) if scheduler else None  # before anything is written
     try:
         runs_dir = _prepare_dir(out_dir)
@@ -107,6 +112,12 @@ def run_study(
     previous = _stop_signals_interrupt()
     try:
         try:
+            if optimizing:
+                return run_optimization(
+                    study, out_dir, runs_dir, _executor(study, client, workers, timeout, lock),
+                    lambda todo: _make_tasks(study, todo, runs_dir),
+                    lambda path, status: _metrics_from_file(study, path, status),
+                    retry_failed, stream, t_start)
             return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
                                retry_failed, stream, timeout, t_start)
         except OSError as exc:
@@ -208,10 +219,8 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
 
     tasks = _make_tasks(study, todo, runs_dir)
     progress = Progress(len(plan), len(plan) - len(todo), stream)
-    workers = workers or study.executor.get("workers") or os.cpu_count() or 1
     if tasks:
-        it = (run_dask(tasks, client, timeout) if client is not None
-              else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
+        it = _executor(study, client, workers, timeout, lock)(tasks)
         last_index = time.monotonic()
         clean = False
         try:
@@ -237,6 +246,20 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                      f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
                      " failed; --retry-failed runs those again)\n")
     return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
+
+
+def _executor(study: Study, client: Any, workers: int | None, timeout: float,
+              lock: OutputLock) -> Callable[[list[RunTask]], Iterator[Any]]:
+    """``execute(tasks)``: the tasks on the Dask cluster of ``client``, else on local
+    worker processes (``workers``, the study's ``executor.workers``, or one per CPU)."""
+    n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
+
+    def execute(tasks: list[RunTask]) -> Iterator[Any]:
+        if client is not None:
+            return run_dask(tasks, client, timeout)
+        return run_local(tasks, max(1, min(n, len(tasks))), timeout, lock.fd)
+
+    return execute
 
 
 def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:

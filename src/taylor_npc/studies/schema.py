@@ -21,8 +21,8 @@ Study file layout
       payload:
         parameters: [delta_m2, delta_l2, delta_I2]
         levels: {nominal: [0, 0, 0], paper: [5, 0.3, 0.1666667]}
-    design:                             # see :mod:`taylor_npc.studies.designs`
-      product:
+    design:                             # see :mod:`taylor_npc.studies.designs`;
+      product:                          # or optimize: (:mod:`taylor_npc.studies.optimize`)
         - grid: {payload: [nominal, paper]}
         - grid: {h: {start: 0.005, stop: 0.02, num: 4}}
     metrics:                            # see :mod:`taylor_npc.studies.metrics`
@@ -46,7 +46,11 @@ from .backends import Group, System, backend_names, backend_spec_schemas, resolv
 
 __all__ = ["StudyError", "Study", "load_study", "build_schema"]
 
-DESIGN_KINDS = ("grid", "zip", "list", "random", "lhs", "sobol", "product")
+DESIGN_KINDS = ("grid", "zip", "list", "random", "lhs", "sobol", "product", "optimize")
+#: The samplers of an ``optimize`` design (Optuna's TPE, CMA-ES, NSGA-II, random).
+SAMPLERS = ("tpe", "cmaes", "nsga2", "random")
+#: Trials asked together when ``optimize.batch`` is not given.
+DEFAULT_BATCH = 4
 METRIC_TYPES = (
     "rms_error",
     "max_error",
@@ -157,6 +161,7 @@ def build_schema(
             },
         },
     }
+    optimize = _optimize_schema()
     design = {
         "type": "object",
         "minProperties": 1,
@@ -181,6 +186,7 @@ def build_schema(
             "lhs": sampler,
             "sobol": sampler,
             "product": {"type": "array", "minItems": 1, "items": {"$ref": "#/$defs/design"}},
+            "optimize": optimize,
         },
     }
     sig = {"type": "string"}
@@ -335,6 +341,196 @@ def build_schema(
             "metric": metric,
         },
     }
+
+
+def _optimize_schema() -> dict[str, Any]:
+    """Schema of an ``optimize`` design; names and values are checked in
+    :func:`_optimize_checks` (a key may be a parameter, a group or a name of its own)."""
+    param = {
+        "type": "object",
+        "additionalProperties": False,
+        "properties": {
+            "low": _NUM,
+            "high": _NUM,
+            "scale": {"enum": ["linear", "log"]},
+            "type": {"enum": ["float", "int"]},
+            "step": {"type": "number", "exclusiveMinimum": 0},
+            "choices": {"type": "array", "minItems": 1,
+                        "items": {"type": ["number", "string"],
+                                  "x-error-type": "a number or a group level name"}},
+            "sets": {"type": "array", "minItems": 1, "items": {"type": "string"}},
+        },
+        "oneOf": [
+            {"required": ["low", "high"], "not": {"required": ["choices"]}},
+            {"required": ["choices"],
+             "not": {"anyOf": [{"required": [k]} for k in ("low", "high", "scale", "type", "step")]}},
+        ],
+        "x-error-oneOf": "give 'low' and 'high' (a range, with 'scale', 'type', 'step') or "
+                         "'choices' (a list)",
+    }
+    sampler_obj = {
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["name"],
+        "properties": {
+            "name": {"enum": list(SAMPLERS)},
+            "startup_trials": {"type": "integer", "minimum": 0},
+            "population": {"type": "integer", "minimum": 2},
+        },
+    }
+    return {
+        "type": "object",
+        "additionalProperties": False,
+        "required": ["parameters", "objectives", "trials"],
+        "properties": {
+            "parameters": {"type": "object", "minProperties": 1,
+                           "additionalProperties": param},
+            "objectives": {"type": "object", "minProperties": 1,
+                           "additionalProperties": {"enum": ["minimize", "maximize"]}},
+            "constraints": {"type": "array", "items": {"type": "string"}},
+            "trials": {"type": "integer", "minimum": 1},
+            "batch": {"type": "integer", "minimum": 1},
+            "sampler": {"if": {"type": "string"}, "then": {"enum": list(SAMPLERS)},
+                        "else": sampler_obj},
+            "seed": {"type": "integer", "minimum": 0},
+            "baselines": {
+                "type": "object",
+                "propertyNames": _NAME,
+                "additionalProperties": {
+                    "type": "object",
+                    "minProperties": 1,
+                    "additionalProperties": {"type": ["number", "string"],
+                                             "x-error-type": "a number or a group level name"},
+                },
+            },
+        },
+    }
+
+
+def _optimize_checks(body: Mapping[str, Any], path: Path_, groups: Mapping[str, Group],
+                     params: set[str], metrics: Mapping[str, Any],
+                     claim: Any) -> list[tuple[Path_, bool, str]]:
+    """What the schema of an ``optimize`` design cannot say (names, ranges, baselines)."""
+    from .designs import parse_constraint
+
+    out: list[tuple[Path_, bool, str]] = []
+    specs = body.get("parameters") if isinstance(body.get("parameters"), dict) else {}
+    owner: dict[str, str] = {}  # parameter -> the optimiser's name that sets it
+
+    def own(member: str, name: str, where: Path_) -> None:
+        if member in owner and owner[member] != name:
+            out.append((where, True, f"{member!r} is already set by "
+                        f"{format_path(path + ('parameters', owner[member]))}"))
+        owner.setdefault(member, name)
+
+    for name, spec in specs.items():
+        p = path + ("parameters", name)
+        if not isinstance(spec, dict):
+            continue
+        sets = spec.get("sets")
+        members = (sets if sets is not None else
+                   groups[name].parameters if name in groups else [name])
+        for member in members:
+            if isinstance(member, str):
+                own(member, name, p)
+        if sets is not None:
+            if name in params or name in groups or name == SEED_KEY:
+                out.append((p, True, f"{name!r} is a parameter or group of the system; 'sets' "
+                            "goes with a name of its own"))
+            for i, member in enumerate(sets):
+                if member not in params:
+                    out.append((p + ("sets", i), False, f"unknown parameter {member!r}"))
+                else:
+                    claim(member, p + ("sets", i))
+        elif name in groups:
+            claim(name, p)
+            if "choices" not in spec:
+                out.append((p, True, f"group {name!r} takes 'choices' (level names), not a range"))
+        elif name in params:
+            claim(name, p)
+        else:
+            out.append((p, True, f"unknown parameter {name!r} (a name of its own needs "
+                        "'sets: [parameter, ...]')"))
+        if "choices" in spec:
+            choices = spec["choices"]
+            if len({str(c) for c in choices}) != len(choices):
+                out.append((p + ("choices",), False, "a choice is listed twice"))
+            for i, c in enumerate(choices):
+                if name in groups and sets is None:
+                    if not isinstance(c, str) or c not in groups[name].levels:
+                        levels = ", ".join(sorted(groups[name].levels)) or "none defined"
+                        out.append((p + ("choices", i), False, f"group {name!r} has no level "
+                                    f"{c!r} (levels: {levels})"))
+                elif isinstance(c, str):
+                    out.append((p + ("choices", i), False, f"{name!r} takes numbers, got "
+                                f"string {c!r}"))
+        elif "low" in spec and "high" in spec:
+            low, high = spec["low"], spec["high"]
+            if not high > low:
+                out.append((p, False, f"empty range: high {high} <= low {low}"))
+            elif spec.get("scale") == "log" and low <= 0:
+                out.append((p, False, "a log range needs low > 0"))
+            if spec.get("type") == "int":
+                for k in ("low", "high", "step"):
+                    if k in spec and not float(spec[k]).is_integer():
+                        out.append((p + (k,), False, f"an int range takes whole numbers, got "
+                                    f"{spec[k]}"))
+            if "step" in spec and spec.get("scale") == "log":
+                out.append((p + ("step",), False, "'step' works with a linear scale only"))
+    objectives = body.get("objectives") if isinstance(body.get("objectives"), dict) else {}
+    known = ", ".join(sorted(metrics)) or "none: add a 'metrics' section"
+    for m in objectives:
+        if m not in metrics:
+            out.append((path + ("objectives", m), True, f"no metric named {m!r} (metrics: {known})"))
+    for i, text in enumerate(body.get("constraints") or []):
+        c = parse_constraint(text)
+        if c is None:
+            out.append((path + ("constraints", i), False, "expected 'METRIC <= NUMBER' or "
+                        f"'METRIC >= NUMBER', got {text!r}"))
+        elif c.metric not in metrics:
+            out.append((path + ("constraints", i), False, f"no metric named {c.metric!r} "
+                        f"(metrics: {known})"))
+    sampler = body.get("sampler", "tpe")
+    sname = sampler.get("name") if isinstance(sampler, dict) else sampler
+    if sname == "cmaes" and len(objectives) > 1:
+        out.append((path + ("sampler",), False, f"CMA-ES optimises one objective; these are "
+                    f"{len(objectives)} (use nsga2 or tpe)"))
+    if isinstance(sampler, dict) and "population" in sampler and sname not in ("cmaes", "nsga2"):
+        out.append((path + ("sampler", "population"), True, "'population' is for cmaes and nsga2"))
+    if isinstance(sampler, dict) and "startup_trials" in sampler and sname not in ("tpe", "cmaes"):
+        out.append((path + ("sampler", "startup_trials"), True,
+                    "'startup_trials' is for tpe and cmaes"))
+    baselines = body.get("baselines") if isinstance(body.get("baselines"), dict) else {}
+    for bname, values in baselines.items():
+        p = path + ("baselines", bname)
+        if not isinstance(values, dict):
+            continue
+        for name in specs:
+            if name not in values:
+                out.append((p, True, f"baseline {bname!r} gives no value for {name!r} (a "
+                            "baseline is a complete trial)"))
+        for name, v in values.items():
+            spec = specs.get(name)
+            if not isinstance(spec, dict):
+                out.append((p + (name,), True, f"{name!r} is not a parameter of this "
+                            f"optimisation ({', '.join(specs)})"))
+            elif "choices" in spec:
+                if v not in spec["choices"]:
+                    out.append((p + (name,), False, f"{v!r} is not one of the choices "
+                                f"{spec['choices']}"))
+            elif isinstance(v, str):
+                out.append((p + (name,), False, f"{name!r} takes a number, got string {v!r}"))
+            elif ("low" in spec and "high" in spec and spec["low"] < spec["high"]
+                  and not spec["low"] <= v <= spec["high"]):
+                out.append((p + (name,), False, f"{v:g} is outside [{spec['low']:g}, "
+                            f"{spec['high']:g}]"))
+            elif spec.get("type") == "int" and not float(v).is_integer():
+                out.append((p + (name,), False, f"{name!r} is an int range, got {v}"))
+    trials = body.get("trials")
+    if isinstance(trials, int) and len(baselines) > trials:
+        out.append((path + ("trials",), False, f"{trials} trials cannot hold the "
+                    f"{len(baselines)} baselines"))
+    return out
 
 
 _TYPE_NAMES = {
@@ -559,7 +755,14 @@ def _semantic_checks(
                     out.append((p, False, "a log range needs low > 0"))
         elif kind == "product" and isinstance(body, list):
             for i, item in enumerate(body):
+                if isinstance(item, dict) and "optimize" in item:
+                    out.append((sub + (i, "optimize"), True, "an optimize design is the whole "
+                                "design of a study, not a factor of a product"))
+                    continue
                 check_design(item, sub + (i,), seen)
+        elif kind == "optimize" and isinstance(body, dict):
+            out.extend(_optimize_checks(body, sub, groups, params,
+                                        data.get("metrics") or {}, claim))
 
     check_design(data.get("design"), ("design",), {})
     for key, v in (data.get("parameters") or {}).items():
@@ -616,6 +819,8 @@ def design_size(d: Mapping[str, Any], groups: Mapping[str, Group]) -> float:
         return float(len(body))
     if kind in ("random", "lhs", "sobol"):
         return float(body["n"])
+    if kind == "optimize":
+        return float(body["trials"])
     return math.prod(design_size(x, groups) for x in body)
 
 
@@ -627,7 +832,7 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
     run's time span must be non-empty and not exceed ``max_samples``; a metric window
     must lie inside the run.
     """
-    from .designs import expand_design
+    from .designs import expand_design, probe_cases
 
     out: list[tuple[Path_, bool, str]] = []
     types = getattr(system, "parameter_types", lambda: {})()
@@ -642,7 +847,11 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
 
     seen: set[tuple[str, float]] = set()
     spans: set[tuple[float, float, float]] = set()
-    cases = [c.parameters for c in expand_design(data["design"], groups, int(data.get("seed", 0)))]
+    design = data["design"]
+    # An optimisation has no fixed cases: the ends of its ranges, its choices and its
+    # baselines are what the system is checked against.
+    cases = [c.parameters for c in (probe_cases(design["optimize"], groups) if "optimize" in design
+                                    else expand_design(design, groups, int(data.get("seed", 0))))]
     for values in [fixed] + [{**fixed, **c} for c in cases]:  # a fixed value the design
         # overrides is as meaningless when it is out of range
         for key, v in values.items():

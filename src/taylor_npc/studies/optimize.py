@@ -1,0 +1,641 @@
+"""Optimisation studies: Optuna chooses the trials of an ``optimize`` design while it runs.
+
+Study file::
+
+    design:
+      optimize:
+        parameters:                        # what the optimiser varies
+          R: {sets: [controller.R_11, controller.R_22], low: 1.0e-14, high: 1.0e-8, scale: log}
+          controller.theta: {low: 10, high: 200}
+          controller.observer_substeps: {low: 1, high: 8, type: int}
+          mismatch: {choices: [nominal, paper]}
+        objectives: {e_ss: minimize}       # metrics of the study, each with a direction
+        constraints: ["tau_max <= 1000"]   # on metrics of the study
+        trials: 40
+        batch: 4                           # trials asked together (default 4)
+        sampler: tpe                       # tpe | cmaes | nsga2 | random, or {name, startup_trials, population}
+        seed: 0                            # default: the study's seed
+        baselines:                         # the first trials, compared with the best in the report
+          printed: {R: 1.0e-8, controller.theta: 50, controller.observer_substeps: 1, mismatch: paper}
+
+Every trial is an ordinary run of the study: its run id comes from its complete
+parameter values (a trial with the values of an archived run reuses that run's file),
+it executes on the same executors (local pool, Dask), is archived in ``runs/<id>.mcap``
+(its ``run`` record labels it with the trial number, its ``study`` record carries the
+optimisation) and is a row of ``summary.csv``. The optimiser's state is Optuna's
+journal ``DIR/optuna.journal`` (``optuna-dashboard DIR/optuna.journal`` shows it);
+``DIR/optimization.json`` is the derived index the report reads (trials, feasibility,
+the best trial or the Pareto front, parameter importances).
+
+Determinism and resumption
+--------------------------
+Optuna's samplers keep their random state in memory, so a process that resumes a study
+would not continue the random stream of the one that was killed. Here every draw is
+reproducible from the journal instead:
+
+* trials are asked ``batch`` at a time, run (in parallel), then told in trial-number
+  order; the next batch is asked only when the whole batch is told;
+* each draw uses a sampler made afresh with a seed derived from (seed, trial number,
+  what it draws: the joint sample, or one parameter), so a suggestion depends only on
+  the seed, its trial number and the trials told (and asked) before it; never on
+  timing, the number of workers, the executor or the process that asks;
+* on a restart, a trial left ``RUNNING`` is completed from its run file when the run
+  finished, else its run (same parameters, same trial number) is executed again; a
+  trial whose parameters were being drawn at the kill gets the rest of them, drawn as
+  they would have been.
+
+The trials of an uninterrupted and of an interrupted-and-resumed optimisation are
+therefore the same, on the local pool and on Dask, with any number of workers
+(``tests/studies/test_optimize*.py``). What does change them: the batch size, a run
+that fails by the wall-clock limit (``executor.run_timeout`` depends on the machine),
+and other versions of Optuna or numpy.
+
+A change of the study's inputs (system, FMUs, fixed parameters, metrics, any key of
+``optimize`` but ``trials``) starts another Optuna study in the same journal, named by
+a hash of those inputs; its trials reuse the archived runs whose ids they hit. Raising
+``trials`` continues the same optimisation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+import warnings
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from ..common.records import canonical_json, jsonable
+from .designs import OPTIMIZE, Constraint, parse_constraint, trial_case
+from .errors import StudyDirError
+from .execute import Outcome, RunTask
+from .index import StudyOutcome, atomic_write_text, entry, scan_finished, write_index
+from .plan import PlannedRun, fmu_hashes, run_id
+from .progress import Progress
+from .schema import DEFAULT_BATCH, Study
+
+__all__ = ["JOURNAL", "RECORD", "Optimization", "is_optimization", "run_optimization",
+           "read_record", "summary_lines"]
+
+#: Optuna's journal (the optimiser's state) in the output folder.
+JOURNAL = "optuna.journal"
+#: The optimisation's index, rebuilt from the journal after every batch.
+RECORD = "optimization.json"
+
+_DEFAULT_STARTUP = {"tpe": 10, "cmaes": 1}
+_DEFAULT_POPULATION = {"nsga2": 50}
+
+
+def is_optimization(study: Study) -> bool:
+    """True for a study whose design is ``optimize``."""
+    return OPTIMIZE in study.design
+
+
+@dataclass(frozen=True)
+class Optimization:
+    """The ``optimize`` design of a validated study.
+
+    Attributes
+    ----------
+    parameters : dict
+        Name -> range or choices, as in the study file.
+    objectives : list of (metric, direction)
+    constraints : list of Constraint
+    trials, batch, seed : int
+    sampler : str
+        ``tpe``, ``cmaes``, ``nsga2`` or ``random``.
+    sampler_options : dict
+        ``startup_trials``, ``population`` as given.
+    baselines : dict
+        Name -> values of every parameter; the first trials, in this order.
+    """
+
+    parameters: dict[str, dict[str, Any]]
+    objectives: list[tuple[str, str]]
+    constraints: list[Constraint]
+    trials: int
+    batch: int
+    sampler: str
+    sampler_options: dict[str, int]
+    seed: int
+    baselines: dict[str, dict[str, Any]]
+
+    @classmethod
+    def of(cls, study: Study) -> "Optimization":
+        body = study.design[OPTIMIZE]
+        sampler = body.get("sampler", "tpe")
+        name = sampler["name"] if isinstance(sampler, dict) else sampler
+        options = {k: int(v) for k, v in sampler.items() if k != "name"} if isinstance(sampler, dict) else {}
+        constraints = [parse_constraint(c) for c in body.get("constraints") or []]
+        assert all(c is not None for c in constraints)  # validated by the schema
+        return cls(dict(body["parameters"]), list(body["objectives"].items()), constraints,
+                   int(body["trials"]), int(body.get("batch", DEFAULT_BATCH)), name, options,
+                   int(body.get("seed", study.seed)), dict(body.get("baselines") or {}))
+
+    @property
+    def directions(self) -> list[str]:
+        return [d for _, d in self.objectives]
+
+    def settings(self) -> dict[str, Any]:
+        """Everything that decides the trials (``trials`` only decides how many)."""
+        return {"parameters": self.parameters, "objectives": self.objectives,
+                "constraints": [c.text for c in self.constraints], "batch": self.batch,
+                "sampler": self.sampler, "sampler_options": self.sampler_options,
+                "seed": self.seed, "baselines": self.baselines}
+
+    def study_name(self, study: Study) -> str:
+        """The Optuna study: the study's name and a hash of every input of its trials."""
+        metrics = {k: {kk: vv for kk, vv in m.items() if kk != "description"}
+                   for k, m in study.metrics.items()}
+        inputs = {"system": study.system.identity(), "fmus": fmu_hashes(study),
+                  "parameters": study.parameters, "run_seed": study.seed,
+                  "metrics": metrics, "optimize": self.settings()}
+        digest = hashlib.sha256(canonical_json(inputs).encode()).hexdigest()[:12]
+        return f"{study.name}-{digest}"
+
+    def make_sampler(self, seed: int) -> Any:
+        """A new Optuna sampler of this kind with this seed."""
+        import optuna
+
+        opts = self.sampler_options
+        if self.sampler == "tpe":
+            return optuna.samplers.TPESampler(
+                seed=seed, n_startup_trials=opts.get("startup_trials", _DEFAULT_STARTUP["tpe"]))
+        if self.sampler == "cmaes":
+            return optuna.samplers.CmaEsSampler(
+                seed=seed, n_startup_trials=opts.get("startup_trials", _DEFAULT_STARTUP["cmaes"]),
+                popsize=opts.get("population"), warn_independent_sampling=False)
+        if self.sampler == "nsga2":
+            return optuna.samplers.NSGAIISampler(
+                seed=seed, population_size=opts.get("population", _DEFAULT_POPULATION["nsga2"]))
+        return optuna.samplers.RandomSampler(seed=seed)
+
+    def suggest(self, trial: Any) -> dict[str, Any]:
+        """Draw (or read back, for a baseline or a value already drawn) every parameter."""
+        out = {}
+        for name, spec in self.parameters.items():
+            if "choices" in spec:
+                out[name] = trial.suggest_categorical(name, list(spec["choices"]))
+            elif spec.get("type") == "int":
+                out[name] = trial.suggest_int(name, int(spec["low"]), int(spec["high"]),
+                                              step=int(spec.get("step", 1)),
+                                              log=spec.get("scale") == "log")
+            else:
+                out[name] = trial.suggest_float(name, float(spec["low"]), float(spec["high"]),
+                                                step=spec.get("step"),
+                                                log=spec.get("scale") == "log")
+        return out
+
+
+def _replayable_sampler(opt: Optimization) -> Any:
+    """The study's sampler: every draw made by a fresh sampler seeded from (seed, trial
+    number, what is drawn), so that a suggestion is the same in any process."""
+    from optuna.samplers import BaseSampler
+
+    class Replayable(BaseSampler):
+        def __init__(self) -> None:
+            self._relative: dict[int, Any] = {}
+
+        def _fresh(self, number: int, what: str) -> Any:
+            state = np.random.SeedSequence([opt.seed, number, zlib.crc32(what.encode())])
+            return opt.make_sampler(int(state.generate_state(1)[0]))
+
+        def _joint(self, number: int) -> Any:
+            # One instance for the search space and the joint sample of a trial: some
+            # samplers keep what the first computed for the second.
+            if number not in self._relative:
+                self._relative[number] = self._fresh(number, "relative")
+            return self._relative[number]
+
+        def infer_relative_search_space(self, study, trial):
+            return self._joint(trial.number).infer_relative_search_space(study, trial)
+
+        def sample_relative(self, study, trial, search_space):
+            return self._joint(trial.number).sample_relative(study, trial, search_space)
+
+        def sample_independent(self, study, trial, param_name, param_distribution):
+            return self._fresh(trial.number, f"param:{param_name}").sample_independent(
+                study, trial, param_name, param_distribution)
+
+        def before_trial(self, study, trial):
+            self._fresh(trial.number, "before").before_trial(study, trial)
+
+        def after_trial(self, study, trial, state, values):
+            self._relative.pop(trial.number, None)
+            with warnings.catch_warnings():
+                # CMA-ES says it does not use constraints; the docs say so once.
+                warnings.filterwarnings("ignore", message="Constraints have been set")
+                self._fresh(trial.number, "after").after_trial(study, trial, state, values)
+
+        def reseed_rng(self) -> None:
+            pass  # every draw is seeded from the trial number already
+
+    return Replayable()
+
+
+# --- the journal --------------------------------------------------------------------------
+
+
+def _repair_journal(path: Path) -> None:
+    """Make the journal of a killed runner appendable again.
+
+    The runner holds the output folder's lock, so no one else writes the journal: a
+    lock file of Optuna's is stale (a kill inside an append; Optuna would wait 30 s for
+    it), and a last line without its newline is a write the kill cut short (Optuna skips
+    it when reading, but the next append would join it into an invalid line).
+    """
+    lock = path.with_name(path.name + ".lock")
+    if os.path.lexists(lock):
+        os.unlink(lock)
+    if path.exists():
+        with open(path, "r+b") as f:
+            data = f.read()
+            if data and not data.endswith(b"\n"):
+                f.truncate(data.rfind(b"\n") + 1)
+
+
+def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, Any, str]:
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    journal = out_dir / JOURNAL
+    _repair_journal(journal)
+    name = opt.study_name(study)
+    try:
+        storage = JournalStorage(JournalFileBackend(str(journal)))
+        ost = optuna.create_study(storage=storage, study_name=name, directions=opt.directions,
+                                  sampler=_replayable_sampler(opt), load_if_exists=True)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise StudyDirError(f"{journal}: cannot read the optimiser's journal "
+                            f"({type(exc).__name__}: {exc}); move it away to start afresh") from None
+    if "taylor_npc" not in ost.user_attrs:
+        # A new optimisation (or one killed while it was being set up: each step is one
+        # journal entry, so it is completed here).
+        if len(ost.metric_names or []) != len(opt.objectives):
+            with warnings.catch_warnings():  # "experimental" since Optuna 3.2
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                ost.set_metric_names([m for m, _ in opt.objectives])
+        present = {t.user_attrs.get("baseline") for t in ost.get_trials(deepcopy=False)}
+        for bname, values in opt.baselines.items():
+            if bname not in present:
+                ost.enqueue_trial(values, user_attrs={"baseline": bname})
+        ost.set_user_attr("taylor_npc", {"study": study.name, "file": study.path.name,
+                                         **jsonable(opt.settings())})
+    return ost, storage, name
+
+
+# --- the driver ---------------------------------------------------------------------------
+
+
+def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
+                     execute: Callable[[list[RunTask]], Iterator[Outcome | None]],
+                     make_tasks: Callable[[list[PlannedRun]], list[RunTask]],
+                     metrics_from_file: Callable[[Path, str], dict[str, float]],
+                     retry_failed: bool, stream: IO[str] | None, t_start: float) -> StudyOutcome:
+    """Run an ``optimize`` study until it has ``trials`` finished trials.
+
+    Called by :func:`taylor_npc.studies.runner.run_study` with the output folder
+    prepared and locked; the runner's executors run the trials.
+
+    Parameters
+    ----------
+    study : Study
+    out_dir, runs_dir : Path
+    execute : callable
+        ``execute(tasks)`` runs the tasks on the runner's executor and yields their
+        outcomes (and None while waiting).
+    make_tasks : callable
+        The runner's tasks of planned runs (attachments, provenance).
+    metrics_from_file : callable
+        ``(path, status) -> metrics`` of an archived run under the study's metrics.
+    retry_failed : bool
+        Has no effect: a failed trial is part of the optimiser's history.
+    stream : text stream or None
+    t_start : float
+        ``time.monotonic()`` when the study started.
+
+    Returns
+    -------
+    StudyOutcome
+        One entry per trial, in trial order (labels ``trial`` and the parameters).
+    """
+    from optuna.trial import Trial, TrialState
+
+    opt = Optimization.of(study)
+    study_copy = out_dir / "study.yaml"
+    if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
+        atomic_write_text(study_copy, study.text)
+    ost, storage, name = _open_study(out_dir, opt, study)
+    study_id = storage.get_study_id_from_name(name)
+    if stream is not None:
+        others = [s.study_name for s in storage.get_all_studies() if s.study_name != name]
+        if others:
+            stream.write(f"note: {out_dir / JOURNAL} also holds {len(others)} earlier "
+                         f"optimisation(s) of other inputs; this one is {name!r}\n")
+        if retry_failed:
+            stream.write("note: --retry-failed does not apply to an optimisation: a failed "
+                         "trial is part of the optimiser's history\n")
+    defaults = {k: float(v) for k, v in study.system.parameters().items()}
+    identity, hashes = study.system.identity(), fmu_hashes(study)
+    finished = scan_finished(runs_dir)
+    record = {"name": name, "storage": JOURNAL, **opt.settings()}
+
+    def planned(number: int, values: Mapping[str, Any]) -> PlannedRun:
+        case = trial_case(opt.parameters, values, study.groups)
+        set_values = {**study.parameters, **case.parameters}
+        full = {**defaults, **set_values}
+        return PlannedRun(run_id(identity, hashes, full, study.seed), full, set_values,
+                          {"trial": number, **case.labels}, study.seed)
+
+    known: dict[str, Outcome] = {}  # outcomes of the runs seen by this process, by id
+    entries: dict[int, dict[str, Any]] = {}
+    for t in ost.get_trials(deepcopy=False):
+        if t.state.is_finished() and set(t.params) == set(opt.parameters):
+            a = t.user_attrs
+            entries[t.number] = entry(planned(t.number, t.params), a.get("status", "failed"),
+                                      a.get("error", ""), _decode(a.get("metrics", {})),
+                                      a.get("timings", {}))
+
+    def index(final: bool = False) -> None:
+        write_index(study, out_dir, [entries[n] for n in sorted(entries)])
+        atomic_write_text(out_dir / RECORD, json.dumps(
+            jsonable(_record(ost, opt, study, entries, driver, final)), indent=1) + "\n")
+
+    n_done0 = sum(t.state.is_finished() for t in ost.get_trials(deepcopy=False))
+    progress = Progress(max(opt.trials, n_done0), min(n_done0, opt.trials), stream)
+    executed = 0
+    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0}
+    t_driver = time.perf_counter()
+    clean = False
+    try:
+        while True:
+            trials = ost.get_trials(deepcopy=False)
+            running = {t.number for t in trials if t.state == TrialState.RUNNING}
+            n_done = sum(t.state.is_finished() for t in trials)
+            if n_done >= opt.trials and not running:
+                break
+            lo = (min(running) if running else n_done) // opt.batch * opt.batch
+            numbers = [n for n in range(lo, lo + opt.batch) if n < opt.trials or n in running]
+            objs = _ask_batch(ost, opt, numbers, storage, study_id, Trial)
+            batch = {t.number: t for t in ost.get_trials(deepcopy=False) if t.number in numbers}
+            runs = {n: planned(n, t.params) for n, t in batch.items()
+                    if t.state == TrialState.RUNNING}
+            outcomes: dict[str, Outcome] = {}
+            for n, pr in runs.items():
+                if pr.id in known:  # another trial with the same values
+                    outcomes[pr.id] = known[pr.id]
+                elif pr.id in finished:  # finished before a kill, or an earlier study's
+                    outcomes[pr.id] = _outcome_of(finished[pr.id], pr, study, runs_dir,
+                                                  metrics_from_file)
+            todo = list({pr.id: pr for pr in runs.values() if pr.id not in outcomes}.values())
+            for n, pr in runs.items():
+                if pr.id in outcomes:
+                    progress.update(outcomes[pr.id]["status"] == "ok")
+            for n, pr in runs.items():
+                entries[n] = entry(pr)
+            tasks = make_tasks(todo)
+            for task in tasks:
+                task.study_record = {**task.study_record, "optimization": canonical_json(record)}
+            t_exec = time.perf_counter()
+            if tasks:
+                last = time.monotonic()
+                for out in execute(tasks):
+                    if out is not None:
+                        outcomes[out["id"]] = out
+                        for n, pr in runs.items():
+                            if pr.id == out["id"]:
+                                entries[n] = entry(pr, out["status"], out["error"],
+                                                   out["metrics"], out["timings"])
+                                progress.update(out["status"] == "ok")
+                    if time.monotonic() - last > 1.0:
+                        write_index(study, out_dir, [entries[k] for k in sorted(entries)])
+                        last = time.monotonic()
+                executed += len(tasks)
+            driver["execute_s"] += time.perf_counter() - t_exec
+            known.update(outcomes)
+            for n in sorted(runs):
+                out = outcomes[runs[n].id]
+                trial = objs.get(n) or Trial(ost, storage.get_trial_id_from_study_id_trial_number(
+                    study_id, n))
+                entries[n] = entry(runs[n], out["status"], out["error"], out["metrics"],
+                                   out["timings"])
+                _tell(ost, opt, trial, runs[n], out, TrialState)
+            driver["trials"] += len(runs)
+            index()
+        clean = True
+    finally:
+        driver["overhead_s"] = time.perf_counter() - t_driver - driver["execute_s"]
+        try:
+            index(final=clean)
+        except OSError:
+            if clean:
+                raise
+    if executed or n_done0 < opt.trials:
+        progress.update(True, final=True)
+    elif stream is not None:
+        stream.write(f"nothing to run: all {opt.trials} trials of {study.name!r} are in "
+                     f"{out_dir} (raise optimize.trials to continue the optimisation)\n")
+    return StudyOutcome([entries[n] for n in sorted(entries)], executed,
+                        time.monotonic() - t_start, out_dir)
+
+
+def _ask_batch(ost: Any, opt: Optimization, numbers: Sequence[int], storage: Any,
+               study_id: int, Trial: Any) -> dict[int, Any]:
+    """Make every trial of the batch RUNNING with all its parameters; returns the Trial
+    objects made here, by number."""
+    from optuna.trial import TrialState
+
+    objs: dict[int, Any] = {}
+    by_number = {t.number: t for t in ost.get_trials(deepcopy=False)}
+    for n in numbers:
+        t = by_number.get(n)
+        if t is not None and t.state == TrialState.RUNNING and set(t.params) != set(opt.parameters):
+            # Killed while its parameters were drawn: the rest are drawn as they would
+            # have been (each draw is seeded by the trial number and its own name).
+            objs[n] = Trial(ost, storage.get_trial_id_from_study_id_trial_number(study_id, n))
+            opt.suggest(objs[n])
+    while any(n not in by_number or by_number[n].state == TrialState.WAITING for n in numbers):
+        trial = ost.ask()
+        if trial.number not in numbers:
+            raise RuntimeError(f"the optimiser asked trial {trial.number} for the batch "
+                               f"{list(numbers)}: the journal is not this runner's")
+        opt.suggest(trial)
+        objs[trial.number] = trial
+        by_number = {t.number: t for t in ost.get_trials(deepcopy=False)}
+    return objs
+
+
+def _outcome_of(rec: Mapping[str, Any], pr: PlannedRun, study: Study, runs_dir: Path,
+                metrics_from_file: Callable[[Path, str], dict[str, float]]) -> Outcome:
+    """The outcome of a trial's run that is already archived."""
+    metrics = rec.get("metrics")
+    if metrics is None or rec.get("metric_specs") != canonical_json(study.metrics):
+        metrics = metrics_from_file(runs_dir / f"{pr.id}.mcap", rec["status"])
+    return {"id": pr.id, "status": rec["status"], "error": rec.get("error", ""),
+            "metrics": dict(metrics), "timings": dict(rec.get("timings") or {}),
+            "file": f"{pr.id}.mcap"}
+
+
+def _tell(ost: Any, opt: Optimization, trial: Any, pr: PlannedRun, out: Outcome,
+          TrialState: Any) -> None:
+    """Tell one trial its run's result: the objectives, or FAIL with the reason."""
+    metrics = {k: float(v) for k, v in out["metrics"].items()}
+    status, error = out["status"], out["error"]
+    values = [metrics.get(m, math.nan) for m, _ in opt.objectives]
+    if status == "ok" and any(math.isnan(v) for v in values):
+        bad = [m for (m, _), v in zip(opt.objectives, values) if math.isnan(v)]
+        error = f"objective {', '.join(bad)} is NaN (no sample in its window?)"
+    trial.set_user_attr("run_id", pr.id)
+    trial.set_user_attr("status", status)
+    trial.set_user_attr("error", error)
+    trial.set_user_attr("metrics", jsonable(metrics))
+    trial.set_user_attr("timings", jsonable(out.get("timings") or {}))
+    if status != "ok" or error:
+        ost.tell(trial, state=TrialState.FAIL)
+        return
+    for c in opt.constraints:
+        trial.set_constraint(c.text, c.violation(metrics))
+    ost.tell(trial, values)
+
+
+def _decode(d: Mapping[str, Any]) -> dict[str, float]:
+    return {k: float(v) if v is not None else math.nan for k, v in d.items()}
+
+
+# --- the record ---------------------------------------------------------------------------
+
+
+def _dominates(a: Sequence[float], b: Sequence[float]) -> bool:
+    return all(x <= y for x, y in zip(a, b)) and any(x < y for x, y in zip(a, b))
+
+
+def best_trials(trials: Sequence[Mapping[str, Any]], directions: Sequence[str]) -> list[int]:
+    """Numbers of the best feasible trials: the single best (lowest number on a tie) for
+    one objective, the Pareto front (non-dominated feasible trials) for several.
+
+    Parameters
+    ----------
+    trials : list of dict
+        With ``number``, ``feasible`` and ``values`` (one per objective).
+    directions : list of str
+        ``minimize`` or ``maximize`` per objective.
+    """
+    sign = [1.0 if d == "minimize" else -1.0 for d in directions]
+    ok = [(t["number"], [s * v for s, v in zip(sign, t["values"])]) for t in trials if t["feasible"]]
+    if not ok:
+        return []
+    if len(directions) == 1:
+        return [min(ok, key=lambda x: (x[1][0], x[0]))[0]]
+    return sorted(n for n, v in ok if not any(_dominates(w, v) for _, w in ok))
+
+
+def _record(ost: Any, opt: Optimization, study: Study, entries: Mapping[int, Mapping[str, Any]],
+            driver: Mapping[str, float], final: bool) -> dict[str, Any]:
+    from optuna.trial import TrialState
+
+    rows = []
+    for t in ost.get_trials(deepcopy=False):
+        e = entries.get(t.number)
+        metrics = dict(e["metrics"]) if e else {}
+        complete = t.state == TrialState.COMPLETE
+        violations = {c.text: c.violation(metrics) for c in opt.constraints}
+        rows.append({
+            "number": t.number, "state": t.state.name, "params": t.params,
+            "values": list(t.values) if complete else None,
+            "run_id": t.user_attrs.get("run_id", e["id"] if e else None),
+            "file": e["file"] if e else None, "status": e["status"] if e else "pending",
+            "error": t.user_attrs.get("error", ""), "metrics": metrics,
+            "violations": violations,
+            "feasible": bool(complete and all(v <= 0 for v in violations.values())),
+            "baseline": t.user_attrs.get("baseline"),
+        })
+    best = best_trials([r for r in rows if r["values"] is not None], opt.directions)
+    importances = _importances(ost, opt) if final else {}
+    import optuna
+
+    return {"study": study.name, "optuna_study": ost.study_name, "storage": JOURNAL,
+            "optuna": optuna.__version__, "sampler": opt.sampler,
+            "sampler_options": opt.sampler_options, "seed": opt.seed, "batch": opt.batch,
+            "trials_requested": opt.trials, "parameters": opt.parameters,
+            "objectives": [{"metric": m, "direction": d} for m, d in opt.objectives],
+            "constraints": [{"text": c.text, "metric": c.metric, "op": c.op, "limit": c.limit}
+                            for c in opt.constraints],
+            "baselines": {r["baseline"]: r["number"] for r in rows if r["baseline"]},
+            "best": best, "importances": importances, "complete": final,
+            "driver": dict(driver), "trials": rows}
+
+
+def _importances(ost: Any, opt: Optimization) -> dict[str, dict[str, float]]:
+    """PED-ANOVA importance of each parameter for each objective, over the feasible
+    complete trials (Optuna's default evaluator; empty when it cannot tell)."""
+    import optuna
+    from optuna.trial import TrialState
+
+    out: dict[str, dict[str, float]] = {}
+    varied = [n for n, s in opt.parameters.items()]
+    for i, (metric, _) in enumerate(opt.objectives):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                imp = optuna.importance.get_param_importances(
+                    ost, params=varied, target=lambda t, i=i: t.values[i])
+        except (ValueError, RuntimeError, ZeroDivisionError):
+            continue
+        if imp and all(math.isfinite(v) for v in imp.values()):
+            out[metric] = {k: float(v) for k, v in imp.items()}
+    done = [t for t in ost.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    return out if len(done) >= 2 else {}
+
+
+def read_record(out_dir: str | Path) -> dict[str, Any] | None:
+    """``optimization.json`` of a study folder, or None when it is not an optimisation."""
+    p = Path(out_dir) / RECORD
+    if not p.is_file():
+        return None
+    return json.loads(p.read_text(encoding="utf-8"))
+
+
+def _fmt(v: Any) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def summary_lines(out_dir: str | Path) -> list[str]:
+    """What ``taylor-npc run`` prints after an optimisation's table: the best trial (or
+    the Pareto front) and each baseline, with the constraints."""
+    rec = read_record(out_dir)
+    if rec is None:
+        return []
+    by = {t["number"]: t for t in rec["trials"]}
+    objectives = [o["metric"] for o in rec["objectives"]]
+    cons = [c["metric"] for c in rec["constraints"]]
+
+    def describe(t: Mapping[str, Any]) -> str:
+        params = ", ".join(f"{k} = {_fmt(v)}" for k, v in t["params"].items())
+        mets = ", ".join(f"{m} = {_fmt(t['metrics'].get(m, math.nan))}"
+                         for m in dict.fromkeys(objectives + cons))
+        return f"trial {t['number']} (run {str(t['run_id'])[:10]}): {params}; {mets}"
+
+    n_feasible = sum(t["feasible"] for t in rec["trials"])
+    lines = [f"optimisation {rec['optuna_study']} ({rec['sampler']}, seed {rec['seed']}, "
+             f"batch {rec['batch']}): {len(rec['trials'])} trials, {n_feasible} feasible"
+             + (f" under {'; '.join(c['text'] for c in rec['constraints'])}"
+                if rec["constraints"] else "")]
+    if not rec["best"]:
+        lines.append("no feasible trial yet")
+    elif len(objectives) == 1:
+        lines.append("best " + describe(by[rec["best"][0]]))
+    else:
+        lines.append(f"Pareto front: {len(rec['best'])} trials ({', '.join(map(str, rec['best']))})")
+    for bname, n in rec["baselines"].items():
+        if n in by:
+            lines.append(f"baseline {bname}: " + describe(by[n]))
+    lines.append(f"optimiser state: {Path(out_dir) / JOURNAL} (optuna-dashboard reads it)")
+    return lines
