@@ -501,8 +501,10 @@ def _tell(ost: Any, opt: Optimization, trial: Any, pr: PlannedRun, out: Outcome,
     if status != "ok" or error:
         ost.tell(trial, state=TrialState.FAIL)
         return
+    given = trial.constraints  # already set when a kill came between this and the tell
     for c in opt.constraints:
-        trial.set_constraint(c.text, c.violation(metrics))
+        if c.text not in given:
+            trial.set_constraint(c.text, c.violation(metrics))
     ost.tell(trial, values)
 
 
