@@ -15,6 +15,10 @@ of all of them are pooled for the paper's figures. Written into ``DIR``:
     Printed weights against tight R; exact against printed alpha_k of eq. (23).
 ``sweep_<study>_<parameter>.png``, ``heatmap_<study>.png``
     Every metric against every swept parameter (:mod:`taylor_npc.report.sweeps`).
+``tuning_<study>_*.png``
+    For an optimisation study: its history, parameter importances, Pareto front or
+    trade-off, and the best trial's run beside the baselines
+    (:mod:`taylor_npc.report.optimize`).
 ``foxglove_layout_<arm|unicycle>.json``
     Foxglove layouts with the same plots for any run file of that loop.
 """
@@ -41,7 +45,7 @@ __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "report_ste
 
 REPORT = "report.md"
 _OWNED = ("fig[1-8]_*.png", "compare_*.png", "claims_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
-          "foxglove_layout_*.json")
+          "tuning_*.png", "foxglove_layout_*.json")
 
 _D = "plant.delta_"
 _NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}
@@ -579,6 +583,7 @@ def build_report(root: str | Path, out: str | Path | None = None,
         md += ["## Presets side by side", ""]
         for f in compare:
             md += _figure_md(f)
+    from . import optimize as optimize_report
     from .claims import section as claims_section
 
     md += claims_section(studies, out, _read, Figure)[0]
@@ -593,6 +598,13 @@ def build_report(root: str | Path, out: str | Path | None = None,
             md += ["Metrics: " + "; ".join(
                 f"`{k}` {v.get('description') or v.get('type', '')}" for k, v in st.metrics.items())
                 + ".", ""]
+        if optimize_report.is_optimization(st.dir):  # the trials of an optimisation
+            lines, figs = drawn(f"the optimisation report of {st.name}",
+                                lambda st=st: optimize_report.section(st, out, _read, Figure),
+                                ([], []))
+            md += lines + [f for fig in figs for f in _figure_md(fig)] + _table(st) + [""]
+            step(f"figures of {st.name}")
+            continue
         md += _table(st) + [""]
         for f in drawn(f"the sweep figures of {st.name}", lambda st=st: sweep_figures(st, out), []):
             md += _figure_md(f)
