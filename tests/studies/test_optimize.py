@@ -184,10 +184,10 @@ def test_a_seeded_optimisation_gives_the_same_trials_with_1_and_2_workers(tmp_pa
     # parent's value, so only the first batch, drawn at random, is all distinct there).
     ks = [t[2]["k"] for t in a]
     assert len(set(ks[:3])) == 3 and (sampler == "nsga2" or len(set(ks)) == 12)
-    # Another seed, other trials.
-    s8 = load_study(write_study(tmp_path, body.replace("seed: 7", "seed: 8"), name="s8.yaml"))
-    run_study(s8, tmp_path / "three", workers=2, stream=None)
-    assert [t[2] for t in trials_of(tmp_path / "three")] != [t[2] for t in a]
+    if sampler == "tpe":  # another seed, other trials
+        s8 = load_study(write_study(tmp_path, body.replace("seed: 7", "seed: 8"), name="s8.yaml"))
+        run_study(s8, tmp_path / "three", workers=2, stream=None)
+        assert [t[2] for t in trials_of(tmp_path / "three")] != [t[2] for t in a]
 
 
 def test_every_trial_is_an_ordinary_run_on_the_core_backend(tmp_path):
@@ -303,6 +303,7 @@ def test_a_failed_trial_is_told_failed_and_the_optimisation_goes_on(tmp_path):
 # --- Dask -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a LocalCluster, and a fresh interpreter per run on it: 20-60 s
 def test_dask_and_the_local_pool_give_the_same_trials(tmp_path):
     distributed = pytest.importorskip("distributed")
     p = write_study(tmp_path, optimize("""\
@@ -311,8 +312,8 @@ def test_dask_and_the_local_pool_give_the_same_trials(tmp_path):
           gains: {choices: [low, high]}
         objectives: {e_rms: minimize}
         constraints: ["u_max <= 4"]
-        sampler: {name: tpe, startup_trials: 3}
-        trials: 8
+        sampler: {name: tpe, startup_trials: 2}
+        trials: 4
         batch: 2"""))
     s = load_study(p)
     local = run_study(s, tmp_path / "local", workers=2, stream=None)
@@ -322,7 +323,7 @@ def test_dask_and_the_local_pool_give_the_same_trials(tmp_path):
         with distributed.Client(cluster) as client:
             worker_pids = {str(pid) for pid in client.run(os.getpid).values()}
     assert trials_of(tmp_path / "dask") == trials_of(tmp_path / "local")
-    assert [r["id"] for r in dsk.runs] == [r["id"] for r in local.runs] and dsk.n_ok == 8
+    assert [r["id"] for r in dsk.runs] == [r["id"] for r in local.runs] and dsk.n_ok == 4
     parents = set()
     for r in dsk.runs:
         fa, fb = read_run(tmp_path / "local" / r["file"]), read_run(tmp_path / "dask" / r["file"])

@@ -13,7 +13,7 @@ from typing import Any, Iterator
 from .execute import Outcome, RunTask, execute_run, record_died
 from .workers import WorkerPool
 
-__all__ = ["run_local", "one_blas_thread"]
+__all__ = ["run_local", "LocalPool", "one_blas_thread"]
 
 
 def run_local(tasks: list[RunTask], workers: int, timeout: float,
@@ -26,6 +26,21 @@ def run_local(tasks: list[RunTask], workers: int, timeout: float,
     pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread, record_died,
                       timeout=timeout, close_fds=(lock_fd,))
     yield from pool.run(tasks)
+
+
+class LocalPool:
+    """Local worker processes kept across several calls of :meth:`run` (the batches of
+    an optimisation), each call like :func:`run_local`; :meth:`close` ends them."""
+
+    def __init__(self, workers: int, timeout: float, lock_fd: int) -> None:
+        self._pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread,
+                                record_died, timeout=timeout, close_fds=(lock_fd,), keep=True)
+
+    def run(self, tasks: list[RunTask]) -> Iterator[Outcome | None]:
+        yield from self._pool.run(tasks)
+
+    def close(self) -> None:
+        self._pool.close()
 
 
 _BLAS_LIMIT: Any = None

@@ -33,7 +33,7 @@ from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
 from .execute import RunTask, execute_run, failed_metrics
 from .index import RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, scan_finished, write_index
-from .local_executor import run_local
+from .local_executor import LocalPool, run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
 from .optimize import is_optimization, run_optimization
@@ -113,11 +113,15 @@ def run_study(
     try:
         try:
             if optimizing:
-                return run_optimization(
-                    study, out_dir, runs_dir, _executor(study, client, workers, timeout, lock),
-                    lambda todo: _make_tasks(study, todo, runs_dir),
-                    lambda path, status: _metrics_from_file(study, path, status),
-                    retry_failed, stream, t_start)
+                execute = _Batches(study, client, workers, timeout, lock)
+                try:
+                    return run_optimization(
+                        study, out_dir, runs_dir, execute,
+                        lambda todo: _make_tasks(study, todo, runs_dir),
+                        lambda path, status: _metrics_from_file(study, path, status),
+                        retry_failed, stream, t_start)
+                finally:
+                    execute.close()
             return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
                                retry_failed, stream, timeout, t_start)
         except OSError as exc:
@@ -260,6 +264,29 @@ def _executor(study: Study, client: Any, workers: int | None, timeout: float,
         return run_local(tasks, max(1, min(n, len(tasks))), timeout, lock.fd)
 
     return execute
+
+
+class _Batches:
+    """``execute(tasks)`` for batch after batch (an optimisation): on Dask like any
+    study; locally on one pool of workers kept from batch to batch."""
+
+    def __init__(self, study: Study, client: Any, workers: int | None, timeout: float,
+                 lock: OutputLock) -> None:
+        self.client, self.timeout = client, timeout
+        self.n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
+        self.lock_fd = lock.fd
+        self.local: LocalPool | None = None
+
+    def __call__(self, tasks: list[RunTask]) -> Iterator[Any]:
+        if self.client is not None:
+            return run_dask(tasks, self.client, self.timeout)
+        if self.local is None:
+            self.local = LocalPool(self.n, self.timeout, self.lock_fd)
+        return self.local.run(tasks)
+
+    def close(self) -> None:
+        if self.local is not None:
+            self.local.close()
 
 
 def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:

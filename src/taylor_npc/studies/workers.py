@@ -128,13 +128,25 @@ class WorkerPool:
         Wall-clock seconds per run; 0 for no limit.
     close_fds : tuple of int
         File descriptors a forked worker must not keep (the runner's lock).
+    keep : bool
+        Keep the workers alive after a call of :meth:`run` that ended normally, for the
+        next call (an optimisation runs its trials batch by batch, and a worker's first
+        co-simulated run costs seconds more than the next); :meth:`close` ends them.
     """
 
     def __init__(self, ctx: Any, workers: int, execute: Callable, init: Callable,
                  on_died: Callable[[Any, str], dict[str, Any]], timeout: float = 0.0,
-                 close_fds: tuple[int, ...] = ()) -> None:
+                 close_fds: tuple[int, ...] = (), keep: bool = False) -> None:
         self.ctx, self.n, self.execute, self.init = ctx, workers, execute, init
         self.on_died, self.timeout, self.close_fds = on_died, float(timeout), close_fds
+        self.keep = keep
+        self._idle: list[_Worker] = []
+
+    def close(self) -> None:
+        """End the workers kept by ``keep``."""
+        for w in self._idle:
+            w.kill()
+        self._idle = []
 
     def _new(self) -> _Worker:
         return _Worker(self.ctx, self.close_fds, self.execute, self.init)
@@ -149,7 +161,10 @@ class WorkerPool:
             (their workers killed) and stay unfinished.
         """
         pending = deque(tasks)
-        pool = [self._new() for _ in range(min(self.n, len(tasks)))]
+        want = min(self.n, len(tasks))
+        pool, self._idle = self._idle[:want], self._idle[want:]
+        pool += [self._new() for _ in range(want - len(pool))]
+        ended = False
         try:
             while pending or any(w.task is not None for w in pool):
                 for w in pool:
@@ -195,6 +210,10 @@ class WorkerPool:
                         progressed = True
                 if not progressed:
                     yield None
+            ended = True
         finally:
-            for w in pool:
-                w.kill()
+            if self.keep and ended:
+                self._idle += pool
+            else:
+                for w in pool:
+                    w.kill()
