@@ -21,7 +21,7 @@ HERE = Path(__file__).resolve().parent
 
 #: the cheap ones first; any other benchmark in the folder runs after these, by name
 ORDER = ["law.py", "simulate.py", "fmu_step.py", "cosim.py", "study_throughput.py", "peers.py",
-         "native.py"]
+         "native.py", "tuning.py"]
 
 
 def benchmarks() -> list[Path]:

@@ -84,6 +84,8 @@ def summary_table(study: Study, outcome: StudyOutcome) -> str:
     keys, metric_names = summary_columns(study, outcome.runs)
     labelled = {k for r in outcome.runs for k in r["labels"]}
     members = {p for g in labelled if g in study.groups for p in study.groups[g].parameters}
+    for spec in (study.design.get("optimize") or {}).get("parameters", {}).values():
+        members |= set(spec.get("sets", ()))  # shown under the optimiser's name (R)
     # Show what varies (fixed values would repeat on every row), groups by their level.
     varying = [k for k in keys if k not in members]
     varying = [k for k in varying

@@ -1,0 +1,167 @@
+"""Tuning studies: trials per second against a plain sweep, the optimiser's overhead per
+trial, and the same tuning on the Python FMUs and on the native twins.
+
+On the co-simulated arm (``studies/systems/arm.yaml``, the paper's mismatch, 3 s per
+run), one TPE optimisation of N trials (default 16, batch 4: R and h, minimise the RMS
+error under a torque limit) and a Latin-hypercube sweep of the same N runs over the same
+box (R_11 and h: a sampler cannot tie R_22 to R_11, and the runs cost the same), each with 1 and 2 local workers, into fresh folders, on the native twins
+(``fmus: native``). Printed: wall time, trials (runs) per second, their ratio to the
+sweep's, and the optimiser's overhead per trial: the runner's time outside the
+executor (asking, telling, the journal, the index; ``optimization.json`` ``driver``)
+divided by the trials, against the median run time of a native-twin run. Then the
+same optimisation on the Python FMUs: its best trial must have the native one's gains
+to the digits printed (4 significant), else the benchmark fails (exit 1).
+
+    python benchmarks/tuning.py [--trials 16] [--t-final 3.0] [--skip-python]
+
+Builds the FMUs and the native twins first when they are missing. Medians are over
+the trials of one run of each; the machine is shared, so the load is printed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from taylor_npc.studies.runner import run_study
+from taylor_npc.studies.schema import load_study
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = ROOT / "studies" / "systems" / "arm.yaml"
+BOX = {"R": "{sets: [controller.R_11, controller.R_22], low: 1.0e-13, high: 1.0e-8, scale: log}",
+       "controller.h": "{low: 0.005, high: 0.03, scale: log}"}
+METRICS = """\
+metrics:
+  e_rms: {type: rms_error, signals: [plant.q1, plant.q2],
+          references: [reference.q_ref1, reference.q_ref2], window: [0.5, 1.0e9]}
+  tau_max: {type: max_control, signals: [controller.tau1, controller.tau2], window: [0.1, 1.0e9]}
+"""
+TUNE = """\
+study: bench-tuning
+system: "{arm}"
+parameters: {{experiment.stop: {t_final}, mismatch: paper, fmus: {fmus}}}
+design:
+  optimize:
+    parameters:
+      R: {R}
+      controller.h: {h}
+    objectives: {{e_rms: minimize}}
+    constraints: ["tau_max <= 2000"]
+    sampler: {{name: tpe, startup_trials: {startup}}}
+    trials: {n}
+    batch: 4
+    seed: 0
+""" + METRICS
+SWEEP = """\
+study: bench-tuning-sweep
+system: "{arm}"
+seed: 0
+parameters: {{experiment.stop: {t_final}, mismatch: paper, fmus: {fmus}}}
+design:
+  lhs:
+    n: {n}
+    parameters:
+      controller.R_11: {{low: 1.0e-13, high: 1.0e-8, scale: log}}
+      controller.h: {{low: 0.005, high: 0.03, scale: log}}
+""" + METRICS
+
+
+def _ensure_fmus() -> None:
+    fmu_dir = ROOT / "build" / "fmus"
+    if not list(fmu_dir.glob("*.fmu")):
+        print("  building the FMUs (build_fmu.py) ...", flush=True)
+        subprocess.run([sys.executable, str(ROOT / "build_fmu.py")], check=True,
+                       stdout=subprocess.DEVNULL)
+    if not list((fmu_dir / "native").glob("*.fmu")):
+        print("  building the native twins (build_fmu.py --native) ...", flush=True)
+        subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--native"], check=True,
+                       stdout=subprocess.DEVNULL)
+
+
+def _study(tmp: Path, text: str, name: str):
+    p = tmp / f"{name}.yaml"
+    p.write_text(text)
+    return load_study(p)
+
+
+def _run(study, out: Path, workers: int) -> tuple[float, list[float]]:
+    t0 = time.perf_counter()
+    outcome = run_study(study, out, workers=workers, stream=None)
+    wall = time.perf_counter() - t0
+    return wall, [r["timings"].get("total_s", float("nan")) for r in outcome.runs]
+
+
+def _best(out: Path) -> tuple[dict, float]:
+    rec = json.loads((out / "optimization.json").read_text())
+    (n,) = rec["best"]
+    t = rec["trials"][n]
+    return t["params"], t["values"][0]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=16)
+    ap.add_argument("--t-final", type=float, default=3.0)
+    ap.add_argument("--skip-python", action="store_true",
+                    help="do not repeat the optimisation on the Python FMUs")
+    args = ap.parse_args()
+    _ensure_fmus()
+    n, tf = args.trials, args.t_final
+    load = os.getloadavg()[0]
+    print(f"tuning benchmark: {n} trials of {tf:g} s on the co-simulated arm (mismatch), "
+          f"batch 4, load average {load:.1f}, {os.cpu_count()} CPUs")
+    fill = dict(arm=ARM, t_final=tf, R=BOX["R"], h=BOX["controller.h"], n=n,
+                startup=max(4, n // 2))
+    with tempfile.TemporaryDirectory(prefix="bench-tuning-") as d:
+        tmp = Path(d)
+        tune = _study(tmp, TUNE.format(fmus="native", **fill), "tune")
+        sweep = _study(tmp, SWEEP.format(fmus="native", **fill), "sweep")
+        rows = {}
+        for workers in (1, 2):
+            for label, s in (("sweep", sweep), ("tuning", tune)):
+                out = tmp / f"{label}-{workers}"
+                wall, per_run = _run(s, out, workers)
+                rows[label, workers] = (wall, per_run, out)
+                print(f"  {label:7s} {workers} worker(s): {wall:7.2f} s, "
+                      f"{n / wall:6.2f} {'trials' if label == 'tuning' else 'runs'}/s", flush=True)
+        print("\n  workers  sweep runs/s  tuning trials/s  tuning / sweep")
+        for workers in (1, 2):
+            ws, wt = rows["sweep", workers][0], rows["tuning", workers][0]
+            print(f"  {workers:7d}  {n / ws:12.2f}  {n / wt:15.2f}  {ws / wt:14.2f}")
+        for workers in (1, 2):
+            wall, per_run, out = rows["tuning", workers]
+            rec = json.loads((out / "optimization.json").read_text())
+            drv = rec["driver"]
+            per_trial = drv["overhead_s"] / max(1, drv["trials"])
+            run_s = statistics.median(per_run)
+            print(f"  optimiser overhead, {workers} worker(s): {per_trial * 1e3:7.1f} ms per trial "
+                  f"(outside the executor: {drv['overhead_s']:.2f} s for {drv['trials']} "
+                  f"trials), {per_trial / run_s * 100:5.2f} % of the median native-twin run "
+                  f"of {tf:g} s simulated ({run_s:.3f} s)")
+        native_best, native_value = _best(rows["tuning", 2][2])
+        print(f"\n  best on the native twins: {_digits(native_best)}, e_rms = {native_value:.4g}")
+        if args.skip_python:
+            return 0
+        py = _study(tmp, TUNE.format(fmus="python", **fill), "tune-python")
+        wall, per_run = _run(py, tmp / "python", 2)
+        py_best, py_value = _best(tmp / "python")
+        print(f"  best on the Python FMUs: {_digits(py_best)}, e_rms = {py_value:.4g} "
+              f"({wall:.1f} s with 2 workers, median run {statistics.median(per_run):.3f} s)")
+        same = _digits(py_best) == _digits(native_best) and f"{py_value:.4g}" == f"{native_value:.4g}"
+        print(f"  same best gains to the printed digits: {'yes' if same else 'NO'}")
+        return 0 if same else 1
+
+
+def _digits(params: dict) -> str:
+    return ", ".join(f"{k} = {v:.4g}" for k, v in params.items())
+
+
+if __name__ == "__main__":
+    sys.exit(main())
