@@ -213,7 +213,7 @@ def test_every_trial_is_an_ordinary_run_on_the_core_backend(tmp_path):
     s = load_study(p)
     out = tmp_path / "out"
     outcome = run_study(s, out, workers=2, stream=None)
-    again = run_study(s, tmp_path / "again", workers=1, stream=None)
+    run_study(s, tmp_path / "again", workers=1, stream=None)
     assert trials_of(out) == trials_of(tmp_path / "again")
     assert outcome.executed == 8 and outcome.n_ok == 8
     rec = json.loads((out / "optimization.json").read_text())

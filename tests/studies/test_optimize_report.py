@@ -92,8 +92,12 @@ def test_the_report_of_an_optimisation(archive):
     assert (" beats it" in line) == beats
     # Two objectives: the front is the non-dominated feasible trials, and the text says
     # how many of them dominate each baseline.
+    # (A run drawn twice, as NSGA-II's children may be, is one point: its first trial.)
     done = [t for t in rec2["trials"] if t["state"] == "COMPLETE"]
-    v = {t["number"]: tuple(t["values"]) for t in done}
+    firsts = {}
+    for t in done:
+        firsts.setdefault(t["run_id"], t)
+    v = {t["number"]: tuple(t["values"]) for t in firsts.values()}
     front = sorted(n for n in v if not any(all(x <= y for x, y in zip(v[m], v[n])) and v[m] != v[n]
                                           for m in v))
     assert rec2["best"] == front and len(front) >= 2

@@ -118,7 +118,7 @@ def test_resume_from_every_line_of_a_batch(tmp_path):
 
 
 def test_kill_9_mid_optimisation_and_rerun(uninterrupted, tmp_path):
-    s, whole = uninterrupted
+    _, whole = uninterrupted
     p = write_study(tmp_path, "parameters: {sleep: 0.3}\n" + BODY)
     slow = load_study(p)
     out = tmp_path / "out"

@@ -526,12 +526,17 @@ def best_trials(trials: Sequence[Mapping[str, Any]], directions: Sequence[str]) 
     Parameters
     ----------
     trials : list of dict
-        With ``number``, ``feasible`` and ``values`` (one per objective).
+        With ``number``, ``feasible``, ``values`` (one per objective) and ``run_id``;
+        trials of one run (the same values drawn twice) count once, as the first.
     directions : list of str
         ``minimize`` or ``maximize`` per objective.
     """
     sign = [1.0 if d == "minimize" else -1.0 for d in directions]
-    ok = [(t["number"], [s * v for s, v in zip(sign, t["values"])]) for t in trials if t["feasible"]]
+    first: dict[Any, Mapping[str, Any]] = {}
+    for t in sorted(trials, key=lambda t: t["number"]):
+        first.setdefault(t.get("run_id") or t["number"], t)
+    ok = [(t["number"], [s * v for s, v in zip(sign, t["values"])]) for t in first.values()
+          if t["feasible"]]
     if not ok:
         return []
     if len(directions) == 1:
