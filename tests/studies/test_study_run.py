@@ -208,7 +208,9 @@ def test_fmu_hashes_and_model_descriptions_are_archived(tmp_path):
     assert back.attachments["toy/modelDescription.xml"] == (
         "application/xml", b'<fmiModelDescription modelName="toy" guid="{1}"/>')
     assert json.loads(back.metadata["provenance"]["fmu_sha256"]) == {"toy": sha}
-    assert read_index(tmp_path / "out")["fmu_sha256"] == {"toy": sha}
+    index = read_index(tmp_path / "out")
+    assert index["fmus"] == {str(fmu.resolve()): sha}
+    assert index["runs"][0]["fmu_sha256"] == {"toy": sha}
     # Another FMU under the same name is another system: new run ids.
     make_fmu('<fmiModelDescription modelName="toy" guid="{2}"/>')
     assert plan_runs(load_study(p))[0].id != res.runs[0]["id"]

@@ -14,9 +14,13 @@ Metadata records (MCAP metadata: string to string; structured values are JSON)
     ``study``: name, file, file_sha256, description.
     ``run``: id, status (``ok`` or ``failed``), error, seed, parameters, labels,
     metrics, metric_specs (the definitions they were computed with), timings, info.
-    ``provenance``: fmu_sha256, packages (versions), python, platform.
+    ``provenance``: fmu_sha256 and fmu_files (the FMUs the run loaded, by instance),
+    system_file (path and SHA-256), packages (versions), python, platform (of the
+    process that ran it).
 Attachments
-    The study file, and ``<instance>/modelDescription.xml`` of each FMU.
+    The study file, the system file (``system/<name>``; ``system/identity.json`` for a
+    system without a file), and ``<instance>/modelDescription.xml`` of each FMU the run
+    loaded.
 
 A file is written under a temporary name in the same folder and then renamed, so a
 file under its final name is always complete.
@@ -49,6 +53,8 @@ __all__ = [
     "read_run",
     "read_run_metadata",
     "package_versions",
+    "provenance",
+    "machine_provenance",
     "is_temporary",
 ]
 
@@ -69,10 +75,37 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def provenance(fmu_hashes: Mapping[str, str]) -> dict[str, str]:
-    """The ``provenance`` metadata record."""
+def provenance(fmu_hashes: Mapping[str, str], fmu_files: Mapping[str, str] | None = None,
+               system_file: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The ``provenance`` metadata record: what ran, and on what software.
+
+    Parameters
+    ----------
+    fmu_hashes : mapping of str to str
+        SHA-256 of each FMU the run loaded, by instance name.
+    fmu_files : mapping of str to str, optional
+        The path each of those FMUs was loaded from, by instance name.
+    system_file : mapping of str to str, optional
+        ``{"path": ..., "sha256": ...}`` of the system file the run was read from.
+
+    Returns
+    -------
+    dict of str to str
+        ``fmu_sha256``, ``fmu_files`` and ``system_file`` (JSON) when given, and the
+        machine's part (:func:`machine_provenance`), taken in the calling process: call
+        it where the run executes.
+    """
+    out = {"fmu_sha256": json.dumps(dict(fmu_hashes), sort_keys=True)}
+    if fmu_files is not None:
+        out["fmu_files"] = json.dumps(dict(fmu_files), sort_keys=True)
+    if system_file is not None:
+        out["system_file"] = json.dumps(dict(system_file), sort_keys=True)
+    return {**out, **machine_provenance()}
+
+
+def machine_provenance() -> dict[str, str]:
+    """``packages`` (versions, JSON), ``python`` and ``platform`` of this process."""
     return {
-        "fmu_sha256": json.dumps(dict(fmu_hashes), sort_keys=True),
         "packages": json.dumps(package_versions(), sort_keys=True),
         "python": sys.version.split()[0],
         "platform": platform.platform(),

@@ -90,7 +90,23 @@ class CosimSystem:
         return outs + [f"{c}.{v}" for c, v in self.spec.record if f"{c}.{v}" not in outs]
 
     def fmus(self) -> dict[str, Path]:
+        """The FMU files of the system file's own ``fmus`` key, by instance name."""
         return {n: c.fmu for n, c in self.spec.components.items()}
+
+    def fmus_for(self, parameters: Mapping[str, float]) -> dict[str, Path]:
+        """The FMU files a run with these parameters loads: those of the twins its
+        ``system.fmus`` selects (the file's ``fmus`` key when unset), as resolved.
+
+        Raises
+        ------
+        RunFailure
+            When those twins cannot be loaded (not built).
+        """
+        return {n: c.fmu for n, c in self._spec_for(parameters).components.items()}
+
+    def system_file(self) -> Path:
+        """The system file, as the study's ``system`` entry resolved it."""
+        return self.path
 
     def time_span(self, parameters: Mapping[str, float]) -> tuple[float, float, float]:
         """(start, stop, step) of a run: the file's experiment, ``experiment.stop`` set."""
@@ -103,10 +119,9 @@ class CosimSystem:
 
     def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
         from ..cosim.master import run_system
-        from ..cosim.system import TWINS
 
         overrides: dict[str, Any] = {}
-        spec = self._twin(parameters.get(TWINS_KEY, TWINS.index(self.spec.fmus)))
+        spec = self._spec_for(parameters)
         for key, value in parameters.items():
             if key in ("experiment.stop", TWINS_KEY):
                 continue
@@ -120,6 +135,13 @@ class CosimSystem:
         if res.error is not None:
             raise RunFailure(res.error, partial=result)
         return result
+
+    def _spec_for(self, parameters: Mapping[str, float]):
+        """The system spec a run with these parameters loads (one function for what runs
+        and what is hashed, recorded and attached)."""
+        from ..cosim.system import TWINS
+
+        return self._twin(parameters.get(TWINS_KEY, TWINS.index(self.spec.fmus)))
 
     def _twin(self, index: float):
         """The system with the twins ``TWINS[index]`` (loaded once, validated like the file)."""

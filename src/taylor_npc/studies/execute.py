@@ -6,6 +6,7 @@ with its reason, in its file); only a failure to write the file propagates.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -21,16 +22,22 @@ from ..archive import runs as archive
 from ..common.records import RunFailure, RunResult, canonical_json, jsonable
 from .backends import resolve_system, run_case
 from .metrics import compute_metrics
-from .plan import PlannedRun
+from .plan import PlannedRun, run_fmus
 
-__all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics"]
+__all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics", "check_fmus"]
 
 Outcome = dict[str, Any]
 
 
 @dataclass
 class RunTask:
-    """Everything a worker needs for one run; plain data, picklable."""
+    """Everything a worker needs for one run; plain data, picklable.
+
+    ``provenance`` is the run's own part of the record (``fmu_sha256``, ``fmu_files``,
+    ``system_file``); the machine's part (package versions, python, platform) is added
+    where the run executes. ``attachments`` are the study file, the system file and
+    the model description of each FMU this run loads.
+    """
 
     run: PlannedRun
     system_spec: Any
@@ -50,6 +57,42 @@ def _system_for(spec: Any, base_dir: str) -> Any:
     if key not in _SYSTEM_CACHE:
         _SYSTEM_CACHE[key] = resolve_system(spec, Path(base_dir))
     return _SYSTEM_CACHE[key]
+
+
+def check_fmus(system: Any, run: PlannedRun) -> None:
+    """Refuse to run with other FMU files than the planned ones.
+
+    The planner hashed the files the run loads into its id and its provenance; a worker
+    that resolves other files (another ``$TAYLOR_NPC_FMU_DIR`` or working folder on a
+    Dask worker) or finds them changed since (rebuilt while the study ran) would
+    archive results under FMUs that did not produce them.
+
+    Raises
+    ------
+    RunFailure
+        Naming the instance and both files, or the file that changed.
+    """
+    actual = run_fmus(system, run.parameters)
+    if sorted(actual) != sorted(run.fmus):
+        raise RunFailure(f"this run loads the FMUs of {sorted(actual) or 'no instance'}, "
+                         f"planned with {sorted(run.fmus) or 'none'}")
+    for name, path in actual.items():
+        planned = run.fmus[name]
+        here = str(path.resolve())
+        if here != planned.path:
+            raise RunFailure(f"{name}: this process loads {here}, the study was planned with "
+                             f"{planned.path} (every worker needs the runner's FMU paths)")
+        st = os.stat(here)
+        if (st.st_size, st.st_mtime_ns) != (planned.size, planned.mtime_ns):
+            raise RunFailure(f"{name}: {here} changed after the study was planned (rebuilt "
+                             "while it ran?); run the study again to plan with the new file")
+
+
+@functools.lru_cache(maxsize=1)
+def _machine() -> dict[str, str]:
+    # Once per process: the versions of the installed packages do not change under a
+    # running worker, and looking them up costs milliseconds per run.
+    return archive.machine_provenance()
 
 
 def _first_nonfinite(result: RunResult) -> str | None:
@@ -93,6 +136,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     status, error, result = "ok", "", None
     try:
         system = _system_for(task.system_spec, task.base_dir)
+        check_fmus(system, run)
         timings["setup_s"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         try:
@@ -119,6 +163,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         except Exception as exc:
             status, error = "failed", f"metric: {type(exc).__name__}: {exc}"
     timings["metrics_s"] = time.perf_counter() - t2
+    # The run's wall time to its result, kept in its file: the time spent writing the
+    # file cannot be recorded in it (write_s and total_s go to the index only).
+    timings["run_s"] = time.perf_counter() - t0
     record = {
         "id": run.id,
         "status": status,
@@ -140,7 +187,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     }
     write_s = archive.write_run(
         task.out_path, result,
-        {"study": task.study_record, "run": record, "provenance": task.provenance},
+        {"study": task.study_record, "run": record,
+         "provenance": {**task.provenance, **_machine()}},
         task.attachments,
     )
     timings["write_s"] = write_s
@@ -158,7 +206,8 @@ def record_died(task: RunTask, reason: str) -> Outcome:
               "metric_specs": canonical_json(task.metrics),
               "timings": "{}", "info": "{}"}
     archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
-                                            "provenance": task.provenance}, task.attachments)
+                                            "provenance": {**task.provenance, **_machine()}},
+                      task.attachments)
     return {"id": task.run.id, "status": "failed", "error": reason,
             "metrics": archive.decode_run_record(record)["metrics"], "timings": {},
             "file": Path(task.out_path).name}

@@ -32,7 +32,8 @@ from .plan import PlannedRun, fmu_hashes
 from .schema import Study
 
 __all__ = ["RUNS_SUBDIR", "MANIFEST", "SUMMARY", "StudyOutcome", "atomic_write_text",
-           "summary_columns", "write_index", "entry", "scan_finished"]
+           "summary_columns", "write_index", "entry", "scan_finished", "previous_timings",
+           "wall_s"]
 
 RUNS_SUBDIR = "runs"
 MANIFEST = "manifest.json"
@@ -82,22 +83,35 @@ def summary_columns(study: Study, runs: list[dict[str, Any]]) -> tuple[list[str]
     return keys, list(study.metrics)
 
 
-def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]]) -> None:
-    """Write ``manifest.json`` and ``summary.csv`` for the given run entries."""
+def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]],
+                plan: list[PlannedRun] | None = None) -> None:
+    """Write ``manifest.json`` and ``summary.csv`` for the given run entries.
+
+    ``plan`` gives the FMU files the runs load (the manifest's ``fmus``); without it
+    the system file's own FMUs are listed. A manifest that would differ from the one on
+    disk only in its time stamp ``updated`` is not rewritten, so ``updated`` is when the
+    index last changed and a rerun with nothing to do leaves both files byte-identical.
+    """
+    if plan is not None:
+        files = {f.path: f.sha256 for r in plan for f in r.fmus.values()}
+    else:
+        files = {str(Path(p).resolve()): h for p, h in zip(study.system.fmus().values(),
+                                                           fmu_hashes(study).values())}
     manifest = {
         "study": study.name,
         "description": study.description,
         "study_file": str(study.path),
         "study_sha256": hashlib.sha256(study.text.encode()).hexdigest(),
         "system": study.system.identity(),
-        "fmu_sha256": fmu_hashes(study),
+        "fmus": dict(sorted(files.items())),
         "metrics": study.metrics,
         "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "counts": {s: sum(r["status"] == s for r in runs) for s in ("ok", "failed", "pending")},
         "runs": runs,
     }
-    atomic_write_text(out_dir / MANIFEST, json.dumps(jsonable(manifest), indent=1,
-                                                      allow_nan=False) + "\n")
+    text = json.dumps(jsonable(manifest), indent=1, allow_nan=False) + "\n"
+    if _changed(out_dir / MANIFEST, manifest):
+        atomic_write_text(out_dir / MANIFEST, text)
     keys, metric_names = summary_columns(study, runs)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -106,8 +120,52 @@ def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]]) -> None
         vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
         mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
         w.writerow([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]] + mets
-                   + [_fmt_csv(r["timings"].get("total_s", "")), r["error"], r["file"]])
-    atomic_write_text(out_dir / SUMMARY, buf.getvalue())
+                   + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
+    if _read(out_dir / SUMMARY) != buf.getvalue():
+        atomic_write_text(out_dir / SUMMARY, buf.getvalue())
+
+
+def wall_s(timings: Mapping[str, float]) -> Any:
+    """The ``wall_s`` of a run in ``summary.csv``: its wall time to its result
+    (``run_s``, which its file holds, so that the summary can be rebuilt from the run
+    files alone); empty for a run without it (pending, or its worker died)."""
+    return timings.get("run_s", "")
+
+
+def _read(path: Path) -> str | None:
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def _changed(path: Path, manifest: Mapping[str, Any]) -> bool:
+    """False when ``path`` holds this manifest but for its time stamp."""
+    old = _read(path)
+    if old is None:
+        return True
+    try:
+        before = json.loads(old)
+    except ValueError:
+        return True
+    if not isinstance(before, dict):
+        return True
+    before.pop("updated", None)
+    now = {k: v for k, v in jsonable(manifest).items() if k != "updated"}
+    return before != json.loads(json.dumps(now, allow_nan=False))
+
+
+def previous_timings(out_dir: Path) -> dict[str, dict[str, float]]:
+    """Run id -> timings of the manifest on disk (empty when there is none, or it is
+    unreadable): the times measured after a run's file was written (``write_s``,
+    ``total_s``) are nowhere else, and a rerun keeps them."""
+    text = _read(out_dir / MANIFEST)
+    try:
+        runs = json.loads(text)["runs"] if text is not None else []
+        return {str(r["id"]): dict(r["timings"]) for r in runs
+                if isinstance(r, dict) and isinstance(r.get("timings"), dict)}
+    except (ValueError, KeyError, TypeError):
+        return {}
 
 
 def _fmt_csv(v: Any) -> Any:
@@ -117,8 +175,10 @@ def _fmt_csv(v: Any) -> Any:
 def entry(run: PlannedRun, status: str = "pending", error: str = "",
            metrics: Mapping[str, float] | None = None,
            timings: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """A run's entry in ``manifest.json``."""
     return {"id": run.id, "status": status, "error": error, "seed": run.seed,
             "labels": dict(run.labels), "parameters": dict(run.study_set),
+            "fmu_sha256": run.fmu_sha256,
             "metrics": dict(metrics or {}), "timings": dict(timings or {}),
             "file": f"{RUNS_SUBDIR}/{run.id}.mcap"}
 

@@ -1,24 +1,33 @@
 """The runs of a study before they run: their content-derived ids and values.
 
-A run id is the hash of the system's identity, its FMU hashes, the complete parameter
-values and the seed, so the same case gets the same id on any machine and under any
-executor.
+A run id is the hash of the system's identity, the hashes of the FMUs *that run*
+loads, the complete parameter values and the seed, so the same case gets the same id
+on any machine and under any executor, and a rebuilt FMU changes the ids of exactly
+the runs that load it.
+
+Which FMU files a run loads is a function of the system and the run's parameters
+(:func:`run_fmus`): a system may switch its FMUs per run (the co-simulation backend's
+``fmus`` group picks the Python FMUs or their native twins), and the paths are
+resolved as the system resolves them (``$TAYLOR_NPC_FMU_DIR``, ``fmu_dir``, ...). The
+planner, the provenance record, the attachments of the run file and the check in the
+worker all use that one function.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..common.records import canonical_json
+from ..common.records import RunFailure, canonical_json
 from ..fmi.description import fmu_sha256
 from .designs import expand_design
 from .schema import Study
 
-__all__ = ["PlannedRun", "plan_runs", "run_id", "fmu_hashes"]
+__all__ = ["PlannedFmu", "PlannedRun", "plan_runs", "run_id", "run_fmus", "planned_fmus",
+           "fmu_hashes"]
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
@@ -30,7 +39,7 @@ def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
     identity : mapping
         The system's identity (:meth:`System.identity`).
     fmu_hashes : mapping of str to str
-        SHA-256 of each FMU, by instance name.
+        SHA-256 of each FMU the run loads, by instance name.
     parameters : mapping of str to float
         The complete parameter values.
     seed : int
@@ -43,6 +52,27 @@ def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
     content = {"system": identity, "fmus": dict(fmu_hashes),
                "parameters": {k: float(v) for k, v in parameters.items()}, "seed": int(seed)}
     return hashlib.sha256(canonical_json(content).encode()).hexdigest()[:20]
+
+
+@dataclass(frozen=True)
+class PlannedFmu:
+    """One FMU file a run loads, as it was when the study was planned.
+
+    Attributes
+    ----------
+    path : str
+        Resolved absolute path.
+    sha256 : str
+    size : int
+        Bytes; with ``mtime_ns`` what the worker checks before the run (cheaper than
+        hashing again, and any rebuild changes the modification time).
+    mtime_ns : int
+    """
+
+    path: str
+    sha256: str
+    size: int
+    mtime_ns: int
 
 
 @dataclass(frozen=True)
@@ -59,6 +89,10 @@ class PlannedRun:
     labels : dict
         The design's values per key, as written (group level names).
     seed : int
+    fmus : dict of str to PlannedFmu
+        The FMU files this run loads, by instance name (empty for a system without
+        FMUs, and for a run whose FMUs cannot be resolved: it then fails when it runs,
+        with the reason).
     """
 
     id: str
@@ -66,36 +100,80 @@ class PlannedRun:
     study_set: dict[str, float]
     labels: dict[str, Any]
     seed: int
+    fmus: dict[str, PlannedFmu] = field(default_factory=dict)
+
+    @property
+    def fmu_sha256(self) -> dict[str, str]:
+        """SHA-256 of each FMU the run loads, by instance name."""
+        return {n: f.sha256 for n, f in self.fmus.items()}
+
+
+def run_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, Path]:
+    """The FMU files a run of ``system`` with these complete parameters loads.
+
+    A system that switches its FMUs per run says so with a method
+    ``fmus_for(parameters)``; otherwise every run loads ``system.fmus()``.
+
+    Raises
+    ------
+    RunFailure
+        When the system cannot resolve the run's FMUs (the native twins not built).
+    """
+    fmus_for = getattr(system, "fmus_for", None)
+    found = fmus_for(parameters) if fmus_for is not None else system.fmus()
+    return {n: Path(p) for n, p in sorted(found.items())}
 
 
 def plan_runs(study: Study) -> list[PlannedRun]:
     """Every distinct run of a study, in design order (duplicates dropped)."""
     defaults = study.system.parameters()
-    hashes = fmu_hashes(study)
+    identity = study.system.identity()
     out, seen = [], set()
     for case in expand_design(study.design, study.groups, study.seed):
         set_values = {**study.parameters, **case.parameters}
         full = {**{k: float(v) for k, v in defaults.items()}, **set_values}
         seed = case.seed if case.seed is not None else study.seed
-        rid = run_id(study.system.identity(), hashes, full, seed)
+        fmus = planned_fmus(study.system, full)
+        rid = run_id(identity, {n: f.sha256 for n, f in fmus.items()}, full, seed)
         if rid in seen:
             continue
         seen.add(rid)
-        out.append(PlannedRun(rid, full, set_values, dict(case.labels), seed))
+        out.append(PlannedRun(rid, full, set_values, dict(case.labels), seed, fmus))
+    return out
+
+
+def planned_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, PlannedFmu]:
+    """:func:`run_fmus` with each file's hash, size and modification time; empty when
+    the run's FMUs cannot be resolved (the run reports why when it runs)."""
+    try:
+        paths = run_fmus(system, parameters)
+    except RunFailure:
+        return {}
+    out = {}
+    for name, p in paths.items():
+        resolved = p.resolve()
+        st = os.stat(resolved)
+        out[name] = PlannedFmu(str(resolved), _sha256(resolved, st), st.st_size, st.st_mtime_ns)
     return out
 
 
 _HASHES: dict[tuple[str, int, int], str] = {}
 
 
+def _sha256(path: Path, st: os.stat_result) -> str:
+    # Each file is hashed once per process while it keeps its size and modification
+    # time: a study plans hundreds of runs on the same three FMUs.
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _HASHES:
+        _HASHES[key] = fmu_sha256(path)
+    return _HASHES[key]
+
+
 def fmu_hashes(study: Study) -> dict[str, str]:
-    """SHA-256 of each of the study's FMU files, by instance name (each file hashed once
-    per process while it keeps its size and modification time)."""
+    """SHA-256 of each FMU file of the study's system as its file names them, by
+    instance name (a run may load others: :attr:`PlannedRun.fmus` has those)."""
     out = {}
     for name, p in sorted(study.system.fmus().items()):
-        st = os.stat(p)
-        key = (str(Path(p).resolve()), st.st_mtime_ns, st.st_size)
-        if key not in _HASHES:  # the index is rewritten every second: hash each file once
-            _HASHES[key] = fmu_sha256(p)
-        out[name] = _HASHES[key]
+        resolved = Path(p).resolve()
+        out[name] = _sha256(resolved, os.stat(resolved))
     return out

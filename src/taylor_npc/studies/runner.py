@@ -16,6 +16,7 @@ those runs, deletes temporary files left by a killed writer and runs the rest
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import sys
 import time
@@ -29,11 +30,12 @@ from ..fmi.description import fmu_model_description
 from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
 from .execute import RunTask, execute_run, failed_metrics
-from .index import RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, scan_finished, write_index
+from .index import (RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, previous_timings,
+                    scan_finished, write_index)
 from .local_executor import run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
-from .plan import PlannedRun, fmu_hashes, plan_runs, run_id
+from .plan import PlannedRun, plan_runs, run_id
 from .progress import Progress, summary_table
 from .schema import Study
 from .workers import StorageFault
@@ -189,6 +191,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                      f"this study; they are kept and left out of its index\n")
     entries: dict[str, dict[str, Any]] = {}
     todo: list[PlannedRun] = []
+    before = previous_timings(out_dir)
     for r in plan:
         rec = finished.get(r.id)
         if rec is None or (retry_failed and rec["status"] == "failed"):
@@ -202,9 +205,10 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                 metrics = _metrics_from_file(study, runs_dir / f"{r.id}.mcap",
                                              rec["status"])
             entries[r.id] = entry(r, rec["status"], rec.get("error", ""),
-                                   metrics, rec.get("timings"))
+                                   metrics, _kept_timings(rec.get("timings") or {},
+                                                          before.get(r.id, {})))
     ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
-    write_index(study, out_dir, ordered())
+    write_index(study, out_dir, ordered(), plan)
 
     tasks = _make_tasks(study, todo, runs_dir)
     progress = Progress(len(plan), len(plan) - len(todo), stream)
@@ -222,12 +226,12 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                              timings=out["timings"])
                     progress.update(out["status"] == "ok")
                 if time.monotonic() - last_index > 1.0:  # at least every 2 s while waiting
-                    write_index(study, out_dir, ordered())
+                    write_index(study, out_dir, ordered(), plan)
                     last_index = time.monotonic()
             clean = True
         finally:
             try:
-                write_index(study, out_dir, ordered())
+                write_index(study, out_dir, ordered(), plan)
             except OSError:
                 if clean:
                     raise  # otherwise the error on its way out says what happened
@@ -237,6 +241,15 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                      f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
                      " failed; --retry-failed runs those again)\n")
     return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
+
+
+def _kept_timings(in_file: dict[str, float], indexed: dict[str, float]) -> dict[str, float]:
+    """A finished run's timings: those its file holds, and the ones measured after it
+    was written (``write_s``, ``total_s``) from the previous index, when that index
+    describes this same file (its other timings agree)."""
+    same = bool(in_file) and all(indexed.get(k) == v for k, v in in_file.items())
+    return {**in_file, **({k: indexed[k] for k in ("write_s", "total_s") if k in indexed}
+                          if same else {})}
 
 
 def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:
@@ -250,17 +263,46 @@ def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float
 
 
 def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[RunTask]:
-    fmus = study.system.fmus()
-    hashes = fmu_hashes(study)
-    attachments: dict[str, tuple[str, bytes]] = {
-        study.path.name: ("application/yaml", study.text.encode("utf-8"))}
-    for name, p in sorted(fmus.items()):
-        attachments[f"{name}/modelDescription.xml"] = ("application/xml",
-                                                       fmu_model_description(p))
     study_record = {"name": study.name, "file": study.path.name,
                     "file_sha256": hashlib.sha256(study.text.encode()).hexdigest(),
                     "description": study.description}
-    prov = archive.provenance(hashes)
-    return [RunTask(r, study.system_spec, str(study.base_dir.resolve()), study.metrics,
-                    str(runs_dir / f"{r.id}.mcap"), study_record, prov, attachments)
-            for r in todo]
+    common = {study.path.name: ("application/yaml", study.text.encode("utf-8"))}
+    system_att, system_prov = system_attachment(study.system)
+    common.update(system_att)
+    # Runs that load the same FMU files share one attachments mapping (the model
+    # descriptions are read once per file, not once per run).
+    by_files: dict[tuple, dict[str, tuple[str, bytes]]] = {}
+    tasks = []
+    for r in todo:
+        key = tuple(sorted((n, f.path, f.sha256) for n, f in r.fmus.items()))
+        if key not in by_files:
+            by_files[key] = {**common, **{
+                f"{n}/modelDescription.xml": ("application/xml",
+                                              fmu_model_description(Path(f.path)))
+                for n, f in sorted(r.fmus.items())}}
+        prov = {"fmu_sha256": json.dumps(r.fmu_sha256, sort_keys=True),
+                "fmu_files": json.dumps({n: f.path for n, f in r.fmus.items()},
+                                        sort_keys=True)}
+        if system_prov is not None:
+            prov["system_file"] = json.dumps(system_prov, sort_keys=True)
+        tasks.append(RunTask(r, study.system_spec, str(study.base_dir.resolve()), study.metrics,
+                             str(runs_dir / f"{r.id}.mcap"), study_record, prov,
+                             by_files[key]))
+    return tasks
+
+
+def system_attachment(system: Any) -> tuple[dict[str, tuple[str, bytes]], dict[str, str] | None]:
+    """The attachment that records the system a study's runs ran on, and the
+    ``system_file`` entry of their provenance (None for a system without a file).
+
+    A system read from a file (``system_file()``, the co-simulation backend) attaches
+    that file as resolved, ``system/<name>``; any other attaches its identity (backend,
+    preset, every field of the scenario) as ``system/identity.json``.
+    """
+    path = getattr(system, "system_file", lambda: None)()
+    if path is not None:
+        data = Path(path).read_bytes()
+        return ({f"system/{Path(path).name}": ("application/yaml", data)},
+                {"path": str(Path(path).resolve()), "sha256": hashlib.sha256(data).hexdigest()})
+    text = json.dumps(system.identity(), sort_keys=True, indent=1, default=str) + "\n"
+    return {"system/identity.json": ("application/json", text.encode("utf-8"))}, None

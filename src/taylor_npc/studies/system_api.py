@@ -34,6 +34,11 @@ class System(Protocol):
     """What a backend returns: a simulable system with named parameters.
 
     Implementations must be cheap to construct (each worker process builds its own).
+    Two optional methods, looked up with ``getattr``: ``fmus_for(parameters)``, the FMU
+    files a run with these complete parameters loads, for a system whose runs do not
+    all load :meth:`fmus` (their hashes enter that run's id and provenance, their model
+    descriptions its file); and ``system_file()``, the file the system was read from,
+    attached to every run file.
     """
 
     def identity(self) -> dict[str, Any]:
