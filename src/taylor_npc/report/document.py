@@ -34,6 +34,8 @@ import numpy as np
 
 from ..archive import runs as archive
 from ..common.records import unjson_float
+from .needs import ARM, MISMATCH, PAPER_RUNS, PRINTED, UNICYCLE
+from .select import TWINS_KEY, SelectionError, describe, select_all, select_one, twins_value
 from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
 __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "report_steps",
@@ -43,41 +45,11 @@ REPORT = "report.md"
 _OWNED = ("fig[1-8]_*.png", "compare_*.png", "claims_*.png", "sweep_*.png", "heatmap_*.png", "scatter_*.png",
           "foxglove_layout_*.json")
 
-_D = "plant.delta_"
-_NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}
-# Section 3.2: payload on link 2 and friction (the group level "mismatch: paper").
-_MISMATCH = {f"{_D}m2": 5.0, f"{_D}l2": 0.3, f"{_D}I2": 1.0 / 6.0, "plant.f_v": 10.0,
-             "plant.f_c": 10.0}
-_ARM = {"controller.h": 0.01, "controller.Q1_11": 200.0, "controller.Q1_22": 200.0,
-        "controller.Q2_11": 200.0, "controller.Q2_22": 200.0, "controller.observer": 1.0}
-_TIGHT = {"controller.R_11": 1e-12, "controller.R_22": 1e-12}
-_PRINTED = {"controller.R_11": 1e-8, "controller.R_22": 1e-8}
-_INTEGRAL = {"controller.integral": 1.0, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4}
-_UNICYCLE = {"controller.h": 0.01, "controller.Q_11": 1e4, "controller.Q_22": 1e4,
-             "controller.Q_33": 1e4, "controller.R_11": 1e-7, "controller.R_22": 1e-7,
-             "plant.d": 0.5, "reference.v_ref": 15.0, "reference.w_ref": 4.0}
-
 #: Values the paper prints (Section 3), marked in the sweep plots, by loop.
 PAPER_VALUES: dict[str, dict[str, float]] = {
-    "arm": {**_ARM, **_PRINTED, **_MISMATCH, "controller.Q0_11": 1e4, "controller.Q0_22": 1e4},
-    "unicycle": _UNICYCLE,
-}
-
-#: The runs each figure needs, by parameter values (the systems' ``component.variable``
-#: names; archives with the older flat names are translated): label -> alternatives,
-#: the first one any run matches is used.
-PAPER_RUNS: dict[str, list[dict[str, float]]] = {
-    # The literal reading of (29) (the paper's printed one); archives from before the
-    # option (issue 16) have no reference.offset_reading.
-    "unicycle": [{**_UNICYCLE, "reference.offset_reading": 0.0}, _UNICYCLE],
-    "arm tight": [{**_ARM, **_NOMINAL, **_TIGHT, "controller.integral": 0.0}],
-    "arm printed": [{**_ARM, **_NOMINAL, **_PRINTED, "controller.integral": 0.0}],
-    "mismatch": [{**_ARM, **_MISMATCH, **R, "controller.integral": 0.0}
-                 for R in (_TIGHT, _PRINTED)],
-    "integral exact": [{**_ARM, **_MISMATCH, **R, **_INTEGRAL, "controller.printed_alpha": 0.0}
-                       for R in (_TIGHT, _PRINTED)],
-    "integral printed": [{**_ARM, **_MISMATCH, **R, **_INTEGRAL,
-                          "controller.printed_alpha": 1.0} for R in (_TIGHT, _PRINTED)],
+    "arm": {**ARM, **PRINTED, **MISMATCH, "controller.observer": 1.0, "controller.Q0_11": 1e4,
+            "controller.Q0_22": 1e4},
+    "unicycle": UNICYCLE,
 }
 
 
@@ -95,13 +67,17 @@ class StudyIndex:
         ``manifest.json`` with metric, parameter and timing values decoded.
     parameters : dict of str to dict
         Run id -> every parameter value of the run (from its MCAP ``run`` record), under
-        the systems' names (:func:`~taylor_npc.report.signals.canonical_parameters`).
+        the systems' names (:func:`~taylor_npc.report.signals.canonical_parameters`),
+        with ``system.fmus`` filled in from what ran (:mod:`~taylor_npc.report.select`).
+    fmu_hashes : dict of str to dict
+        Run id -> SHA-256 of each FMU it loaded, by instance (its ``provenance``).
     """
 
     dir: Path
     manifest: dict[str, Any]
     parameters: dict[str, dict[str, float]] = field(default_factory=dict)
     root: Path | None = None
+    fmu_hashes: dict[str, dict[str, str]] = field(default_factory=dict)
 
     def link(self, run: Mapping[str, Any]) -> str:
         """Path of a run's file relative to the report's folder (``root``)."""
@@ -183,12 +159,18 @@ def load_index(study_dir: str | Path, problems: list[str] | None = None) -> Stud
             r["status"], r["error"] = "missing", "run file missing"
             continue
         try:
-            rec = archive.decode_run_record(archive.read_run_metadata(path)["run"])
+            meta = archive.read_run_metadata(path)
+            rec = archive.decode_run_record(meta["run"])
+            hashes = json.loads(meta.get("provenance", {}).get("fmu_sha256", "{}"))
         except Exception as exc:  # noqa: BLE001 - any corruption of a file is one skipped run
             problems.append(f"{path}: unreadable run file ({type(exc).__name__}: {exc})")
             r["status"], r["error"] = "unreadable", "run file unreadable"
             continue
-        index.parameters[r["id"]] = canonical_parameters(rec.get("parameters", {}))
+        params = canonical_parameters(rec.get("parameters", {}))
+        info = rec.get("info") if isinstance(rec.get("info"), dict) else {}
+        params[TWINS_KEY] = twins_value(params, info)
+        index.parameters[r["id"]] = params
+        index.fmu_hashes[r["id"]] = hashes if isinstance(hashes, dict) else {}
     index.manifest["counts"] = {s: sum(r["status"] == s for r in index.runs)
                                 for s in ("ok", "failed", "pending", "missing", "unreadable")
                                 if s in ("ok", "failed", "pending")
@@ -220,45 +202,24 @@ class Chosen:
         return f"{self.study.name} / [{self.run['id'][:10]}]({self.study.link(self.run)})"
 
 
-def _matches(params: Mapping[str, float], criteria: Mapping[str, float]) -> bool:
-    def close(x: Any, v: float) -> bool:
-        try:
-            return math.isclose(float(x), v, rel_tol=1e-6)
-        except (TypeError, ValueError):
-            return False
-
-    return all(k in params and close(params[k], v) for k, v in criteria.items())
-
-
-def _is_npc(params: Mapping[str, Any]) -> bool:
-    """False for a run of another law: the peers' study system (issue 7) has a parameter
-    ``controller``, the index of the law in ``peer_scenarios.ARM_PEERS``, 0 for ours."""
-    value = params.get("controller", 0.0)
-    return value in (0, 0.0, "npc")
-
-
 def choose(studies: Sequence[StudyIndex], label: str) -> Chosen | None:
-    """The run for ``label`` of :data:`PAPER_RUNS`, or None.
+    """The run for ``label`` of :data:`PAPER_RUNS`, or None when the archive has none.
 
-    Among the ok runs matching the first alternative that any run matches, the one whose
-    study set the fewest other parameters wins (the closest to the paper's settings),
-    then the one from the study with the fewest runs (the one made for it); ties go to
-    the first in study and design order.
+    The first alternative that any ok run meets is used, and exactly one run (one case,
+    possibly archived in several studies) must meet it.
+
+    Raises
+    ------
+    SelectionError
+        When several different runs meet it (the archive holds a case the selection
+        cannot tell apart: the report lists it as a problem).
     """
-    for criteria in PAPER_RUNS[label]:
-        found = []
-        for si, st in enumerate(studies):
-            for ri, r in enumerate(st.runs):
-                p = st.parameters.get(r["id"])
-                if (r["status"] == "ok" and p is not None and _matches(p, criteria)
-                        and _is_npc(p)):
-                    extra = len(set(canonical_parameters(r.get("parameters", {})))
-                                - set(criteria))
-                    found.append((extra, len(st.runs), si, ri, st, r))
-        if found:
-            *_, st, r = min(found, key=lambda x: x[:4])
-            t, signals = _read(st.file(r))
-            return Chosen(st, r, t, signals)
+    for need in PAPER_RUNS[label]:
+        if not select_all(studies, need):
+            continue
+        st, r = select_one(studies, need, f"*{label}*")
+        t, signals = _read(st.file(r))
+        return Chosen(st, r, t, signals)
     return None
 
 
@@ -285,11 +246,29 @@ class Figure:
     runs: list[Chosen] = field(default_factory=list)
 
 
-def paper_figures(studies: Sequence[StudyIndex], out: Path) -> tuple[list[Figure], list[str]]:
-    """Figs. 1-8 for which the archive has the runs; and one line per figure it has not."""
+def _pick_all(studies: Sequence[StudyIndex], problems: list[str]) -> dict[str, Chosen | None]:
+    """:func:`choose` for every label; an ambiguous one is a problem and not drawn."""
+    pick: dict[str, Chosen | None] = {}
+    for label in PAPER_RUNS:
+        try:
+            pick[label] = choose(studies, label)
+        except SelectionError as exc:
+            problems.append(str(exc))
+            pick[label] = None
+    return pick
+
+
+def paper_figures(studies: Sequence[StudyIndex], out: Path,
+                  problems: list[str] | None = None) -> tuple[list[Figure], list[str]]:
+    """Figs. 1-8 for which the archive has the runs; and one line per figure it has not.
+
+    A figure whose runs several different runs could be (an ambiguous selection) is not
+    drawn either, and the reason goes to ``problems``.
+    """
     from . import plots
 
-    pick = {label: choose(studies, label) for label in PAPER_RUNS}
+    problems = problems if problems is not None else []
+    pick = _pick_all(studies, problems)
     figs: list[Figure] = []
     missing: list[str] = []
 
@@ -301,7 +280,7 @@ def paper_figures(studies: Sequence[StudyIndex], out: Path) -> tuple[list[Figure
         absent = [lb for lb in labels if pick[lb] is None]
         if absent:
             missing.append(f"{what}: no ok run with the parameters of "
-                           + "; ".join(f"*{lb}* ({_criteria_text(PAPER_RUNS[lb][0])})"
+                           + "; ".join(f"*{lb}* ({describe(PAPER_RUNS[lb][0])})"
                                        for lb in absent))
         return not absent
 
@@ -342,9 +321,11 @@ def paper_figures(studies: Sequence[StudyIndex], out: Path) -> tuple[list[Figure
 
 
 def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]:
-    """Presets side by side, where the archive has both of a pair."""
+    """Presets side by side, where the archive has both of a pair (an ambiguous pair is
+    left out here: :func:`paper_figures` reports it)."""
     from . import plots
 
+    pick = _pick_all(studies, [])
     figs = []
     pairs = [
         ("compare_arm_weights.png", ("printed R = 1e-8", "arm printed"), ("tight R = 1e-12", "arm tight"),
@@ -358,7 +339,7 @@ def comparison_figures(studies: Sequence[StudyIndex], out: Path) -> list[Figure]
          "mismatch, integral action: exact against printed α_k", plots.ARM_INTEGRAL_ROWS),
     ]
     for name, left, right, caption, title, rows in pairs:
-        a, b = choose(studies, left[1]), choose(studies, right[1])
+        a, b = pick[left[1]], pick[right[1]]
         if a and b:
             fig = plots.side_by_side({left[0]: (a.t, a.signals), right[0]: (b.t, b.signals)},
                                      rows, title)
@@ -463,10 +444,6 @@ def format_value(v: Any) -> str:
     return str(v).replace("|", "\\|").replace("\n", " ")
 
 
-def _criteria_text(c: Mapping[str, float]) -> str:
-    return ", ".join(f"{k} = {v:g}" for k, v in c.items())
-
-
 def _table(st: StudyIndex) -> list[str]:
     runs = st.runs
     keys: list[str] = []
@@ -554,7 +531,8 @@ def build_report(root: str | Path, out: str | Path | None = None,
     for pattern in _OWNED:
         for stale in out.glob(pattern):
             stale.unlink()
-    paper, missing = drawn("the paper's figures", lambda: paper_figures(studies, out), ([], []))
+    paper, missing = drawn("the paper's figures", lambda: paper_figures(studies, out, problems),
+                           ([], []))
     step("paper's figures")
     compare = drawn("the preset comparison", lambda: comparison_figures(studies, out), [])
     step("comparison figures")
@@ -581,7 +559,8 @@ def build_report(root: str | Path, out: str | Path | None = None,
             md += _figure_md(f)
     from .claims import section as claims_section
 
-    md += claims_section(studies, out, _read, Figure)[0]
+    md += drawn("the claims section", lambda: claims_section(studies, out, _read, Figure,
+                                                            problems)[0], [])
     md += ["## Studies", ""]
     for st in studies:
         m = st.manifest
