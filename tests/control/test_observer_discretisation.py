@@ -50,7 +50,7 @@ def _drive(sc, r, obs, continuous: bool, k0=300, n=100):
 @pytest.mark.parametrize("theta", [50.0, 200.0, 1000.0])
 def test_substeps_reach_the_continuous_observer(samples, theta, interpolation):
     sc, r = samples
-    n = math.ceil(theta * sc.Ts / 0.025)  # the rule docs/derivation.md section 7 gives
+    n = math.ceil(theta * sc.Ts / 0.025)  # the rule docs/derivation.md section 6 gives
     fine = GauthierObserver(sc.model, theta, substeps=n, interpolation=interpolation)
     ref = _drive(sc, r, fine, continuous=True)
     err = np.abs(_drive(sc, r, fine, continuous=False) - ref).max()

@@ -2,9 +2,10 @@
 
 The archive has four studies, as the shipped ones are laid out: the unicycle; the
 nominal arm over R (printed and tight) x theta; the arm under mismatch without
-integral action and with it, exact and printed alpha_k, plus one case sampled too
-slowly to be stable, which fails; and a Latin hypercube over theta and h. Every run
-lasts 0.3 s or less.
+integral action and with it, exact and printed alpha_k, plus the first case cut to 3 s
+and one case sampled too slowly to be stable, which fails; and a Latin hypercube over
+theta and h. The runs last as long as the paper's figures need (3 s; 20 s under
+mismatch), the hypercube's 0.2 s.
 """
 
 from __future__ import annotations
@@ -45,7 +46,9 @@ def _names() -> dict[str, str]:
 
 def _studies() -> dict[str, dict]:
     n = _names()
-    stop = {n["t_final"]: 0.3}
+    # The paper's figures take their runs by full identity, the stop time included:
+    # 3 s for the unicycle and the nominal arm, 20 s for Fig. 8 (report/needs.py).
+    stop = {n["t_final"]: 3.0}
     R = [1.0e-8, 1.0e-12]
     r_design = {"zip": {n["R"]: R, n["R2"]: R}} if n["R2"] else {"grid": {n["R"]: R}}
     return {
@@ -69,10 +72,12 @@ def _studies() -> dict[str, dict]:
             "metrics": {"tau_max": {"type": "max_control",
                                     "signals": ["controller.tau1", "controller.tau2"]}}},
         "mismatch": {
-            # the last case is sampled too slowly to be stable: it fails
+            # the last case is sampled too slowly to be stable: it fails; the second is
+            # the first one cut to 3 s, which Fig. 8 must not take
             "study": "mismatch", "system": {"backend": "core", "preset": "arm-mismatch-tight"},
-            "parameters": stop,
+            "parameters": {n["t_final"]: 20.0},
             "design": {"list": [{n["integral"]: 0},
+                                {n["integral"]: 0, n["t_final"]: 3.0},
                                 {n["integral"]: 1, n["printed_alpha"]: 0},
                                 {n["integral"]: 1, n["printed_alpha"]: 1},
                                 {n["integral"]: 1, n["printed_alpha"]: 0, n["Ts"]: 0.05}]},
@@ -183,6 +188,39 @@ def test_numbers_in_report_md_equal_those_in_summary_csv(archive_dir):
                     math.isnan(expected) and cell == "nan"), (col, cell, value)
                 checked += 1
     assert checked >= 20
+
+
+def test_fig8_takes_the_20_s_runs_as_read_back_from_the_archive(archive_dir):
+    """Fig. 8 cites its runs; each, read back from its file, lasts 20 s, although a 3 s
+    run of the same case is in the same study."""
+    from taylor_npc.archive.runs import read_run
+
+    md = (archive_dir / "report.md").read_text()
+    caption = next(ln for ln in md.splitlines() if ln.startswith("*Fig. 8"))
+    files = re.findall(r"\]\(([^)]+\.mcap)\)", caption)
+    assert len(files) == 3
+    for f in files:
+        assert read_run(archive_dir / f).t[-1] == pytest.approx(20.0)
+    rows = list(csv.DictReader(open(archive_dir / "mismatch" / "summary.csv")))
+    assert sorted(float(r[_N["t_final"]]) for r in rows) == [3.0, 20.0, 20.0, 20.0, 20.0]
+
+
+def test_two_different_runs_for_one_figure_are_a_problem_not_a_guess(tmp_path, capsys):
+    """Two nominal 3 s runs that differ in a parameter Figs. 4-7 do not name (the plant's
+    rtol): the report draws neither, says why, and exits 1."""
+    n = _names()
+    for name, rtol in (("a", 1e-8), ("b", 1e-9)):
+        study = {"study": name, "system": {"backend": "core", "preset": "arm-nominal-tight"},
+                 "parameters": {n["t_final"]: 3.0, "plant.rtol": rtol}, "design": {"list": [{}]},
+                 "metrics": {"e_rms": {"type": "rms_error", "signals": ["plant.q1"],
+                                       "references": [n["ref1"]]}}}
+        f = tmp_path / f"{name}.yaml"
+        f.write_text(yaml.safe_dump(study), encoding="utf-8")
+        run_study(load_study(f), tmp_path / "out" / name, workers=1, stream=None)
+    assert cli.main(["report", str(tmp_path / "out"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "*arm tight*: 2 different runs have" in err and "plant.rtol" in err
+    assert not (tmp_path / "out" / "fig4_arm_positions.png").exists()
 
 
 def test_paper_runs_are_chosen_by_their_parameters(archive_dir):

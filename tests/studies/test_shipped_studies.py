@@ -24,6 +24,7 @@ EXPECTED_RUNS = {
     "unicycle-readings.yaml": 2,
     "arm-sensitivity.yaml": 12,
     "arm-pareto-R.yaml": 18,
+    "arm-integral-convergence.yaml": 2,
 }
 CORE_TWIN = {"systems/arm.yaml": {"backend": "core", "preset": "arm-nominal-tight"},
              "systems/unicycle.yaml": {"backend": "core", "preset": "unicycle"}}

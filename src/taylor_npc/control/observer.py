@@ -30,7 +30,7 @@ from .errors import NonFiniteError, ParameterError, SingularMatrixError, require
 
 __all__ = ["riccati_S", "observer_gain", "GauthierObserver", "INTERPOLATIONS"]
 
-#: How the measurement is reconstructed between samples (docs/derivation.md, section 7).
+#: How the measurement is reconstructed between samples (docs/derivation.md, section 6).
 INTERPOLATIONS = ("linear", "cubic")
 
 A_i = np.array([[0.0, 1.0], [0.0, 0.0]])

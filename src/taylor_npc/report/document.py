@@ -34,7 +34,7 @@ import numpy as np
 
 from ..archive import runs as archive
 from ..common.records import unjson_float
-from .needs import ARM, MISMATCH, PAPER_RUNS, PRINTED, UNICYCLE
+from .needs import ARM, MISMATCH, PAPER_RUNS, PRINTED, STOP_MISMATCH, UNICYCLE
 from .select import TWINS_KEY, SelectionError, describe, select_all, select_one, twins_value
 from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
@@ -268,6 +268,7 @@ def paper_figures(studies: Sequence[StudyIndex], out: Path,
     from . import plots
 
     problems = problems if problems is not None else []
+    before = len(problems)
     pick = _pick_all(studies, problems)
     figs: list[Figure] = []
     missing: list[str] = []
@@ -276,12 +277,18 @@ def paper_figures(studies: Sequence[StudyIndex], out: Path,
         plots.save(fig, out / name)
         figs.append(Figure(name, caption, used))
 
+    ambiguous = {p.split("*")[1] for p in problems[before:] if p.startswith("*")}
+
     def need(what: str, *labels: str) -> bool:
         absent = [lb for lb in labels if pick[lb] is None]
-        if absent:
+        unclear = [lb for lb in absent if lb in ambiguous]
+        if unclear:
+            missing.append(f"{what}: several different runs could be *"
+                           + "*, *".join(unclear) + "* (see Skipped)")
+        if len(unclear) < len(absent):
             missing.append(f"{what}: no ok run with the parameters of "
                            + "; ".join(f"*{lb}* ({describe(PAPER_RUNS[lb][0])})"
-                                       for lb in absent))
+                                       for lb in absent if lb not in ambiguous))
         return not absent
 
     u = pick["unicycle"]
@@ -316,7 +323,8 @@ def paper_figures(studies: Sequence[StudyIndex], out: Path,
     if need("Fig. 8 (arm, mismatch)", "mismatch", "integral exact"):
         t, s = _common(mis)
         save(plots.fig8_mismatch(t, s), "fig8_mismatch.png",
-             "Fig. 8: q2 under mismatch, without and with integral action.", list(mis.values()))
+             f"Fig. 8: q2 under mismatch over {STOP_MISMATCH:g} s, without and with integral "
+             "action.", list(mis.values()))
     return figs, missing
 
 
