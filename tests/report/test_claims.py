@@ -32,8 +32,9 @@ ARM = {"backend": "core", "preset": "arm-nominal-tight"}
 _R = [1.0e-14, 1.0e-12, 1.0e-8, 1.0e-6]
 TWINS = {
     "unicycle-readings.yaml": ({"backend": "core", "preset": "unicycle"}, None),
-    "arm-pareto-R.yaml": (ARM, {"product": [{"grid": {"mismatch": ["nominal", "paper"]}},
-                                            {"zip": {"controller.R_11": _R, "controller.R_22": _R}}]}),
+    "arm-pareto-R.yaml": (ARM, {"product": [
+        {"grid": {"mismatch": ["nominal", "paper"]}},
+        {"zip": {"controller.R_11": _R, "controller.R_22": _R}}]}),
     "arm-sensitivity.yaml": (ARM, {"product": [{"grid": {"controller.integral": [0, 1]}},
                                                {"list": [{}, {"plant.coulomb_width": 1.0e-3},
                                                          {"controller.observer": 0}]}]}),
@@ -95,7 +96,8 @@ def test_literal_reading_differs_offset_reading_reproduces(archive):
 
 def test_pareto_table_quotes_summary_csv(archive):
     md = (archive / "report.md").read_text()
-    rows = re.findall(r"^\| (nominal|mismatch \(Section 3\.2\)) \| (\S+) \| (\S+) \| (\S+) \| \[", md, re.M)
+    rows = re.findall(r"^\| (nominal|mismatch \(Section 3\.2\)) \| (\S+) \| (\S+) \| (\S+) \| \[",
+                      md, re.M)
     assert len(rows) == 2 * len(_R)
     summary = _summary(archive, "arm-pareto-R").values()
     for case, R, tau, e in rows:

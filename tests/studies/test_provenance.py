@@ -44,9 +44,9 @@ def _fmu_dir(tmp: Path, fmus: dict, native_fmus: dict) -> Path:
     changed here) and copies of the native twins (one of them is rebuilt)."""
     d = tmp / "fmus"
     (d / "native").mkdir(parents=True)
-    for name, p in fmus.items():
+    for p in fmus.values():
         (d / p.name).symlink_to(p)
-    for name, p in native_fmus.items():
+    for p in native_fmus.values():
         shutil.copy2(p, d / "native" / p.name)
     return d
 

@@ -121,7 +121,7 @@ def linearised_poles(scenario, rel_step: float = 1e-6) -> LoopPoles:
     z0[:2] = A
     if n == 10:
         z0[4:6] = A
-    z, _, ok, msg = fsolve(F, z0, xtol=1e-13, full_output=True)
+    z, _, _, msg = fsolve(F, z0, xtol=1e-13, full_output=True)
     residual = float(np.max(np.abs(F(z))))
     if residual > 1e-8:
         raise ParameterError(f"no equilibrium of the integral loop found ({msg.strip()}; "

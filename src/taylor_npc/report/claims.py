@@ -155,7 +155,7 @@ class Evidence:
         """``metric`` of the one run ``need`` names; None when the archive lacks it (an
         ambiguous need is a problem of the report)."""
         try:
-            st, r = select_one(self.studies, need, f"evidence {metric}")
+            _, r = select_one(self.studies, need, f"evidence {metric}")
         except SelectionError as exc:
             if select_all(self.studies, need):
                 self.problems.append(str(exc))

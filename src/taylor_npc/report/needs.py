@@ -11,8 +11,9 @@ from __future__ import annotations
 
 from .select import TWINS_KEY, Need
 
-__all__ = ["NOMINAL", "MISMATCH", "COULOMB", "ARM", "SAMPLED", "OBSERVER", "MEASURED", "TIGHT", "PRINTED",
-           "INTEGRAL", "UNICYCLE", "PYTHON", "STOP_NOMINAL", "STOP_MISMATCH", "PAPER_RUNS"]
+__all__ = ["NOMINAL", "MISMATCH", "COULOMB", "ARM", "SAMPLED", "OBSERVER", "MEASURED", "TIGHT",
+           "PRINTED", "INTEGRAL", "UNICYCLE", "PYTHON", "STOP_NOMINAL", "STOP_MISMATCH",
+           "PAPER_RUNS"]
 
 _D = "plant.delta_"
 NOMINAL = {f"{_D}m2": 0.0, f"{_D}l2": 0.0, f"{_D}I2": 0.0, "plant.f_v": 0.0, "plant.f_c": 0.0}

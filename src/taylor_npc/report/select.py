@@ -57,7 +57,8 @@ class Need:
 
     def __post_init__(self) -> None:
         if STOP not in self.values:
-            raise ValueError(f"a run selection must name {STOP} ({self.label or dict(self.values)})")
+            raise ValueError(f"a run selection must name {STOP} "
+                             f"({self.label or dict(self.values)})")
 
     def plus(self, values: Mapping[str, float]) -> "Need":
         """A copy with ``values`` added."""

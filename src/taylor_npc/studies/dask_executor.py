@@ -13,7 +13,7 @@ import sys
 from typing import Any, Iterator
 
 from .errors import ExecutorError
-from .execute import Outcome, RunTask, execute_run, record_died
+from .execute import Outcome, RunTask, execute_run, machine_provenance, record_died
 from .local_executor import one_blas_thread
 from .workers import StorageFault, set_parent_death_signal
 
@@ -71,6 +71,7 @@ def _worker_subprocess() -> int:
     set_parent_death_signal()
     task = pickle.loads(sys.stdin.buffer.read())
     one_blas_thread()
+    machine_provenance()  # this machine's package versions, looked up before the clock starts
     sys.stdout.buffer.write(b"ready\n")
     sys.stdout.buffer.flush()
     try:

@@ -24,7 +24,8 @@ from .backends import resolve_system, run_case
 from .metrics import compute_metrics
 from .plan import PlannedRun, run_fmus
 
-__all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics", "check_fmus"]
+__all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics", "check_fmus",
+           "machine_provenance"]
 
 Outcome = dict[str, Any]
 
@@ -89,9 +90,10 @@ def check_fmus(system: Any, run: PlannedRun) -> None:
 
 
 @functools.lru_cache(maxsize=1)
-def _machine() -> dict[str, str]:
-    # Once per process: the versions of the installed packages do not change under a
-    # running worker, and looking them up costs milliseconds per run.
+def machine_provenance() -> dict[str, str]:
+    """:func:`taylor_npc.archive.runs.machine_provenance` of this process, looked up once:
+    the installed packages do not change under a running worker, and the lookup costs
+    tens of milliseconds."""
     return archive.machine_provenance()
 
 
@@ -188,7 +190,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     write_s = archive.write_run(
         task.out_path, result,
         {"study": task.study_record, "run": record,
-         "provenance": {**task.provenance, **_machine()}},
+         "provenance": {**task.provenance, **machine_provenance()}},
         task.attachments,
     )
     timings["write_s"] = write_s
@@ -205,9 +207,9 @@ def record_died(task: RunTask, reason: str) -> Outcome:
               "metrics": canonical_json(failed_metrics(task.metrics)),
               "metric_specs": canonical_json(task.metrics),
               "timings": "{}", "info": "{}"}
+    provenance = {**task.provenance, **machine_provenance()}
     archive.write_run(task.out_path, None, {"study": task.study_record, "run": record,
-                                            "provenance": {**task.provenance, **_machine()}},
-                      task.attachments)
+                                            "provenance": provenance}, task.attachments)
     return {"id": task.run.id, "status": "failed", "error": reason,
             "metrics": archive.decode_run_record(record)["metrics"], "timings": {},
             "file": Path(task.out_path).name}

@@ -28,7 +28,7 @@ from typing import Any, Mapping
 
 from ..archive import runs as archive
 from ..common.records import jsonable
-from .plan import PlannedRun, fmu_hashes
+from .plan import PlannedRun
 from .schema import Study
 
 __all__ = ["RUNS_SUBDIR", "MANIFEST", "SUMMARY", "StudyOutcome", "atomic_write_text",
@@ -84,19 +84,15 @@ def summary_columns(study: Study, runs: list[dict[str, Any]]) -> tuple[list[str]
 
 
 def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]],
-                plan: list[PlannedRun] | None = None) -> None:
+                plan: list[PlannedRun]) -> None:
     """Write ``manifest.json`` and ``summary.csv`` for the given run entries.
 
-    ``plan`` gives the FMU files the runs load (the manifest's ``fmus``); without it
-    the system file's own FMUs are listed. A manifest that would differ from the one on
-    disk only in its time stamp ``updated`` is not rewritten, so ``updated`` is when the
-    index last changed and a rerun with nothing to do leaves both files byte-identical.
+    ``plan`` gives the FMU files the runs load (the manifest's ``fmus``). A manifest
+    that would differ from the one on disk only in its time stamp ``updated`` is not
+    rewritten, so ``updated`` is when the index last changed and a rerun with nothing to
+    do leaves both files byte-identical.
     """
-    if plan is not None:
-        files = {f.path: f.sha256 for r in plan for f in r.fmus.values()}
-    else:
-        files = {str(Path(p).resolve()): h for p, h in zip(study.system.fmus().values(),
-                                                           fmu_hashes(study).values())}
+    files = {f.path: f.sha256 for r in plan for f in r.fmus.values()}
     manifest = {
         "study": study.name,
         "description": study.description,

@@ -26,8 +26,7 @@ from ..fmi.description import fmu_sha256
 from .designs import expand_design
 from .schema import Study
 
-__all__ = ["PlannedFmu", "PlannedRun", "plan_runs", "run_id", "run_fmus", "planned_fmus",
-           "fmu_hashes"]
+__all__ = ["PlannedFmu", "PlannedRun", "plan_runs", "run_id", "run_fmus", "planned_fmus"]
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
@@ -167,13 +166,3 @@ def _sha256(path: Path, st: os.stat_result) -> str:
     if key not in _HASHES:
         _HASHES[key] = fmu_sha256(path)
     return _HASHES[key]
-
-
-def fmu_hashes(study: Study) -> dict[str, str]:
-    """SHA-256 of each FMU file of the study's system as its file names them, by
-    instance name (a run may load others: :attr:`PlannedRun.fmus` has those)."""
-    out = {}
-    for name, p in sorted(study.system.fmus().items()):
-        resolved = Path(p).resolve()
-        out[name] = _sha256(resolved, os.stat(resolved))
-    return out
