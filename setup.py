@@ -3,11 +3,17 @@
 ``fmu_src/`` and ``plants/`` stay the one copy of the adapters in the repository; the
 wheel carries them as package data ``taylor_npc/fmi/adapters/{fmu_src,plants}/`` so that
 ``taylor-npc build-fmus`` works from an installed package (see
-``taylor_npc.fmi.build.adapter_root``). Everything else is in pyproject.toml.
+``taylor_npc.fmi.build.adapter_root``).
+
+The master's compiled stepping loop, ``src/taylor_npc/cosim/kernel.c``, is built as the
+extension ``taylor_npc.cosim._kernel``: a plain C library (no Python API) that
+``taylor_npc.cosim.kernel`` loads with ctypes. It is optional: without a C compiler the
+package installs and the master runs its Python loop, saying so once
+(docs/performance.md, "Master engines"). Everything else is in pyproject.toml.
 """
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 #: package name -> folder, for fmu_src/, plants/ and each folder below them (fmu_src/export
 #: holds boot.py: a folder of data files that setuptools must be told is a package)
@@ -18,7 +24,16 @@ ADAPTERS = {
     if "__pycache__" not in d.parts
 }
 
+KERNEL = Extension(
+    "taylor_npc.cosim._kernel",
+    sources=["src/taylor_npc/cosim/kernel.c"],
+    include_dirs=["native/include"],  # the standard FMI 2.0 headers, as the native twins'
+    extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra"],
+    optional=True,
+)
+
 setup(
+    ext_modules=[KERNEL],
     packages=[*find_packages("src"), *ADAPTERS],
     package_dir={"": "src", **ADAPTERS},
     package_data={name: ["*.py", "**/*.py", "**/*.c", "**/*.h"] for name in ADAPTERS},

@@ -21,21 +21,40 @@ Algorithm (fixed base step ``dt``, each FMU stepping every ``step`` base steps):
 
 An FMU error or a non-finite value stops the run with a message naming the
 FMU, the function or variable and the time; what was recorded is kept.
+
+Engines. Steps 1 and the bookkeeping are Python (fmpy loads, instantiates and
+initialises the FMUs); step 2-3, the loop over the communication points, is run by
+one of two engines that make the same FMI calls in the same order with the same
+arguments, and so record bitwise identical values: ``"kernel"``, the compiled loop
+of ``kernel.c`` (:mod:`taylor_npc.cosim.kernel`), which calls the FMUs' functions
+through the pointers of the libraries fmpy loaded and returns to Python only at the
+end, at an error or every :data:`TICK_STEPS` points; and ``"reference"``, the same
+loop in Python through fmpy's ctypes calls. ``"auto"`` (the default) is the kernel
+where it is built, else the reference engine with one note.
+
+Reuse. :class:`InstanceCache` keeps the instances of a process between runs: a run
+that ended cleanly (``fmi2Terminate``) leaves its instances in the cache, the next
+run of the same FMU under the same instance name takes one back through
+``fmi2Reset`` (which returns it to the state ``fmi2Instantiate`` left it in, every
+parameter settable again) instead of loading the library and instantiating anew.
+A run that failed frees its instances, and an FMU whose ``fmi2Reset`` fails is
+instantiated afresh.
 """
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import math
 import os
 import shutil
+import sys
 import tempfile
 import time
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import ctypes
 
 import numpy as np
 from fmpy import extract
@@ -54,9 +73,17 @@ from ..common.records import RunResult
 from ..fmi.description import FmuDescription, describe_fmu
 from .system import SystemSpec
 
-__all__ = ["AlgebraicLoopError", "CosimResult", "Plan", "plan", "run_system"]
+__all__ = ["AlgebraicLoopError", "CosimResult", "ENGINES", "InstanceCache", "Plan", "plan",
+           "run_system"]
 
 STATUS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+
+#: The values of ``run_system(engine=...)``.
+ENGINES = ("auto", "kernel", "reference")
+#: Communication points the kernel takes per call: between calls Python handles
+#: signals (Ctrl-C), so a long run stays interruptible; a call costs about a
+#: microsecond, so the tick costs nothing measurable.
+TICK_STEPS = 4096
 
 
 class AlgebraicLoopError(ValueError):
@@ -107,6 +134,23 @@ def _unzip(path: Path) -> str:
     return _UNZIPPED[key]
 
 
+_DESCRIPTIONS: dict[tuple[str, int, int], FmuDescription] = {}
+
+
+def describe(path: Path) -> FmuDescription:
+    """:func:`~taylor_npc.fmi.description.describe_fmu`, read once per FMU file and process.
+
+    Parsing a model description costs about 10 ms, as much as a short run of the
+    native twins: the file is read again only when its mtime or size changed.
+    """
+    path = Path(path).resolve()
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _DESCRIPTIONS:
+        _DESCRIPTIONS[key] = describe_fmu(path)
+    return _DESCRIPTIONS[key]
+
+
 class Instance:
     """One FMU instance: fmpy's FMU2Slave with names, captured log and status text."""
 
@@ -125,6 +169,10 @@ class Instance:
             instanceName=name,
         )
         self.instantiated = False
+
+    def instantiate(self) -> None:
+        self.slave.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.instantiated = True
 
     def _log(self, env, instance, status, category, message) -> None:
         label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
@@ -155,13 +203,91 @@ class Instance:
             else:
                 self.slave.setString(vrs, [str(v) for v in vals])
 
-    def real_port(self, names: list[str], function: str) -> "RealPort":
-        return RealPort(self, names, function)
+    def function(self, name: str) -> int:
+        """Address of the FMI function ``name`` in the FMU's library (for the kernel)."""
+        return ctypes.cast(getattr(self.slave.dll, name), ctypes.c_void_p).value
 
     def free(self) -> None:
         if self.instantiated:
             self.slave.freeInstance()
             self.instantiated = False
+
+
+class InstanceCache:
+    """FMU instances kept by one process between runs, reset instead of re-created.
+
+    Loading an FMU's library through fmpy and instantiating it costs 20-30 ms, ten
+    times a short run of the native twins. Pass one cache to every
+    :func:`run_system` of a process (a study's worker does): a run that ended
+    cleanly gives its instances back, and the next run of the same FMU file under
+    the same instance name takes one through ``fmi2Reset``. FMI 2.0 defines the
+    state after ``fmi2Reset`` as the state after ``fmi2Instantiate``, so every
+    parameter can be set again; ``tests/cosim/test_engines.py`` checks that the
+    shipped FMUs then record bitwise what a fresh instance records. An instance
+    whose run failed is freed, and one whose ``fmi2Reset`` fails is replaced by a
+    fresh one.
+
+    The cache belongs to the process that filled it: a forked child starts empty
+    (its copies of the parent's instances are left alone, not freed). Instances still
+    cached are freed by :meth:`close`, or at exit.
+    """
+
+    def __init__(self) -> None:
+        self._pid = os.getpid()
+        self._idle: dict[tuple, list[Instance]] = {}
+        self.resets = 0
+        self.created = 0
+        self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
+
+    @staticmethod
+    def _key(name: str, desc: FmuDescription) -> tuple:
+        st = Path(desc.path).stat()
+        return (name, str(Path(desc.path).resolve()), st.st_mtime_ns, st.st_size, desc.guid)
+
+    def _mine(self) -> None:
+        if os.getpid() != self._pid:  # a forked child: the parent's instances are not ours
+            self._finalizer.detach()
+            self._pid, self._idle = os.getpid(), {}
+            self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
+
+    def take(self, name: str, desc: FmuDescription) -> Instance:
+        """An instantiated instance: a cached one after ``fmi2Reset``, or a new one."""
+        self._mine()
+        idle = self._idle.get(self._key(name, desc), [])
+        while idle:
+            inst = idle.pop()
+            inst.messages.clear()
+            try:
+                inst.slave.reset()
+            except FMICallException:
+                inst.free()
+                continue
+            self.resets += 1
+            return inst
+        inst = Instance(name, desc)
+        inst.instantiate()
+        self.created += 1
+        return inst
+
+    def give_back(self, inst: Instance) -> None:
+        """Keep ``inst`` (terminated cleanly) for a later run."""
+        self._mine()
+        self._idle.setdefault(self._key(inst.name, inst.desc), []).append(inst)
+
+    @staticmethod
+    def _free_all(idle: dict) -> None:
+        for insts in idle.values():
+            for inst in insts:
+                try:
+                    inst.free()
+                except Exception:  # noqa: BLE001 - at exit, an FMU that fails to free is moot
+                    pass
+        idle.clear()
+
+    def close(self) -> None:
+        """Free every cached instance."""
+        self._mine()
+        InstanceCache._free_all(self._idle)
 
 
 class RealPort:
@@ -170,11 +296,18 @@ class RealPort:
     Buffers are allocated once; the raw ``fmi2GetReal``/``fmi2SetReal`` of the
     loaded library is called when fmpy exposes it (``FMU2Slave._functions``),
     the public ``getReal``/``setReal`` otherwise.  The values live in ``buf``.
+    ``fmu`` (the instance's index), ``kind`` (:mod:`.kernel`'s GET_OUTPUT,
+    GET_OTHER or SET) and ``columns`` (the cache column of each value) place the
+    port in the exchange.
     """
 
-    def __init__(self, inst: Instance, names: list[str], function: str):
+    def __init__(self, inst: Instance, names: list[str], function: str, fmu: int = 0,
+                 kind: int = 0, columns: list[int] | None = None):
         self.inst = inst
+        self.names = list(names)
         self.function = function
+        self.fmu, self.kind = fmu, kind
+        self.columns = np.asarray(columns if columns is not None else [], dtype=np.intp)
         n = len(names)
         self.n = n
         self.vr_list = inst.vrs(names)
@@ -265,7 +398,98 @@ def plan(spec: SystemSpec, descs: dict[str, FmuDescription]) -> Plan:
     return Plan(levels, feeds, list(spec.record))
 
 
-def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gauss-seidel") -> CosimResult:
+@dataclass
+class _Exchange:
+    """The ports of a run and the two orders they are called in.
+
+    ``ports`` are (component, names, kind, columns); ``gauss_seidel`` takes, level
+    by level, the reads then the writes they feed, then the recorded variables that
+    are not outputs; ``jacobi`` every read (and those recorded variables) before any
+    write. ``columns`` names the cache column of every signal.
+    """
+
+    columns: list[tuple[str, str]]
+    ports: list[tuple[str, list[str], int, list[int]]]
+    gauss_seidel: list[int]
+    jacobi: list[int]
+
+
+def _exchange(spec: SystemSpec, pl: Plan) -> _Exchange:
+    from .kernel import GET_OTHER, GET_OUTPUT, SET
+
+    out_names = [(c, o) for lv in pl.levels for c, outs in lv.items() for o in outs]
+    seen = set(out_names)
+    extra = [(c, v) for c, v in spec.record if (c, v) not in seen]
+    columns = out_names + extra
+    col = {cv: i for i, cv in enumerate(columns)}
+    ports: list[tuple[str, list[str], int, list[int]]] = []
+    gets, sets = [], []
+    for lv in pl.levels:
+        level_gets, level_sets = [], []
+        for c, outs in lv.items():
+            level_gets.append(len(ports))
+            ports.append((c, list(outs), GET_OUTPUT, [col[(c, o)] for o in outs]))
+        by_dst: dict[str, tuple[list[str], list[int]]] = {}
+        for c, outs in lv.items():
+            for o in outs:
+                for dst, inp in pl.feeds.get((c, o), []):
+                    names, idx = by_dst.setdefault(dst, ([], []))
+                    names.append(inp)
+                    idx.append(col[(c, o)])
+        for dst, (names, idx) in by_dst.items():
+            level_sets.append(len(ports))
+            ports.append((dst, names, SET, idx))
+        gets.append(level_gets)
+        sets.append(level_sets)
+    extra_by_comp: dict[str, tuple[list[str], list[int]]] = {}
+    for c, v in extra:
+        names, idx = extra_by_comp.setdefault(c, ([], []))
+        names.append(v)
+        idx.append(col[(c, v)])
+    extras = []
+    for c, (names, idx) in extra_by_comp.items():
+        extras.append(len(ports))
+        ports.append((c, names, GET_OTHER, idx))
+    gauss_seidel = [p for g, s in zip(gets, sets) for p in g + s] + extras
+    jacobi = [p for g in gets for p in g] + extras + [p for s in sets for p in s]
+    return _Exchange(columns, ports, gauss_seidel, jacobi)
+
+
+def _times(start: float, stop: float, dt: float) -> list[float]:
+    n_full = math.floor((stop - start) / dt + 1e-9)
+    times = [start + k * dt for k in range(n_full + 1)]
+    if stop - times[-1] > 1e-9 * dt:
+        times.append(stop)
+    return times
+
+
+_NOTED: list[str] = []
+
+
+def _choose_engine(engine: str) -> str:
+    """``"kernel"`` or ``"reference"``; ``"auto"`` falls back to the reference with one note."""
+    from . import kernel
+
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
+    if engine == "reference":
+        return engine
+    try:
+        kernel.load()
+    except kernel.KernelUnavailable as exc:
+        if engine == "kernel":
+            raise
+        if str(exc) not in _NOTED:  # once per process and reason
+            _NOTED.append(str(exc))
+            print(f"taylor-npc: note: {exc}; the master runs its Python loop, several times "
+                  "slower", file=sys.stderr)
+        return "reference"
+    return "kernel"
+
+
+def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gauss-seidel",
+               engine: str = "auto", instances: InstanceCache | None = None,
+               timing: bool = False) -> CosimResult:
     """Co-simulate ``spec``; see the module docstring.
 
     Parameters
@@ -284,172 +508,204 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
         is here to cross-check an SSP export against libcosim
         (``tests/test_ssp.py``).  Initialisation is Gauss-Seidel in both, as
         libcosim's initialisation iterations converge to it.
+    engine : {"auto", "kernel", "reference"}
+        Which loop takes the communication steps (module docstring, "Engines");
+        both record the same values to the bit. ``"kernel"`` raises
+        :class:`~taylor_npc.cosim.kernel.KernelUnavailable` where it is not built.
+    instances : InstanceCache, optional
+        Take the FMU instances from this cache and give them back after a clean run
+        (module docstring, "Reuse"); without it every instance is created and freed.
+    timing : bool
+        Also measure the seconds spent inside each FMU's ``fmi2DoStep``,
+        ``fmi2GetReal`` and ``fmi2SetReal`` (a clock read around every call, which
+        costs a few percent of the loop with the native twins).
 
     Returns
     -------
     CosimResult
         ``t``, ``signals`` (every connected output and every recorded variable as
-        ``"component.variable"``), ``info`` (timings) and ``error``.
+        ``"component.variable"``), ``info`` and ``error``. ``info`` holds
+        ``wall_s`` (the whole call), ``steps`` (the ``fmi2DoStep`` rounds taken),
+        ``engine`` and, with ``timing``, ``do_step_s``, ``get_s`` and ``set_s`` (by
+        component), ``fmi_io_s`` (get and set, all components) and
+        ``master_overhead_fraction`` (the share of ``wall_s`` outside the FMUs' calls).
     """
+    from .kernel import SET
+
     if exchange not in ("gauss-seidel", "jacobi"):
         raise ValueError(f"exchange must be 'gauss-seidel' or 'jacobi', got {exchange!r}")
     jacobi = exchange == "jacobi"
     t_wall0 = time.perf_counter()
+    engine = _choose_engine(engine)
     start, dt = spec.start, spec.step
     stop = spec.stop if stop is None else float(stop)
-    descs = {name: describe_fmu(c.fmu) for name, c in spec.components.items()}
+    descs = {name: describe(c.fmu) for name, c in spec.components.items()}
     pl = plan(spec, descs)
-    n_full = math.floor((stop - start) / dt + 1e-9)
-    times = [start + k * dt for k in range(n_full + 1)]
-    if stop - times[-1] > 1e-9 * dt:
-        times.append(stop)
-    # Signals: every connected or recorded output (cached at each level) and recorded others.
-    out_names = [(c, o) for lv in pl.levels for c, outs in lv.items() for o in outs]
-    extra = [(c, v) for c, v in spec.record if (c, v) not in set(out_names)]
-    columns = out_names + extra
-    col = {cv: i for i, cv in enumerate(columns)}
-    data = np.full((len(times), len(columns)), np.nan)
-    cache = np.full(len(columns), np.nan)
-    get_plan = []  # per level: [(instance name, vrs, column indices)]
-    for lv in pl.levels:
-        get_plan.append([(c, descs[c].variables, outs, [col[(c, o)] for o in outs]) for c, outs in lv.items()])
-    set_plan = {}  # (level, dst component) -> (input names, column indices)
-    for li, lv in enumerate(pl.levels):
-        for c, outs in lv.items():
-            for o in outs:
-                for dst, inp in pl.feeds.get((c, o), []):
-                    names, idx = set_plan.setdefault((li, dst), ([], []))
-                    names.append(inp)
-                    idx.append(col[(c, o)])
-    extra_by_comp: dict[str, tuple[list[str], list[int]]] = {}
-    for c, v in extra:
-        names, idx = extra_by_comp.setdefault(c, ([], []))
-        names.append(v)
-        idx.append(col[(c, v)])
+    times = _times(start, stop, dt)
+    ex = _exchange(spec, pl)
+    data = np.full((len(times), len(ex.columns)), np.nan)
+    cache = np.full(len(ex.columns), np.nan)
+    names = list(spec.components)
+    seconds = np.zeros((len(names), 3))  # doStep, getReal, setReal per component
 
-    instances: dict[str, Instance] = {}
-    info: dict[str, Any] = {"do_step_s": {}, "fmi_io_s": 0.0, "steps": 0}
+    instances_: dict[str, Instance] = {}
+    info: dict[str, Any] = {"engine": engine, "steps": 0}
     error: str | None = None
-    k_done = -1
-    phase = "instantiate"
-    current = ""
-    t_now = start
+    rows = 0
+    where = {"phase": "instantiate", "current": "", "t": start}
     try:
-        for name in spec.components:
-            current = name
-            inst = Instance(name, descs[name])
-            instances[name] = inst
-            inst.slave.instantiate(callbacks=inst._callbacks, loggingOn=True)
-            inst.instantiated = True
-            info["do_step_s"][name] = 0.0
-        phase = "initialisation"
-        for name, inst in instances.items():
-            current = name
+        for name in names:
+            where["current"] = name
+            if instances is not None:
+                instances_[name] = instances.take(name, descs[name])
+            else:
+                instances_[name] = Instance(name, descs[name])
+                instances_[name].instantiate()
+        where["phase"] = "initialisation"
+        for name, inst in instances_.items():
+            where["current"] = name
             inst.slave.setupExperiment(startTime=start, stopTime=stop)
             inst.set_values(spec.components[name].parameters)
             inst.slave.enterInitializationMode()
-        # One port (one C call) per component and level; then the inputs it feeds.
-        levels_io = []
-        for li, entries in enumerate(get_plan):
-            gets = [(c, instances[c].real_port(outs, "fmi2GetReal"), outs, idx) for c, _, outs, idx in entries]
-            sets = [
-                (dst, instances[dst].real_port(names, "fmi2SetReal"), idx)
-                for (lj, dst), (names, idx) in set_plan.items()
-                if lj == li
-            ]
-            levels_io.append((gets, sets))
-        extra_io = [(c, instances[c].real_port(names, "fmi2GetReal"), idx) for c, (names, idx) in extra_by_comp.items()]
-
-        def read(gets, active: set[str]) -> None:
-            nonlocal current
-            for c, port, outs, idx in gets:
-                if c in active:
-                    current = c
-                    values = port.get()
-                    if not np.isfinite(values).all():
-                        raise _NonFinite(c, outs[int(np.argmin(np.isfinite(values)))])
-                    cache[idx] = values
-
-        def write(sets, active: set[str]) -> None:
-            nonlocal current
-            for dst, port, idx in sets:
-                if dst in active:
-                    current = dst
-                    port.set(cache[idx])
-
-        def read_extra(active: set[str]) -> None:
-            nonlocal current
-            for c, port, idx in extra_io:
-                if c in active:
-                    current = c
-                    cache[idx] = port.get()
-
-        def propagate(active: set[str], jacobi: bool = False) -> None:
-            t_io = time.perf_counter()
-            if jacobi:  # every output as the step left it, then every input
-                for gets, _ in levels_io:
-                    read(gets, active)
-                read_extra(active)
-                for _, sets in levels_io:
-                    write(sets, active)
-            else:
-                for gets, sets in levels_io:
-                    read(gets, active)
-                    write(sets, active)
-                read_extra(active)
-            info["fmi_io_s"] += time.perf_counter() - t_io
-
-        everyone = set(instances)
-        propagate(everyone)
-        for name, inst in instances.items():
-            current = name
+        index = {name: i for i, name in enumerate(names)}
+        ports = [RealPort(instances_[c], pnames, "fmi2SetReal" if kind == SET else "fmi2GetReal",
+                          index[c], kind, cols)
+                 for c, pnames, kind, cols in ex.ports]
+        _exchange_ports(ports, ex.gauss_seidel, [True] * len(names), cache, where, None)
+        for name, inst in instances_.items():
+            where["current"] = name
             inst.slave.exitInitializationMode()
-        phase = "step"
-        steps = {name: c.step for name, c in spec.components.items()}
-        last = len(times) - 1
-        for k, t in enumerate(times):
-            t_now = t
-            # due at t_k: every m-th point; at the end every FMU has arrived at stop
-            active = everyone if k == last else {c for c in instances if k % steps[c] == 0}
-            propagate(active, jacobi=jacobi and k > 0)
-            data[k] = cache
-            k_done = k
-            if k == last:
-                break
-            for name in active:
-                current = name
-                h = times[min(k + steps[name], last)] - t
-                t0 = time.perf_counter()
-                instances[name].slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-                info["do_step_s"][name] += time.perf_counter() - t0
-            info["steps"] += 1
+        where["phase"] = "step"
+        steps = [spec.components[n].step for n in names]
+        loop = _kernel_loop if engine == "kernel" else _reference_loop
+        rows = loop(instances_, names, steps, ports, ex, jacobi, times, cache, data,
+                    seconds if timing else None, where)
+        info["steps"] = len(times) - 1
     except FMICallException as exc:
-        inst = instances.get(current)
+        current = where["current"]
+        inst = instances_.get(current)
         msg = inst.last_message() if inst else ""
         status = STATUS[exc.status] if 0 <= exc.status < len(STATUS) else str(exc.status)
         error = (f"{current} ({spec.components[current].fmu.name}): {exc.function} returned {status} "
-                 f"during {phase} at t = {t_now:g}" + (f": {msg}" if msg else ""))
+                 f"during {where['phase']} at t = {where['t']:g}" + (f": {msg}" if msg else ""))
     except _NonFinite as exc:
-        error = f"{exc.component}.{exc.variable} is not finite at t = {t_now:g}"
+        error = f"{exc.component}.{exc.variable} is not finite at t = {where['t']:g}"
     except AlgebraicLoopError:
         raise
     except Exception as exc:  # instantiation failures and the like: one line, keep going
-        error = f"{current}: {type(exc).__name__} during {phase}: {exc}"
+        error = f"{where['current']}: {type(exc).__name__} during {where['phase']}: {exc}"
     finally:
-        for inst in instances.values():
+        for inst in instances_.values():
+            clean = False
             try:
                 if error is None and inst.instantiated:
                     inst.slave.terminate()
+                    clean = True
             except FMICallException:
                 pass
-            inst.free()
-    n_rows = k_done + 1
-    t_arr = np.array(times[:n_rows])
-    signals = {f"{c}.{v}": data[:n_rows, i].copy() for i, (c, v) in enumerate(columns)}
+            if clean and instances is not None:
+                instances.give_back(inst)
+            else:
+                inst.free()
+    if error is not None:
+        rows = where.get("rows", rows)
+        info["steps"] = where.get("steps", 0)
+    t_arr = np.array(times[:rows])
+    signals = {f"{c}.{v}": data[:rows, i].copy() for i, (c, v) in enumerate(ex.columns)}
     wall = time.perf_counter() - t_wall0
     info["wall_s"] = wall
-    info["master_overhead_fraction"] = (wall - sum(info["do_step_s"].values())) / wall if wall > 0 else 0.0
+    if timing:
+        info["do_step_s"] = {n: float(seconds[i, 0]) for i, n in enumerate(names)}
+        info["get_s"] = {n: float(seconds[i, 1]) for i, n in enumerate(names)}
+        info["set_s"] = {n: float(seconds[i, 2]) for i, n in enumerate(names)}
+        info["fmi_io_s"] = float(seconds[:, 1:].sum())
+        info["master_overhead_fraction"] = (wall - float(seconds.sum())) / wall if wall > 0 else 0.0
     return CosimResult(t_arr, signals, info, error)
+
+
+def _exchange_ports(ports: list[RealPort], order: list[int], due: list[bool], cache: np.ndarray,
+                    where: dict, seconds: np.ndarray | None) -> None:
+    """The reference engine's exchange: ``order``'s ports of the due FMUs, in Python."""
+    from .kernel import GET_OUTPUT, SET
+
+    for p in order:
+        port = ports[p]
+        if not due[port.fmu]:
+            continue
+        where["current"] = port.inst.name
+        t0 = time.perf_counter() if seconds is not None else 0.0
+        if port.kind == SET:
+            port.set(cache[port.columns])
+            if seconds is not None:
+                seconds[port.fmu, 2] += time.perf_counter() - t0
+            continue
+        values = port.get()
+        if seconds is not None:
+            seconds[port.fmu, 1] += time.perf_counter() - t0
+        if port.kind == GET_OUTPUT and not np.isfinite(values).all():
+            raise _NonFinite(port.inst.name, port.names[int(np.argmin(np.isfinite(values)))])
+        cache[port.columns] = values
+
+
+def _reference_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
+                    ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
+                    cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
+                    where: dict) -> int:
+    """Steps 2-3 of the module docstring in Python; the rows recorded."""
+    last = len(times) - 1
+    insts = [instances[n] for n in names]
+    for k, t in enumerate(times):
+        where["t"], where["rows"], where["steps"] = t, k, k
+        due = [k == last or k % m == 0 for m in steps]  # at the end every FMU has arrived
+        _exchange_ports(ports, ex.jacobi if jacobi and k > 0 else ex.gauss_seidel, due, cache,
+                        where, seconds)
+        data[k] = cache
+        where["rows"] = k + 1
+        if k == last:
+            break
+        for i, inst in enumerate(insts):
+            if due[i]:
+                where["current"] = inst.name
+                h = times[min(k + steps[i], last)] - t
+                t0 = time.perf_counter() if seconds is not None else 0.0
+                inst.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                if seconds is not None:
+                    seconds[i, 0] += time.perf_counter() - t0
+    return len(times)
+
+
+def _kernel_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
+                 ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
+                 cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
+                 where: dict) -> int:
+    """Steps 2-3 of the module docstring in the compiled kernel; the rows recorded."""
+    from . import kernel
+
+    insts = [instances[n] for n in names]
+    loop = kernel.Loop(
+        [(inst.slave.component, inst.function("fmi2DoStep"), inst.function("fmi2GetReal"),
+          inst.function("fmi2SetReal"), m) for inst, m in zip(insts, steps)],
+        [(p.fmu, p.kind, p.vrs, p.columns, p.buf) for p in ports],
+        ex.gauss_seidel, ex.jacobi, jacobi, times, cache, data, timing=seconds is not None)
+    try:
+        while True:
+            event = loop.run(loop.c.k + TICK_STEPS)
+            if event != kernel.TICK:
+                break
+    finally:
+        if seconds is not None:
+            seconds += loop.seconds
+    c = loop.c
+    where["rows"], where["steps"] = c.rows, min(c.k, len(times) - 1)
+    if event == kernel.END:
+        return c.rows
+    where["t"] = times[c.k]
+    if event == kernel.STATUS:
+        where["current"] = names[c.fmu]
+        raise FMICallException(function=kernel.FUNCTIONS[c.function], status=c.status)
+    port = ports[c.port]
+    where["current"] = port.inst.name
+    raise _NonFinite(port.inst.name, port.names[c.index])
 
 
 class _NonFinite(Exception):
