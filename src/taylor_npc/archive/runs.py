@@ -7,9 +7,10 @@ Channel ``/signals``
     (s) and every signal, those of a block nested under its name, so ``"plant.q1"`` is
     the field ``plant.q1`` that Foxglove plots as ``/signals.plant.q1``. A value is a
     number, or a list of numbers for a vector signal; log and publish time are the
-    simulated time in nanoseconds. One message per sample (not per block) keeps the
-    writer's per-message cost down. Non-finite values, which JSON cannot hold, are
-    written as ``null`` and read back as NaN.
+    simulated time in nanoseconds. One message per sample (not per block); the
+    messages are formatted and assembled in bulk (:mod:`taylor_npc.archive.mcapfile`),
+    with no Python per message. Non-finite values, which JSON cannot hold, are written
+    as ``null`` and read back as NaN.
 Metadata records (MCAP metadata: string to string; structured values are JSON)
     ``study``: name, file, file_sha256, description.
     ``run``: id, status (``ok`` or ``failed``), error, seed, parameters, labels,
@@ -31,6 +32,7 @@ import platform
 import sys
 import tempfile
 from dataclasses import dataclass
+from itertools import chain
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, Mapping
@@ -38,9 +40,9 @@ from typing import Any, Mapping
 import numpy as np
 import orjson
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
 from ..common.records import RunResult, unjson_float
+from .mcapfile import write_mcap
 
 __all__ = [
     "ArchivedRun",
@@ -186,15 +188,11 @@ def write_run(
     fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD)
-            w.start(profile="", library="taylor-npc")
-            if result is not None and result.t.size:
-                _write_signals(w, result)
-            for name, rec in metadata.items():
-                w.add_metadata(name, {k: str(v) for k, v in rec.items()})
-            for name, (media_type, data) in (attachments or {}).items():
-                w.add_attachment(0, 0, name, media_type, bytes(data))
-            w.finish()
+            schema, log_times, messages = (_signals(result) if result is not None
+                                           and result.t.size else (None, [], []))
+            write_mcap(f, schema, TOPIC, "json", log_times, messages,
+                       {name: {k: str(v) for k, v in rec.items()} for name, rec in metadata.items()},
+                       attachments or {}, library="taylor-npc")
             f.flush()
             os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
             if fsync:
@@ -209,26 +207,32 @@ def write_run(
     return time.perf_counter() - t_start
 
 
-def _write_signals(w: Writer, result: RunResult) -> None:
+def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, list[bytes]]:
+    """The schema, log times and JSON messages of a run's samples."""
     ns = np.round(result.t * 1e9).astype(np.int64)
     if (ns < 0).any():
         raise ValueError("MCAP log times are unsigned: simulated time must be >= 0")
     blocks = _layout(result.signals)
     schema = _signals_schema(blocks)
-    sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-    cid = w.register_channel(TOPIC, "json", sid)
+
+    def key(name: str) -> bytes:  # a '%' in a name must not read as a format
+        return json.dumps(name).encode().replace(b"%", b"%%") + b":%b"
+
     parts, cols = [b'"t":%b'], [_json_number_column(result.t)]
     for block, fields in blocks.items():
-        inner = [json.dumps(f).encode() + b":%b" for f in fields]
+        inner = [key(f) for f in fields]
         cols += [_json_number_column(a) for a in fields.values()]
         if block is None:
             parts += inner
         else:
-            parts.append(json.dumps(block).encode() + b":{" + b",".join(inner) + b"}")
-    template = b"{" + b",".join(parts) + b"}"
-    add = w.add_message
-    for i, (stamp, row) in enumerate(zip(ns.tolist(), zip(*cols))):
-        add(cid, log_time=stamp, publish_time=stamp, sequence=i, data=template % row)
+            parts.append(key(block)[:-3] + b":{" + b",".join(inner) + b"}")
+    # Every message in one formatting: the template once per sample, with a newline
+    # (which JSON text never holds unescaped) to split them apart again.
+    template = b"{" + b",".join(parts) + b"}\n"
+    n = len(ns)
+    messages = ((template * n) % tuple(chain.from_iterable(zip(*cols)))).split(b"\n")[:n]
+    return ((schema["title"], "jsonschema", json.dumps(schema).encode()), ns.astype(np.uint64),
+            messages)
 
 
 @dataclass

@@ -67,8 +67,7 @@ class _Loop(ctypes.Structure):
                 ("index", ctypes.c_int)]
 
 
-_LIB: ctypes.CDLL | None = None
-_WHY: str | None = None
+_LOADED: dict[str, "ctypes.CDLL | KernelUnavailable"] = {}
 
 
 def _library_path() -> Path:
@@ -85,8 +84,30 @@ def _library_path() -> Path:
         "install the package with a C compiler present (pip install ., or make venv)")
 
 
+def _open() -> ctypes.CDLL:
+    path = _library_path()
+    try:
+        # PyDLL: the loop keeps the GIL, which a pythonfmu FMU takes for every call. With
+        # CDLL (released for the call, taken back per FMI call) the pythonfmu arm loop
+        # took 1.3-1.5x as long (2026-12-17, load 10, 4 alternated runs of 2 s).
+        lib = ctypes.PyDLL(str(path))
+    except OSError as exc:
+        raise KernelUnavailable(f"cannot load the compiled master loop {path}: {exc}") from None
+    try:
+        lib.npc_kernel_abi.restype = ctypes.c_int
+        lib.npc_run.argtypes = [ctypes.POINTER(_Loop), ctypes.c_int]
+        lib.npc_run.restype = ctypes.c_int
+    except AttributeError as exc:
+        raise KernelUnavailable(f"{path} is not the master loop: {exc}") from None
+    abi = lib.npc_kernel_abi()
+    if abi != ABI:
+        raise KernelUnavailable(f"{path} was built from another kernel.c (ABI {abi}, "
+                                f"expected {ABI}): rebuild it (pip install -e ., or make venv)")
+    return lib
+
+
 def load() -> ctypes.CDLL:
-    """The kernel library, loaded once per process.
+    """The kernel library, loaded once per process (and per :data:`LIBRARY_ENV`).
 
     Returns
     -------
@@ -98,35 +119,16 @@ def load() -> ctypes.CDLL:
     KernelUnavailable
         Not built, not loadable, or built from another version of ``kernel.c``.
     """
-    global _LIB, _WHY
-    if _LIB is not None:
-        return _LIB
-    if _WHY is not None and os.environ.get(LIBRARY_ENV) is None:
-        raise KernelUnavailable(_WHY)
-    try:
-        path = _library_path()
+    key = os.environ.get(LIBRARY_ENV, "")
+    if key not in _LOADED:
         try:
-            # PyDLL: the loop holds the GIL, which the pythonfmu FMUs take for every call
-            # anyway; released and re-taken per FMI call it cost more than it freed.
-            lib = ctypes.PyDLL(str(path))
-        except OSError as exc:
-            raise KernelUnavailable(f"cannot load the compiled master loop {path}: {exc}") from None
-        try:
-            lib.npc_kernel_abi.restype = ctypes.c_int
-            lib.npc_run.argtypes = [ctypes.POINTER(_Loop), ctypes.c_int]
-            lib.npc_run.restype = ctypes.c_int
-        except AttributeError as exc:
-            raise KernelUnavailable(f"{path} is not the master loop: {exc}") from None
-        abi = lib.npc_kernel_abi()
-        if abi != ABI:
-            raise KernelUnavailable(f"{path} was built from another kernel.c (ABI {abi}, "
-                                    f"expected {ABI}): rebuild it (pip install -e ., or make venv)")
-    except KernelUnavailable as exc:
-        _WHY = str(exc)
-        raise
-    if os.environ.get(LIBRARY_ENV) is None:
-        _LIB = lib
-    return lib
+            _LOADED[key] = _open()
+        except KernelUnavailable as exc:
+            _LOADED[key] = exc
+    found = _LOADED[key]
+    if isinstance(found, KernelUnavailable):
+        raise KernelUnavailable(str(found))
+    return found
 
 
 def _address(a: np.ndarray) -> int:

@@ -143,12 +143,19 @@ def describe(path: Path) -> FmuDescription:
     Parsing a model description costs about 10 ms, as much as a short run of the
     native twins: the file is read again only when its mtime or size changed.
     """
-    path = Path(path).resolve()
-    st = path.stat()
+    st = os.stat(path)
     key = (str(path), st.st_mtime_ns, st.st_size)
     if key not in _DESCRIPTIONS:
         _DESCRIPTIONS[key] = describe_fmu(path)
     return _DESCRIPTIONS[key]
+
+
+#: FMU libraries loaded by fmpy and kept loaded between instances, by (extracted
+#: folder, model identifier, instance name): fmpy's FMU2Slave costs 20-30 ms to make
+#: (it loads the library and types its ~100 functions), as much as a short run, and
+#: ``freeInstance`` would unload the library. An instance is still created with
+#: ``fmi2Instantiate`` and ended with ``fmi2FreeInstance`` as before.
+_SLAVES: dict[tuple[str, str, str], list[FMU2Slave]] = {}
 
 
 class Instance:
@@ -162,12 +169,18 @@ class Instance:
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self.slave = FMU2Slave(
-            guid=desc.guid,
-            unzipDirectory=_unzip(desc.path),
-            modelIdentifier=desc.model_identifier,
-            instanceName=name,
-        )
+        unzipped = _unzip(desc.path)
+        self._library = (unzipped, desc.model_identifier, name)
+        pooled = _SLAVES.get(self._library)
+        if pooled and os.path.isdir(unzipped):  # not deleted since
+            self.slave = pooled.pop()
+        else:
+            self.slave = FMU2Slave(
+                guid=desc.guid,
+                unzipDirectory=unzipped,
+                modelIdentifier=desc.model_identifier,
+                instanceName=name,
+            )
         self.instantiated = False
 
     def instantiate(self) -> None:
@@ -208,9 +221,11 @@ class Instance:
         return ctypes.cast(getattr(self.slave.dll, name), ctypes.c_void_p).value
 
     def free(self) -> None:
+        """``fmi2FreeInstance``; the library stays loaded for the next instance."""
         if self.instantiated:
-            self.slave.freeInstance()
             self.instantiated = False
+            self.slave.fmi2FreeInstance(self.slave.component)
+            _SLAVES.setdefault(self._library, []).append(self.slave)
 
 
 class InstanceCache:
@@ -241,8 +256,9 @@ class InstanceCache:
 
     @staticmethod
     def _key(name: str, desc: FmuDescription) -> tuple:
-        st = Path(desc.path).stat()
-        return (name, str(Path(desc.path).resolve()), st.st_mtime_ns, st.st_size, desc.guid)
+        # describe() makes a new description when the file changed; a cached instance
+        # holds its own, so the id is not reused while the instance is here
+        return (name, id(desc), desc.guid)
 
     def _mine(self) -> None:
         if os.getpid() != self._pid:  # a forked child: the parent's instances are not ours

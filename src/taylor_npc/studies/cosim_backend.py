@@ -14,6 +14,11 @@ uses the file's ``fmus`` key, so the parameters and run ids of a study that does
 name the twins are unchanged.  Boolean and Integer FMU variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
 ``mismatch`` exist when a component has the arm plant's mismatch parameters.
 Signals are the recorded ``component.variable`` of the master.
+
+The FMU instances are kept between the runs of a process (a study's worker): each run
+takes them back through ``fmi2Reset`` (:class:`taylor_npc.cosim.master.InstanceCache`),
+which records the same values to the bit as fresh instances and saves loading and
+instantiating every FMU per run, the larger part of a short run's cost.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class CosimSystem:
         from ..cosim.system import load_system
 
         self.path = Path(path)
+        self._instances = None  # the process's InstanceCache, made by the first run
         self.spec = load_system(self.path)
         self._specs = {self.spec.fmus: self.spec}
         self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
@@ -62,6 +68,10 @@ class CosimSystem:
                     value = value.strip().lower() in ("true", "1") if var.type == "Boolean" else float(value)
                 self._defaults[key] = float(value) if value is not None else 0.0
                 self._types[key] = var.type
+
+    def __getstate__(self) -> dict[str, Any]:
+        # FMU instances belong to the process that made them: a copy starts without
+        return {**self.__dict__, "_instances": None}
 
     def identity(self) -> dict[str, Any]:
         return {"backend": "cosim", "system": self.spec.name, "file": self.path.name,
@@ -115,7 +125,11 @@ class CosimSystem:
                 raise RunFailure(f"system {self.spec.name!r} has no parameter {key!r}")
             overrides[key] = bool(value) if kind == "Boolean" else int(value) if kind == "Integer" else float(value)
         stop = parameters.get("experiment.stop", self.spec.stop)
-        res = run_system(spec.with_parameters(overrides), stop=stop)
+        if self._instances is None:
+            from ..cosim.master import InstanceCache
+
+            self._instances = InstanceCache()
+        res = run_system(spec.with_parameters(overrides), stop=stop, instances=self._instances)
         result = RunResult(res.t, res.signals, {**res.info, "fmus": spec.fmus})
         if res.error is not None:
             raise RunFailure(res.error, partial=result)

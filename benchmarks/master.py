@@ -1,0 +1,349 @@
+"""The master at the FMUs' own speed (issue 22): engines, libcosim, the C floor, studies.
+
+Usage::
+
+    python benchmarks/master.py [--t-final 10] [--repeat 5] [--runs 1000] [--run-stop 0.2]
+                                [--baseline REV] [--baseline-runs 200] [--light] [--json OUT]
+
+Everything is built first, into a temporary directory, by the real builds: the native
+twins, the pythonfmu FMUs of the arm loop (``--light``: without the bundled Python, faster
+to build, the same code in this process) and the trivial native FMU
+``benchmarks/floor/Floor.c``. Then, in this one run:
+
+1. **Loops** (``studies/systems/arm.yaml`` for ``--t-final`` s at 1 ms): the native arm
+   loop, the pythonfmu arm loop and the floor loop (three Floor FMUs with the arm loop's
+   12 connections) on each engine of :func:`taylor_npc.cosim.master.run_system`,
+   ``kernel`` and ``reference``; all six alternate, ``--repeat`` times, and the median
+   wall time per step is printed.
+2. **libcosim** on the SSP export of the native arm loop and of the floor loop, alternated.
+3. **The C floor**: the native arm loop and the floor loop driven from C
+   (``benchmarks/native/loop_timing.c``, the master's own exchange order, no Python, no
+   record, no checks): the physical floor of a master.
+4. **Where the time goes**: the kernel with ``timing=True``: the share of the wall time
+   inside the FMUs' ``fmi2DoStep``/``fmi2GetReal``/``fmi2SetReal``.
+5. **Studies**: ``--runs`` runs of ``--run-stop`` s on the native twins (Latin hypercube
+   over payload and observer gain) with 1 and 2 local workers, runs per second; and the
+   same study of ``--baseline-runs`` runs with the runner of ``--baseline`` (default: main
+   before issue 22), extracted with ``git archive`` and run in a subprocess, "today".
+
+Aims (issue 22), printed with the measured figure: the native arm loop on the kernel
+>= 3x faster than libcosim and within 5x of the C floor; the pythonfmu arm loop's wall
+time within 1.3x of its FMUs' own time; short native runs >= 10x the runs per second of
+the baseline on one worker, and >= 1.7x from a second worker. Medians; ratios within
+this run; no assertion.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+for path in (str(HERE), str(ROOT), str(HERE / "floor")):
+    if path not in sys.path:
+        sys.path.insert(0, path)
+
+SYSTEM = ROOT / "studies" / "systems" / "arm.yaml"
+ARM_FMUS = ("ArmReference", "ArmController", "TwoLinkArm")
+#: main before issue 22: the master's Python loop, a fresh instance per run
+BASELINE = "326ad00"
+AIMS = {"libcosim_over_kernel": 3.0, "kernel_over_c_floor": 5.0, "python_wall_over_fmus": 1.3,
+        "study_over_baseline": 10.0, "two_workers": 1.7}
+
+
+def _verdict(met: bool) -> str:
+    return "aim met" if met else "AIM NOT MET"
+
+
+# --------------------------------------------------------------------------- builds
+def build(tmp: Path, light: bool) -> dict:
+    """pythonfmu arm FMUs in ``tmp/fmus``, their native twins in ``tmp/fmus/native``,
+    Floor.fmu in ``tmp/floor``."""
+    from floor_fmu import build_floor
+
+    from taylor_npc.fmi.build import build_all
+    from taylor_npc.fmi.native import build_native
+
+    fmus = tmp / "fmus"
+    build_all(fmus, names=list(ARM_FMUS), light=light)
+    build_native(dest=fmus / "native", platforms=("linux64",))
+    return {"fmu_dir": fmus, "floor": build_floor(tmp / "floor")}
+
+
+def specs(built: dict, tmp: Path) -> dict:
+    from native import _load, floor_system
+
+    from taylor_npc.cosim.system import load_system
+
+    os.environ["TAYLOR_NPC_FMU_DIR"] = str(built["fmu_dir"])
+    return {"arm native": load_system(SYSTEM, fmus="native"),
+            "arm python": load_system(SYSTEM, fmus="python"),
+            "floor": _load(floor_system(tmp, built["floor"]), None)}
+
+
+# ---------------------------------------------------------------------------- loops
+def loops(systems: dict, t_final: float, repeat: int) -> dict:
+    """Wall time per step of each loop on each engine, alternated, medians."""
+    from taylor_npc.cosim.master import run_system
+
+    cases = [(key, engine) for key in systems for engine in ("kernel", "reference")]
+    walls: dict = {c: [] for c in cases}
+    for key, engine in cases:  # warm-up: extract the FMUs, load the libraries once
+        run_system(systems[key], stop=0.01, engine=engine)
+    for _ in range(repeat):
+        for key, engine in cases:
+            res = run_system(systems[key], stop=t_final, engine=engine)
+            if res.error is not None:
+                raise SystemExit(f"{key} on {engine} failed: {res.error}")
+            walls[(key, engine)].append(res.info["wall_s"])
+    n = round(t_final / 0.001)
+    return {f"{key} / {engine}": {"wall_s": statistics.median(w), "walls": w,
+                                  "step_us": statistics.median(w) / n * 1e6,
+                                  "rt": t_final / statistics.median(w)}
+            for (key, engine), w in walls.items()}
+
+
+def shares(systems: dict, t_final: float, repeat: int) -> dict:
+    """The kernel with timing: the share of the wall time inside the FMUs' calls."""
+    from taylor_npc.cosim.master import run_system
+
+    out = {}
+    for key in ("arm native", "arm python"):
+        rows = []
+        for _ in range(repeat):
+            info = run_system(systems[key], stop=t_final, engine="kernel", timing=True).info
+            inside = sum(sum(info[k].values()) for k in ("do_step_s", "get_s", "set_s"))
+            rows.append((info["wall_s"], inside, sum(info["do_step_s"].values())))
+        wall = statistics.median(r[0] for r in rows)
+        out[key] = {"wall_over_fmus": statistics.median(r[0] / r[1] for r in rows),
+                    "master_share": statistics.median(1 - r[1] / r[0] for r in rows),
+                    "do_step_share": statistics.median(r[2] / r[0] for r in rows),
+                    "wall_s": wall}
+    return out
+
+
+# -------------------------------------------------------------------------- C floor
+def c_floor(systems: dict, tmp: Path, steps: int = 2000, passes: int = 11) -> dict:
+    """The loops driven from C, in the master's exchange order (loop_timing.c)."""
+    from taylor_npc.cosim.master import _exchange, _unzip, describe, plan
+
+    exe = tmp / "loop_timing"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
+                    f"-I{ROOT / 'native' / 'include'}", str(HERE / "native" / "loop_timing.c"),
+                    "-o", str(exe), "-ldl"], check=True)
+    out = {}
+    for key in ("arm native", "floor"):
+        spec = systems[key]
+        descs = {n: describe(c.fmu) for n, c in spec.components.items()}
+        ex = _exchange(spec, plan(spec, descs))
+        names = list(spec.components)
+        lines = [f"fmus {len(names)}"]
+        for name in names:
+            desc, where = descs[name], Path(_unzip(spec.components[name].fmu))
+            lib = where / "binaries" / "linux64" / f"{desc.model_identifier}.so"
+            params = spec.components[name].parameters
+            real = [(desc.variables[p].vr, float(v)) for p, v in params.items()
+                    if desc.variables[p].type == "Real"]
+            boolean = [(desc.variables[p].vr, int(bool(v))) for p, v in params.items()
+                       if desc.variables[p].type == "Boolean"]
+            lines.append(f"fmu {lib} {desc.guid} {(where / 'resources').as_uri()} {len(real)} "
+                         + " ".join(f"{vr} {v!r}" for vr, v in real) + f" {len(boolean)} "
+                         + " ".join(f"{vr} {v}" for vr, v in boolean))
+        lines.append(f"ports {len(ex.gauss_seidel)}")
+        for p in ex.gauss_seidel:
+            comp, pnames, kind, cols = ex.ports[p]
+            vrs = [descs[comp].variables[n].vr for n in pnames]
+            lines.append(f"port {names.index(comp)} {kind} {len(vrs)} "
+                         + " ".join(map(str, vrs)) + " " + " ".join(map(str, cols)))
+        lines.append(f"slots {len(ex.columns)}")
+        lines.append(f"run {steps} {spec.step!r} {passes}")
+        plan_file = tmp / f"{key.replace(' ', '_')}.plan"
+        plan_file.write_text("\n".join(lines) + "\n")
+        proc = subprocess.run([str(exe), str(plan_file)], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"loop_timing failed on {key}: {proc.stderr.strip()}")
+        per = [float(line.split()[1]) for line in proc.stdout.splitlines()
+               if line.startswith("PASS ")]
+        out[key] = {"step_us": statistics.median(per) / 1e3, "passes": per}
+    return out
+
+
+# -------------------------------------------------------------------------- studies
+STUDY = """\
+study: bench-master-{n}
+system: {system}
+seed: 1
+parameters: {{experiment.stop: {stop}}}
+design:
+  lhs:
+    n: {n}
+    parameters:
+      plant.delta_m2: {{low: 0, high: 5}}
+      controller.theta: {{low: 20, high: 100}}
+metrics:
+  e_rms: {{type: rms_error, signals: [plant.q1, plant.q2],
+          references: [reference.q_ref1, reference.q_ref2]}}
+"""
+
+#: a child interpreter runs one study with the runner on its sys.path; prints runs and wall
+CHILD = """\
+import sys, time
+from pathlib import Path
+from taylor_npc.studies.runner import run_study
+from taylor_npc.studies.schema import load_study
+study = load_study(Path(sys.argv[1]))
+t0 = time.perf_counter()
+res = run_study(study, Path(sys.argv[2]), workers=int(sys.argv[3]), stream=None)
+wall = time.perf_counter() - t0
+print(res.executed, res.n_failed, wall)
+"""
+
+
+def native_system(tmp: Path, built: dict) -> Path:
+    """arm.yaml on the native twins of ``built``."""
+    text = SYSTEM.read_text().replace("fmu_dir: ../../build/fmus", f"fmu_dir: {built['fmu_dir']}")
+    path = tmp / "arm-native.yaml"
+    path.write_text(text + "fmus: native\n")
+    return path
+
+
+def study_rate(tmp: Path, system: Path, n: int, stop: float, workers: int, tag: str,
+               pythonpath: str | None = None) -> dict:
+    folder = tmp / f"study-{tag}"
+    folder.mkdir(exist_ok=True)
+    study = folder / "study.yaml"
+    study.write_text(STUDY.format(n=n, system=f'"{system}"', stop=stop))
+    env = dict(os.environ)
+    if pythonpath:
+        env["PYTHONPATH"] = pythonpath
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(study), str(folder / "out"),
+                           str(workers)], capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise SystemExit(f"study {tag} failed: {proc.stderr.strip()[-500:]}")
+    executed, failed, wall = proc.stdout.split()[-3:]
+    if int(failed):
+        raise SystemExit(f"study {tag}: {failed} runs failed")
+    return {"runs": int(executed), "wall_s": float(wall), "runs_per_s": int(executed) / float(wall)}
+
+
+def baseline_tree(tmp: Path, rev: str) -> Path | None:
+    """``src/`` of ``rev`` extracted into ``tmp`` (None without git or the commit)."""
+    dest = tmp / "baseline"
+    dest.mkdir()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "src"],
+                             capture_output=True)
+    if archive.returncode != 0:
+        print(f"   baseline {rev}: not measured ({archive.stderr.decode().strip()})")
+        return None
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+    return dest / "src"
+
+
+# ----------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--t-final", type=float, default=10.0, help="simulated s of the loops")
+    ap.add_argument("--repeat", type=int, default=5, help="runs per loop and engine (median)")
+    ap.add_argument("--runs", type=int, default=1000, help="runs of the short-run study")
+    ap.add_argument("--run-stop", type=float, default=0.2, help="simulated s per study run")
+    ap.add_argument("--baseline", default=BASELINE, help="git revision of 'today' ('' skips)")
+    ap.add_argument("--baseline-runs", type=int, default=200, help="runs of the baseline study")
+    ap.add_argument("--light", action="store_true", help="light pythonfmu builds (faster)")
+    ap.add_argument("--json", type=Path, help="also write the figures here")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()[0]
+    print(f"master engines (issue 22), {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, "
+          f"load {load:.2f}", flush=True)
+    fig: dict = {"load_start": load, "args": {k: str(v) for k, v in vars(args).items()}}
+    with tempfile.TemporaryDirectory(prefix="npc_master_bench_") as tmp:
+        tmp = Path(tmp)
+        built = build(tmp, args.light)
+        systems = specs(built, tmp)
+
+        lp = fig["loops"] = loops(systems, args.t_final, args.repeat)
+        print(f"1. loops, {args.t_final:g} s at 1 ms, median of {args.repeat} alternated runs")
+        for key in systems:
+            k, r = lp[f"{key} / kernel"], lp[f"{key} / reference"]
+            print(f"   {key:11s} kernel {k['step_us']:8.2f} us/step ({k['rt']:7.1f}x real time)   "
+                  f"reference {r['step_us']:8.2f} us/step ({r['rt']:6.1f}x)   "
+                  f"reference / kernel {r['step_us'] / k['step_us']:6.2f}x", flush=True)
+
+        from native import libcosim
+
+        lc = fig["libcosim"] = libcosim({"arm": {"spec": systems["arm native"]},
+                                         "floor": {"spec": systems["floor"]}},
+                                        tmp, args.t_final, args.repeat)
+        kernel_arm = lp["arm native / kernel"]["step_us"]
+        if lc is None:
+            print("2. libcosim: not measured (libcosimpy missing or its run failed)")
+        else:
+            ratio = lc["arm"]["step_us"] / kernel_arm
+            fig["libcosim_over_kernel"] = ratio
+            print(f"2. libcosim (exported SSP), median of {args.repeat}: native arm loop "
+                  f"{lc['arm']['step_us']:.2f} us/step, floor loop {lc['floor']['step_us']:.2f} "
+                  f"us/step")
+            print(f"   libcosim / kernel, native arm loop {ratio:6.2f}x   "
+                  f"{_verdict(ratio >= AIMS['libcosim_over_kernel'])} "
+                  f"(>= {AIMS['libcosim_over_kernel']:g}x); floor loop "
+                  f"{lc['floor']['step_us'] / lp['floor / kernel']['step_us']:.2f}x", flush=True)
+
+        cf = fig["c_floor"] = c_floor(systems, tmp)
+        ratio = kernel_arm / cf["arm native"]["step_us"]
+        fig["kernel_over_c_floor"] = ratio
+        print(f"3. the loops driven from C (loop_timing.c), median of 11 passes of 2000 steps: "
+              f"native arm loop {cf['arm native']['step_us']:.2f} us/step, floor loop "
+              f"{cf['floor']['step_us']:.3f} us/step")
+        print(f"   kernel / C floor, native arm loop {ratio:6.2f}x   "
+              f"{_verdict(ratio <= AIMS['kernel_over_c_floor'])} (<= "
+              f"{AIMS['kernel_over_c_floor']:g}x); floor loop "
+              f"{lp['floor / kernel']['step_us'] / cf['floor']['step_us']:.2f}x", flush=True)
+
+        sh = fig["shares"] = shares(systems, args.t_final, max(3, args.repeat // 2))
+        print("4. the kernel with timing=True: wall time over the FMUs' own doStep/get/set time")
+        for key, s in sh.items():
+            aim = (f"   {_verdict(s['wall_over_fmus'] <= AIMS['python_wall_over_fmus'])} "
+                   f"(<= {AIMS['python_wall_over_fmus']:g}x)" if key == "arm python" else "")
+            print(f"   {key:11s} {s['wall_over_fmus']:6.3f}x, master's own share "
+                  f"{s['master_share']:6.1%} (doSteps {s['do_step_share']:.1%}){aim}", flush=True)
+
+        if args.runs > 0:
+            system = native_system(tmp, built)
+            st = fig["study"] = {}
+            for workers in (1, 2):
+                st[workers] = study_rate(tmp, system, args.runs, args.run_stop, workers,
+                                         f"w{workers}")
+            speedup = st[2]["runs_per_s"] / st[1]["runs_per_s"]
+            fig["two_workers"] = speedup
+            print(f"5. study of {args.runs} native runs of {args.run_stop:g} s")
+            for workers in (1, 2):
+                print(f"   {workers} worker(s): {st[workers]['wall_s']:7.2f} s, "
+                      f"{st[workers]['runs_per_s']:7.1f} runs/s", flush=True)
+            print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
+                  f"(>= {AIMS['two_workers']:g}x)")
+            src = baseline_tree(tmp, args.baseline) if args.baseline else None
+            if src is not None:
+                base = study_rate(tmp, system, args.baseline_runs, args.run_stop, 1, "baseline",
+                                  pythonpath=str(src))
+                st["baseline"] = base
+                ratio = st[1]["runs_per_s"] / base["runs_per_s"]
+                fig["study_over_baseline"] = ratio
+                print(f"   baseline {args.baseline} (today), {args.baseline_runs} runs, 1 worker: "
+                      f"{base['wall_s']:.2f} s, {base['runs_per_s']:.1f} runs/s; now / today "
+                      f"{ratio:.1f}x   {_verdict(ratio >= AIMS['study_over_baseline'])} "
+                      f"(>= {AIMS['study_over_baseline']:g}x)")
+    fig["load_end"] = os.getloadavg()[0]
+    print(f"load at the end {fig['load_end']:.2f}")
+    if args.json:
+        args.json.write_text(json.dumps(fig, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
