@@ -471,6 +471,24 @@ def _exchange(spec: SystemSpec, pl: Plan) -> _Exchange:
     return _Exchange(columns, ports, gauss_seidel, jacobi)
 
 
+_LAYOUTS: dict[tuple, tuple[Plan, _Exchange]] = {}
+
+
+def _layout(spec: SystemSpec, descs: dict[str, FmuDescription]) -> tuple[Plan, _Exchange]:
+    """:func:`plan` and :func:`_exchange` of a system's structure, made once per process.
+
+    The structure is what the two depend on: the components with their descriptions
+    (each an object made once per file version, :func:`describe`) and steps, the
+    connections and the record; a study's runs differ only in parameters.
+    """
+    key = (tuple((n, id(descs[n]), c.step) for n, c in spec.components.items()),
+           tuple(spec.connections), tuple(spec.record))
+    if key not in _LAYOUTS:
+        pl = plan(spec, descs)
+        _LAYOUTS[key] = (pl, _exchange(spec, pl))
+    return _LAYOUTS[key]
+
+
 def _times(start: float, stop: float, dt: float) -> list[float]:
     n_full = math.floor((stop - start) / dt + 1e-9)
     times = [start + k * dt for k in range(n_full + 1)]
@@ -556,9 +574,8 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
     start, dt = spec.start, spec.step
     stop = spec.stop if stop is None else float(stop)
     descs = {name: describe(c.fmu) for name, c in spec.components.items()}
-    pl = plan(spec, descs)
+    _, ex = _layout(spec, descs)
     times = _times(start, stop, dt)
-    ex = _exchange(spec, pl)
     data = np.full((len(times), len(ex.columns)), np.nan)
     cache = np.full(len(ex.columns), np.nan)
     names = list(spec.components)
