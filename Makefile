@@ -8,7 +8,9 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+# setup.py and kernel.c: the editable install compiles the master loop, so a change
+# to either must reinstall (a library of another ABI is refused at run time)
+$(STAMP): pyproject.toml setup.py src/taylor_npc/cosim/kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev]"

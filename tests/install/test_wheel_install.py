@@ -55,3 +55,14 @@ def test_no_setuptools_deprecation_warning_when_building(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "SetuptoolsDeprecationWarning" not in out.stdout + out.stderr
     assert "BuildBackendWarning" not in out.stdout + out.stderr  # e.g. license as a TOML table
+
+
+def test_the_wheel_carries_the_compiled_master_loop(wheel_venv, tmp_path):
+    """setup.py builds cosim/kernel.c into the wheel; the installed master loads it."""
+    out = _run(wheel_venv, tmp_path, "python", "-c",
+               "from taylor_npc.cosim import kernel\n"
+               "lib = kernel.load()\n"
+               "print(lib.npc_kernel_abi() == kernel.ABI, lib._name)")
+    assert out.returncode == 0, out.stderr
+    ok, path = out.stdout.split()
+    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_kernel" in path

@@ -12,7 +12,7 @@ class StepFault(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.t_fail = 0.01
+        self.t_fail = 1.0e9  # never, unless set: the build runs the FMU a few steps
         self.discard = False
         self.u = 0.0
         self.y = 0.0
