@@ -132,7 +132,8 @@ def shares(systems: dict, t_final: float, repeat: int) -> dict:
 # -------------------------------------------------------------------------- C floor
 def c_floor(systems: dict, tmp: Path, steps: int = 2000, passes: int = 11) -> dict:
     """The loops driven from C, in the master's exchange order (loop_timing.c)."""
-    from taylor_npc.cosim.master import _exchange, _unzip, describe, plan
+    from taylor_npc.cosim.master import _exchange, describe, plan
+    from taylor_npc.fmi.extraction import extracted_folder
 
     exe = tmp / "loop_timing"
     subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror",
@@ -146,7 +147,7 @@ def c_floor(systems: dict, tmp: Path, steps: int = 2000, passes: int = 11) -> di
         names = list(spec.components)
         lines = [f"fmus {len(names)}"]
         for name in names:
-            desc, where = descs[name], Path(_unzip(spec.components[name].fmu))
+            desc, where = descs[name], Path(extracted_folder(spec.components[name].fmu))
             lib = where / "binaries" / "linux64" / f"{desc.model_identifier}.so"
             params = spec.components[name].parameters
             real = [(desc.variables[p].vr, float(v)) for p, v in params.items()
