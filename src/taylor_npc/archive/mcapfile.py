@@ -5,7 +5,9 @@ mcap's ``Writer.add_message`` costs several microseconds of Python per message (
 turn): for a run of 0.2 s at 1 ms, 201 messages, that was more than the co-simulation
 of the run itself. Here every record is serialised by mcap's own record classes except
 the messages and their indexes: their headers are one numpy array, interleaved with
-the message data by C-level iterators, and each chunk's message index is one array.
+the message data by C-level iterators, and each chunk's message index is one array;
+metadata and attachment records are packed directly (an attachment, the same for
+every run of a study, once per process).
 The layout is the one mcap's ``Writer`` writes (schemas and channels at the start of
 the first chunk, chunks of about 1 MiB compressed with zstd, each followed by its
 message index, then metadata and attachments, and a summary with the schemas, channels,
@@ -26,9 +28,8 @@ import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
-                          Footer, Header, Metadata, MetadataIndex, Schema, Statistics,
-                          SummaryOffset)
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema,
+                          Statistics, SummaryOffset)
 
 __all__ = ["write_mcap"]
 
@@ -39,6 +40,45 @@ CHUNK_SIZE = 1024 * 1024  # mcap's Writer default
 _MESSAGE = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"),
                      ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")])
 _INDEX_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+
+
+def _record(opcode: Opcode, body: bytes) -> bytes:
+    return struct.pack("<BQ", opcode, len(body)) + body
+
+
+def _string(s: str) -> bytes:
+    b = s.encode()
+    return struct.pack("<I", len(b)) + b
+
+
+def _map(d: Mapping[str, str]) -> bytes:
+    body = b"".join(_string(k) + _string(v) for k, v in d.items())
+    return struct.pack("<I", len(body)) + body
+
+
+class _Packed:
+    """A record already serialised, written as is (its index entry needs the offset)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def write(self, out: RecordBuilder) -> None:
+        out.write(self.data)
+
+
+_ATTACHMENTS: dict[tuple[str, str, bytes], bytes] = {}
+
+
+def _attachment(name: str, media_type: str, blob: bytes) -> bytes:
+    """An Attachment record (log and create time 0), with its CRC; cached per process."""
+    key = (name, media_type, blob)
+    if key not in _ATTACHMENTS:
+        if len(_ATTACHMENTS) > 256:  # a process runs one study at a time
+            _ATTACHMENTS.clear()
+        body = (struct.pack("<QQ", 0, 0) + _string(name) + _string(media_type)
+                + struct.pack("<Q", len(blob)) + blob)
+        _ATTACHMENTS[key] = _record(Opcode.ATTACHMENT, body + struct.pack("<I", zlib.crc32(body)))
+    return _ATTACHMENTS[key]
 
 
 def _message_index(channel_id: int, log_times: np.ndarray, offsets: np.ndarray) -> bytes:
@@ -131,16 +171,16 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
     metadata_indexes = []
     for name, rec in metadata.items():
         start = out.count
-        Metadata(name=name, metadata=dict(rec)).write(out)
-        metadata_indexes.append(MetadataIndex(offset=start, length=out.count - start, name=name))
+        out.write(_record(Opcode.METADATA, _string(name) + _map(rec)))
+        metadata_indexes.append(_Packed(_record(
+            Opcode.METADATA_INDEX, struct.pack("<QQ", start, out.count - start) + _string(name))))
     attachment_indexes = []
     for name, (media_type, blob) in attachments.items():
         start = out.count
-        Attachment(create_time=0, log_time=0, name=name, media_type=media_type,
-                   data=bytes(blob)).write(out)
-        attachment_indexes.append(AttachmentIndex(
-            offset=start, length=out.count - start, log_time=0, create_time=0,
-            data_size=len(blob), name=name, media_type=media_type))
+        out.write(_attachment(name, media_type, bytes(blob)))
+        attachment_indexes.append(_Packed(_record(
+            Opcode.ATTACHMENT_INDEX, struct.pack("<QQQQQ", start, out.count - start, 0, 0, len(blob))
+            + _string(name) + _string(media_type))))
     DataEnd(data_section_crc=0).write(out)
 
     summary_start = out.count

@@ -32,7 +32,6 @@ import platform
 import sys
 import tempfile
 from dataclasses import dataclass
-from itertools import chain
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, Mapping
@@ -89,19 +88,6 @@ def is_temporary(path: Path) -> bool:
 def _split(name: str) -> tuple[str | None, str]:
     block, dot, field = name.partition(".")
     return (block, field) if dot else (None, name)
-
-
-def _json_number_column(a: np.ndarray) -> list[bytes]:
-    """Each sample as JSON text: shortest round-trip repr of each double (exact),
-    ``null`` for NaN and +-inf. orjson formats a whole column in C, several times
-    faster than a Python repr per value, which dominated the writing time."""
-    text = orjson.dumps(np.ascontiguousarray(a, dtype=np.float64),
-                        option=orjson.OPT_SERIALIZE_NUMPY)
-    if a.ndim == 1:
-        inner = text[1:-1]
-        return inner.split(b",") if inner else []
-    # [[a,b],[c,d]] -> [b"[a,b]", b"[c,d]"]
-    return [b"[" + row + b"]" for row in text[2:-2].split(b"],[")] if a.shape[0] else []
 
 
 _NULL_NOTE = "null where the value is NaN or infinite"
@@ -208,29 +194,36 @@ def write_run(
 
 
 def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, list[bytes]]:
-    """The schema, log times and JSON messages of a run's samples."""
+    """The schema, log times and JSON messages of a run's samples.
+
+    Every value is formatted by orjson in one call over the matrix of all signals
+    (shortest round-trip repr of each double, so exact; ``null`` for NaN and +-inf),
+    and every message by one ``%`` of the template repeated once per sample, with a
+    newline (which JSON text never holds unescaped) to split them apart again.
+    """
     ns = np.round(result.t * 1e9).astype(np.int64)
     if (ns < 0).any():
         raise ValueError("MCAP log times are unsigned: simulated time must be >= 0")
+    n = len(ns)
     blocks = _layout(result.signals)
     schema = _signals_schema(blocks)
 
     def key(name: str) -> bytes:  # a '%' in a name must not read as a format
-        return json.dumps(name).encode().replace(b"%", b"%%") + b":%b"
+        return json.dumps(name).encode().replace(b"%", b"%%") + b":"
 
-    parts, cols = [b'"t":%b'], [_json_number_column(result.t)]
+    def slot(a: np.ndarray) -> bytes:
+        return b"%b" if a.ndim == 1 else b"[" + b",".join([b"%b"] * a.shape[1]) + b"]"
+
+    parts, columns = [b'"t":%b'], [result.t.reshape(n, 1)]
     for block, fields in blocks.items():
-        inner = [key(f) for f in fields]
-        cols += [_json_number_column(a) for a in fields.values()]
-        if block is None:
-            parts += inner
-        else:
-            parts.append(key(block)[:-3] + b":{" + b",".join(inner) + b"}")
-    # Every message in one formatting: the template once per sample, with a newline
-    # (which JSON text never holds unescaped) to split them apart again.
+        inner = [key(f) + slot(a) for f, a in fields.items()]
+        columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
+        parts += inner if block is None else [key(block) + b"{" + b",".join(inner) + b"}"]
+    text = orjson.dumps(np.ascontiguousarray(np.hstack(columns), dtype=np.float64),
+                        option=orjson.OPT_SERIALIZE_NUMPY)
+    values = text[2:-2].replace(b"],[", b",").split(b",")  # [[a,b],[c,d]] -> a b c d
     template = b"{" + b",".join(parts) + b"}\n"
-    n = len(ns)
-    messages = ((template * n) % tuple(chain.from_iterable(zip(*cols)))).split(b"\n")[:n]
+    messages = ((template * n) % tuple(values)).split(b"\n")[:n]
     return ((schema["title"], "jsonschema", json.dumps(schema).encode()), ns.astype(np.uint64),
             messages)
 
