@@ -11,8 +11,8 @@ process, the core's own closed-loop simulator on the same scenario
 (``simulate(presets.get("arm-nominal-tight").with_(t_final=...))``).  Prints medians over
 ``--repeat`` runs of: the wall time, the real-time factor, the ratio master / core, and
 the breakdown of the master's wall time into the FMUs' ``fmi2DoStep`` (``info["do_step_s"]``),
-the FMU get/set calls with the exchange loop around them (``info["fmi_io_s"]``) and the
-rest: the master's own Python per step plus the fixed cost of loading, instantiating and
+the FMU get/set calls (``info["fmi_io_s"]``; both measured with ``timing=True``) and the
+rest: the master's own loop per step plus the fixed cost of loading, instantiating and
 initialising the FMUs (measured separately by a run to t = 1 ms).  The controller's
 outputs have direct feedthrough and are evaluated lazily, inside its ``fmi2GetReal``:
 the get/set share therefore holds the law (11) and the observer, its doStep share only
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> None:
         fixed = statistics.median(run_system(spec, stop=spec.step).info["wall_s"] for _ in range(3))
         rows, core = [], []
         for _ in range(args.repeat):
-            res = run_system(spec, stop=args.t_final)
+            res = run_system(spec, stop=args.t_final, timing=True)  # the shares below
             if res.error is not None:
                 raise SystemExit(f"co-simulation failed: {res.error}")
             info = res.info

@@ -322,12 +322,16 @@ def main(argv=None) -> int:
                                          f"w{workers}")
             speedup = st[2]["runs_per_s"] / st[1]["runs_per_s"]
             fig["two_workers"] = speedup
+            from study_throughput import machine_ceiling
+
+            ceiling = fig["machine_ceiling"] = machine_ceiling(2)
             print(f"5. study of {args.runs} native runs of {args.run_stop:g} s")
             for workers in (1, 2):
                 print(f"   {workers} worker(s): {st[workers]['wall_s']:7.2f} s, "
                       f"{st[workers]['runs_per_s']:7.1f} runs/s", flush=True)
             print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
-                  f"(>= {AIMS['two_workers']:g}x)")
+                  f"(>= {AIMS['two_workers']:g}x); two processes of plain Python get "
+                  f"{ceiling:.2f}x on this machine right now")
             src = baseline_tree(tmp, args.baseline) if args.baseline else None
             if src is not None:
                 base = study_rate(tmp, system, args.baseline_runs, args.run_stop, 1, "baseline",

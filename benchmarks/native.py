@@ -230,7 +230,7 @@ def master(built: dict, tmp: Path, t_final: float, repeat: int) -> dict:
                                        for _ in range(3))
     for _ in range(repeat):
         for key, spec in specs.items():
-            res = run_system(spec, stop=t_final)
+            res = run_system(spec, stop=t_final, timing=True)  # the shares below
             if res.error is not None:
                 raise SystemExit(f"co-simulation of {key} failed: {res.error}")
             info = res.info

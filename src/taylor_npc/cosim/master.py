@@ -178,7 +178,10 @@ class Instance:
 
     def function(self, name: str) -> int:
         """Address of the FMI function ``name`` in the FMU's library (for the kernel)."""
-        return ctypes.cast(getattr(self.slave.dll, name), ctypes.c_void_p).value
+        found = self.slave.__dict__.setdefault("_npc_addresses", {})
+        if name not in found:
+            found[name] = ctypes.cast(getattr(self.slave.dll, name), ctypes.c_void_p).value
+        return found[name]
 
     def free(self) -> None:
         """``fmi2FreeInstance``; the library stays loaded for the next instance."""
