@@ -231,7 +231,11 @@ def study_rate(tmp: Path, system: Path, n: int, stop: float, workers: int, tag: 
     executed, failed, wall = proc.stdout.split()[-3:]
     if int(failed):
         raise SystemExit(f"study {tag}: {failed} runs failed")
-    return {"runs": int(executed), "wall_s": float(wall), "runs_per_s": int(executed) / float(wall)}
+    runs = json.loads((folder / "out" / "manifest.json").read_text())["runs"]
+    per_run = {k: statistics.median(r["timings"][k] for r in runs) * 1e3
+               for k in ("simulate_s", "write_s", "total_s")}
+    return {"runs": int(executed), "wall_s": float(wall), "runs_per_s": int(executed) / float(wall),
+            "per_run_ms": per_run}
 
 
 def baseline_tree(tmp: Path, rev: str) -> Path | None:
@@ -327,8 +331,11 @@ def main(argv=None) -> int:
             ceiling = fig["machine_ceiling"] = machine_ceiling(2)
             print(f"5. study of {args.runs} native runs of {args.run_stop:g} s")
             for workers in (1, 2):
+                ms = st[workers]["per_run_ms"]
                 print(f"   {workers} worker(s): {st[workers]['wall_s']:7.2f} s, "
-                      f"{st[workers]['runs_per_s']:7.1f} runs/s", flush=True)
+                      f"{st[workers]['runs_per_s']:7.1f} runs/s; per run (median, in the worker): "
+                      f"simulate {ms['simulate_s']:.2f} ms, write {ms['write_s']:.2f} ms, "
+                      f"total {ms['total_s']:.2f} ms", flush=True)
             print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
                   f"(>= {AIMS['two_workers']:g}x); two processes of plain Python get "
                   f"{ceiling:.2f}x on this machine right now")
@@ -340,7 +347,9 @@ def main(argv=None) -> int:
                 ratio = st[1]["runs_per_s"] / base["runs_per_s"]
                 fig["study_over_baseline"] = ratio
                 print(f"   baseline {args.baseline} (today), {args.baseline_runs} runs, 1 worker: "
-                      f"{base['wall_s']:.2f} s, {base['runs_per_s']:.1f} runs/s; now / today "
+                      f"{base['wall_s']:.2f} s, {base['runs_per_s']:.1f} runs/s (per run: simulate "
+                      f"{base['per_run_ms']['simulate_s']:.2f} ms, write "
+                      f"{base['per_run_ms']['write_s']:.2f} ms); now / today "
                       f"{ratio:.1f}x   {_verdict(ratio >= AIMS['study_over_baseline'])} "
                       f"(>= {AIMS['study_over_baseline']:g}x)")
     fig["load_end"] = os.getloadavg()[0]

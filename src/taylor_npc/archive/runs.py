@@ -219,9 +219,8 @@ def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, lis
         inner = [key(f) + slot(a) for f, a in fields.items()]
         columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
         parts += inner if block is None else [key(block) + b"{" + b",".join(inner) + b"}"]
-    text = orjson.dumps(np.ascontiguousarray(np.hstack(columns), dtype=np.float64),
-                        option=orjson.OPT_SERIALIZE_NUMPY)
-    values = text[2:-2].replace(b"],[", b",").split(b",")  # [[a,b],[c,d]] -> a b c d
+    flat = np.ascontiguousarray(np.hstack(columns), dtype=np.float64).ravel()  # row by row
+    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
     template = b"{" + b",".join(parts) + b"}\n"
     messages = ((template * n) % tuple(values)).split(b"\n")[:n]
     return ((schema["title"], "jsonschema", json.dumps(schema).encode()), ns.astype(np.uint64),

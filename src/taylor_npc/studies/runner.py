@@ -212,7 +212,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
     if tasks:
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
-        last_index = time.monotonic()
+        last_index, index_every = time.monotonic(), 1.0
         clean = False
         try:
             for out in it:
@@ -221,9 +221,13 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                     e.update(status=out["status"], error=out["error"], metrics=out["metrics"],
                              timings=out["timings"])
                     progress.update(out["status"] == "ok")
-                if time.monotonic() - last_index > 1.0:  # at least every 2 s while waiting
+                if time.monotonic() - last_index > index_every:  # heartbeats come every 2 s
+                    t_write = time.monotonic()
                     write_index(study, out_dir, ordered())
                     last_index = time.monotonic()
+                    # The index of a large study takes a while to write, on a core the
+                    # workers need: at most 5 % of the runner's time goes to it.
+                    index_every = max(1.0, 20.0 * (last_index - t_write))
             clean = True
         finally:
             try:
