@@ -234,8 +234,10 @@ def study_rate(tmp: Path, system: Path, n: int, stop: float, workers: int, tag: 
     runs = json.loads((folder / "out" / "manifest.json").read_text())["runs"]
     per_run = {k: statistics.median(r["timings"][k] for r in runs) * 1e3
                for k in ("simulate_s", "write_s", "total_s")}
+    # the fastest run: what a run costs when no other process takes the core meanwhile
+    fastest = min(r["timings"]["total_s"] for r in runs) * 1e3
     return {"runs": int(executed), "wall_s": float(wall), "runs_per_s": int(executed) / float(wall),
-            "per_run_ms": per_run}
+            "per_run_ms": per_run, "fastest_run_ms": fastest}
 
 
 def baseline_tree(tmp: Path, rev: str) -> Path | None:
@@ -305,7 +307,10 @@ def main(argv=None) -> int:
         print(f"3. the loops driven from C (loop_timing.c), median of 11 passes of 2000 steps: "
               f"native arm loop {cf['arm native']['step_us']:.2f} us/step, floor loop "
               f"{cf['floor']['step_us']:.3f} us/step")
-        print(f"   kernel / C floor, native arm loop {ratio:6.2f}x   "
+        best = (min(lp["arm native / kernel"]["walls"]) / round(args.t_final / 0.001) * 1e6
+                / min(cf["arm native"]["passes"]) * 1e3)
+        fig["kernel_over_c_floor_best"] = best
+        print(f"   kernel / C floor, native arm loop {ratio:6.2f}x (best runs of each {best:.2f}x)   "
               f"{_verdict(ratio <= AIMS['kernel_over_c_floor'])} (<= "
               f"{AIMS['kernel_over_c_floor']:g}x); floor loop "
               f"{lp['floor / kernel']['step_us'] / cf['floor']['step_us']:.2f}x", flush=True)
@@ -335,7 +340,8 @@ def main(argv=None) -> int:
                 print(f"   {workers} worker(s): {st[workers]['wall_s']:7.2f} s, "
                       f"{st[workers]['runs_per_s']:7.1f} runs/s; per run (median, in the worker): "
                       f"simulate {ms['simulate_s']:.2f} ms, write {ms['write_s']:.2f} ms, "
-                      f"total {ms['total_s']:.2f} ms", flush=True)
+                      f"total {ms['total_s']:.2f} ms (fastest {st[workers]['fastest_run_ms']:.2f} ms)",
+                      flush=True)
             print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
                   f"(>= {AIMS['two_workers']:g}x); two processes of plain Python get "
                   f"{ceiling:.2f}x on this machine right now")
@@ -346,12 +352,17 @@ def main(argv=None) -> int:
                 st["baseline"] = base
                 ratio = st[1]["runs_per_s"] / base["runs_per_s"]
                 fig["study_over_baseline"] = ratio
+                fastest = base["fastest_run_ms"] / st[1]["fastest_run_ms"]
+                fig["study_fastest_over_baseline"] = fastest
                 print(f"   baseline {args.baseline} (today), {args.baseline_runs} runs, 1 worker: "
                       f"{base['wall_s']:.2f} s, {base['runs_per_s']:.1f} runs/s (per run: simulate "
                       f"{base['per_run_ms']['simulate_s']:.2f} ms, write "
-                      f"{base['per_run_ms']['write_s']:.2f} ms); now / today "
-                      f"{ratio:.1f}x   {_verdict(ratio >= AIMS['study_over_baseline'])} "
-                      f"(>= {AIMS['study_over_baseline']:g}x)")
+                      f"{base['per_run_ms']['write_s']:.2f} ms, total "
+                      f"{base['per_run_ms']['total_s']:.2f} ms, fastest "
+                      f"{base['fastest_run_ms']:.2f} ms)")
+                print(f"   now / today, runs per second on 1 worker: {ratio:.1f}x   "
+                      f"{_verdict(ratio >= AIMS['study_over_baseline'])} "
+                      f"(>= {AIMS['study_over_baseline']:g}x); by the fastest run: {fastest:.1f}x")
     fig["load_end"] = os.getloadavg()[0]
     print(f"load at the end {fig['load_end']:.2f}")
     if args.json:
