@@ -514,8 +514,8 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
         (module docstring, "Reuse"); without it every instance is created and freed.
     timing : bool
         Also measure the seconds spent inside each FMU's ``fmi2DoStep``,
-        ``fmi2GetReal`` and ``fmi2SetReal`` (a clock read around every call, which
-        costs a few percent of the loop with the native twins).
+        ``fmi2GetReal`` and ``fmi2SetReal`` (a clock read around every call: the
+        native arm loop took about a third longer with it, docs/performance.md).
 
     Returns
     -------
