@@ -40,6 +40,7 @@ import orjson
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
+from ..common.files import open_regular, read_regular
 from ..common.records import RunResult, unjson_float
 
 __all__ = [
@@ -297,7 +298,7 @@ def read_run(path: str | Path) -> ArchivedRun:
     ArchivedRun
         Signals under the names they were written with (``"plant.q1"``).
     """
-    with open(path, "rb") as f:
+    with open_regular(path) as f:  # a FIFO or a device is refused, not waited on
         reader = make_reader(f)
         summary = reader.get_summary()
         schemas = {}
@@ -327,7 +328,7 @@ def read_run_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     Exception
         From the mcap reader, if the file is not a complete MCAP file.
     """
-    with open(path, "rb") as f:
+    with open_regular(path) as f:  # a FIFO or a device is refused, not waited on
         reader = make_reader(f)
         if reader.get_summary() is None:
             raise ValueError(f"{path}: no summary section (incomplete file)")
@@ -352,7 +353,7 @@ def read_index(out_dir: str | Path) -> dict[str, Any]:
         ``metrics``, ``timings`` and ``file`` (relative to ``out_dir``; read it with
         :func:`read_run`). Non-finite metric values come back as floats.
     """
-    manifest = json.loads((Path(out_dir) / "manifest.json").read_text(encoding="utf-8"))
+    manifest = json.loads(read_regular(Path(out_dir) / "manifest.json").decode("utf-8"))
     for r in manifest.get("runs", []):
         for k in ("metrics", "parameters", "timings"):
             r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}

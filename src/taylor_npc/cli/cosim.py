@@ -14,8 +14,12 @@ __all__ = ["add_parser", "add_system_arguments", "parse_assignments", "print_sys
 
 
 def parse_assignments(items: list[str]) -> dict[str, Any]:
-    """``["controller.theta=80", "controller.integral=true"]`` -> dict, YAML-typed values."""
-    import yaml
+    """``["controller.theta=80", "controller.integral=true"]`` -> dict, YAML-typed values.
+
+    Values are read as in a system file (:func:`~taylor_npc.common.yaml_marks.parse_yaml_value`):
+    ``1e-12`` is a float, ``true`` a boolean.
+    """
+    from ..common.yaml_marks import parse_yaml_value
 
     out: dict[str, Any] = {}
     for item in items:
@@ -23,10 +27,9 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
         if not sep or "." not in key:
             raise ValueError(f"--set {item!r}: expected component.parameter=value")
         try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-            raise ValueError(f"--set {item!r}: the value is not valid YAML: {problem}") from None
+            value = parse_yaml_value(text)
+        except ValueError as exc:
+            raise ValueError(f"--set {item!r}: {exc}") from None
         if isinstance(value, float) and not math.isfinite(value):
             raise ValueError(f"--set {item!r}: expected a finite number, got {value!r}")
         if not isinstance(value, (bool, int, float, str)):
@@ -79,6 +82,7 @@ def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], st
                      fmus: str | None = None):
     """Validate, run and archive; returns the :class:`~taylor_npc.cosim.master.CosimResult`."""
     from ..archive.runs import provenance, write_run
+    from ..common.files import read_regular
     from ..common.limits import MAX_SAMPLES
     from ..fmi.description import fmu_model_description, fmu_sha256
     from ..cosim.master import run_system
@@ -105,7 +109,7 @@ def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], st
         },
         "provenance": provenance({name: fmu_sha256(p) for name, p in fmus.items()}),
     }
-    attachments = {system_path.name: ("application/yaml", system_path.read_bytes())}
+    attachments = {system_path.name: ("application/yaml", read_regular(system_path))}
     for name, p in fmus.items():
         attachments[f"{name}/modelDescription.xml"] = ("application/xml", fmu_model_description(p))
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,26 +1,56 @@
-"""YAML with line marks: the loader under both system files and study files.
+"""YAML with line marks: the loader under system files, study files and ``--set`` values.
 
 Every key and value keeps its line, so that a message can say ``FILE:LINE: key.path:
 what is wrong``; duplicate keys, which plain PyYAML silently overwrites, are reported.
+
+The document is built in one pass over the parser's events, in time linear in the size
+of the file: PyYAML's C parser (libyaml) where PyYAML was built with it, else PyYAML's
+pure-Python parser. Both give the same events with the same marks, and the builder here
+is the same for both, so both give the same data, marks and messages; a syntax error
+found by libyaml is read again by the pure-Python parser, whose message is the one
+reported. The limits of :data:`MAX_BYTES`, :data:`MAX_DEPTH` and :data:`MAX_NODES` are
+checked while the events come, so a file that breaks one is refused at the event that
+breaks it, before the rest of the file is parsed.
+
+Scalars are read by one resolver (:func:`resolve_scalar`) in every file and in every
+``--set`` value: numbers by the YAML 1.2 core schema (``1e-12``, ``.5`` and ``-1.5E+3``
+are floats, ``012`` is the integer 12, ``0x1f`` and ``0o17`` are integers), null as
+``null``, ``~`` or nothing, booleans as PyYAML has always read them (``true``/``false``,
+also ``yes``/``no`` and ``on``/``off``). Any other plain scalar is a string. Tags other
+than ``!!str``, ``!!int``, ``!!float``, ``!!bool``, ``!!null``, ``!!seq`` and ``!!map``
+are refused.
 """
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import math
 import re
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable, Iterator
 
 import yaml
+from yaml.parser import Parser as _PyParserBase
+from yaml.reader import Reader as _PyReader
+from yaml.scanner import Scanner as _PyScanner
+
+from .files import FileTooLarge, NotARegularFile, read_regular
 
 __all__ = ["YamlFileError", "Marks", "load_yaml_with_marks", "read_yaml_text", "format_path",
-           "MAX_BYTES", "MAX_DEPTH", "MAX_NODES", "first_nonfinite"]
+           "resolve_scalar", "parse_yaml_value", "MAX_BYTES", "MAX_DEPTH", "MAX_NODES",
+           "first_nonfinite", "HAVE_LIBYAML"]
 
-# Limits of an input file, checked before anything is built from it: a study or system
-# file is written by hand or by a short script, so these are far above any real one and
-# far below what takes more than a second or a few MB to read.
+# Limits of an input file, checked while it is read: a study or system file is written
+# by hand or by a script, so these are far above any real one (a 10^5-case list design
+# of four parameters is about 900,000 values) and far below what takes more than a few
+# seconds or a few hundred MB to read.
 MAX_BYTES = 16 * 1024 * 1024  # size of the file
 MAX_DEPTH = 100  # nesting of mappings and lists
-MAX_NODES = 1_000_000  # values built, counting every use of an alias (billion laughs)
+MAX_NODES = 1_000_000  # values built, keys included, counting every use of an alias
+
+#: Whether PyYAML has its C parser here; without it the pure-Python parser reads files.
+HAVE_LIBYAML: bool = bool(getattr(yaml, "__with_libyaml__", False))
 
 
 class YamlFileError(ValueError):
@@ -31,65 +61,180 @@ class YamlFileError(ValueError):
         self.errors = errors
 
 
-
 Path_ = tuple  # a key path: tuple of str keys and int indices
-
-
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e-8`` as a float (YAML 1.1 wants ``1.0e-8``)."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-        |\.[0-9_]+(?:[eE][-+][0-9]+)?
-        |[-+]?\.(?:inf|Inf|INF)
-        |\.(?:nan|NaN|NAN))$""",
-        re.X,
-    ),
-    list("-+0123456789."),
-)
 
 
 @dataclass
 class Marks:
-    """Line numbers (1-based) of every key and value in a YAML document."""
+    """Line numbers (1-based) of every key and value in a YAML document.
+
+    Attributes
+    ----------
+    key_line, value_line : dict
+        Line of the key and of the value at each path.
+    aliases : dict
+        Path of an alias (``*name``) or of a key brought in by a merge (``<<``) -> the
+        path of the value it stands for, so that a path inside it finds the lines where
+        that value is written.
+    first_nonfinite : tuple or None
+        Path of the first value that is a NaN or an infinity (``.nan``, ``1e999``), in
+        the order of the file; None when there is none.
+    """
 
     key_line: dict[Path_, int] = field(default_factory=dict)
     value_line: dict[Path_, int] = field(default_factory=dict)
+    aliases: dict[Path_, Path_] = field(default_factory=dict)
+    first_nonfinite: Path_ | None = None
 
     def line(self, path: Path_, of_key: bool = False) -> int:
         """Line of the value at ``path`` (or of its key), falling back to the parent."""
         path = tuple(path)
-        while True:
+        for _ in range(len(self.aliases) + 1):  # each redirection moves to an earlier node
             table = self.key_line if of_key else self.value_line
             if path in table:
                 return table[path]
             if path in self.value_line:
                 return self.value_line[path]
-            if not path:
+            for i in range(len(path), 0, -1):
+                prefix = path[:i]
+                if prefix in self.aliases:
+                    path = self.aliases[prefix] + path[i:]
+                    break
+                if prefix in self.value_line:
+                    return self.value_line[prefix]
+            else:
                 return 1
-            path = path[:-1]
+        return 1
+
+
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """Hold off the cyclic garbage collector (reference counting still frees memory).
+
+    Reading and validating a generated study builds about a million small objects that
+    all stay alive; each full collection walks all of them, which makes the time taken
+    grow faster than the file. Nothing built here makes a reference cycle.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+# --- Scalars ------------------------------------------------------------------------------
+
+TAG = "tag:yaml.org,2002:"
+# YAML 1.2 core schema: an integer [-+]?[0-9]+ (group 1 and 2 unmatched), else a float
+# [-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?, in one regular expression.
+_NUMBER = re.compile(r"[-+]?(?:[0-9]+(\.[0-9]*)?|(\.)[0-9]+)([eE][-+]?[0-9]+)?")
+_INT_OCT = re.compile(r"0o[0-7]+")
+_INT_HEX = re.compile(r"0x[0-9a-fA-F]+")
+_SPECIAL_FLOAT = {f"{s}.{w}": v for s, sign in (("", 1.0), ("+", 1.0), ("-", -1.0))
+                  for w, v in (("inf", sign * math.inf), ("Inf", sign * math.inf),
+                               ("INF", sign * math.inf))}
+_SPECIAL_FLOAT.update({".nan": math.nan, ".NaN": math.nan, ".NAN": math.nan})
+_BOOL = {w: True for w in ("true", "True", "TRUE", "yes", "Yes", "YES", "on", "On", "ON")}
+_BOOL.update({w: False for w in ("false", "False", "FALSE", "no", "No", "NO", "off", "Off", "OFF")})
+_NULL = ("", "~", "null", "Null", "NULL")
+_NUMBER_START = frozenset("-+.0123456789")
+_WORD_START = frozenset("tTfFyYnNoO~")
+
+
+def _number(text: str) -> int | float | None:
+    m = _NUMBER.fullmatch(text)
+    if m is not None:
+        if m.lastindex is None:
+            return int(text)  # ValueError past 4300 digits, reported by the caller
+        return float(text)
+    if text in _SPECIAL_FLOAT:
+        return _SPECIAL_FLOAT[text]
+    if _INT_OCT.fullmatch(text):
+        return int(text[2:], 8)
+    if _INT_HEX.fullmatch(text):
+        return int(text[2:], 16)
+    return None
+
+
+def resolve_scalar(text: str) -> Any:
+    """The value of a plain (unquoted, untagged) YAML scalar.
+
+    The one resolver of study files, system files and ``--set`` values: numbers by the
+    YAML 1.2 core schema, so ``1e-12`` is a float (YAML 1.1 reads it as a string);
+    booleans ``true``/``false`` (also ``yes``/``no``, ``on``/``off``, as PyYAML reads
+    them); null as ``null``, ``~`` or nothing; anything else a string.
+
+    Raises
+    ------
+    ValueError
+        For an integer of more than 4300 digits (Python's limit on ``int(str)``).
+    """
+    if not text:
+        return None
+    c = text[0]
+    if c in _NUMBER_START or c == "0":
+        n = _number(text)
+        if n is not None:
+            return n
+    elif c in _WORD_START:
+        if text in _BOOL:
+            return _BOOL[text]
+        if text in _NULL:
+            return None
+    return text
+
+
+def _tagged(tag: str, text: str) -> Any:
+    """A scalar with an explicit tag; ValueError with the problem if it cannot be read."""
+    if tag == TAG + "str" or tag == "!":
+        return text
+    if tag == TAG + "int":
+        n = _number(text)
+        if isinstance(n, int):
+            return n
+        raise ValueError(f"{text!r} is not an integer (tag !!int)")
+    if tag == TAG + "float":
+        n = _number(text)
+        if n is not None:
+            return float(n)
+        raise ValueError(f"{text!r} is not a number (tag !!float)")
+    if tag == TAG + "bool":
+        if text in _BOOL:
+            return _BOOL[text]
+        raise ValueError(f"{text!r} is not a boolean (tag !!bool)")
+    if tag == TAG + "null":
+        if text in _NULL:
+            return None
+        raise ValueError(f"{text!r} is not null (tag !!null)")
+    raise ValueError(_unknown_tag(tag))
+
+
+def _unknown_tag(tag: str) -> str:
+    shown = "!!" + tag[len(TAG):] if tag.startswith(TAG) else tag
+    return (f"unknown tag {shown} (only !!str, !!int, !!float, !!bool, !!null, !!seq and "
+            "!!map are read)")
+
+
+# --- Reading the file ---------------------------------------------------------------------
 
 
 def read_yaml_text(path: Any, filename: str | None = None) -> str:
     """The text of an input file, or :class:`YamlFileError` with one line.
 
-    Refuses a file larger than :data:`MAX_BYTES` (before reading it) and one that is
-    not UTF-8 (naming the line of the first bad byte).
+    Refuses what is not a regular file (a FIFO, a device: before opening it for a read
+    that would block), a file larger than :data:`MAX_BYTES` (before reading it) and one
+    that is not UTF-8 (naming the line of the first bad byte).
     """
-    import os
-
     filename = filename or str(path)
     try:
-        size = os.stat(path).st_size
-        if size > MAX_BYTES:
-            raise YamlFileError([f"{filename}:1: (top level): file is {size} bytes, "
-                                 f"the limit is {MAX_BYTES}"])
-        with open(path, "rb") as f:
-            raw = f.read(MAX_BYTES + 1)
+        raw = read_regular(path, MAX_BYTES)
+    except NotARegularFile as exc:
+        raise YamlFileError([f"{filename}:1: (top level): cannot read: it is "
+                             f"{exc.strerror}"]) from None
+    except FileTooLarge as exc:
+        raise YamlFileError([f"{filename}:1: (top level): {exc.strerror}"]) from None
     except OSError as exc:
         raise YamlFileError([f"{filename}:1: (top level): cannot read: "
                              f"{exc.strerror or exc}"]) from None
@@ -101,73 +246,304 @@ def read_yaml_text(path: Any, filename: str | None = None) -> str:
                              f"(byte 0x{raw[exc.start]:02x} at offset {exc.start})"]) from None
 
 
-def _check_structure(text: str, filename: str) -> None:
-    """Nesting depth and size from the token stream, which is read without recursion.
-
-    PyYAML's composer recurses once per level of nesting, so 10,000 nested ``[`` end
-    in a RecursionError; the scanner does not.
-    """
-    if len(text) > MAX_BYTES:
-        raise YamlFileError([f"{filename}:1: (top level): text is {len(text)} characters, "
-                             f"the limit is {MAX_BYTES}"])
-    opening = (yaml.BlockMappingStartToken, yaml.BlockSequenceStartToken,
-               yaml.FlowMappingStartToken, yaml.FlowSequenceStartToken)
-    closing = (yaml.BlockEndToken, yaml.FlowMappingEndToken, yaml.FlowSequenceEndToken)
-    depth = 0
-    try:
-        for tok in yaml.scan(text, Loader=_Loader):
-            if isinstance(tok, opening):
-                depth += 1
-                if depth > MAX_DEPTH:
-                    raise YamlFileError([f"{filename}:{tok.start_mark.line + 1}: (top level): "
-                                         f"nesting deeper than {MAX_DEPTH} levels"])
-            elif isinstance(tok, closing):
-                depth -= 1
-    except yaml.YAMLError as exc:
-        raise YamlFileError([_yaml_error_line(exc, filename)]) from None
+# --- The event parsers --------------------------------------------------------------------
 
 
-def _yaml_error_line(exc: Exception, filename: str) -> str:
+class _PyParser(_PyReader, _PyScanner, _PyParserBase):
+    """PyYAML's pure-Python reader, scanner and parser: events only, nothing composed."""
+
+    def __init__(self, text: str) -> None:
+        _PyReader.__init__(self, text)
+        _PyScanner.__init__(self)
+        _PyParserBase.__init__(self)
+
+
+def _c_parser(text: str) -> Any:
+    return yaml.cyaml.CParser(text)
+
+
+def _yaml_error_line(exc: Exception, filename: str, text: str) -> str:
+    if isinstance(exc, yaml.reader.ReaderError):  # a character YAML does not allow
+        line = text.count("\n", 0, max(exc.position, 0)) + 1
+        what = (f"#x{exc.character:04x}" if isinstance(exc.character, int)
+                else repr(exc.character))
+        return f"{filename}:{line}: not valid YAML: unacceptable character {what} ({exc.reason})"
     mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
     line = mark.line + 1 if mark is not None else 1
     problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
     return f"{filename}:{line}: not valid YAML: {problem}"
 
 
-def _check_expansion(root: yaml.Node, filename: str) -> None:
-    """Refuse a document whose aliases expand past :data:`MAX_NODES` values or
-    :data:`MAX_DEPTH` levels (billion laughs), counting each node once (memoised)."""
-    sizes: dict[int, tuple[int, int]] = {}  # id(node) -> (values, depth) once expanded
+# --- Building the document from the events ------------------------------------------------
 
-    def size(n: yaml.Node, level: int) -> tuple[int, int]:
-        if id(n) in sizes:
-            return sizes[id(n)]
-        if level > MAX_DEPTH:
-            raise YamlFileError([f"{filename}:{n.start_mark.line + 1}: (top level): nesting "
-                                 f"deeper than {MAX_DEPTH} levels after expanding aliases"])
-        count, depth = 1, 0
-        if isinstance(n, yaml.MappingNode):
-            children = [c for kv in n.value for c in kv]
-        elif isinstance(n, yaml.SequenceNode):
-            children = list(n.value)
+_SEQ, _MAP = 0, 1
+_NO_KEY = object()  # a mapping waiting for its next key
+_MERGE = object()  # the key ``<<``
+_DROP = object()  # the value of a duplicate key: parsed (for errors), not kept
+
+
+class _Frame:
+    """A mapping or list being built."""
+
+    __slots__ = ("kind", "obj", "path", "key", "key_path", "anchor", "start_count", "inner",
+                 "merged")
+
+    def __init__(self, kind: int, path: Path_, anchor: str | None, start_count: int) -> None:
+        self.kind = kind
+        self.obj: Any = {} if kind == _MAP else []
+        self.path = path
+        self.key: Any = _NO_KEY  # for a mapping: the key whose value comes next
+        self.key_path: Path_ = path
+        self.anchor = anchor
+        self.start_count = start_count
+        self.inner = 0  # depth of the deepest collection inside, this one not counted
+        self.merged: dict[Any, Any] | None = None  # keys brought in by ``<<``
+
+
+def _kind_name(v: Any) -> str:
+    if isinstance(v, dict):
+        return "a mapping"
+    if isinstance(v, list):
+        return "a list" if v else "an empty list"
+    return "a scalar"
+
+
+def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, list[str]]:
+    """The document of one event stream, with its marks.
+
+    Raises :class:`YamlFileError` on the first problem other than a duplicate key (those
+    are returned, one line each), and ``yaml.YAMLError`` from the parser.
+    """
+    marks = Marks()
+    key_line, value_line, aliases = marks.key_line, marks.value_line, marks.aliases
+    errors: list[str] = []
+    anchors: dict[str, tuple[Any, Path_, int, int, int]] = {}  # value, path, size, depth, line
+    open_anchors: dict[str, int] = {}  # anchors of collections not finished yet -> line
+    stack: list[_Frame] = []
+    cache: dict[str, Any] = {}  # plain scalar text -> value (a generated file repeats them)
+    nonfinite: set[str] = set()  # texts read as NaN or infinity
+    count = 0  # values so far, aliases expanded
+    documents = 0
+    root: Any = None
+    ScalarEvent, AliasEvent = yaml.ScalarEvent, yaml.AliasEvent
+    MappingStartEvent, SequenceStartEvent = yaml.MappingStartEvent, yaml.SequenceStartEvent
+    MappingEndEvent, SequenceEndEvent = yaml.MappingEndEvent, yaml.SequenceEndEvent
+    DocumentStartEvent, StreamEndEvent = yaml.DocumentStartEvent, yaml.StreamEndEvent
+
+    def fail(line: int, path: Path_, message: str) -> None:
+        raise YamlFileError([f"{filename}:{line}: {format_path(path)}: {message}"])
+
+    def too_many(line: int) -> None:
+        fail(line, (), f"more than {MAX_NODES} values, counting every use of an alias "
+                       "(the limit)")
+
+    def expects_key() -> bool:
+        return bool(stack) and stack[-1].kind == _MAP and stack[-1].key is _NO_KEY
+
+    def place() -> Path_:
+        """Path of the node starting now, which is not a key."""
+        if not stack:
+            return ()
+        f = stack[-1]
+        return f.path + (len(f.obj),) if f.kind == _SEQ else f.key_path
+
+    def register(name: str, value: Any, path: Path_, size: int, depth: int, line: int) -> None:
+        if name in anchors or name in open_anchors:
+            first = anchors[name][4] if name in anchors else open_anchors[name]
+            fail(line, path, f"anchor &{name} is already defined on line {first}")
+        anchors[name] = (value, path, size, depth, line)
+
+    def attach(value: Any, line: int, source: Path_) -> None:
+        """Put a finished node into its parent; ``source`` is the path it was built at."""
+        nonlocal root
+        if not stack:
+            root = value
+            return
+        f = stack[-1]
+        if f.kind == _SEQ:
+            f.obj.append(value)
+            return
+        key, f.key = f.key, _NO_KEY
+        if key is _MERGE:
+            merge(f, value, line, source)
+        elif key is not _DROP:
+            f.obj[key] = value
+
+    def merge(f: _Frame, value: Any, line: int, source: Path_) -> None:
+        if isinstance(value, dict):
+            sources = [(value, source)]
+        elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+            sources = [(v, source + (i,)) for i, v in enumerate(value)]
         else:
-            children = []
-        for c in children:
-            c_count, c_depth = size(c, level + 1)
-            count, depth = count + c_count, max(depth, c_depth + 1)
-            if count > MAX_NODES or level + depth > MAX_DEPTH:
-                break
-        sizes[id(n)] = (count, depth)
-        if depth > MAX_DEPTH:
-            raise YamlFileError([f"{filename}:{n.start_mark.line + 1}: (top level): nesting "
-                                 f"deeper than {MAX_DEPTH} levels after expanding aliases"])
-        if count > MAX_NODES:
-            raise YamlFileError([f"{filename}:{n.start_mark.line + 1}: (top level): "
-                                 f"more than {MAX_NODES} values after expanding aliases "
-                                 f"(the limit)"])
-        return count, depth
+            fail(line, f.path, "expected a mapping or list of mappings for merging, but "
+                               f"found {_kind_name(value)}")
+        if f.merged is None:
+            f.merged = {}
+        for src, spath in sources:
+            for k, v in src.items():
+                if k in f.merged or k in f.obj:
+                    continue  # the mapping's own keys, then earlier merges, win
+                f.merged[k] = v
+                sub = f.path + (k,)
+                key_line[sub] = marks.line(spath + (k,), of_key=True)
+                aliases[sub] = spath + (k,)
 
-    size(root, 0)
+    def start_key(f: _Frame, value: Any, line: int, is_merge: bool) -> None:
+        if is_merge:
+            f.key, f.key_path = _MERGE, f.path + ("<<",)
+            return
+        sub = f.path + (value,)
+        if value in f.obj:
+            errors.append(f"{filename}:{line}: {format_path(sub)}: duplicate key (first "
+                          f"given on line {key_line.get(sub, line)})")
+            # The value is still read (its errors count), at a path no lookup reaches.
+            f.key, f.key_path = _DROP, sub + (f"<duplicate on line {line}>",)
+            return
+        if f.merged is not None and value in f.merged:  # the own key wins over a merged one
+            del f.merged[value]
+            aliases.pop(sub, None)
+        key_line[sub] = line
+        f.key, f.key_path = value, sub
+
+    top: _Frame | None = None  # stack[-1]; the hot paths below are written out for speed
+    with gc_paused():
+        while True:
+            ev = next_event()
+            t = type(ev)
+            if t is ScalarEvent:
+                line = ev.start_mark.line + 1
+                count += 1
+                if count > MAX_NODES:
+                    too_many(line)
+                text = ev.value
+                if ev.tag is None:
+                    if ev.implicit[0]:
+                        value = cache.get(text, _NO_KEY)
+                        if value is _NO_KEY:
+                            try:
+                                value = cache[text] = resolve_scalar(text)
+                            except ValueError as exc:
+                                fail(line, top.path if expects_key() else place(), str(exc))
+                            if type(value) is float and not math.isfinite(value):
+                                nonfinite.add(text)
+                        if top is not None and top.kind == _MAP and top.key is _NO_KEY:
+                            if (text == "<<" or value in top.obj or top.merged is not None
+                                    or ev.anchor is not None):
+                                start_key(top, value, line, text == "<<")
+                                if ev.anchor is not None:
+                                    register(ev.anchor, value, top.key_path, 1, 0, line)
+                            else:  # the common case of start_key, written out
+                                sub = top.path + (value,)
+                                key_line[sub] = line
+                                top.key, top.key_path = value, sub
+                            continue
+                    else:
+                        value = text
+                else:
+                    try:
+                        value = _tagged(ev.tag, text)
+                    except ValueError as exc:
+                        fail(line, top.path if expects_key() else place(), str(exc))
+                    if type(value) is float and not math.isfinite(value):
+                        nonfinite.add(text)
+                if top is None:
+                    path = ()
+                    root = value
+                elif top.kind == _SEQ:
+                    path = top.path + (len(top.obj),)
+                    top.obj.append(value)
+                elif top.key is _NO_KEY:
+                    start_key(top, value, line, False)
+                    if ev.anchor is not None:
+                        register(ev.anchor, value, top.key_path, 1, 0, line)
+                    continue
+                else:
+                    path = top.key_path
+                    key = top.key
+                    top.key = _NO_KEY
+                    if key is _MERGE:
+                        merge(top, value, line, path)
+                    elif key is not _DROP:
+                        top.obj[key] = value
+                value_line[path] = line
+                if nonfinite and text in nonfinite and marks.first_nonfinite is None \
+                        and type(value) is float:
+                    marks.first_nonfinite = path
+                if ev.anchor is not None:
+                    register(ev.anchor, value, path, 1, 0, line)
+            elif t is MappingStartEvent or t is SequenceStartEvent:
+                line = ev.start_mark.line + 1
+                kind = _MAP if t is MappingStartEvent else _SEQ
+                if expects_key():
+                    fail(line, top.path, "a key must be a name, not "
+                                         + ("a mapping" if kind == _MAP else "a list"))
+                count += 1
+                if count > MAX_NODES:
+                    too_many(line)
+                if len(stack) >= MAX_DEPTH:
+                    fail(line, (), f"nesting deeper than {MAX_DEPTH} levels")
+                path = place()
+                tag = ev.tag
+                if tag is not None and tag != "!" and tag != TAG + ("map" if kind == _MAP else "seq"):
+                    fail(line, path, _unknown_tag(tag))
+                value_line[path] = line
+                if ev.anchor is not None:
+                    register(ev.anchor, None, path, 0, 0, line)  # refuses a second &name
+                    del anchors[ev.anchor]
+                    open_anchors[ev.anchor] = line
+                top = _Frame(kind, path, ev.anchor, count)
+                stack.append(top)
+            elif t is MappingEndEvent or t is SequenceEndEvent:
+                f = stack.pop()
+                top = stack[-1] if stack else None
+                line = ev.start_mark.line + 1
+                value = f.obj
+                if f.merged:  # merged keys first, as PyYAML orders them; own values win
+                    value = dict(f.merged)
+                    value.update(f.obj)
+                depth = f.inner + 1
+                if top is not None and top.inner < depth:
+                    top.inner = depth
+                if f.anchor is not None:
+                    del open_anchors[f.anchor]
+                    register(f.anchor, value, f.path, count - f.start_count + 1, depth,
+                             value_line[f.path])
+                attach(value, line, f.path)
+            elif t is AliasEvent:
+                line = ev.start_mark.line + 1
+                name = ev.anchor
+                if name not in anchors:
+                    where = top.path if expects_key() else place()
+                    if name in open_anchors:
+                        fail(line, where, f"alias *{name} is inside the node it names "
+                                          "(a recursive structure)")
+                    fail(line, where, f"undefined alias *{name}")
+                value, apath, size, depth, _ = anchors[name]
+                count += size
+                if count > MAX_NODES:
+                    too_many(line)
+                if len(stack) + depth > MAX_DEPTH:
+                    fail(line, (), f"nesting deeper than {MAX_DEPTH} levels after expanding "
+                                   "aliases")
+                if expects_key():
+                    if isinstance(value, (dict, list)):
+                        fail(line, top.path, "a key must be a name, not " + _kind_name(value))
+                    start_key(top, value, line, False)
+                    continue
+                path = place()
+                value_line[path] = line
+                aliases[path] = apath
+                if top is not None and top.inner < depth:
+                    top.inner = depth
+                attach(value, line, apath)
+            elif t is DocumentStartEvent:
+                documents += 1
+                if documents > 1:
+                    raise YamlFileError([f"{filename}:{ev.start_mark.line + 1}: not valid "
+                                         "YAML: expected a single document, found another"])
+            elif t is StreamEndEvent:
+                break
+    return root, marks, errors
 
 
 def load_yaml_with_marks(text: str, filename: str) -> tuple[Any, Marks, list[str]]:
@@ -182,7 +558,7 @@ def load_yaml_with_marks(text: str, filename: str) -> tuple[Any, Marks, list[str
     Returns
     -------
     data : object
-        The document as plain Python objects.
+        The document as plain Python objects (None for an empty document).
     marks : Marks
     errors : list of str
         Duplicate keys (which plain PyYAML silently overwrites), one line each.
@@ -190,75 +566,58 @@ def load_yaml_with_marks(text: str, filename: str) -> tuple[Any, Marks, list[str
     Raises
     ------
     YamlFileError
-        If the text is not valid YAML.
+        If the text is not valid YAML, breaks a limit (size, nesting, values) or holds
+        something a study or system file cannot (an unknown tag, a list as a key).
     """
-    _check_structure(text, filename)
-    loader = _Loader(text)
-    marks = Marks()
-    errors: list[str] = []
+    return _load(text, filename, HAVE_LIBYAML)
+
+
+def _load(text: str, filename: str, use_c: bool) -> tuple[Any, Marks, list[str]]:
+    if len(text) > MAX_BYTES:
+        raise YamlFileError([f"{filename}:1: (top level): text is {len(text)} characters, "
+                             f"the limit is {MAX_BYTES}"])
+    try:
+        parser = _c_parser(text) if use_c else _PyParser(text)
+    except yaml.YAMLError as exc:  # the pure-Python reader checks every character first
+        raise YamlFileError([_yaml_error_line(exc, filename, text)]) from None
+    try:
+        return _build(parser.get_event, filename)
+    except yaml.YAMLError as exc:
+        if use_c:  # the pure-Python parser's message and line, the same on every machine
+            return _load(text, filename, False)
+        raise YamlFileError([_yaml_error_line(exc, filename, text)]) from None
+    finally:
+        parser.dispose()
+
+
+def parse_yaml_value(text: str) -> Any:
+    """One value written in YAML, read like a value in a study or system file.
+
+    Used for ``--set NAME=VALUE``: ``1e-12`` is a float, ``true`` a boolean, ``abc`` a
+    string, ``[1, 2]`` a list.
+
+    Raises
+    ------
+    ValueError
+        With the problem (not valid YAML, an unknown tag), without a file name.
+    """
+    def problem(line: str) -> str:  # ":1: (top level): what" -> "what"
+        return re.sub(r"^:\d+: (?:\(top level\): )?", "", line)
 
     try:
-        try:
-            node = loader.get_single_node()
-        except yaml.YAMLError as exc:
-            raise YamlFileError([_yaml_error_line(exc, filename)]) from None
-        if node is None:
-            return None, marks, errors
-        _check_expansion(node, filename)
-
-        def build(n: yaml.Node, path: Path_) -> Any:
-            marks.value_line[path] = n.start_mark.line + 1
-            if isinstance(n, yaml.MappingNode):
-                try:
-                    loader.flatten_mapping(n)
-                except yaml.YAMLError as exc:
-                    mark = getattr(exc, "problem_mark", None) or n.start_mark
-                    raise YamlFileError([f"{filename}:{mark.line + 1}: {format_path(path)}: "
-                                         f"{getattr(exc, 'problem', None) or exc}"]) from None
-                out: dict[Any, Any] = {}
-                for kn, vn in n.value:
-                    if not isinstance(kn, yaml.ScalarNode):
-                        kind = "a list" if isinstance(kn, yaml.SequenceNode) else "a mapping"
-                        raise YamlFileError([f"{filename}:{kn.start_mark.line + 1}: "
-                                             f"{format_path(path)}: a key must be a name, "
-                                             f"not {kind}"])
-                    key = construct(kn, path)
-                    sub = path + (key,)
-                    if key in out:
-                        errors.append(
-                            f"{filename}:{kn.start_mark.line + 1}: {format_path(sub)}: "
-                            f"duplicate key (first given on line {marks.key_line[sub]})"
-                        )
-                        continue
-                    marks.key_line[sub] = kn.start_mark.line + 1
-                    out[key] = build(vn, sub)
-                return out
-            if isinstance(n, yaml.SequenceNode):
-                return [build(item, path + (i,)) for i, item in enumerate(n.value)]
-            return construct(n, path)
-
-        def construct(n: yaml.Node, path: Path_) -> Any:
-            try:
-                return loader.construct_object(n, deep=True)
-            except yaml.YAMLError as exc:  # an unknown tag (!foo), a bad !!binary ...
-                problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-                raise YamlFileError([f"{filename}:{n.start_mark.line + 1}: "
-                                     f"{format_path(path)}: {problem}"]) from None
-            except (ValueError, OverflowError) as exc:  # e.g. a timestamp out of range
-                raise YamlFileError([f"{filename}:{n.start_mark.line + 1}: "
-                                     f"{format_path(path)}: {exc}"]) from None
-
-        data = build(node, ())
-    finally:
-        loader.dispose()
-    return data, marks, errors
+        data, _, errors = load_yaml_with_marks(text, "")
+    except YamlFileError as exc:
+        raise ValueError(problem(exc.errors[0])) from None
+    if errors:
+        raise ValueError(problem(errors[0]))
+    return data
 
 
 def format_path(path: Path_) -> str:
     """``("design", "product", 1, "grid")`` -> ``design.product[1].grid``."""
     out = ""
     for p in path:
-        if isinstance(p, int):
+        if isinstance(p, int) and not isinstance(p, bool):
             out += f"[{p}]"
         else:
             out += ("." if out else "") + str(p)
@@ -266,19 +625,26 @@ def format_path(path: Path_) -> str:
 
 
 def first_nonfinite(data: Any, path: Path_ = ()) -> Path_ | None:
-    """Path of the first NaN or infinity in a parsed document, None when there is none."""
-    import math
+    """Path of the first NaN or infinity in a parsed document, None when there is none.
 
-    if isinstance(data, float) and not math.isfinite(data):
-        return path
-    if isinstance(data, dict):
-        items = data.items()
-    elif isinstance(data, list):
-        items = enumerate(data)
-    else:
-        return None
-    for k, v in items:
-        found = first_nonfinite(v, path + (k,))
-        if found is not None:
-            return found
+    Walks with a stack, not recursion, and visits a value shared through an alias once.
+    """
+    todo = [(data, path)]
+    seen: set[int] = set()
+    while todo:
+        node, p = todo.pop()
+        if isinstance(node, float):
+            if not math.isfinite(node):
+                return p
+            continue
+        if isinstance(node, dict):
+            items = list(node.items())
+        elif isinstance(node, list):
+            items = list(enumerate(node))
+        else:
+            continue
+        if id(node) in seen:
+            continue
+        seen.add(id(node))
+        todo.extend((v, p + (k,)) for k, v in reversed(items))
     return None

@@ -208,9 +208,9 @@ def load_system(path: str | Path, overrides: dict[str, Any] | None = None,
         With one line per problem; nothing has been run.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise SystemFileError([f"{path}: system file not found"])
-    try:
+    try:  # read_yaml_text refuses a FIFO or a device before any read could block
         data, marks, errors = load_yaml_with_marks(read_yaml_text(path), str(path))
     except YamlFileError as exc:
         raise SystemFileError(exc.errors) from None

@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ..archive import runs as archive
+from ..common.files import file_kind, read_regular
 from ..common.records import unjson_float
 from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
@@ -149,7 +150,7 @@ def load_index(study_dir: str | Path, problems: list[str] | None = None) -> Stud
     problems = problems if problems is not None else []
     mpath = study_dir / "manifest.json"
     try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+        manifest = json.loads(read_regular(mpath).decode("utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise UnreadableIndex(f"{mpath}: cannot read the study index: "
                               f"{getattr(exc, 'strerror', None) or exc}") from None
@@ -179,6 +180,12 @@ def load_index(study_dir: str | Path, problems: list[str] | None = None) -> Stud
         if r["status"] == "pending":
             continue
         if not path.is_file():
+            kind = file_kind(path.stat().st_mode) if path.exists() else None
+            if kind is not None:  # a FIFO or a device would block or never end: not read
+                problems.append(f"{path}: not a run file: it is {kind} (listed "
+                                f"{r['status']} in {mpath})")
+                r["status"], r["error"] = "unreadable", f"run file is {kind}"
+                continue
             problems.append(f"{path}: run file missing (listed {r['status']} in {mpath})")
             r["status"], r["error"] = "missing", "run file missing"
             continue
@@ -199,9 +206,14 @@ def load_index(study_dir: str | Path, problems: list[str] | None = None) -> Stud
 def study_dirs(root: str | Path) -> list[Path]:
     """``root`` if it is a study folder, else its sub-folders that are, by name."""
     root = Path(root)
-    if (root / "manifest.json").is_file():
+
+    def has_index(d: Path) -> bool:  # a manifest that is a FIFO is reported by load_index
+        m = d / "manifest.json"
+        return m.exists() and not m.is_dir()
+
+    if has_index(root):
         return [root]
-    return sorted(p for p in root.iterdir() if (p / "manifest.json").is_file())
+    return sorted(p for p in root.iterdir() if has_index(p))
 
 
 # --- choosing runs ------------------------------------------------------------------------

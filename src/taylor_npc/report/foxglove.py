@@ -79,7 +79,9 @@ def read_schemas(path: str | Path) -> dict[str, dict[str, Any]]:
     """Topic -> JSON schema of a run file's channels, from its summary (no messages read)."""
     from mcap.reader import make_reader
 
-    with open(path, "rb") as f:
+    from ..common.files import open_regular
+
+    with open_regular(path) as f:
         summary = make_reader(f).get_summary()
     if summary is None:
         return {}

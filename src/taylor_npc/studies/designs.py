@@ -103,6 +103,23 @@ def _point(key: str, value: Any, groups: Mapping[str, Group]) -> Case:
     return Case({key: float(value)}, {key: float(value)})
 
 
+def _case(values: Mapping[str, Any], groups: Mapping[str, Group]) -> Case:
+    """``_combine(_point(k, v, groups) for k, v in values.items())``, without the
+    intermediate cases."""
+    parameters: dict[str, float] = {}
+    labels: dict[str, Any] = {}
+    seed = None
+    for key, value in values.items():
+        if key == "seed" or key in groups:
+            point = _point(key, value, groups)
+            parameters.update(point.parameters)
+            labels.update(point.labels)
+            seed = point.seed if point.seed is not None else seed
+        else:
+            parameters[key] = labels[key] = float(value)
+    return Case(parameters, labels, seed)
+
+
 def _combine(cases: Iterable[Case]) -> Case:
     out = Case()
     for c in cases:
@@ -170,8 +187,8 @@ def expand_design(
         if len({len(a) for a in axes}) > 1:
             raise ValueError("zip needs ranges of equal length")
         return [_combine(combo) for combo in zip(*axes)]
-    if kind == "list":
-        return [_combine(_point(k, v, groups) for k, v in case.items()) for case in body]
+    if kind == "list":  # one Case per entry, built at once: a generated list is 10^5 long
+        return [_case(case, groups) for case in body]
     if kind in ("random", "lhs", "sobol"):
         return _sample(kind, body, seed)
     if kind == "product":

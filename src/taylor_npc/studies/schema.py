@@ -35,12 +35,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import jsonschema
 
 from ..common.limits import MAX_RUNS, MAX_SAMPLES
-from ..common.yaml_marks import (Marks, Path_, YamlFileError, first_nonfinite, format_path,
+from ..common.yaml_marks import (Marks, Path_, YamlFileError, format_path, gc_paused,
                                  load_yaml_with_marks, read_yaml_text)
 from .backends import Group, System, backend_names, backend_spec_schemas, resolve_system
 
@@ -591,6 +591,74 @@ def _semantic_checks(
     return out
 
 
+def _plain_value(v: Any) -> bool:
+    """Whether ``v`` is certainly valid as the schema's ``value`` (``$defs/value``): a
+    number, a boolean, a string or a non-empty list of numbers. Unsure is False."""
+    t = type(v)
+    if t is float or t is int or t is str or t is bool:
+        return True
+    return t is list and bool(v) and all(type(x) is float or type(x) is int for x in v)
+
+
+def _thin_design_lists(data: dict[str, Any], names: set[str] | None
+                       ) -> tuple[dict[str, Any], dict[Path_, list[int]]]:
+    """The study with its design's long lists cut to what the schema must look at.
+
+    A generated study has design lists of 10^4 or 10^5 cases; jsonschema takes tens of
+    microseconds for each. A case whose keys are all known names (``names``; None: any)
+    and whose values are all plain (:func:`_plain_value`) is valid by the schema's
+    ``list`` items, and a plain value valid in a grid or zip list, so only the first
+    entry of each list (which keeps ``minItems`` as it is) and the other entries are
+    validated. Returns the thinned document and, for each thinned list, the index in
+    the original of each entry kept (to give messages the original paths).
+    """
+    where_from: dict[Path_, list[int]] = {}
+
+    def keep(items: list[Any], ok: Callable[[Any], bool], path: Path_) -> list[Any]:
+        kept = [0] + [i for i in range(1, len(items)) if not ok(items[i])]
+        if len(kept) >= len(items):  # nothing to cut (or an empty list, for minItems)
+            return items
+        where_from[path] = kept
+        return [items[i] for i in kept]
+
+    def case_ok(case: Any) -> bool:
+        if type(case) is not dict:
+            return False
+        for k, v in case.items():
+            if (names is not None and k not in names) or not _plain_value(v):
+                return False
+        return True
+
+    def design(d: Any, path: Path_) -> Any:
+        if not isinstance(d, dict) or len(d) != 1:
+            return d
+        (kind, body), = d.items()
+        sub = path + (kind,)
+        if kind == "list" and isinstance(body, list):
+            return {kind: keep(body, case_ok, sub)}
+        if kind in ("grid", "zip") and isinstance(body, dict):
+            return {kind: {k: keep(r, _plain_value, sub + (k,)) if isinstance(r, list) else r
+                           for k, r in body.items()}}
+        if kind == "product" and isinstance(body, list):
+            return {kind: [design(x, sub + (i,)) for i, x in enumerate(body)]}
+        return d
+
+    if "design" not in data:
+        return data, where_from
+    thin = dict(data)
+    thin["design"] = design(data["design"], ("design",))
+    return thin, where_from
+
+
+def _original_path(path: Path_, where_from: dict[Path_, list[int]]) -> Path_:
+    """A path in the thinned document (:func:`_thin_design_lists`) in the original."""
+    for i in range(len(path) - 1):
+        kept = where_from.get(path[: i + 1])
+        if kept is not None and isinstance(path[i + 1], int):
+            return path[: i + 1] + (kept[path[i + 1]],) + path[i + 2:]
+    return path
+
+
 def _at(data: Any, path: Path_) -> Any:
     for p in path:
         data = data[p]
@@ -642,9 +710,8 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
 
     seen: set[tuple[str, float]] = set()
     spans: set[tuple[float, float, float]] = set()
-    cases = [c.parameters for c in expand_design(data["design"], groups, int(data.get("seed", 0)))]
-    for values in [fixed] + [{**fixed, **c} for c in cases]:  # a fixed value the design
-        # overrides is as meaningless when it is out of range
+
+    def check_types(values: Mapping[str, float]) -> None:
         for key, v in values.items():
             if (key, v) in seen:
                 continue
@@ -654,8 +721,17 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
                 out.append((where(key), False, f"{key} is a Boolean (true/false or 0/1), got {v:g}"))
             elif kind == "Integer" and not float(v).is_integer():
                 out.append((where(key), False, f"{key} is an Integer, got {v:g}"))
+
+    # A fixed value the design overrides is as meaningless when it is out of range, so
+    # the fixed values are checked alone too, then each case over them.
+    base = {**defaults, **fixed}
+    check_types(fixed)
+    if span is not None:
+        spans.add(tuple(span(base)))
+    for case in expand_design(data["design"], groups, int(data.get("seed", 0))):
+        check_types(case.parameters)
         if span is not None:
-            spans.add(tuple(span({**defaults, **values})))
+            spans.add(tuple(span(_Over(case.parameters, base))))
     for start, stop, step in sorted(spans):
         where_t = where("experiment.stop")
         if not stop > start:
@@ -671,6 +747,27 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
                 out.append((("metrics", mname, "window"), False,
                             f"window {w} starts outside the run [{start:g}, {stop:g}] s"))
     return sorted(set(out), key=lambda m: (m[0] != ("design",), str(m)))[:20]
+
+
+class _Over(Mapping[str, float]):
+    """``{**base, **top}`` as a view: a case over the complete values, without copying
+    the system's every default for each of 10^5 cases."""
+
+    __slots__ = ("top", "base")
+
+    def __init__(self, top: Mapping[str, float], base: Mapping[str, float]) -> None:
+        self.top, self.base = top, base
+
+    def __getitem__(self, key: str) -> float:
+        top = self.top
+        return top[key] if key in top else self.base[key]
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self.top
+        yield from (k for k in self.base if k not in self.top)
+
+    def __len__(self) -> int:
+        return len(self.top) + sum(k not in self.top for k in self.base)
 
 
 def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict[str, float]:
@@ -705,7 +802,11 @@ def load_study(path: str | Path, max_runs: int | None = None,
     StudyError
         With one line per problem, each naming the file, the line and the key path.
     """
-    path = Path(path)
+    with gc_paused():  # see gc_paused: a generated design is a million small objects
+        return _load_study(Path(path), max_runs, max_samples)
+
+
+def _load_study(path: Path, max_runs: int | None, max_samples: int | None) -> Study:
     fname = str(path)
     try:
         text = read_yaml_text(path, fname)
@@ -722,7 +823,7 @@ def load_study(path: str | Path, max_runs: int | None = None,
     if not isinstance(data, dict):
         raise StudyError(errors + [f"{fname}:1: (top level): a study file is a mapping with "
                                    "keys study, system, design"])
-    bad = first_nonfinite(data)
+    bad = marks.first_nonfinite
     if bad is not None:
         raise StudyError(errors + fmt([(bad, False, "expected a finite number, got "
                                         f"{_at(data, bad)!r}")]))
@@ -734,8 +835,11 @@ def load_study(path: str | Path, max_runs: int | None = None,
     sys_groups: dict[str, Group] = {}
     signals: list[str] | None = None
     generic = build_schema([], [], None)
-    sys_errors = [e for e in jsonschema.Draft202012Validator(generic).iter_errors(data)
-                  if tuple(e.absolute_path)[:1] == ("system",)]
+    # Only the system key against the generic schema: the whole document against it would
+    # flag every parameter name of the design (the generic schema knows none).
+    system_only = {"type": "object", "properties": {"system": generic["properties"]["system"]}}
+    sys_errors = list(jsonschema.Draft202012Validator(system_only).iter_errors(
+        {"system": sys_spec}))
     if sys_spec is None:
         pass  # reported by the schema as a missing required key
     elif sys_errors:
@@ -765,12 +869,15 @@ def load_study(path: str | Path, max_runs: int | None = None,
     schema = build_schema(params, sorted(groups), signals) if system else generic
     validator = jsonschema.Draft202012Validator(schema)
     schema_errors = []
-    for e in validator.iter_errors(data):
+    names = set(params) | set(groups) | {SEED_KEY} if system is not None else None
+    thin, where_from = _thin_design_lists(data, names)
+    for e in validator.iter_errors(thin):
         if system is None and tuple(e.absolute_path)[:1] == ("system",):
             continue  # already reported
         if system is None and e.validator == "enum" and "propertyNames" in e.relative_schema_path:
             continue  # without a system every parameter name is "unknown"
-        schema_errors.extend(_schema_messages(e))
+        schema_errors.extend((_original_path(p, where_from), k, m)
+                             for p, k, m in _schema_messages(e))
     if system is not None:
         try:
             semantic = _semantic_checks(data, groups, set(params))

@@ -1,0 +1,147 @@
+"""Study file reading: load time of generated list designs of 10^3 to 10^5 cases.
+
+A study whose design is a ``list`` of N cases (two parameters each, one line per case,
+as a script writes it) is read N = 10^3 ... 10^5. Printed per N, as medians over
+``--repeat`` runs: the YAML loader with line marks (libyaml's events; the pure-Python
+parser up to ``--python-max``), PyYAML's ``CSafeLoader`` on the same text as the
+baseline measured in the same run (no marks, no limits: the ratio is what the marks and
+limits cost), the whole validation of ``load_study`` (loader, system, schema, design
+checks: what ``taylor-npc run`` does before planning), and the planning of the runs
+(``plan_runs``: run ids), which follows it before the first run starts. For each
+column: microseconds per case and the slope of log(time) against log(N) over all N
+(1.0 is linear; the aim is <= 1.1 and 10^5 cases validated in under 2 s).
+
+Then the refusals: a one-line design over the value limit and a file over the size
+limit, each timed from the call to the one-line error.
+
+    python benchmarks/yaml_load.py [--sizes 1000,3000,10000,30000,100000] [--repeat 3]
+                                   [--python-max 10000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import yaml
+
+from taylor_npc.common import yaml_marks
+from taylor_npc.studies.schema import StudyError, load_study
+
+HEADER = """\
+study: bench-yaml-load
+description: a generated list design, one case per line
+system: {backend: core, preset: arm-nominal-tight}
+parameters: {experiment.stop: 0.5}
+metrics:
+  e_rms: {type: rms_error, signals: [plant.q1, plant.q2],
+          references: [reference.q_ref1, reference.q_ref2]}
+design:
+  list:
+"""
+
+
+def study_text(n: int) -> str:
+    """A study of ``n`` distinct cases, written the way a script writes them."""
+    rows = [f"    - {{controller.h: {0.005 + 1e-9 * i!r}, controller.theta: {25 + i % 50}}}\n"
+            for i in range(n)]
+    return HEADER + "".join(rows)
+
+
+def median_s(fn: Callable[[], object], repeat: int) -> float:
+    samples = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - t0)
+    return statistics.median(samples)
+
+
+def slope(ns: list[int], ts: list[float]) -> float:
+    """Least-squares slope of log(t) against log(n)."""
+    x = [math.log(n) for n in ns]
+    y = [math.log(t) for t in ts]
+    mx, my = statistics.fmean(x), statistics.fmean(y)
+    return (sum((a - mx) * (b - my) for a, b in zip(x, y))
+            / sum((a - mx) ** 2 for a in x))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="1000,3000,10000,30000,100000")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--python-max", type=int, default=10000,
+                    help="largest N read with the pure-Python parser too")
+    args = ap.parse_args(argv)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    from taylor_npc.studies.runner import plan_runs
+
+    print(f"libyaml: {yaml_marks.HAVE_LIBYAML}; medians of {args.repeat}; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    cols = ["loader (libyaml)", "loader (Python)", "CSafeLoader (base)", "load_study",
+            "plan_runs"]
+    times: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
+    print(f"{'N':>7} {'kB':>6}  " + "  ".join(f"{c:>20}" for c in cols) + "   ratio")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            text = study_text(n)
+            path = Path(tmp) / f"list-{n}.yaml"
+            path.write_text(text)
+            row = {
+                "loader (libyaml)": median_s(lambda: yaml_marks._load(text, "f", True),
+                                             args.repeat),
+                "CSafeLoader (base)": median_s(lambda: yaml.load(text, Loader=yaml.CSafeLoader),
+                                               args.repeat),
+                "load_study": median_s(lambda: load_study(path), args.repeat),
+            }
+            if n <= args.python_max:
+                row["loader (Python)"] = median_s(lambda: yaml_marks._load(text, "f", False),
+                                                  args.repeat)
+            study = load_study(path)
+            row["plan_runs"] = median_s(lambda: plan_runs(study), 1 if n > 10000 else args.repeat)
+            for c, t in row.items():
+                times[c].append((n, t))
+            cells = [f"{row[c] * 1e3:9.1f} ms {row[c] / n * 1e6:5.1f} us" if c in row
+                     else f"{'-':>20}" for c in cols]
+            ratio = row["loader (libyaml)"] / row["CSafeLoader (base)"]
+            print(f"{n:>7} {len(text) / 1e3:6.0f}  " + "  ".join(cells) + f"   {ratio:5.2f}",
+                  flush=True)
+        print(f"{'slope':>14}  " + "  ".join(
+            f"{slope(*zip(*times[c])):20.2f}" if len(times[c]) > 1 else f"{'-':>20}"
+            for c in cols))
+        print("ratio: loader (libyaml) / CSafeLoader on the same text (the marks and limits)")
+
+        # Refusals: the time from the call to the one-line error.
+        over = "design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 500_000) + "]}\n"
+        big = Path(tmp) / "one-line.yaml"
+        big.write_text("study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n" + over)
+        for label, p in (("one-line design over the value limit", big),):
+            t0 = time.perf_counter()
+            try:
+                load_study(p)
+                msg = "accepted (!)"
+            except StudyError as exc:
+                msg = exc.errors[0].split(": ", 1)[1]
+            print(f"{label} ({p.stat().st_size / 1e6:.1f} MB): refused in "
+                  f"{time.perf_counter() - t0:.2f} s: {msg}")
+        huge = Path(tmp) / "huge.yaml"
+        with open(huge, "wb") as f:
+            f.truncate(yaml_marks.MAX_BYTES + 1)
+        t0 = time.perf_counter()
+        try:
+            load_study(huge)
+        except StudyError as exc:
+            print(f"file over the size limit ({huge.stat().st_size / 1e6:.1f} MB): refused in "
+                  f"{time.perf_counter() - t0:.3f} s: {exc.errors[0].split(': ', 1)[1]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
