@@ -377,3 +377,71 @@ def _line_of(path: Path, key: str) -> int:
         if line.startswith(key + ":"):
             return i
     raise AssertionError(key)
+
+
+# --- issue 25: the C and the pure-Python parser agree on every mutant ---------------------------
+
+def _both_outcomes(text: str) -> tuple[Any, Any]:
+    from taylor_npc.common import yaml_marks as ym
+
+    def outcome(use_c: bool) -> Any:
+        try:
+            data, marks, errors = ym._load(text, "f.yaml", use_c)
+        except ym.YamlFileError as exc:
+            return ("refused", exc.errors)
+        return (repr(data), marks.key_line, marks.value_line, marks.aliases,
+                marks.first_nonfinite, errors)
+
+    return outcome(True), outcome(False)
+
+
+@pytest.mark.parametrize("rel", [f"studies/{s}" for s in STUDIES]
+                         + [f"studies/systems/{s}" for s in SYSTEMS])
+def test_both_parsers_agree_on_every_mutant(rel):
+    """libyaml's events and the pure-Python parser's give the same data, marks and
+    messages on every text and data mutant of every shipped file (the parameter names
+    of the data mutants are stand-ins: the loader does not know them)."""
+    from taylor_npc.common.yaml_marks import HAVE_LIBYAML
+
+    if not HAVE_LIBYAML:
+        pytest.skip("PyYAML was built without libyaml here")
+    text = (REPO / rel).read_text()
+    data = yaml.safe_load(text)
+    # deep-nesting (10,000 levels) is the same on every file and takes PyYAML's scanner
+    # most of a second: tests/common/test_yaml_marks.py has it once on both parsers
+    texts = {name: fn(text).decode("utf-8", "replace") for name, fn in TEXT_MUTANTS
+             if name != "deep-nesting"}
+    if "systems/" in rel:
+        mutants = _system_mutants()
+    else:
+        windowed = next((k for k, m in (data.get("metrics") or {}).items() if "window" in m), None)
+        mutants = _study_mutants({"real": "controller.h", "boolean": "controller.integral",
+                                  "windowed": windowed})
+    for name, fn in mutants:
+        try:
+            texts["data:" + name] = _dump(fn(data))
+        except LookupError:
+            continue
+    refused = set()
+    for name, t in texts.items():
+        c, py = _both_outcomes(t)
+        assert c == py, name
+        if c[0] == "refused":
+            refused.add(name)
+    assert refused >= {"unknown-tag", "list-as-key", "merge-scalar", "deep-block-nesting",
+                       "alias-bomb", "unclosed-flow"}, refused
+
+
+def test_set_reads_a_number_without_a_dot_as_a_float(tree, tmp_path, capsys):
+    """``--set controller.R_22=1e-12`` as users type it (YAML 1.1 reads 1e-12 as a
+    string, which an FMU's Real refuses): the run takes it as the number."""
+    from taylor_npc.archive.runs import read_run_metadata
+
+    out = tmp_path / "run.mcap"
+    rc = main(["simulate", str(tree / "systems" / "arm.yaml"), "--out", str(out), "--stop",
+               "0.01", "--quiet", "--set", "controller.R_22=1e-12", "--set",
+               "controller.R_11=1E-12"])
+    assert rc == 0, capsys.readouterr().err
+    import json
+    assert json.loads(read_run_metadata(out)["run"]["parameters"]) == {
+        "controller.R_11": 1e-12, "controller.R_22": 1e-12}

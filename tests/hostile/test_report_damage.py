@@ -50,11 +50,15 @@ CASES = {
     "random-bytes-run-file": lambda d, r: r[0].write_bytes(os.urandom(2000)),
     "run-files-deleted": lambda d, r: [p.unlink() for p in r],
     "run-file-is-a-folder": lambda d, r: (r[0].unlink(), r[0].mkdir()),
+    # issue 24: a FIFO blocks a reader until a writer comes; it is refused, never opened
+    "run-file-is-a-fifo": lambda d, r: (r[0].unlink(), os.mkfifo(r[0])),
+    "manifest-is-a-fifo": lambda d, r: ((d / "manifest.json").unlink(),
+                                        os.mkfifo(d / "manifest.json")),
 }
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_report_survives(tmp_path, capsys, archive, case):
+def test_report_survives(tmp_path, capsys, archive, case, no_hang):
     root = damaged(tmp_path, archive, CASES[case])
     rc = main(["report", str(root)])
     cap = capsys.readouterr()
@@ -69,8 +73,10 @@ def test_report_survives(tmp_path, capsys, archive, case):
     # The intact study is reported in full; the damaged runs are never counted ok.
     man = json.loads((root / "good" / "manifest.json").read_text())
     n_bad_ok = {"truncated-run-file": 2, "random-bytes-run-file": 2, "run-file-is-a-folder": 2,
-                "run-files-deleted": 0}.get(case, 0)
+                "run-file-is-a-fifo": 2, "run-files-deleted": 0}.get(case, 0)
     assert f"{man['counts']['ok'] + n_bad_ok} runs ok" in md
+    if "fifo" in case:
+        assert any("a FIFO (named pipe)" in ln for ln in skipped), skipped
 
 
 def test_an_intact_archive_reports_with_exit_0(tmp_path, capsys, archive):

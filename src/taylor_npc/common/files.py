@@ -110,8 +110,8 @@ def read_regular(path: str | os.PathLike, limit: int | None = None) -> bytes:
         if size > limit:
             raise FileTooLarge(str(path), size, limit)
         data = f.read(limit + 1)
-        if len(data) > limit:
-            raise FileTooLarge(str(path), len(data), limit)
+        if len(data) > limit:  # it grew since fstat
+            raise FileTooLarge(str(path), max(len(data), os.fstat(f.fileno()).st_size), limit)
         return data
 
 
