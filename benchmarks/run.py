@@ -20,8 +20,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 #: the cheap ones first; any other benchmark in the folder runs after these, by name
-ORDER = ["law.py", "simulate.py", "fmu_step.py", "cosim.py", "study_throughput.py", "peers.py",
-         "native.py"]
+ORDER = ["law.py", "simulate.py", "fmu_step.py", "yaml_load.py", "cosim.py", "study_throughput.py",
+         "peers.py", "native.py"]
 
 
 def benchmarks() -> list[Path]:

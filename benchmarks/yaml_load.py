@@ -55,13 +55,15 @@ def study_text(n: int) -> str:
     return HEADER + "".join(rows)
 
 
-def median_s(fn: Callable[[], object], repeat: int) -> float:
-    samples = []
+def median_s(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
+    """Median wall time and median CPU time of this process, seconds."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        samples.append(time.perf_counter() - t0)
-    return statistics.median(samples)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def slope(ns: list[int], ts: list[float]) -> float:
@@ -85,10 +87,13 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"libyaml: {yaml_marks.HAVE_LIBYAML}; medians of {args.repeat}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print("each cell: wall ms (us per case) / CPU ms of this process; ratio: the loader "
+          "(libyaml) / CSafeLoader, wall")
     cols = ["loader (libyaml)", "loader (Python)", "CSafeLoader (base)", "load_study",
             "plan_runs"]
     times: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
-    print(f"{'N':>7} {'kB':>6}  " + "  ".join(f"{c:>20}" for c in cols) + "   ratio")
+    cpus: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
+    print(f"{'N':>7} {'kB':>6} " + "".join(f"{c:>29}" for c in cols) + "  ratio")
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             text = study_text(n)
@@ -105,32 +110,33 @@ def main(argv: list[str] | None = None) -> int:
                 row["loader (Python)"] = median_s(lambda: yaml_marks._load(text, "f", False),
                                                   args.repeat)
             study = load_study(path)
-            row["plan_runs"] = median_s(lambda: plan_runs(study), 1 if n > 10000 else args.repeat)
-            for c, t in row.items():
-                times[c].append((n, t))
-            cells = [f"{row[c] * 1e3:9.1f} ms {row[c] / n * 1e6:5.1f} us" if c in row
-                     else f"{'-':>20}" for c in cols]
-            ratio = row["loader (libyaml)"] / row["CSafeLoader (base)"]
-            print(f"{n:>7} {len(text) / 1e3:6.0f}  " + "  ".join(cells) + f"   {ratio:5.2f}",
-                  flush=True)
-        print(f"{'slope':>14}  " + "  ".join(
-            f"{slope(*zip(*times[c])):20.2f}" if len(times[c]) > 1 else f"{'-':>20}"
-            for c in cols))
-        print("ratio: loader (libyaml) / CSafeLoader on the same text (the marks and limits)")
+            row["plan_runs"] = median_s(lambda: plan_runs(study), args.repeat)
+            for c, (wall, cpu) in row.items():
+                times[c].append((n, wall))
+                cpus[c].append((n, cpu))
+            cells = [f"{row[c][0] * 1e3:8.0f} ({row[c][0] / n * 1e6:5.1f}) /{row[c][1] * 1e3:7.0f}"
+                     if c in row else f"{'-':>29}" for c in cols]
+            ratio = row["loader (libyaml)"][0] / row["CSafeLoader (base)"][0]
+            print(f"{n:>7} {len(text) / 1e3:6.0f} " + "".join(f"{c:>29}" for c in cells)
+                  + f"  {ratio:5.2f}", flush=True)
+        for label, table in (("slope wall", times), ("slope CPU", cpus)):
+            print(f"{label:>14} " + "".join(
+                f"{slope(*zip(*table[c])):29.2f}" if len(table[c]) > 1 else f"{'-':>29}"
+                for c in cols))
 
         # Refusals: the time from the call to the one-line error.
         over = "design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 500_000) + "]}\n"
         big = Path(tmp) / "one-line.yaml"
         big.write_text("study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n" + over)
-        for label, p in (("one-line design over the value limit", big),):
-            t0 = time.perf_counter()
-            try:
-                load_study(p)
-                msg = "accepted (!)"
-            except StudyError as exc:
-                msg = exc.errors[0].split(": ", 1)[1]
-            print(f"{label} ({p.stat().st_size / 1e6:.1f} MB): refused in "
-                  f"{time.perf_counter() - t0:.2f} s: {msg}")
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            load_study(big)
+            msg = "accepted (!)"
+        except StudyError as exc:
+            msg = exc.errors[0].split(": ", 1)[1]
+        print(f"one-line design over the value limit ({big.stat().st_size / 1e6:.1f} MB): "
+              f"refused in {time.perf_counter() - t0:.2f} s ({time.process_time() - c0:.2f} s "
+              f"CPU): {msg}")
         huge = Path(tmp) / "huge.yaml"
         with open(huge, "wb") as f:
             f.truncate(yaml_marks.MAX_BYTES + 1)

@@ -89,7 +89,8 @@ metrics:
 def test_a_run_file_that_is_a_fifo_is_set_aside_and_run_again(tmp_path, no_hang):
     """On resume the runner reads every run file's record: a FIFO in their place is not
     a finished run. It is renamed ``*.unreadable`` (as a damaged file is) and the run
-    is done again; nothing waits on it."""
+    is done again; a FIFO in place of the folder's copy of the study is replaced. Nothing
+    waits on either."""
     study = write_study(tmp_path, BODY)
     out = tmp_path / "out"
     run = [sys.executable, "-m", "taylor_npc.cli", "run", str(study), "--out", str(out),
@@ -100,8 +101,11 @@ def test_a_run_file_that_is_a_fifo_is_set_aside_and_run_again(tmp_path, no_hang)
     assert len(runs) == 2
     runs[0].unlink()
     os.mkfifo(runs[0])
+    (out / "study.yaml").unlink()  # the copy of the study the runner compares with
+    os.mkfifo(out / "study.yaml")
     again = subprocess.run(run, capture_output=True, text=True, env=cli_env(), timeout=600)
     assert again.returncode == 0, again.stderr
+    assert (out / "study.yaml").read_text() == study.read_text()  # replaced, not read
     assert runs[0].is_file() and runs[0].stat().st_size > 0
     set_aside = runs[0].with_suffix(".mcap.unreadable")
     assert set_aside.exists() and not set_aside.is_file()  # the FIFO, renamed

@@ -416,7 +416,8 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                 if count > MAX_NODES:
                     too_many(line)
                 text = ev.value
-                if ev.tag is None:
+                tag = ev.tag
+                if tag is None:
                     if ev.implicit[0]:
                         value = cache.get(text, _NO_KEY)
                         if value is _NO_KEY:
@@ -426,36 +427,35 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                                 fail(line, top.path if expects_key() else place(), str(exc))
                             if type(value) is float and not math.isfinite(value):
                                 nonfinite.add(text)
-                        if top is not None and top.kind == _MAP and top.key is _NO_KEY:
-                            if (text == "<<" or value in top.obj or top.merged is not None
-                                    or ev.anchor is not None):
-                                start_key(top, value, line, text == "<<")
-                                if ev.anchor is not None:
-                                    register(ev.anchor, value, top.key_path, 1, 0, line)
-                            else:  # the common case of start_key, written out
-                                sub = top.path + (value,)
-                                key_line[sub] = line
-                                top.key, top.key_path = value, sub
-                            continue
                     else:
                         value = text
+                        text = None  # not a plain scalar: neither ``<<`` nor non-finite
                 else:
                     try:
-                        value = _tagged(ev.tag, text)
+                        value = _tagged(tag, text)
                     except ValueError as exc:
                         fail(line, top.path if expects_key() else place(), str(exc))
                     if type(value) is float and not math.isfinite(value):
                         nonfinite.add(text)
+                    elif text == "<<":
+                        text = None  # a tagged ``<<`` is a key like any other
                 if top is None:
                     path = ()
                     root = value
                 elif top.kind == _SEQ:
                     path = top.path + (len(top.obj),)
                     top.obj.append(value)
-                elif top.key is _NO_KEY:
-                    start_key(top, value, line, False)
-                    if ev.anchor is not None:
-                        register(ev.anchor, value, top.key_path, 1, 0, line)
+                elif top.key is _NO_KEY:  # a key
+                    if (text == "<<" or value in top.obj or top.merged is not None
+                            or ev.anchor is not None):
+                        start_key(top, value, line, text == "<<")
+                        if ev.anchor is not None:
+                            register(ev.anchor, value, top.key_path, 1, 0, line)
+                    else:  # the common case of start_key, written out
+                        path = top.path + (value,)
+                        key_line[path] = line
+                        top.key = value
+                        top.key_path = path
                     continue
                 else:
                     path = top.key_path
@@ -474,41 +474,58 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
             elif t is MappingStartEvent or t is SequenceStartEvent:
                 line = ev.start_mark.line + 1
                 kind = _MAP if t is MappingStartEvent else _SEQ
-                if expects_key():
+                if top is None:
+                    path = ()
+                elif top.kind == _SEQ:
+                    path = top.path + (len(top.obj),)
+                elif top.key is _NO_KEY:
                     fail(line, top.path, "a key must be a name, not "
                                          + ("a mapping" if kind == _MAP else "a list"))
+                else:
+                    path = top.key_path
                 count += 1
                 if count > MAX_NODES:
                     too_many(line)
                 if len(stack) >= MAX_DEPTH:
                     fail(line, (), f"nesting deeper than {MAX_DEPTH} levels")
-                path = place()
                 tag = ev.tag
                 if tag is not None and tag != "!" and tag != TAG + ("map" if kind == _MAP else "seq"):
                     fail(line, path, _unknown_tag(tag))
                 value_line[path] = line
-                if ev.anchor is not None:
-                    register(ev.anchor, None, path, 0, 0, line)  # refuses a second &name
-                    del anchors[ev.anchor]
-                    open_anchors[ev.anchor] = line
-                top = _Frame(kind, path, ev.anchor, count)
+                anchor = ev.anchor
+                if anchor is not None:
+                    register(anchor, None, path, 0, 0, line)  # refuses a second &name
+                    del anchors[anchor]
+                    open_anchors[anchor] = line
+                top = _Frame(kind, path, anchor, count)
                 stack.append(top)
             elif t is MappingEndEvent or t is SequenceEndEvent:
                 f = stack.pop()
-                top = stack[-1] if stack else None
-                line = ev.start_mark.line + 1
                 value = f.obj
                 if f.merged:  # merged keys first, as PyYAML orders them; own values win
                     value = dict(f.merged)
                     value.update(f.obj)
                 depth = f.inner + 1
-                if top is not None and top.inner < depth:
-                    top.inner = depth
                 if f.anchor is not None:
                     del open_anchors[f.anchor]
                     register(f.anchor, value, f.path, count - f.start_count + 1, depth,
                              value_line[f.path])
-                attach(value, line, f.path)
+                if not stack:
+                    top = None
+                    root = value
+                    continue
+                top = stack[-1]
+                if top.inner < depth:
+                    top.inner = depth
+                if top.kind == _SEQ:
+                    top.obj.append(value)
+                else:
+                    key = top.key
+                    top.key = _NO_KEY
+                    if key is _MERGE:
+                        merge(top, value, ev.start_mark.line + 1, f.path)
+                    elif key is not _DROP:
+                        top.obj[key] = value
             elif t is AliasEvent:
                 line = ev.start_mark.line + 1
                 name = ev.anchor

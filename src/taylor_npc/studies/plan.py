@@ -8,10 +8,12 @@ executor.
 from __future__ import annotations
 
 import hashlib
+import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from ..common.records import canonical_json
 from ..fmi.description import fmu_sha256
@@ -45,6 +47,30 @@ def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
     return hashlib.sha256(canonical_json(content).encode()).hexdigest()[:20]
 
 
+def _run_ids(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str]
+             ) -> Callable[[Mapping[str, float], int], str]:
+    """:func:`run_id` for one system: the same ids, with the JSON of the system's
+    identity and of the FMU hashes written once instead of once per run (a study of
+    10^5 runs spent most of its planning there).
+
+    The canonical JSON of the content is its four keys in sorted order, so it is the
+    concatenation of their parts.
+    """
+    head = '{"fmus":' + canonical_json(dict(fmu_hashes)) + ',"parameters":'
+    tail = ',"system":' + canonical_json(identity) + "}"
+
+    def rid(parameters: Mapping[str, float], seed: int) -> str:
+        values = {k: float(v) for k, v in parameters.items()}
+        if all(map(math.isfinite, values.values())):  # what jsonable would leave as it is
+            body = json.dumps(values, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        else:
+            body = canonical_json(values)
+        text = f'{head}{body},"seed":{int(seed)}{tail}'
+        return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    return rid
+
+
 @dataclass(frozen=True)
 class PlannedRun:
     """One run of a study, before it runs.
@@ -72,12 +98,13 @@ def plan_runs(study: Study) -> list[PlannedRun]:
     """Every distinct run of a study, in design order (duplicates dropped)."""
     defaults = study.system.parameters()
     hashes = fmu_hashes(study)
+    rid_of = _run_ids(study.system.identity(), hashes)
     out, seen = [], set()
     for case in expand_design(study.design, study.groups, study.seed):
         set_values = {**study.parameters, **case.parameters}
         full = {**{k: float(v) for k, v in defaults.items()}, **set_values}
         seed = case.seed if case.seed is not None else study.seed
-        rid = run_id(study.system.identity(), hashes, full, seed)
+        rid = rid_of(full, seed)
         if rid in seen:
             continue
         seen.add(rid)

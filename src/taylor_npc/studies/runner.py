@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..archive import runs as archive
+from ..common.files import read_regular
 from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunResult, canonical_json
 from ..fmi.description import fmu_model_description
@@ -180,7 +181,11 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                 lock: OutputLock, client: Any, workers: int | None, retry_failed: bool,
                 stream: IO[str] | None, timeout: float, t_start: float) -> StudyOutcome:
     study_copy = out_dir / "study.yaml"
-    if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
+    try:  # a FIFO or a device in its place is refused unread, then replaced
+        same = read_regular(study_copy).decode("utf-8") == study.text
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if not same:
         atomic_write_text(study_copy, study.text)
     finished = scan_finished(runs_dir)
     foreign = set(finished) - {r.id for r in plan}
