@@ -227,8 +227,7 @@ def outcome(text: str, use_c: bool):
         data, marks, errors = ym._load(text, "f.yaml", use_c)
     except YamlFileError as exc:
         return ("refused", exc.errors)
-    return (repr(data), marks.key_line, marks.value_line, marks.aliases,
-            marks.first_nonfinite, errors)
+    return (repr(data), marks.table(), marks.first_nonfinite, errors)
 
 
 @pytest.mark.skipif(not ym.HAVE_LIBYAML, reason="PyYAML was built without libyaml here")
@@ -237,9 +236,39 @@ def test_both_parsers_give_the_same_marks_on_shipped_files(rel):
     text = (REPO / rel).read_text(encoding="utf-8")
     c, py = outcome(text, True), outcome(text, False)
     assert c == py
-    assert c[0] != "refused" and c[2], "a shipped file loads, with marks"
-    # and the data is what PyYAML's own constructor builds, told that 1e-8 is a float
+    assert c[0] != "refused" and len(c[1]) > 10, "a shipped file loads, with marks"
+    # and the data is what PyYAML's own constructor builds, told that 1e-8 is a float,
+    # the lines those of the nodes PyYAML's own composer builds
     assert c[0] == repr(yaml.load(text, Loader=_SafeLoaderReading1e8))
+    reference, at_aliases = _composer_lines(yaml.compose(text, Loader=_SafeLoaderReading1e8))
+    ours = dict(c[1])
+    for path in at_aliases:  # PyYAML gives the anchor's line there, we the alias's
+        assert ours.pop(path)[1] >= reference.pop(path)[1]
+    assert ours == reference
+
+
+def _composer_lines(node: yaml.Node) -> tuple[dict, list]:
+    """path -> (key line or None, value line) from PyYAML's node graph, and the paths
+    where a node shows up a second time (an alias)."""
+    out = {(): (None, node.start_mark.line + 1)}
+    todo, seen, at_aliases = [(node, ())], set(), []
+    while todo:
+        n, path = todo.pop()
+        if id(n) in seen and path:
+            at_aliases.append(path)
+        seen.add(id(n))
+        children = []  # visited in the order of the file (depth first), anchors first
+        if isinstance(n, yaml.MappingNode):
+            for k, v in n.value:
+                key = yaml.load(yaml.serialize(k), Loader=_SafeLoaderReading1e8)
+                out[path + (key,)] = (k.start_mark.line + 1, v.start_mark.line + 1)
+                children.append((v, path + (key,)))
+        elif isinstance(n, yaml.SequenceNode):
+            for i, v in enumerate(n.value):
+                out[path + (i,)] = (None, v.start_mark.line + 1)
+                children.append((v, path + (i,)))
+        todo.extend(reversed(children))
+    return out, at_aliases
 
 
 class _SafeLoaderReading1e8(yaml.SafeLoader):

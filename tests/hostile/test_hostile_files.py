@@ -9,9 +9,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
 
 from study_helpers import cli_env, write_study
 from taylor_npc.cli import main

@@ -389,8 +389,7 @@ def _both_outcomes(text: str) -> tuple[Any, Any]:
             data, marks, errors = ym._load(text, "f.yaml", use_c)
         except ym.YamlFileError as exc:
             return ("refused", exc.errors)
-        return (repr(data), marks.key_line, marks.value_line, marks.aliases,
-                marks.first_nonfinite, errors)
+        return (repr(data), marks.table(), marks.first_nonfinite, errors)
 
     return outcome(True), outcome(False)
 

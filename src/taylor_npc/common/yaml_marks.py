@@ -27,7 +27,6 @@ import contextlib
 import gc
 import math
 import re
-from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
 
 import yaml
@@ -64,47 +63,83 @@ class YamlFileError(ValueError):
 Path_ = tuple  # a key path: tuple of str keys and int indices
 
 
-@dataclass
 class Marks:
-    """Line numbers (1-based) of every key and value in a YAML document.
+    """Line numbers (1-based) of every key and value of a loaded document.
+
+    The lines are kept beside the document's own mappings and lists (one list of line
+    numbers per container, in its order), not under a path per value: a generated file
+    of 10^6 values would otherwise build 10^6 path tuples that only an error message
+    ever looks at. A path is looked up by walking the document, so a path through an
+    alias (``*name``) finds the lines where the aliased value is written, and a key
+    brought in by a merge (``<<``) the line of that key in the merged mapping.
 
     Attributes
     ----------
-    key_line, value_line : dict
-        Line of the key and of the value at each path.
-    aliases : dict
-        Path of an alias (``*name``) or of a key brought in by a merge (``<<``) -> the
-        path of the value it stands for, so that a path inside it finds the lines where
-        that value is written.
     first_nonfinite : tuple or None
         Path of the first value that is a NaN or an infinity (``.nan``, ``1e999``), in
         the order of the file; None when there is none.
     """
 
-    key_line: dict[Path_, int] = field(default_factory=dict)
-    value_line: dict[Path_, int] = field(default_factory=dict)
-    aliases: dict[Path_, Path_] = field(default_factory=dict)
-    first_nonfinite: Path_ | None = None
+    def __init__(self, root: Any = None, root_line: int = 1,
+                 lines: dict[int, tuple[Any, list[int]]] | None = None) -> None:
+        self._root = root
+        self._root_line = root_line
+        # id(container) -> (container, lines): a list's value lines; a mapping's key and
+        # value lines, alternating, in the mapping's order
+        self._lines = lines if lines is not None else {}
+        self._index: dict[int, dict[Any, int]] = {}  # id(mapping) -> key -> position
+        self.first_nonfinite: Path_ | None = None
+
+    def _entry(self, container: Any) -> list[int] | None:
+        entry = self._lines.get(id(container))
+        return entry[1] if entry is not None and entry[0] is container else None
 
     def line(self, path: Path_, of_key: bool = False) -> int:
         """Line of the value at ``path`` (or of its key), falling back to the parent."""
-        path = tuple(path)
-        for _ in range(len(self.aliases) + 1):  # each redirection moves to an earlier node
-            table = self.key_line if of_key else self.value_line
-            if path in table:
-                return table[path]
-            if path in self.value_line:
-                return self.value_line[path]
-            for i in range(len(path), 0, -1):
-                prefix = path[:i]
-                if prefix in self.aliases:
-                    path = self.aliases[prefix] + path[i:]
-                    break
-                if prefix in self.value_line:
-                    return self.value_line[prefix]
+        node, line = self._root, self._root_line
+        last = len(path) - 1
+        for i, p in enumerate(path):
+            lines = self._entry(node)
+            if lines is None:
+                return line
+            if type(node) is dict:
+                try:
+                    found = p in node
+                except TypeError:  # an unhashable path element: not a key of this file
+                    return line
+                if not found:
+                    return line
+                index = self._index.get(id(node))
+                if index is None:
+                    index = self._index[id(node)] = {k: j for j, k in enumerate(node)}
+                j = 2 * index[p]
+                line = lines[j] if of_key and i == last else lines[j + 1]
+            elif type(node) is list and type(p) is int and 0 <= p < len(node):
+                line = lines[p]
             else:
-                return 1
-        return 1
+                return line
+            node = node[p]
+        return line
+
+    def table(self) -> dict[Path_, tuple[int | None, int]]:
+        """Every path of the document -> (line of its key or None, line of its value);
+        for tests and for reading, it expands every alias."""
+        out: dict[Path_, tuple[int | None, int]] = {(): (None, self._root_line)}
+        todo: list[tuple[Any, Path_]] = [(self._root, ())]
+        while todo:
+            node, path = todo.pop()
+            lines = self._entry(node)
+            if lines is None:
+                continue
+            if type(node) is dict:
+                for j, (k, v) in enumerate(node.items()):
+                    out[path + (k,)] = (lines[2 * j], lines[2 * j + 1])
+                    todo.append((v, path + (k,)))
+            elif type(node) is list:
+                for j, v in enumerate(node):
+                    out[path + (j,)] = (None, lines[j])
+                    todo.append((v, path + (j,)))
+        return out
 
 
 @contextlib.contextmanager
@@ -283,21 +318,24 @@ _DROP = object()  # the value of a duplicate key: parsed (for errors), not kept
 
 
 class _Frame:
-    """A mapping or list being built."""
+    """A mapping or list being built, with the lines of what it holds so far."""
 
-    __slots__ = ("kind", "obj", "path", "key", "key_path", "anchor", "start_count", "inner",
-                 "merged")
+    __slots__ = ("kind", "obj", "lines", "slot", "start_line", "key", "key_line", "anchor",
+                 "start_count", "inner", "merged")
 
-    def __init__(self, kind: int, path: Path_, anchor: str | None, start_count: int) -> None:
+    def __init__(self, kind: int, slot: Any, start_line: int, anchor: str | None,
+                 start_count: int) -> None:
         self.kind = kind
+        self.start_line = start_line
         self.obj: Any = {} if kind == _MAP else []
-        self.path = path
+        self.lines: list[int] = []  # see Marks: value lines, or key and value lines
+        self.slot = slot  # its key or index in its parent (for the paths of messages)
         self.key: Any = _NO_KEY  # for a mapping: the key whose value comes next
-        self.key_path: Path_ = path
+        self.key_line = 0
         self.anchor = anchor
         self.start_count = start_count
         self.inner = 0  # depth of the deepest collection inside, this one not counted
-        self.merged: dict[Any, Any] | None = None  # keys brought in by ``<<``
+        self.merged: dict[Any, tuple[Any, int, int]] | None = None  # ``<<``: key -> value, lines
 
 
 def _kind_name(v: Any) -> str:
@@ -314,96 +352,100 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
     Raises :class:`YamlFileError` on the first problem other than a duplicate key (those
     are returned, one line each), and ``yaml.YAMLError`` from the parser.
     """
-    marks = Marks()
-    key_line, value_line, aliases = marks.key_line, marks.value_line, marks.aliases
+    registry: dict[int, tuple[Any, list[int]]] = {}  # Marks' lines, container by container
     errors: list[str] = []
-    anchors: dict[str, tuple[Any, Path_, int, int, int]] = {}  # value, path, size, depth, line
+    anchors: dict[str, tuple[Any, int, int, int]] = {}  # value, size, depth, line
     open_anchors: dict[str, int] = {}  # anchors of collections not finished yet -> line
     stack: list[_Frame] = []
     cache: dict[str, Any] = {}  # plain scalar text -> value (a generated file repeats them)
     nonfinite: set[str] = set()  # texts read as NaN or infinity
+    first_nonfinite: Path_ | None = None
     count = 0  # values so far, aliases expanded
     documents = 0
     root: Any = None
+    root_line = 1
     ScalarEvent, AliasEvent = yaml.ScalarEvent, yaml.AliasEvent
     MappingStartEvent, SequenceStartEvent = yaml.MappingStartEvent, yaml.SequenceStartEvent
     MappingEndEvent, SequenceEndEvent = yaml.MappingEndEvent, yaml.SequenceEndEvent
     DocumentStartEvent, StreamEndEvent = yaml.DocumentStartEvent, yaml.StreamEndEvent
 
-    def fail(line: int, path: Path_, message: str) -> None:
-        raise YamlFileError([f"{filename}:{line}: {format_path(path)}: {message}"])
+    def here() -> Path_:
+        """Path of the node being read now (the mapping's, when that node is a key)."""
+        path = tuple(f.slot for f in stack[1:])
+        if stack:
+            top = stack[-1]
+            if top.kind == _SEQ:
+                path += (len(top.obj),)
+            elif top.key is _MERGE:
+                path += ("<<",)
+            elif top.key is not _NO_KEY and top.key is not _DROP:
+                path += (top.key,)
+        return path
+
+    def fail(line: int, message: str, path: Path_ | None = None) -> None:
+        where = here() if path is None else path
+        raise YamlFileError([f"{filename}:{line}: {format_path(where)}: {message}"])
 
     def too_many(line: int) -> None:
-        fail(line, (), f"more than {MAX_NODES} values, counting every use of an alias "
-                       "(the limit)")
+        fail(line, f"more than {MAX_NODES} values, counting every use of an alias "
+                   "(the limit)", ())
 
-    def expects_key() -> bool:
-        return bool(stack) and stack[-1].kind == _MAP and stack[-1].key is _NO_KEY
-
-    def place() -> Path_:
-        """Path of the node starting now, which is not a key."""
-        if not stack:
-            return ()
-        f = stack[-1]
-        return f.path + (len(f.obj),) if f.kind == _SEQ else f.key_path
-
-    def register(name: str, value: Any, path: Path_, size: int, depth: int, line: int) -> None:
+    def register(name: str, value: Any, size: int, depth: int, line: int) -> None:
         if name in anchors or name in open_anchors:
-            first = anchors[name][4] if name in anchors else open_anchors[name]
-            fail(line, path, f"anchor &{name} is already defined on line {first}")
-        anchors[name] = (value, path, size, depth, line)
+            first = anchors[name][3] if name in anchors else open_anchors[name]
+            fail(line, f"anchor &{name} is already defined on line {first}")
+        anchors[name] = (value, size, depth, line)
 
-    def attach(value: Any, line: int, source: Path_) -> None:
-        """Put a finished node into its parent; ``source`` is the path it was built at."""
-        nonlocal root
-        if not stack:
-            root = value
-            return
-        f = stack[-1]
-        if f.kind == _SEQ:
-            f.obj.append(value)
-            return
-        key, f.key = f.key, _NO_KEY
-        if key is _MERGE:
-            merge(f, value, line, source)
-        elif key is not _DROP:
-            f.obj[key] = value
-
-    def merge(f: _Frame, value: Any, line: int, source: Path_) -> None:
+    def merge(f: _Frame, value: Any, line: int) -> None:
         if isinstance(value, dict):
-            sources = [(value, source)]
+            sources = [value]
         elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
-            sources = [(v, source + (i,)) for i, v in enumerate(value)]
+            sources = value
         else:
-            fail(line, f.path, "expected a mapping or list of mappings for merging, but "
-                               f"found {_kind_name(value)}")
+            fail(line, "expected a mapping or list of mappings for merging, but found "
+                       + _kind_name(value), tuple(g.slot for g in stack[1:]))
         if f.merged is None:
             f.merged = {}
-        for src, spath in sources:
-            for k, v in src.items():
-                if k in f.merged or k in f.obj:
-                    continue  # the mapping's own keys, then earlier merges, win
-                f.merged[k] = v
-                sub = f.path + (k,)
-                key_line[sub] = marks.line(spath + (k,), of_key=True)
-                aliases[sub] = spath + (k,)
+        for src in sources:
+            lines = registry[id(src)][1]
+            for j, (k, v) in enumerate(src.items()):
+                if k not in f.merged:  # an earlier source wins; the own keys win at close
+                    f.merged[k] = (v, lines[2 * j], lines[2 * j + 1])
 
     def start_key(f: _Frame, value: Any, line: int, is_merge: bool) -> None:
+        f.key_line = line
         if is_merge:
-            f.key, f.key_path = _MERGE, f.path + ("<<",)
-            return
-        sub = f.path + (value,)
-        if value in f.obj:
-            errors.append(f"{filename}:{line}: {format_path(sub)}: duplicate key (first "
-                          f"given on line {key_line.get(sub, line)})")
-            # The value is still read (its errors count), at a path no lookup reaches.
-            f.key, f.key_path = _DROP, sub + (f"<duplicate on line {line}>",)
-            return
-        if f.merged is not None and value in f.merged:  # the own key wins over a merged one
-            del f.merged[value]
-            aliases.pop(sub, None)
-        key_line[sub] = line
-        f.key, f.key_path = value, sub
+            f.key = _MERGE
+        elif value in f.obj:
+            j = 2 * list(f.obj).index(value)
+            errors.append(f"{filename}:{line}: {format_path(here() + (value,))}: duplicate "
+                          f"key (first given on line {f.lines[j]})")
+            f.key = _DROP  # the value is still read (its errors count), then dropped
+        else:
+            f.key = value
+
+    def close(f: _Frame) -> Any:
+        """The finished container of a frame, registered with its lines."""
+        if not f.merged:
+            registry[id(f.obj)] = (f.obj, f.lines)
+            return f.obj
+        # merged keys first, as PyYAML orders them; the mapping's own values win
+        own = {k: (f.lines[2 * j], f.lines[2 * j + 1]) for j, k in enumerate(f.obj)}
+        value: dict[Any, Any] = {}
+        lines: list[int] = []
+        for k, (v, kl, vl) in f.merged.items():
+            if k in own:
+                value[k] = f.obj[k]
+                lines += own[k]
+            else:
+                value[k] = v
+                lines += [kl, vl]
+        for k, v in f.obj.items():
+            if k not in value:
+                value[k] = v
+                lines += own[k]
+        registry[id(value)] = (value, lines)
+        return value
 
     top: _Frame | None = None  # stack[-1]; the hot paths below are written out for speed
     with gc_paused():
@@ -424,7 +466,7 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                             try:
                                 value = cache[text] = resolve_scalar(text)
                             except ValueError as exc:
-                                fail(line, top.path if expects_key() else place(), str(exc))
+                                fail(line, str(exc))
                             if type(value) is float and not math.isfinite(value):
                                 nonfinite.add(text)
                     else:
@@ -434,82 +476,73 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                     try:
                         value = _tagged(tag, text)
                     except ValueError as exc:
-                        fail(line, top.path if expects_key() else place(), str(exc))
+                        fail(line, str(exc))
                     if type(value) is float and not math.isfinite(value):
                         nonfinite.add(text)
                     elif text == "<<":
                         text = None  # a tagged ``<<`` is a key like any other
+                if ev.anchor is not None:
+                    register(ev.anchor, value, 1, 0, line)
+                if nonfinite and text in nonfinite and first_nonfinite is None \
+                        and type(value) is float and not (top is not None and top.kind == _MAP
+                                                          and top.key is _NO_KEY):
+                    first_nonfinite = here()
                 if top is None:
-                    path = ()
-                    root = value
+                    root, root_line = value, line
                 elif top.kind == _SEQ:
-                    path = top.path + (len(top.obj),)
                     top.obj.append(value)
+                    top.lines.append(line)
                 elif top.key is _NO_KEY:  # a key
-                    if (text == "<<" or value in top.obj or top.merged is not None
-                            or ev.anchor is not None):
+                    if text == "<<" or value in top.obj or top.merged is not None:
                         start_key(top, value, line, text == "<<")
-                        if ev.anchor is not None:
-                            register(ev.anchor, value, top.key_path, 1, 0, line)
                     else:  # the common case of start_key, written out
-                        path = top.path + (value,)
-                        key_line[path] = line
                         top.key = value
-                        top.key_path = path
-                    continue
+                        top.key_line = line
                 else:
-                    path = top.key_path
                     key = top.key
                     top.key = _NO_KEY
                     if key is _MERGE:
-                        merge(top, value, line, path)
+                        merge(top, value, line)
                     elif key is not _DROP:
                         top.obj[key] = value
-                value_line[path] = line
-                if nonfinite and text in nonfinite and marks.first_nonfinite is None \
-                        and type(value) is float:
-                    marks.first_nonfinite = path
-                if ev.anchor is not None:
-                    register(ev.anchor, value, path, 1, 0, line)
+                        top.lines.append(top.key_line)
+                        top.lines.append(line)
             elif t is MappingStartEvent or t is SequenceStartEvent:
                 line = ev.start_mark.line + 1
                 kind = _MAP if t is MappingStartEvent else _SEQ
                 if top is None:
-                    path = ()
+                    slot = None
+                    root_line = line
                 elif top.kind == _SEQ:
-                    path = top.path + (len(top.obj),)
+                    slot = len(top.obj)
                 elif top.key is _NO_KEY:
-                    fail(line, top.path, "a key must be a name, not "
-                                         + ("a mapping" if kind == _MAP else "a list"))
+                    fail(line, "a key must be a name, not "
+                               + ("a mapping" if kind == _MAP else "a list"))
                 else:
-                    path = top.key_path
+                    slot = "<<" if top.key is _MERGE else top.key
                 count += 1
                 if count > MAX_NODES:
                     too_many(line)
                 if len(stack) >= MAX_DEPTH:
-                    fail(line, (), f"nesting deeper than {MAX_DEPTH} levels")
+                    fail(line, f"nesting deeper than {MAX_DEPTH} levels", ())
                 tag = ev.tag
                 if tag is not None and tag != "!" and tag != TAG + ("map" if kind == _MAP else "seq"):
-                    fail(line, path, _unknown_tag(tag))
-                value_line[path] = line
+                    fail(line, _unknown_tag(tag))
                 anchor = ev.anchor
                 if anchor is not None:
-                    register(anchor, None, path, 0, 0, line)  # refuses a second &name
+                    register(anchor, None, 0, 0, line)  # refuses a second &name
                     del anchors[anchor]
                     open_anchors[anchor] = line
-                top = _Frame(kind, path, anchor, count)
-                stack.append(top)
+                f = _Frame(kind, slot, line, anchor, count)
+                stack.append(f)
+                top = f
             elif t is MappingEndEvent or t is SequenceEndEvent:
                 f = stack.pop()
-                value = f.obj
-                if f.merged:  # merged keys first, as PyYAML orders them; own values win
-                    value = dict(f.merged)
-                    value.update(f.obj)
+                value = close(f)
                 depth = f.inner + 1
                 if f.anchor is not None:
                     del open_anchors[f.anchor]
-                    register(f.anchor, value, f.path, count - f.start_count + 1, depth,
-                             value_line[f.path])
+                    register(f.anchor, value, count - f.start_count + 1, depth, f.start_line)
                 if not stack:
                     top = None
                     root = value
@@ -519,40 +552,52 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                     top.inner = depth
                 if top.kind == _SEQ:
                     top.obj.append(value)
+                    top.lines.append(f.start_line)
                 else:
                     key = top.key
                     top.key = _NO_KEY
                     if key is _MERGE:
-                        merge(top, value, ev.start_mark.line + 1, f.path)
+                        merge(top, value, ev.start_mark.line + 1)
                     elif key is not _DROP:
                         top.obj[key] = value
+                        top.lines.append(top.key_line)
+                        top.lines.append(f.start_line)
             elif t is AliasEvent:
                 line = ev.start_mark.line + 1
                 name = ev.anchor
                 if name not in anchors:
-                    where = top.path if expects_key() else place()
                     if name in open_anchors:
-                        fail(line, where, f"alias *{name} is inside the node it names "
-                                          "(a recursive structure)")
-                    fail(line, where, f"undefined alias *{name}")
-                value, apath, size, depth, _ = anchors[name]
+                        fail(line, f"alias *{name} is inside the node it names "
+                                   "(a recursive structure)")
+                    fail(line, f"undefined alias *{name}")
+                value, size, depth, _ = anchors[name]
                 count += size
                 if count > MAX_NODES:
                     too_many(line)
                 if len(stack) + depth > MAX_DEPTH:
-                    fail(line, (), f"nesting deeper than {MAX_DEPTH} levels after expanding "
-                                   "aliases")
-                if expects_key():
-                    if isinstance(value, (dict, list)):
-                        fail(line, top.path, "a key must be a name, not " + _kind_name(value))
-                    start_key(top, value, line, False)
+                    fail(line, f"nesting deeper than {MAX_DEPTH} levels after expanding "
+                               "aliases", ())
+                if top is None:
+                    root, root_line = value, line
                     continue
-                path = place()
-                value_line[path] = line
-                aliases[path] = apath
-                if top is not None and top.inner < depth:
+                if top.inner < depth:
                     top.inner = depth
-                attach(value, line, apath)
+                if top.kind == _SEQ:
+                    top.obj.append(value)
+                    top.lines.append(line)
+                elif top.key is _NO_KEY:
+                    if isinstance(value, (dict, list)):
+                        fail(line, "a key must be a name, not " + _kind_name(value))
+                    start_key(top, value, line, False)
+                else:
+                    key = top.key
+                    top.key = _NO_KEY
+                    if key is _MERGE:
+                        merge(top, value, line)
+                    elif key is not _DROP:
+                        top.obj[key] = value
+                        top.lines.append(top.key_line)
+                        top.lines.append(line)
             elif t is DocumentStartEvent:
                 documents += 1
                 if documents > 1:
@@ -560,6 +605,8 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                                          "YAML: expected a single document, found another"])
             elif t is StreamEndEvent:
                 break
+    marks = Marks(root, root_line, registry)
+    marks.first_nonfinite = first_nonfinite
     return root, marks, errors
 
 
