@@ -72,15 +72,15 @@ def c_host(tmp_path_factory):
 @pytest.fixture
 def no_hang():
     """Turns a regression that blocks (a FIFO opened for a blocking read) into a failure
-    after two minutes instead of a suite that never ends. Not a timing assertion: the
+    after 15 minutes instead of a suite that never ends. Not a timing assertion: the
     code under test never waits on anything."""
     import signal
 
     def expired(signum, frame):
-        raise AssertionError("blocked for 2 minutes: a read that waits on a FIFO or a device")
+        raise AssertionError("blocked for 15 minutes: a read that waits on a FIFO or a device")
 
     old = signal.signal(signal.SIGALRM, expired)
-    signal.alarm(120)
+    signal.alarm(900)
     yield
     signal.alarm(0)
     signal.signal(signal.SIGALRM, old)

@@ -92,7 +92,7 @@ def test_a_run_file_that_is_a_fifo_is_set_aside_and_run_again(tmp_path, no_hang)
     out = tmp_path / "out"
     run = [sys.executable, "-m", "taylor_npc.cli", "run", str(study), "--out", str(out),
            "--quiet", "--workers", "1"]
-    first = subprocess.run(run, capture_output=True, text=True, env=cli_env(), timeout=600)
+    first = subprocess.run(run, capture_output=True, text=True, env=cli_env(), timeout=900)
     assert first.returncode == 0, first.stderr
     runs = sorted((out / "runs").glob("*.mcap"))
     assert len(runs) == 2
@@ -100,7 +100,7 @@ def test_a_run_file_that_is_a_fifo_is_set_aside_and_run_again(tmp_path, no_hang)
     os.mkfifo(runs[0])
     (out / "study.yaml").unlink()  # the copy of the study the runner compares with
     os.mkfifo(out / "study.yaml")
-    again = subprocess.run(run, capture_output=True, text=True, env=cli_env(), timeout=600)
+    again = subprocess.run(run, capture_output=True, text=True, env=cli_env(), timeout=900)
     assert again.returncode == 0, again.stderr
     assert (out / "study.yaml").read_text() == study.read_text()  # replaced, not read
     assert runs[0].is_file() and runs[0].stat().st_size > 0

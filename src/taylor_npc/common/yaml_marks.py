@@ -209,7 +209,7 @@ def resolve_scalar(text: str) -> Any:
     if not text:
         return None
     c = text[0]
-    if c in _NUMBER_START or c == "0":
+    if c in _NUMBER_START:
         n = _number(text)
         if n is not None:
             return n
