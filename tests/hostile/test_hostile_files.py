@@ -10,6 +10,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from study_helpers import cli_env, write_study
 from taylor_npc.cli import main
 from taylor_npc.common.yaml_marks import MAX_NODES
@@ -25,28 +27,20 @@ def refused(capsys, argv: list[str]) -> list[str]:
     return err.strip().splitlines()
 
 
-def test_a_study_file_that_is_a_fifo(tmp_path, capsys, no_hang):
-    fifo = tmp_path / "study.yaml"
+@pytest.mark.parametrize("command,name,out", [("run", "study.yaml", "out"),
+                                              ("simulate", "system.yaml", "run.mcap")])
+def test_a_study_or_system_file_that_is_a_fifo(tmp_path, capsys, no_hang, command, name, out):
+    fifo = tmp_path / name
     os.mkfifo(fifo)
-    out = tmp_path / "out"
-    assert refused(capsys, ["run", str(fifo), "--out", str(out)]) == [
+    assert refused(capsys, [command, str(fifo), "--out", str(tmp_path / out)]) == [
         f"{fifo}:1: (top level): {FIFO_IS}"]
-    assert not out.exists()
+    assert not (tmp_path / out).exists()
 
 
 def test_a_study_file_that_is_a_device(tmp_path, capsys, no_hang):
     out = tmp_path / "out"
     assert refused(capsys, ["run", "/dev/zero", "--out", str(out)]) == [
         "/dev/zero:1: (top level): cannot read: it is a character device, not a regular file"]
-    assert not out.exists()
-
-
-def test_a_system_file_that_is_a_fifo(tmp_path, capsys, no_hang):
-    fifo = tmp_path / "system.yaml"
-    os.mkfifo(fifo)
-    out = tmp_path / "run.mcap"
-    assert refused(capsys, ["simulate", str(fifo), "--out", str(out)]) == [
-        f"{fifo}:1: (top level): {FIFO_IS}"]
     assert not out.exists()
 
 

@@ -424,6 +424,22 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
         else:
             f.key = value
 
+    def put(top: _Frame, value: Any, line: int, merge_line: int) -> None:
+        """Put a finished value into the collection being built; ``line`` is its line.
+        (The scalars' hot path has this written out.)"""
+        if top.kind == _SEQ:
+            top.obj.append(value)
+            top.lines.append(line)
+            return
+        key = top.key
+        top.key = _NO_KEY
+        if key is _MERGE:
+            merge(top, value, merge_line)
+        elif key is not _DROP:
+            top.obj[key] = value
+            top.lines.append(top.key_line)
+            top.lines.append(line)
+
     def close(f: _Frame) -> Any:
         """The finished container of a frame, registered with its lines."""
         if not f.merged:
@@ -498,7 +514,7 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                     else:  # the common case of start_key, written out
                         top.key = value
                         top.key_line = line
-                else:
+                else:  # put(top, value, line, line), written out
                     key = top.key
                     top.key = _NO_KEY
                     if key is _MERGE:
@@ -550,18 +566,7 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                 top = stack[-1]
                 if top.inner < depth:
                     top.inner = depth
-                if top.kind == _SEQ:
-                    top.obj.append(value)
-                    top.lines.append(f.start_line)
-                else:
-                    key = top.key
-                    top.key = _NO_KEY
-                    if key is _MERGE:
-                        merge(top, value, ev.start_mark.line + 1)
-                    elif key is not _DROP:
-                        top.obj[key] = value
-                        top.lines.append(top.key_line)
-                        top.lines.append(f.start_line)
+                put(top, value, f.start_line, ev.start_mark.line + 1)
             elif t is AliasEvent:
                 line = ev.start_mark.line + 1
                 name = ev.anchor
@@ -582,22 +587,12 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                     continue
                 if top.inner < depth:
                     top.inner = depth
-                if top.kind == _SEQ:
-                    top.obj.append(value)
-                    top.lines.append(line)
-                elif top.key is _NO_KEY:
+                if top.kind == _MAP and top.key is _NO_KEY:
                     if isinstance(value, (dict, list)):
                         fail(line, "a key must be a name, not " + _kind_name(value))
                     start_key(top, value, line, False)
                 else:
-                    key = top.key
-                    top.key = _NO_KEY
-                    if key is _MERGE:
-                        merge(top, value, line)
-                    elif key is not _DROP:
-                        top.obj[key] = value
-                        top.lines.append(top.key_line)
-                        top.lines.append(line)
+                    put(top, value, line, line)
             elif t is DocumentStartEvent:
                 documents += 1
                 if documents > 1:
