@@ -112,9 +112,11 @@ class Marks:
                 index = self._index.get(id(node))
                 if index is None:
                     index = self._index[id(node)] = {k: j for j, k in enumerate(node)}
-                j = 2 * index[p]
+                j = 2 * index.get(p, len(lines))
+                if j + 1 >= len(lines):  # a key added to the document after it was read
+                    return line
                 line = lines[j] if of_key and i == last else lines[j + 1]
-            elif type(node) is list and type(p) is int and 0 <= p < len(node):
+            elif type(node) is list and type(p) is int and 0 <= p < len(lines):
                 line = lines[p]
             else:
                 return line
