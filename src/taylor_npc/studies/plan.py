@@ -16,17 +16,20 @@ worker all use that one function.
 from __future__ import annotations
 
 import hashlib
+import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from ..common.records import RunFailure, canonical_json
 from ..fmi.description import fmu_sha256
 from .designs import expand_design
 from .schema import Study
 
-__all__ = ["PlannedFmu", "PlannedRun", "plan_runs", "run_id", "run_fmus", "planned_fmus"]
+__all__ = ["PlannedFmu", "PlannedRun", "plan_runs", "run_id", "run_fmus", "planned_fmus",
+           "fmu_hashes"]
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
@@ -51,6 +54,30 @@ def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
     content = {"system": identity, "fmus": dict(fmu_hashes),
                "parameters": {k: float(v) for k, v in parameters.items()}, "seed": int(seed)}
     return hashlib.sha256(canonical_json(content).encode()).hexdigest()[:20]
+
+
+def _run_ids(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str]
+             ) -> Callable[[Mapping[str, float], int], str]:
+    """:func:`run_id` for one system: the same ids, with the JSON of the system's
+    identity and of the FMU hashes written once instead of once per run (a study of
+    10^5 runs spent most of its planning there).
+
+    The canonical JSON of the content is its four keys in sorted order, so it is the
+    concatenation of their parts.
+    """
+    head = '{"fmus":' + canonical_json(dict(fmu_hashes)) + ',"parameters":'
+    tail = ',"system":' + canonical_json(identity) + "}"
+
+    def rid(parameters: Mapping[str, float], seed: int) -> str:
+        values = {k: float(v) for k, v in parameters.items()}
+        if all(map(math.isfinite, values.values())):  # what jsonable would leave as it is
+            body = json.dumps(values, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        else:
+            body = canonical_json(values)
+        text = f'{head}{body},"seed":{int(seed)}{tail}'
+        return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    return rid
 
 
 @dataclass(frozen=True)
@@ -127,13 +154,18 @@ def plan_runs(study: Study) -> list[PlannedRun]:
     """Every distinct run of a study, in design order (duplicates dropped)."""
     defaults = study.system.parameters()
     identity = study.system.identity()
+    files: dict[tuple, dict[str, PlannedFmu]] = {}
+    ids: dict[tuple, Callable[[Mapping[str, float], int], str]] = {}  # per set of FMU files
     out, seen = [], set()
     for case in expand_design(study.design, study.groups, study.seed):
         set_values = {**study.parameters, **case.parameters}
         full = {**{k: float(v) for k, v in defaults.items()}, **set_values}
         seed = case.seed if case.seed is not None else study.seed
-        fmus = planned_fmus(study.system, full)
-        rid = run_id(identity, {n: f.sha256 for n, f in fmus.items()}, full, seed)
+        fmus = planned_fmus(study.system, full, files)
+        key = tuple(sorted((n, f.sha256) for n, f in fmus.items()))
+        if key not in ids:
+            ids[key] = _run_ids(identity, dict(key))
+        rid = ids[key](full, seed)
         if rid in seen:
             continue
         seen.add(rid)
@@ -141,18 +173,29 @@ def plan_runs(study: Study) -> list[PlannedRun]:
     return out
 
 
-def planned_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, PlannedFmu]:
+def planned_fmus(system: Any, parameters: Mapping[str, float],
+                 cache: dict[tuple, dict[str, PlannedFmu]] | None = None
+                 ) -> dict[str, PlannedFmu]:
     """:func:`run_fmus` with each file's hash, size and modification time; empty when
-    the run's FMUs cannot be resolved (the run reports why when it runs)."""
+    the run's FMUs cannot be resolved (the run reports why when it runs).
+
+    ``cache`` keeps the result per set of paths: planning 10^5 runs on the same three
+    files looks each up once.
+    """
     try:
         paths = run_fmus(system, parameters)
     except RunFailure:
         return {}
+    key = tuple((n, str(p)) for n, p in paths.items())
+    if cache is not None and key in cache:
+        return cache[key]
     out = {}
     for name, p in paths.items():
         resolved = p.resolve()
         st = os.stat(resolved)
         out[name] = PlannedFmu(str(resolved), _sha256(resolved, st), st.st_size, st.st_mtime_ns)
+    if cache is not None:
+        cache[key] = out
     return out
 
 
@@ -166,3 +209,13 @@ def _sha256(path: Path, st: os.stat_result) -> str:
     if key not in _HASHES:
         _HASHES[key] = fmu_sha256(path)
     return _HASHES[key]
+
+
+def fmu_hashes(study: Study) -> dict[str, str]:
+    """SHA-256 of each FMU file of the study's system as its file names them, by
+    instance name (a run may load others: :attr:`PlannedRun.fmus` has those)."""
+    out = {}
+    for name, p in sorted(study.system.fmus().items()):
+        resolved = Path(p).resolve()
+        out[name] = _sha256(resolved, os.stat(resolved))
+    return out

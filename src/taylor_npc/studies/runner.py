@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..archive import runs as archive
+from ..common.files import read_regular
 from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunResult, canonical_json
 from ..fmi.description import fmu_model_description
@@ -182,7 +183,11 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                 lock: OutputLock, client: Any, workers: int | None, retry_failed: bool,
                 stream: IO[str] | None, timeout: float, t_start: float) -> StudyOutcome:
     study_copy = out_dir / "study.yaml"
-    if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
+    try:  # a FIFO or a device in its place is refused unread, then replaced
+        same = read_regular(study_copy).decode("utf-8") == study.text
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if not same:
         atomic_write_text(study_copy, study.text)
     finished = scan_finished(runs_dir)
     foreign = set(finished) - {r.id for r in plan}
@@ -216,7 +221,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
     if tasks:
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
-        last_index = time.monotonic()
+        last_index, index_every = time.monotonic(), 1.0
         clean = False
         try:
             for out in it:
@@ -225,9 +230,13 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                     e.update(status=out["status"], error=out["error"], metrics=out["metrics"],
                              timings=out["timings"])
                     progress.update(out["status"] == "ok")
-                if time.monotonic() - last_index > 1.0:  # at least every 2 s while waiting
+                if time.monotonic() - last_index > index_every:  # heartbeats come every 2 s
+                    t_write = time.monotonic()
                     write_index(study, out_dir, ordered(), plan)
                     last_index = time.monotonic()
+                    # The index of a large study takes a while to write, on a core the
+                    # workers need: at most 5 % of the runner's time goes to it.
+                    index_every = max(1.0, 20.0 * (last_index - t_write))
             clean = True
         finally:
             try:
