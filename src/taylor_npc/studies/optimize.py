@@ -76,7 +76,7 @@ from .designs import OPTIMIZE, Constraint, parse_constraint, trial_case
 from .errors import StudyDirError
 from .execute import Outcome, RunTask
 from .index import StudyOutcome, atomic_write_text, entry, scan_finished, write_index
-from .plan import PlannedRun, fmu_hashes, run_id
+from .plan import PlannedRun, fmu_hashes, planned_fmus, run_id
 from .progress import Progress
 from .schema import DEFAULT_BATCH, Study
 
@@ -344,16 +344,21 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             stream.write("note: --retry-failed does not apply to an optimisation: a failed "
                          "trial is part of the optimiser's history\n")
     defaults = {k: float(v) for k, v in study.system.parameters().items()}
-    identity, hashes = study.system.identity(), fmu_hashes(study)
+    identity = study.system.identity()
     finished = scan_finished(runs_dir)
     record = {"name": name, "storage": JOURNAL, **opt.settings()}
+    fmu_cache: dict[tuple, dict[str, Any]] = {}
+    plans: dict[int, PlannedRun] = {}  # by trial number
 
     def planned(number: int, values: Mapping[str, Any]) -> PlannedRun:
         case = trial_case(opt.parameters, values, study.groups)
         set_values = {**study.parameters, **case.parameters}
         full = {**defaults, **set_values}
-        return PlannedRun(run_id(identity, hashes, full, study.seed), full, set_values,
-                          {"trial": number, **case.labels}, study.seed)
+        fmus = planned_fmus(study.system, full, fmu_cache)  # the files this run loads
+        rid = run_id(identity, {n: f.sha256 for n, f in fmus.items()}, full, study.seed)
+        plans[number] = PlannedRun(rid, full, set_values, {"trial": number, **case.labels},
+                                   study.seed, fmus)
+        return plans[number]
 
     known: dict[str, Outcome] = {}  # outcomes of the runs seen by this process, by id
     entries: dict[int, dict[str, Any]] = {}
@@ -365,7 +370,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                                       a.get("timings", {}))
 
     def index(final: bool = False) -> None:
-        write_index(study, out_dir, [entries[n] for n in sorted(entries)])
+        write_index(study, out_dir, [entries[n] for n in sorted(entries)], list(plans.values()))
         atomic_write_text(out_dir / RECORD, json.dumps(
             jsonable(_record(ost, opt, study, entries, driver, final)), indent=1) + "\n")
 
@@ -416,7 +421,8 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                                                    out["metrics"], out["timings"])
                                 progress.update(out["status"] == "ok")
                     if time.monotonic() - last > 1.0:
-                        write_index(study, out_dir, [entries[k] for k in sorted(entries)])
+                        write_index(study, out_dir, [entries[k] for k in sorted(entries)],
+                                    list(plans.values()))
                         last = time.monotonic()
                 executed += len(tasks)
             driver["execute_s"] += time.perf_counter() - t_exec
