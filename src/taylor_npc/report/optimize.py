@@ -128,6 +128,11 @@ def compare(rec: Mapping[str, Any]) -> list[str]:
             extra = "; ".join(f"`{c}` {_fmt(_value(best, c))} against {_fmt(_value(base, c))}"
                               for c in dict.fromkeys(cons) if c != m)
             feas = "" if base["feasible"] else " (the baseline itself breaks the constraints)"
+            if best["number"] == n:
+                out.append(f"Baseline *{bname}* (trial {n}) is the best trial: none of the "
+                           f"{len(rec['trials']) - 1} others beat its `{m}` of {_fmt(b)}"
+                           " within the constraints.")
+                continue
             out.append(f"Against baseline *{bname}* (trial {n}){feas}: best trial "
                        f"{best['number']} {'beats' if better else 'does not beat'} it, `{m}` "
                        f"{_fmt(b)} → {_fmt(v)} ({_change(v, b)})"
@@ -145,6 +150,10 @@ def compare(rec: Mapping[str, Any]) -> list[str]:
                 f"{len(dominating)} of the {len(front)} front trials dominate it")
         if within:
             t = min(within, key=lambda t: sign1 * _value(t, m1))
+        if within and t["number"] == n:
+            text += (f"; it is on the front itself: no trial has a better `{m1}` at no more "
+                     f"`{m2}`")
+        elif within:
             text += (f"; at no more `{m2}` than it, the best `{m1}` is {_fmt(_value(t, m1))} "
                      f"(trial {t['number']}, `{m2}` {_fmt(_value(t, m2))}; {_change(_value(t, m1), b1)})")
         out.append(text + ".")

@@ -364,7 +364,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     entries: dict[int, dict[str, Any]] = {}
     for t in ost.get_trials(deepcopy=False):
         if t.state.is_finished() and set(t.params) == set(opt.parameters):
-            a = t.user_attrs
+            a = t.user_attrs.get("run", {})
             entries[t.number] = entry(planned(t.number, t.params), a.get("status", "failed"),
                                       a.get("error", ""), _decode(a.get("metrics", {})),
                                       a.get("timings", {}))
@@ -499,11 +499,10 @@ def _tell(ost: Any, opt: Optimization, trial: Any, pr: PlannedRun, out: Outcome,
     if status == "ok" and any(math.isnan(v) for v in values):
         bad = [m for (m, _), v in zip(opt.objectives, values) if math.isnan(v)]
         error = f"objective {', '.join(bad)} is NaN (no sample in its window?)"
-    trial.set_user_attr("run_id", pr.id)
-    trial.set_user_attr("status", status)
-    trial.set_user_attr("error", error)
-    trial.set_user_attr("metrics", jsonable(metrics))
-    trial.set_user_attr("timings", jsonable(out.get("timings") or {}))
+    # One journal entry for all of it (optuna-dashboard shows it among the user attributes).
+    trial.set_user_attr("run", {"id": pr.id, "status": status, "error": error,
+                                "metrics": jsonable(metrics),
+                                "timings": jsonable(out.get("timings") or {})})
     if status != "ok" or error:
         ost.tell(trial, state=TrialState.FAIL)
         return
@@ -563,9 +562,9 @@ def _record(ost: Any, opt: Optimization, study: Study, entries: Mapping[int, Map
         rows.append({
             "number": t.number, "state": t.state.name, "params": t.params,
             "values": list(t.values) if complete else None,
-            "run_id": t.user_attrs.get("run_id", e["id"] if e else None),
+            "run_id": t.user_attrs.get("run", {}).get("id", e["id"] if e else None),
             "file": e["file"] if e else None, "status": e["status"] if e else "pending",
-            "error": t.user_attrs.get("error", ""), "metrics": metrics,
+            "error": t.user_attrs.get("run", {}).get("error", ""), "metrics": metrics,
             "violations": violations,
             "feasible": bool(complete and all(v <= 0 for v in violations.values())),
             "baseline": t.user_attrs.get("baseline"),
