@@ -58,7 +58,7 @@ design:
     trials: {n}
     batch: 4
     seed: 0
-""" + METRICS
+"""
 SWEEP = """\
 study: bench-tuning-sweep
 system: "{arm}"
@@ -70,7 +70,7 @@ design:
     parameters:
       controller.R_11: {{low: 1.0e-13, high: 1.0e-8, scale: log}}
       controller.h: {{low: 0.005, high: 0.03, scale: log}}
-""" + METRICS
+"""
 
 
 def _ensure_fmus() -> None:
@@ -87,7 +87,7 @@ def _ensure_fmus() -> None:
 
 def _study(tmp: Path, text: str, name: str):
     p = tmp / f"{name}.yaml"
-    p.write_text(text)
+    p.write_text(text + METRICS)
     return load_study(p)
 
 
@@ -141,10 +141,13 @@ def main() -> int:
             drv = rec["driver"]
             per_trial = drv["overhead_s"] / max(1, drv["trials"])
             run_s = statistics.median(per_run)
-            print(f"  optimiser overhead, {workers} worker(s): {per_trial * 1e3:7.1f} ms per trial "
-                  f"(outside the executor: {drv['overhead_s']:.2f} s for {drv['trials']} "
-                  f"trials), {per_trial / run_s * 100:5.2f} % of the median native-twin run "
-                  f"of {tf:g} s simulated ({run_s:.3f} s)")
+            print(f"  optimiser overhead, {workers} worker(s): {per_trial * 1e3:6.1f} ms per trial "
+                  f"(asking, telling, journal, index, outside the executor: "
+                  f"{drv['overhead_s']:.2f} s for {drv['trials']} trials; before them, "
+                  f"opening the study and hashing the FMUs: {drv['startup_s']:.2f} s), "
+                  f"{per_trial / run_s * 100:5.1f} % of the median native-twin run of "
+                  f"{tf:g} s simulated ({run_s * 1e3:.0f} ms), {per_trial / tf * 100:5.2f} % "
+                  f"of {tf:g} s", flush=True)
         native_best, native_value = _best(rows["tuning", 2][2])
         print(f"\n  best on the native twins: {_digits(native_best)}, e_rms = {native_value:.4g}")
         if args.skip_python:

@@ -43,9 +43,9 @@ RECORD = "optimization.json"
 _FAILED = dict(marker="x", color="red", ms=8, mew=2, ls="none", zorder=5)
 
 UNICYCLE_ROWS: list = [
-    ("x, y [m]", "linear", [("reference", lambda s: s["Z_ref"][:, 0], dict(color="k", ls="--")),
+    ("x, y [m]", "linear", [("x_ref", lambda s: s["Z_ref"][:, 0], dict(color="k", ls="--")),
                             ("x", lambda s: s["Z"][:, 0], dict(color="C0")),
-                            ("reference ", lambda s: s["Z_ref"][:, 1], dict(color="0.5", ls="--")),
+                            ("y_ref", lambda s: s["Z_ref"][:, 1], dict(color="0.5", ls="--")),
                             ("y", lambda s: s["Z"][:, 1], dict(color="C1"))]),
     ("e_r [m]", "log", [("position error e_r", lambda s: np.maximum(s["e_r"], 1e-12),
                          dict(color="C2"))]),

@@ -260,17 +260,37 @@ def _repair_journal(path: Path) -> None:
                 f.truncate(data.rfind(b"\n") + 1)
 
 
+def _journal_backend(path: Path) -> Any:
+    """Optuna's journal file, appended without an ``fsync`` per entry.
+
+    Optuna flushes each entry to the disk (about 3 ms here, ten entries per trial: half
+    the optimiser's cost per trial). A killed runner loses nothing either way, since a
+    written entry is in the kernel's page cache; only a crash of the machine can lose
+    the last entries, as it can the last run files (``archive.write_run`` does not fsync
+    either), and a rerun then repeats those trials with the same values.
+    """
+    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal._file import get_lock_file
+
+    class Backend(JournalFileBackend):
+        def append_logs(self, logs: list[dict[str, Any]]) -> None:
+            text = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
+            with get_lock_file(self._lock), open(self._file_path, "ab") as f:
+                f.write(text.encode("utf-8"))
+
+    return Backend(str(path))
+
+
 def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, Any, str]:
     import optuna
     from optuna.storages import JournalStorage
-    from optuna.storages.journal import JournalFileBackend
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     journal = out_dir / JOURNAL
     _repair_journal(journal)
     name = opt.study_name(study)
     try:
-        storage = JournalStorage(JournalFileBackend(str(journal)))
+        storage = JournalStorage(_journal_backend(journal))
         ost = optuna.create_study(storage=storage, study_name=name, directions=opt.directions,
                                   sampler=_replayable_sampler(opt), load_if_exists=True)
     except (ValueError, KeyError, TypeError) as exc:
@@ -329,6 +349,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     """
     from optuna.trial import Trial, TrialState
 
+    t_open = time.perf_counter()
     opt = Optimization.of(study)
     study_copy = out_dir / "study.yaml"
     if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
@@ -369,15 +390,26 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                                       a.get("error", ""), _decode(a.get("metrics", {})),
                                       a.get("timings", {}))
 
+    written = {"at": -math.inf, "every": 1.0}
+
     def index(final: bool = False) -> None:
+        # The index can always be rebuilt from the journal and the run files: between
+        # batches it is rewritten at most every second, or every 20 times its own
+        # write time (a long optimisation's index takes a while), and at the end.
+        if not final and time.monotonic() - written["at"] < written["every"]:
+            return
+        t0 = time.monotonic()
         write_index(study, out_dir, [entries[n] for n in sorted(entries)], list(plans.values()))
         atomic_write_text(out_dir / RECORD, json.dumps(
             jsonable(_record(ost, opt, study, entries, driver, final)), indent=1) + "\n")
+        written["at"] = time.monotonic()
+        written["every"] = max(1.0, 20.0 * (written["at"] - t0))
 
     n_done0 = sum(t.state.is_finished() for t in ost.get_trials(deepcopy=False))
     progress = Progress(max(opt.trials, n_done0), min(n_done0, opt.trials), stream)
     executed = 0
-    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0}
+    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0,
+              "startup_s": time.perf_counter() - t_open}
     t_driver = time.perf_counter()
     clean = False
     try:
