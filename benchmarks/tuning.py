@@ -2,7 +2,7 @@
 trial, and the same tuning on the Python FMUs and on the native twins.
 
 On the co-simulated arm (``studies/systems/arm.yaml``, the paper's mismatch, 3 s per
-run), one TPE optimisation of N trials (default 16, batch 4: R and h, minimise the RMS
+run), one TPE optimisation of N trials (default 48, batch 4: R and h, minimise the RMS
 error under a torque limit) and a Latin-hypercube sweep of the same N runs over the same
 box (R_11 and h: a sampler cannot tie R_22 to R_11, and the runs cost the same), each with 1 and 2 local workers, into fresh folders, on the native twins
 (``fmus: native``). Printed: wall time, trials (runs) per second, their ratio to the
@@ -12,7 +12,7 @@ divided by the trials, against the median run time of a native-twin run. Then th
 same optimisation on the Python FMUs: its best trial must have the native one's gains
 to the digits printed (4 significant), else the benchmark fails (exit 1).
 
-    python benchmarks/tuning.py [--trials 16] [--t-final 3.0] [--skip-python]
+    python benchmarks/tuning.py [--trials 48] [--t-final 3.0] [--skip-python]
 
 Builds the FMUs and the native twins first when they are missing. Medians are over
 the trials of one run of each; the machine is shared, so the load is printed too.
@@ -107,7 +107,7 @@ def _best(out: Path) -> tuple[dict, float]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=16)
+    ap.add_argument("--trials", type=int, default=48)
     ap.add_argument("--t-final", type=float, default=3.0)
     ap.add_argument("--skip-python", action="store_true",
                     help="do not repeat the optimisation on the Python FMUs")
@@ -118,7 +118,7 @@ def main() -> int:
     print(f"tuning benchmark: {n} trials of {tf:g} s on the co-simulated arm (mismatch), "
           f"batch 4, load average {load:.1f}, {os.cpu_count()} CPUs")
     fill = dict(arm=ARM, t_final=tf, R=BOX["R"], h=BOX["controller.h"], n=n,
-                startup=max(4, n // 2))
+                startup=min(10, max(4, n // 4)))
     with tempfile.TemporaryDirectory(prefix="bench-tuning-") as d:
         tmp = Path(d)
         tune = _study(tmp, TUNE.format(fmus="native", **fill), "tune")
