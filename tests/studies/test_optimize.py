@@ -138,6 +138,20 @@ def test_a_range_end_the_system_refuses_is_found_before_any_trial(tmp_path):
                             "or --max-samples)"]
 
 
+@pytest.mark.parametrize("how, text", [
+    ("", "warning: TPE draws its first 10 trials at random, so 8 trials are a random search "
+         "(lower sampler.startup_trials)"),
+    ("sampler: nsga2", "warning: NSGA-II's first generation is 50 random trials, so 8 trials "
+                       "never breed (lower sampler.population)"),
+])
+def test_an_optimisation_its_sampler_cannot_do_is_run_with_a_warning(tmp_path, how, text):
+    p = write_study(tmp_path, optimize(f"{K}\nobjectives: {{e_rms: minimize}}\ntrials: 8\n{how}"))
+    assert load_study(p).warnings == [f"{p}:7: design.optimize.trials: {text}"]
+    ok = write_study(tmp_path, optimize(f"{K}\nobjectives: {{e_rms: minimize}}\ntrials: 8\n"
+                                        "sampler: {name: tpe, startup_trials: 4}"), name="ok.yaml")
+    assert load_study(ok).warnings == []
+
+
 def test_bad_optimize_file_exits_2_with_one_line_per_problem(tmp_path):
     p = write_study(tmp_path, optimize(f"{K}\nobjectives: {{e_rms: minimize}}\ntrials: 4\n"
                                        "sampler: cma"))

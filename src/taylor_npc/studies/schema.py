@@ -661,6 +661,20 @@ def _design_warnings(design: Any, path: Path_ = ("design",)) -> list[tuple[Path_
             elif kind == "product" and isinstance(body, list):
                 for i, item in enumerate(body):
                     out += _design_warnings(item, sub + (i,))
+            elif kind == "optimize" and isinstance(body, dict):
+                sampler = body.get("sampler", "tpe")
+                name = sampler.get("name") if isinstance(sampler, dict) else sampler
+                opts = sampler if isinstance(sampler, dict) else {}
+                trials = body.get("trials", 0)
+                if name == "tpe" and trials <= opts.get("startup_trials", 10):
+                    out.append((sub + ("trials",), False, f"warning: TPE draws its first "
+                                f"{opts.get('startup_trials', 10)} trials at random, so "
+                                f"{trials} trials are a random search (lower "
+                                "sampler.startup_trials)"))
+                elif name == "nsga2" and trials <= opts.get("population", 50):
+                    out.append((sub + ("trials",), False, f"warning: NSGA-II's first "
+                                f"generation is {opts.get('population', 50)} random trials, "
+                                f"so {trials} trials never breed (lower sampler.population)"))
     return out
 
 
