@@ -1,4 +1,13 @@
-"""Shared fixtures: the real FMUs built by the real build, and a compiled C host."""
+"""Shared fixtures: the real FMUs built by the real build, and a compiled C host.
+
+The FMUs come from the build's cache (:func:`taylor_npc.fmi.build.build_all` with
+``cache=``): the folder ``build/fmu-cache`` of the checkout (or ``$TAYLOR_NPC_FMU_CACHE``)
+holds each FMU under the hash of everything its bytes depend on, shared by every test
+process (pytest-xdist's workers take a file lock per FMU and build different ones at
+once) and by ``build_fmu.py``. A session copies what is cached and builds the rest;
+``tests/fmi/test_fmu_trust.py`` rebuilds every FMU without the cache and compares bytes.
+"""
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -7,6 +16,8 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The FMU cache of the test sessions (and of build_fmu.py, whose default it is).
+FMU_CACHE = Path(os.environ.get("TAYLOR_NPC_FMU_CACHE") or ROOT / "build" / "fmu-cache")
 
 
 @pytest.fixture(scope="session")
@@ -19,23 +30,30 @@ def build_module():
 
 
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory, build_module):
-    """Every product FMU, built once per session by ``build_fmu.build_all``."""
+def fmu_cache():
+    """The FMU cache folder shared by all test processes (:data:`FMU_CACHE`)."""
+    return FMU_CACHE
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory, build_module, fmu_cache):
+    """Every product FMU, by ``build_fmu.build_all`` into a folder of this session (built
+    once for all sessions and workers: :data:`FMU_CACHE`)."""
     pytest.importorskip("pythonfmu")
     dest = tmp_path_factory.mktemp("fmus")
-    paths = build_module.build_all(dest)
+    paths = build_module.build_all(dest, cache=fmu_cache)
     return {path.stem: path for path in paths}
 
 
 @pytest.fixture(scope="session")
-def native_fmus(fmus):
-    """The native C twins (``taylor_npc.fmi.native.build_native``), built once per session
-    into ``native/`` beside the Python FMUs, where ``fmus: native`` finds them; with their
-    win64 binaries where the mingw-w64 cross-compiler is installed (``make toolchains``)."""
-    from taylor_npc.fmi.native import build_native
-
+def native_fmus(fmus, build_module, fmu_cache):
+    """The native C twins (``build_all(native=True)``, i.e.
+    ``taylor_npc.fmi.native.build_native``) in ``native/`` beside the Python FMUs, where
+    ``fmus: native`` finds them; with their win64 binaries where the mingw-w64
+    cross-compiler is installed (``make toolchains``)."""
     dest = next(iter(fmus.values())).parent / "native"
-    return {path.stem: path for path in build_native(dest=dest)}
+    return {path.stem: path for path in build_module.build_all(dest, native=True,
+                                                                cache=fmu_cache)}
 
 
 @pytest.fixture(scope="session")

@@ -92,26 +92,18 @@ def test_fmu_bundle_holds_only_imported_modules(build_module, name, extra):
     assert above == []
 
 
-def test_built_fmus_carry_exactly_their_modules(fmus, build_module):
-    """Every built FMU's ``taylor_npc`` (inside its content-hashed package
-    ``resources/npc_fmu_<hash>/``) is the adapter's import closure."""
-    import zipfile
+@pytest.mark.parametrize("name", ["ArmController", "UnicycleController", "ArmReference",
+                                  "UnicycleReference", "TwoLinkArm", "Unicycle",
+                                  "ComputedTorqueController", "KanayamaController",
+                                  "NmpcController"])
+def test_the_walker_finds_what_grimp_finds(build_module, name):
+    """The build's one import walker (``runtime.collect_sources``, through
+    ``package_modules``) against grimp's import graph: the same closure, and nothing of
+    the layers above the core (``tests/fmi/test_fmu_build.py`` checks the bundles)."""
+    import import_oracle
 
-    for name, path in fmus.items():
-        scripts = [build_module.ADAPTERS[name], *build_module.ADAPTER_BASES.get(name, ()),
-                   *build_module.COMMON_FILES]
-        expected = set(build_module.package_modules(scripts))
-        with zipfile.ZipFile(path) as z:
-            cfg = z.read("resources/npc_fmu/runtime.cfg").decode()
-            package = next(x.split("=", 1)[1] for x in cfg.splitlines()
-                           if x.startswith("package="))
-            prefix = f"resources/{package}/"
-            files = [n for n in z.namelist() if n.startswith(prefix + "taylor_npc/")
-                     and n.endswith(".py")]
-        got = set()
-        for f in files:
-            parts = f[len(prefix):-3].split("/")
-            got.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
-        assert got == expected, name
-        assert not any(m.startswith(("taylor_npc.studies", "taylor_npc.report", "taylor_npc.cli",
-                                     "taylor_npc.cosim", "taylor_npc.archive")) for m in got)
+    scripts = [build_module.ADAPTERS[name], *build_module.support_files(name)]
+    got = set(build_module.package_modules(scripts))
+    assert got == import_oracle.closure(scripts)
+    assert not any(m.startswith(("taylor_npc.studies", "taylor_npc.report", "taylor_npc.cli",
+                                 "taylor_npc.cosim", "taylor_npc.archive")) for m in got)

@@ -33,9 +33,9 @@ TOL = 1e-9
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(fmus, tmp_path_factory, build_module):
+def fmu_dir(fmus, tmp_path_factory, build_module, fmu_cache):
     d = next(iter(fmus.values())).parent
-    build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", d)
+    build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", d, cache=fmu_cache)
     return d
 
 

@@ -27,15 +27,13 @@ BLOCK_TIMEOUT = 900  # s; a block that hangs fails instead of stalling the suite
 
 @pytest.fixture(scope="module")
 def built_fmus():
-    """``python build_fmu.py`` (README, install), once, if ``build/fmus`` lacks an FMU."""
-    sys.path.insert(0, str(ROOT))
-    from taylor_npc.fmi.build import ADAPTERS
-
-    dest = ROOT / "build" / "fmus"
-    if not all((dest / f"{n}.fmu").is_file() for n in ADAPTERS):
-        subprocess.run([sys.executable, str(ROOT / "build_fmu.py")], check=True, cwd=ROOT,
-                       capture_output=True)
-    return dest
+    """``python build_fmu.py`` (README, install) into ``build/fmus``: FMUs up to date are
+    kept, the others copied from the FMU cache the test sessions share (or built into
+    it), so the pages never run on FMUs of older sources."""
+    proc = subprocess.run([sys.executable, str(ROOT / "build_fmu.py"), "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return ROOT / "build" / "fmus"
 
 
 def _env(extra: str) -> dict[str, str]:

@@ -28,13 +28,14 @@ def signals():
 
 
 @pytest.fixture(scope="module")
-def light_fmus(tmp_path_factory):
+def light_fmus(tmp_path_factory, fmu_cache):
     """Every light pythonfmu FMU (the self-contained ones exceed the cross-check's 10 MB),
-    built by the real build."""
+    built by the real build (once for all sessions: the FMU cache)."""
     pytest.importorskip("pythonfmu")
     from taylor_npc.fmi.build import build_all
 
-    return {p.stem: p for p in build_all(tmp_path_factory.mktemp("light"), light=True)}
+    return {p.stem: p for p in build_all(tmp_path_factory.mktemp("light"), light=True,
+                                         cache=fmu_cache)}
 
 
 @pytest.fixture(scope="module")
@@ -131,10 +132,10 @@ def test_cli_writes_and_checks_the_tree(tmp_path, light_fmus):
             "Unicycle_py" / "Unicycle_py_in.csv").is_file()
 
 
-def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module):
+def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module, fmu_cache):
     pytest.importorskip("pythonfmu")
     fmu = build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", tmp_path / "f",
-                                 light=True)
+                                 light=True, cache=fmu_cache)
     broken = tmp_path / "Broken.fmu"
     broken.write_bytes(b"not a zip")
     for argv, needle in (([str(fmu)], "NanSource: no Python twin"),

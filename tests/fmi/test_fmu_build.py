@@ -117,12 +117,12 @@ def test_only_the_core_the_adapter_imports_is_bundled(fmus, name, build_module):
     bundled = {n[len(prefix):] for n in names if n.startswith(prefix) and n.endswith(".py")}
     assert {f"{name}.py", "npc_fmu_adapter.py", "pythonfmu/fmi2slave.py",
             "taylor_npc/__init__.py"} <= bundled
-    # the adapter's import closure (tests/test_layers.py), no more, no less
-    root = ROOT / "src" / "taylor_npc"
-    scripts = [build_module.ADAPTERS[name], *build_module.ADAPTER_BASES.get(name, ()),
-               *build_module.COMMON_FILES]
-    closure = sorted(build_module.module_file(m).relative_to(root).as_posix()
-                     for m in build_module.package_modules(scripts))
+    # the adapter's import closure as grimp reads it (tests/import_oracle.py), no more,
+    # no less: the build's walker is checked, not used, here
+    import import_oracle
+
+    scripts = [build_module.ADAPTERS[name], *build_module.support_files(name)]
+    closure = sorted(import_oracle.closure_files(scripts))
     assert sorted(n[len("taylor_npc/"):] for n in bundled if n.startswith("taylor_npc/")) == closure
     assert "control/law_arm.py" in closure or name in ("ArmReference", "UnicycleReference")
     assert "pythonfmu/builder.py" not in bundled

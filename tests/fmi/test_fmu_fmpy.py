@@ -328,8 +328,27 @@ STEPPING = {  # (parameters at initialisation, inputs as a function of k, output
     "TwoLinkArm": ({"f_v": 10.0, "f_c": 10.0}, lambda k: {"tau1": 150.0 + k, "tau2": 30.0},
                    ["q1", "q2", "q_dot1", "q_dot2", "n_steps"]),
     "Unicycle": ({}, lambda k: {"v": 1.0 + 0.1 * k, "w": 0.5}, ["x", "y", "theta"]),
+    # the peers (issue 7): same interface as the controllers above
+    "ComputedTorqueController": ({"integral": True},
+                                 lambda k: {"q1": 0.1 + 0.001 * k, "q2": 0.05, "q_ref1": 0.2,
+                                            "q_ddot_ref2": 0.3},
+                                 ["tau1", "tau2", "q_hat1", "q_dot_hat2", "e0_1"]),
+    "KanayamaController": ({"w_max": 20.0}, lambda k: {"x": 0.01 * k, "y": 4.0, "theta": -3.0,
+                                                       "x_ref": 0.15 * k, "x_dot_ref": 15.0},
+                           ["v", "w", "e_x"]),
+    "NmpcController": ({}, lambda k: {"q1": 0.1 + 0.001 * k, "q2": 0.05, "q_ref1": 0.2,
+                                      "q_ddot_ref2": 0.3},
+                       ["tau1", "tau2", "q_hat1", "q_dot_hat2"]),
 }
+#: (steps before the state is taken, steps after): an NMPC step solves a nonlinear program
+SPLIT = {"NmpcController": (10, 10)}
 DT = 1e-3
+
+
+def needs(name):
+    """The FMU ``name`` can run here (NmpcController needs the [peers] extra)."""
+    if name == "NmpcController":
+        pytest.importorskip("casadi")
 
 
 def run_steps(inst, name, k0, n):
@@ -345,34 +364,41 @@ def run_steps(inst, name, k0, n):
 
 @pytest.mark.parametrize("name", sorted(STEPPING))
 def test_reset_returns_to_the_start(fmus, name):
+    needs(name)
     params = STEPPING[name][0]
+    n = sum(SPLIT.get(name, (15, 15)))
     inst = Instance(fmus[name], name)
     assert inst.initialize(**params) == OK
-    first = run_steps(inst, name, 0, 30)
+    first = run_steps(inst, name, 0, n)
     assert inst.call(inst.slave.reset) == OK
     assert inst.initialize(**params) == OK
-    assert run_steps(inst, name, 0, 30) == first
+    assert run_steps(inst, name, 0, n) == first
     inst.free()
 
 
 @pytest.mark.parametrize("name", sorted(STEPPING))
 def test_state_rollback_and_serialisation_reproduce_the_trajectory(fmus, name):
+    """Every FMU of the product, the peers' included: fmi2GetFMUstate/SetFMUstate roll
+    back to the bit, and the serialised state restores it in a fresh instance that was
+    initialised with the start values only (the state carries the parameters)."""
+    needs(name)
     params = STEPPING[name][0]
+    k0, n = SPLIT.get(name, (20, 30))
     inst = Instance(fmus[name], name)
     assert inst.initialize(**params) == OK
-    run_steps(inst, name, 0, 20)
+    run_steps(inst, name, 0, k0)
     state = inst.slave.getFMUstate()
     serialized = inst.slave.serializeFMUstate(state)
-    after = run_steps(inst, name, 20, 30)
+    after = run_steps(inst, name, k0, n)
     inst.slave.setFMUstate(state)
-    assert run_steps(inst, name, 20, 30) == after  # rollback, same instance
+    assert run_steps(inst, name, k0, n) == after  # rollback, same instance
     inst.slave.freeFMUstate(state)
 
     other = Instance(fmus[name], "other")  # a fresh instance, from the bytes
     assert other.initialize() == OK
     restored = other.slave.deSerializeFMUstate(serialized)
     other.slave.setFMUstate(restored)
-    assert run_steps(other, name, 20, 30) == after
+    assert run_steps(other, name, k0, n) == after
     other.slave.freeFMUstate(restored)
     assert inst.errors() == [] and other.errors() == []
     inst.free()

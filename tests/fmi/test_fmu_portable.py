@@ -278,7 +278,7 @@ def test_all_nine_in_fmpy_interleaved_freed_in_random_order_and_deleted(fmus, fm
 
 
 @pytest.fixture(scope="session")
-def changed_core_fmu(build_module, tmp_path_factory):
+def changed_core_fmu(build_module, tmp_path_factory, fmu_cache):
     """ArmController built from a copy of the core with one constant changed: the
     alpha_1..alpha_3 of (11) doubled (a different, still stable law)."""
     tmp = tmp_path_factory.mktemp("changed_core")
@@ -291,7 +291,7 @@ def changed_core_fmu(build_module, tmp_path_factory):
     law.write_text(text.replace(old, 'out[name] = 2.0 * (a[k]["Q1"](h) * Q1 + '
                                      'a[k]["Q2"](h) * Q2)  # changed for the test'))
     return build_module.build_fmu(build_module.ADAPTERS["ArmController"], tmp / "fmus",
-                                  [*build_module.COMMON_FILES], core=core)
+                                  [*build_module.COMMON_FILES], core=core, cache=fmu_cache)
 
 
 ARM_INPUTS = {"q1": 0.1, "q2": 0.1, "q_ref1": 0.2, "q_ref2": 0.15, "q_dot_ref1": 0.3}
@@ -512,10 +512,10 @@ def test_error_goes_to_stderr_without_a_logger(fmus, tmp_path):
 
 
 @pytest.fixture(scope="session")
-def light_fmu(build_module, tmp_path_factory):
+def light_fmu(build_module, tmp_path_factory, fmu_cache):
     return build_module.build_fmu(build_module.ADAPTERS["ArmController"],
                                   tmp_path_factory.mktemp("light"),
-                                  [*build_module.COMMON_FILES], light=True)
+                                  [*build_module.COMMON_FILES], light=True, cache=fmu_cache)
 
 
 def test_light_fmu_is_small_and_runs_where_its_python_is(light_fmu, fmus, fmpy_reference,

@@ -40,9 +40,9 @@ def arm(fmus, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def fatal_fmu(build_module, tmp_path_factory):
+def fatal_fmu(build_module, tmp_path_factory, fmu_cache):
     return build_module.build_fmu(ROOT / "tests" / "fmus" / "FatalSlave.py",
-                                  tmp_path_factory.mktemp("fatal"))
+                                  tmp_path_factory.mktemp("fatal"), cache=fmu_cache)
 
 
 def run_calls(host, fmu_dir: Path, guid: str, identifier: str, calls):

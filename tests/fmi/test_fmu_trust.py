@@ -53,9 +53,17 @@ def variables(root: ET.Element) -> dict:
 
 
 # --------------------------------------------------------------------- reproducibility
-def test_two_builds_are_byte_identical(fmus, build_module, tmp_path):
-    """A second build_all into another folder writes the same bytes, FMU by FMU."""
-    again = {p.stem: p for p in build_module.build_all(tmp_path / "again")}
+@pytest.fixture(scope="module")
+def rebuilt_fmus(build_module, tmp_path_factory):
+    """Every FMU built again, without the cache the session's ``fmus`` come from: a
+    real rebuild, once for the tests below."""
+    return {p.stem: p for p in build_module.build_all(tmp_path_factory.mktemp("again"))}
+
+
+def test_two_builds_are_byte_identical(fmus, rebuilt_fmus):
+    """A second build_all into another folder writes the same bytes, FMU by FMU (and so
+    the cache, which the session's FMUs come from, gives what a rebuild gives)."""
+    again = rebuilt_fmus
     assert sorted(again) == sorted(fmus)
     differ = [n for n in fmus if fmus[n].read_bytes() != again[n].read_bytes()]
     report("FMUs byte-identical across two builds", f"{len(fmus) - len(differ)}/{len(fmus)}")
@@ -226,14 +234,17 @@ def test_documentation_example_runs(fmus, tmp_path, monkeypatch):
 
 
 # -------------------------------------------------------------- a second demo recomputes nothing
-def test_rebuilt_fmus_keep_run_ids_and_a_second_study_run_executes_nothing(build_module, tmp_path):
+def test_rebuilt_fmus_keep_run_ids_and_a_second_study_run_executes_nothing(fmus, rebuilt_fmus,
+                                                                           tmp_path):
     """The demo's study path (run_studies -> run_study) twice with a rebuild in between."""
     from taylor_npc.studies.runner import run_study
     from taylor_npc.studies.schema import load_study
 
     fmu_dir = tmp_path / "fmus"
     names = ["ArmReference", "ArmController", "TwoLinkArm"]
-    build_module.build_all(fmu_dir, names)
+    fmu_dir.mkdir()
+    for name in names:  # the session's build (from the cache) ...
+        shutil.copy(fmus[name], fmu_dir)
     system = yaml.safe_load((ROOT / "studies" / "systems" / "arm.yaml").read_text())
     system["fmu_dir"] = str(fmu_dir)
     (tmp_path / "arm.yaml").write_text(yaml.safe_dump(system, sort_keys=False))
@@ -247,7 +258,9 @@ def test_rebuilt_fmus_keep_run_ids_and_a_second_study_run_executes_nothing(build
     first = run_study(load_study(study), out, workers=1)
     archived = sorted(p.name for p in out.glob("runs/*.mcap"))
     shutil.rmtree(fmu_dir)
-    build_module.build_all(fmu_dir, names)  # a fresh build, as `make demo` does
+    fmu_dir.mkdir()
+    for name in names:  # ... then a fresh build, as `make demo` after `make clean` does
+        shutil.copy(rebuilt_fmus[name], fmu_dir)
     second = run_study(load_study(study), out, workers=1)
     report("study runs executed (first, second after a rebuild)",
            (first.executed, second.executed))

@@ -96,69 +96,10 @@ def test_computed_torque_fmu_reports_a_bad_gain():
     assert r.error is not None and "Kp" in r.error
 
 
-# ------------------------------------- FMI behaviour, mirrored from the product FMUs' tests
-STEPPING = {  # (parameters at initialisation, inputs as a function of k, outputs)
-    "ComputedTorqueController": ({"integral": True},
-                                 lambda k: {"q1": 0.1 + 0.001 * k, "q2": 0.05, "q_ref1": 0.2,
-                                            "q_ddot_ref2": 0.3},
-                                 ["tau1", "tau2", "q_hat1", "q_dot_hat2", "e0_1"]),
-    "KanayamaController": ({"w_max": 20.0}, lambda k: {"x": 0.01 * k, "y": 4.0, "theta": -3.0,
-                                                       "x_ref": 0.15 * k, "x_dot_ref": 15.0},
-                           ["v", "w", "e_x"]),
-}
+# ------------------------------------- FMI behaviour, as the product FMUs'
+# fmi2Reset and the FMU state round trip of every FMU, the peers' and the NMPC's included:
+# tests/fmi/test_fmu_fmpy.py (one parametrised test each).
 DT = 1e-3
-
-
-def run_steps(inst, name, k0, n):
-    from fmpy_tools import OK
-
-    _, inputs, outputs = STEPPING[name]
-    rows = []
-    for k in range(k0, k0 + n):
-        inst.set(**inputs(k))
-        rows.append(inst.get(outputs))
-        assert inst.step(k * DT, DT) == OK, inst.messages
-        rows.append(inst.get(outputs))
-    return rows
-
-
-@pytest.mark.parametrize("name", sorted(STEPPING))
-def test_peer_fmu_reset_returns_to_the_start(fmus, name):
-    from fmpy_tools import OK, Instance
-
-    params = STEPPING[name][0]
-    inst = Instance(fmus[name], name)
-    assert inst.initialize(**params) == OK
-    first = run_steps(inst, name, 0, 30)
-    assert inst.call(inst.slave.reset) == OK
-    assert inst.initialize(**params) == OK
-    assert run_steps(inst, name, 0, 30) == first
-    inst.free()
-
-
-@pytest.mark.parametrize("name", sorted(STEPPING))
-def test_peer_fmu_state_rollback_and_serialisation(fmus, name):
-    from fmpy_tools import OK, Instance
-
-    params = STEPPING[name][0]
-    inst = Instance(fmus[name], name)
-    assert inst.initialize(**params) == OK
-    run_steps(inst, name, 0, 20)
-    state = inst.slave.getFMUstate()
-    serialized = inst.slave.serializeFMUstate(state)
-    after = run_steps(inst, name, 20, 30)
-    inst.slave.setFMUstate(state)
-    assert run_steps(inst, name, 20, 30) == after
-    inst.slave.freeFMUstate(state)
-    other = Instance(fmus[name], "other")
-    assert other.initialize(**params) == OK
-    restored = other.slave.deSerializeFMUstate(serialized)
-    other.slave.setFMUstate(restored)
-    assert run_steps(other, name, 20, 30) == after
-    other.slave.freeFMUstate(restored)
-    assert inst.errors() == [] and other.errors() == []
-    inst.free()
-    other.free()
 
 
 BAD = [  # (FMU, values set in initialisation, inputs set before the step, message, fix)
@@ -216,41 +157,6 @@ def test_nmpc_fmu_matches_the_core(fmus, solver):
     report(f"NMPC FMU ({solver}) vs core: max |dq| [rad], relative torque difference", (dq, dtau))
     assert np.abs(tau).max() <= 1000.0 + 1e-6
     assert dq < TOL and dtau < TOL
-
-
-def test_nmpc_fmu_state_rollback(fmus):
-    pytest.importorskip("casadi")
-    from fmpy_tools import OK, Instance
-
-    inputs = lambda k: {"q1": 0.1 + 0.001 * k, "q2": 0.05, "q_ref1": 0.2, "q_ddot_ref2": 0.3}
-    outputs = ["tau1", "tau2", "q_hat1", "q_dot_hat2"]
-
-    def run(inst, k0, n):
-        rows = []
-        for k in range(k0, k0 + n):
-            inst.set(**inputs(k))
-            rows.append(inst.get(outputs))
-            assert inst.step(k * DT, DT) == OK, inst.messages
-        return rows
-
-    inst = Instance(fmus["NmpcController"], "nmpc")
-    assert inst.initialize() == OK
-    run(inst, 0, 10)
-    state = inst.slave.getFMUstate()
-    serialized = inst.slave.serializeFMUstate(state)
-    after = run(inst, 10, 10)
-    inst.slave.setFMUstate(state)
-    assert run(inst, 10, 10) == after
-    other = Instance(fmus["NmpcController"], "other")
-    assert other.initialize() == OK
-    restored = other.slave.deSerializeFMUstate(serialized)
-    other.slave.setFMUstate(restored)
-    assert run(other, 10, 10) == after
-    assert inst.errors() == [] and other.errors() == []
-    inst.slave.freeFMUstate(state)
-    other.slave.freeFMUstate(restored)
-    inst.free()
-    other.free()
 
 
 @pytest.mark.parametrize("case, preset, changes, fmu, controller", [

@@ -32,7 +32,9 @@ __all__ = ["ZIP_DATE", "adapter_root", "adapter_summary", "content_guid", "finis
 #: Timestamp of every member: the earliest date a zip file can carry.
 ZIP_DATE: Tuple[int, int, int, int, int, int] = (1980, 1, 1, 0, 0, 0)
 MODEL_DESCRIPTION = "modelDescription.xml"
-_COMPRESS_LEVEL = 9
+#: zlib's default level: 9 took three times the CPU (9 s against 3 s for a 64 MB
+#: self-contained FMU, 70 % of its build) for a file 0.7 % smaller.
+_COMPRESS_LEVEL = 6
 
 _GUID = re.compile(rb'(<fmiModelDescription\b[^>]*?\sguid=")([^"]*)(")', re.S)
 _DATE = re.compile(rb'\s+generationDateAndTime="[^"]*"')

@@ -173,12 +173,46 @@ def _imports(tree: ast.AST) -> Iterable[Tuple[int, str, Tuple[str, ...]]]:
             yield node.level, node.module or "", tuple(a.name for a in node.names)
 
 
-def collect_sources(adapter: Path, support: Sequence[Path], core: Path) -> Sources:
+_IMPORTS_CACHE: Dict[Tuple[str, int, int], Tuple[Tuple[int, str, Tuple[str, ...]], ...]] = {}
+
+
+def _file_imports(path: Path) -> Tuple[Tuple[int, str, Tuple[str, ...]], ...]:
+    """:func:`_imports` of the file ``path``, parsed once per content (by size and
+    modification time): the build cache's keys walk the same files for every FMU."""
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _IMPORTS_CACHE:
+        _IMPORTS_CACHE[key] = tuple(_imports(ast.parse(path.read_text(encoding="utf-8"),
+                                                       str(path))))
+    return _IMPORTS_CACHE[key]
+
+
+def collect_sources(adapter: Path, support: Sequence[Path], core: Path,
+                    modules: Sequence[str] = ()) -> Sources:
     """The static import closure of ``adapter`` within the bundle.
 
     Every module of ``core`` reachable from the adapter through any import (also one
     inside a function) is bundled, so that no code path can miss a file; ``pythonfmu``
-    contributes its runtime modules.
+    contributes its runtime modules. This is the project's one import walker: the
+    bundle, :func:`taylor_npc.fmi.build.package_modules` and the build cache's key
+    (:func:`taylor_npc.fmi.build.fmu_key`) all read their module sets from it.
+
+    Parameters
+    ----------
+    adapter : pathlib.Path
+        The adapter script (a top-level module).
+    support : sequence of pathlib.Path
+        Other top-level modules it imports (the glue, a base adapter).
+    core : pathlib.Path
+        The ``taylor_npc`` package folder.
+    modules : sequence of str
+        Dotted names of ``core`` modules to walk from as well (the build code, whose
+        closure the cache key covers); empty for a bundle.
+
+    Returns
+    -------
+    Sources
+        ``files`` maps each file's bundle-relative path to the file.
     """
     src = Sources(Path(adapter), tuple(map(Path, support)), Path(core))
     tops = {p.stem: p for p in (src.adapter, *src.support)}
@@ -201,17 +235,19 @@ def collect_sources(adapter: Path, support: Sequence[Path], core: Path) -> Sourc
             found = True
         return found
 
+    for dotted in modules:
+        if not add_core_module(dotted):
+            raise BundleError(f"{dotted}: no such module in {src.core}")
     while pending:
         rel, path = pending.pop()
         if rel in seen:
             continue
         seen.add(rel)
         src.files[rel] = path
-        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
         package = rel.rsplit("/", 1)[0].replace("/", ".") if "/" in rel else ""
         if rel.endswith("/__init__.py"):
             package = rel[: -len("/__init__.py")].replace("/", ".")
-        for level, module, names in _imports(tree):
+        for level, module, names in _file_imports(path):
             if level:
                 base = package.split(".") if package else []
                 base = base[: len(base) - (level - 1)] if level > 1 else base
