@@ -8,17 +8,25 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
+# pip prints what it collects and installs (minutes on a fresh machine); the filter hides
+# setuptools' "Editable installation" notice, which every editable install of a package
+# that maps folders (setup.py: the adapters as package data) prints and which asks nothing.
 $(STAMP): pyproject.toml
+	@echo "creating $(VENV) and installing the package with its dev tools (a few minutes the first time)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev]"
+	PYTHONWARNINGS="ignore:Editable installation:UserWarning" $(PY) -m pip install -e ".[dev]"
 	touch $(STAMP)
 
-# Builds the FMUs, runs every study in studies/ into results/<study>/ (the core presets
-# when there is none) and writes results/report.md with the figures.
+# Builds the FMUs (only those whose sources changed: build/fmus keeps each FMU's content
+# key, build/fmu-cache the FMUs by key), runs every study in studies/ into
+# results/<study>/ (the core presets when there is none; finished runs are kept) and
+# writes results/report.md with the figures. A second `make demo` builds and runs nothing.
+DEMO_OUT ?= results
+DEMO_STUDIES ?= studies
 demo: venv
 	$(PY) build_fmu.py
-	$(VENV)/bin/taylor-npc demo --out results --studies studies
+	$(VENV)/bin/taylor-npc demo --out $(DEMO_OUT) --studies $(DEMO_STUDIES)
 
 # The C cross-compiler for the native FMUs' win64 binaries (binaries/win64/<id>.dll).
 # Installed with apt-get when missing (CI runs as root on Debian); does nothing when the

@@ -88,12 +88,15 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None,
     """Run each study file into ``out/<study name>``; returns the names of those that ran.
 
     An invalid study file is reported and skipped; failed runs are kept in the archive
-    (the report shows them).
+    (the report shows them). Each study's line says how many runs were executed now and
+    how many were found archived (a second demo executes none), and a last line adds
+    them up.
     """
     from ..studies.runner import StudyDirError, run_study
     from ..studies.schema import StudyError, load_study
 
     ran = []
+    executed = archived = 0
     for f in files:
         try:
             study = load_study(f)
@@ -108,9 +111,15 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None,
             print(f"  {f.name}: {exc}, skipped")
             continue
         n_ok = sum(r["status"] == "ok" for r in outcome.runs)
+        kept = len(outcome.runs) - outcome.executed
         print(f"  {study.name:28s} {len(outcome.runs):3d} runs, {n_ok} ok, "
-              f"{outcome.n_failed} failed ({time.perf_counter() - t0:.1f} s)")
+              f"{outcome.n_failed} failed; {outcome.executed} executed, {kept} archived "
+              f"before ({time.perf_counter() - t0:.1f} s)")
+        executed, archived = executed + outcome.executed, archived + kept
         ran.append(study.name)
+    if ran:
+        print(f"{len(ran)} stud{'y' if len(ran) == 1 else 'ies'}: {executed} runs executed, "
+              f"{archived} found archived")
     return ran
 
 
@@ -118,7 +127,8 @@ def _main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     files = [] if args.presets else sorted(Path(args.studies).glob("*.yaml"))
     if files:
-        print(f"running {len(files)} studies from {args.studies}/ into {out}/")
+        print(f"running {len(files)} stud{'y' if len(files) == 1 else 'ies'} from "
+              f"{args.studies}/ into {out}/")
         out.mkdir(parents=True, exist_ok=True)
         stream = None if args.quiet else sys.stderr
         if run_studies(files, out, args.workers, stream):

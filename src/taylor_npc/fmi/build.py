@@ -257,14 +257,17 @@ def _is_full_error(exc: BaseException) -> bool:
     return False
 
 
-def _nearly_full(folder: Path) -> bool:
-    """Less than 1 MiB left where ``folder`` is (a tool that failed there, gcc or the
-    tracing run, says so only in its own words)."""
+def _free_bytes(folder: Path) -> int:
     try:
         st = os.statvfs(folder)
     except OSError:
-        return False
-    return st.f_bavail * st.f_frsize < 1 << 20
+        return 0
+    return st.f_bavail * st.f_frsize
+
+
+#: Room a build needs in the temporary folder, by variant (measured peaks: 134 MB for a
+#: self-contained FMU, 1.4 MB for a light one).
+TEMPORARY_NEED = {"bundled": 160 << 20, "light": 8 << 20, "native": 8 << 20}
 
 
 def temporary_folder() -> Path:
@@ -284,21 +287,42 @@ def _writing(folder: Path, what: str) -> Iterator[None]:
         raise BuildStorageError(exc.errno or errno.EIO, f"cannot write {what}: {reason}") from exc
 
 
+@contextlib.contextmanager
+def _temporary_space(tmp: Path, variant: str, what: str) -> Iterator[None]:
+    """A build step in the temporary folder ``tmp``: if it fails on a full disk, or with
+    less room left there than a build needs (a tool that failed for want of space, gcc
+    or the tracing run, says so only in its own words), the error is a
+    :class:`BuildStorageError` naming the temporary folder, not the file being written.
+    Checked here, before ``tmp`` is removed and its space freed."""
+    try:
+        yield
+    except BuildStorageError:
+        raise
+    except Exception as exc:
+        free, need = _free_bytes(tmp), TEMPORARY_NEED[variant]
+        if not (_is_full_error(exc) or free < need):
+            raise
+        raise BuildStorageError(
+            errno.ENOSPC, f"the temporary folder {temporary_folder()} is full ({what}: "
+            f"{free / 2**20:.1f} MB free, about {need >> 20} MB needed): free space in it "
+            f"or set TMPDIR to another folder") from exc
+
+
 # ---------------------------------------------------------------------- the builds
 def _build_in_temporary_folder(script: Path, out_dir: Path, support: Sequence[Path],
                                light: bool, export_library: Optional[Path],
                                core: Path) -> Path:
-    """Build ``script``'s FMU into ``out_dir`` (a temporary folder); a full temporary
-    folder is a :class:`BuildStorageError` naming it, whatever step noticed."""
+    """Build ``script``'s FMU into ``out_dir`` (a temporary folder)."""
     from pythonfmu import FmuBuilder
 
     support = [Path(p) for p in support if Path(p).suffix == ".py"]
     for path in (str(PACKAGE.parent), str(FMU_SRC)):
         if path not in sys.path:
             sys.path.insert(0, path)
+    variant = "light" if light else "bundled"
     with tempfile.TemporaryDirectory(prefix="npc_build_") as tmp:
         tmp = Path(tmp)
-        try:
+        with _temporary_space(tmp, variant, f"building {Path(script).stem}"):
             if export_library is None:
                 export_library = runtime.compile_export_library(tmp / "npc_fmi2.so")
             built = FmuBuilder.build_FMU(
@@ -307,15 +331,6 @@ def _build_in_temporary_folder(script: Path, out_dir: Path, support: Sequence[Pa
             target = out_dir / built.name
             runtime.package_fmu(built, target, Path(script), support, Path(core),
                                 export_library, light=light)
-        except (OSError, subprocess.CalledProcessError, runtime.BundleError) as exc:
-            # checked here, before the temporary folder is removed and its space freed
-            if _is_full_error(exc) or _nearly_full(tmp):
-                folder = temporary_folder()
-                raise BuildStorageError(
-                    errno.ENOSPC, f"the temporary folder {folder} is full (building "
-                    f"{Path(script).stem}, which needs about 200 MB there): free space "
-                    f"in it or set TMPDIR to another folder") from exc
-            raise
     return target
 
 
@@ -473,15 +488,8 @@ class _ExportLibrary:
     def __call__(self) -> Path:
         if self.path is None:
             tmp = Path(self.stack.enter_context(tempfile.TemporaryDirectory(prefix="npc_export_")))
-            try:
+            with _temporary_space(tmp, "light", "compiling the FMI export library"):
                 self.path = runtime.compile_export_library(tmp / "npc_fmi2.so")
-            except (OSError, subprocess.CalledProcessError) as exc:
-                if _is_full_error(exc) or _nearly_full(tmp):
-                    raise BuildStorageError(
-                        errno.ENOSPC, f"the temporary folder {temporary_folder()} is full "
-                        f"(compiling the FMI export library): free space in it or set "
-                        f"TMPDIR to another folder") from exc
-                raise
         return self.path
 
 
@@ -604,7 +612,8 @@ def _item(name: str, light: bool, native: bool, library: _ExportLibrary) -> _Ite
         def make(out: Path) -> Path:
             from .native import build_native
 
-            return build_native([name], dest=out)[0]
+            with _temporary_space(out, "native", f"building the native {name}"):
+                return build_native([name], dest=out)[0]
 
         return _Item(f"{name}.fmu", native_key(name), "native", make)
     support = support_files(name)

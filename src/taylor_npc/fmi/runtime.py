@@ -33,6 +33,7 @@ on a machine with that Python at that path; elsewhere ``fmi2Instantiate`` says s
 from __future__ import annotations
 
 import ast
+import atexit
 import hashlib
 import json
 import os
@@ -599,6 +600,9 @@ def _copy_package(top: str, python: BuildPython, site: Path) -> None:
     staged = _PACKAGE_CACHE.get(key)
     if staged is None or not staged.is_dir():
         staged = Path(tempfile.mkdtemp(prefix=f"npc_pkg_{top}_"))
+        # kept for the process's later builds (the copy and its .pyc take seconds), and
+        # removed with it: numpy's is 50 MB of the temporary folder
+        atexit.register(shutil.rmtree, staged, ignore_errors=True)
         for name in (top, f"{top}.libs"):
             if (folder / name).is_dir():
                 shutil.copytree(folder / name, staged / name, ignore=_prune)
