@@ -98,19 +98,28 @@ def report(label: str, value) -> None:
 
 
 @pytest.fixture(scope="session")
-def wheel(tmp_path_factory):
-    """The project built as a wheel (``pip wheel --no-deps .``), once per session."""
+def wheel_build(tmp_path_factory):
+    """The project built as a wheel (``pip wheel -v --no-deps .``), once per session:
+    ``(wheel, what pip and the build backend printed)``. Every wheel test shares it."""
     out = tmp_path_factory.mktemp("wheel")
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
-                           "-q", "-w", str(out), str(ROOT)], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "-v", "--no-deps",
+                           "-w", str(out), str(ROOT)], capture_output=True, text=True,
+                          timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     (path,) = out.glob("taylor_npc-*.whl")
-    return path
+    return path, proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="session")
+def wheel(wheel_build):
+    """The project's wheel (:func:`wheel_build`)."""
+    return wheel_build[0]
 
 
 @pytest.fixture(scope="session")
 def wheel_venv(tmp_path_factory, wheel):
-    """A fresh venv with the wheel installed (not editable), as ``pip install`` gives it.
+    """A fresh venv with the wheel installed (not editable), as ``pip install`` gives it:
+    the one install every wheel test shares.
 
     Returns the venv's ``bin`` folder. The dependencies come from the package index (or
     pip's cache), as on a user's machine.

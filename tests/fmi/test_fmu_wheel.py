@@ -1,15 +1,14 @@
 """`taylor-npc build-fmus` from an installed, non-editable wheel (issue 12, point 3).
 
-A wheel is built from this checkout (``pip wheel --no-deps``), installed with its
-``[fmi]`` dependencies into a fresh virtual environment (``python -m venv``; pip takes
-them from its cache or the registry), and that environment alone builds every FMU and
-co-simulates the arm system with them. Nothing of the repository is on its path: the
-adapters come from the wheel's package data. About a minute; marked ``slow``
-(``-m "not slow"`` skips it).
+The session's wheel of this checkout (conftest ``wheel``: ``pip wheel --no-deps``),
+installed into the session's fresh virtual environment (conftest ``wheel_venv``: pip takes
+the dependencies from its cache or the registry; tests/install shares it), and that
+environment alone builds every FMU and co-simulates the arm system with them. Nothing of
+the repository is on its path: the adapters come from the wheel's package data. About a
+minute; marked ``slow`` (``-m "not slow"`` skips it).
 """
 import os
 import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -33,20 +32,14 @@ def run(cmd, **kw):
 
 
 @pytest.fixture(scope="module")
-def wheel_env(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("wheel")
-    run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
-         "-w", tmp / "dist", ROOT])
-    (wheel,) = (tmp / "dist").glob("taylor_npc-*.whl")
+def wheel_env(wheel, wheel_venv, tmp_path_factory):
+    """The session's one wheel and its fresh venv (conftest: ``wheel``, ``wheel_venv``),
+    and a folder to work in; the wheel carries the adapters."""
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
     assert "taylor_npc/fmi/adapters/fmu_src/ArmController.py" in names
     assert "taylor_npc/fmi/adapters/plants/TwoLinkArm.py" in names
-    venv = tmp / "venv"
-    run([sys.executable, "-m", "venv", venv])
-    py = venv / "bin" / "python"
-    run([py, "-m", "pip", "install", "-q", f"{wheel}[fmi]"])
-    return tmp, venv
+    return tmp_path_factory.mktemp("wheel_work"), wheel_venv.parent
 
 
 def test_wheel_builds_every_fmu_and_runs_the_arm_system(wheel_env, fmus):

@@ -48,10 +48,8 @@ def test_the_quick_start_runs_from_the_wheel(wheel_venv, tmp_path, fmus):
     assert py.returncode == 0 and py.stdout.strip() == "501", py.stderr
 
 
-def test_no_setuptools_deprecation_warning_when_building(tmp_path):
+def test_no_setuptools_deprecation_warning_when_building(wheel_build):
     pytest.importorskip("setuptools")
-    out = subprocess.run([str(Path(os.sys.executable)), "-m", "pip", "wheel", "-v", "--no-deps", "-w",
-                          str(tmp_path), str(ROOT)], capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert "SetuptoolsDeprecationWarning" not in out.stdout + out.stderr
-    assert "BuildBackendWarning" not in out.stdout + out.stderr  # e.g. license as a TOML table
+    _, printed = wheel_build  # the session's one wheel build, with pip -v
+    assert "SetuptoolsDeprecationWarning" not in printed
+    assert "BuildBackendWarning" not in printed  # e.g. license as a TOML table

@@ -127,7 +127,10 @@ def add_parser(sub) -> None:
     from ..fmi import build
 
     p = sub.add_parser("build-fmus", help="build the FMUs (default: all, into ./build/fmus)",
-                       description=__doc__.splitlines()[0].split(": ", 1)[1])
+                       description="Build the FMUs (default: all nine, into ./build/fmus; "
+                                   "the native twins into ./build/fmus/native). An FMU whose "
+                                   "sources did not change since it was built there is kept "
+                                   "(\"up to date\"); one found in the cache is copied.")
     add_arguments(p, build.DEFAULT_DEST)
     p.set_defaults(func=_run)
 

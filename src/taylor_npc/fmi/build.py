@@ -30,8 +30,8 @@ Unchanged FMUs are not rebuilt. Each FMU has a key (:func:`fmu_key`,
 :func:`native_key`): the SHA-256 of everything its bytes depend on. An FMU in the output
 folder whose recorded key (``DIR/.taylor-npc-build/<name>.fmu.json``) is the current
 one is up to date; an optional cache folder keeps built FMUs by key, shared by processes
-(a file lock per FMU), so that the test suite's fixtures, ``make demo`` and a rebuild
-after ``make clean`` copy instead of building. Since builds are byte-reproducible, a
+(a file lock per FMU), so that the test suite's fixtures and ``make demo`` copy instead
+of building. Since builds are byte-reproducible, a
 copy is exactly what a rebuild writes (``tests/fmi/test_fmu_trust.py`` rebuilds and
 compares).
 """
@@ -50,7 +50,6 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, Iterator, List, Optional, Sequence
