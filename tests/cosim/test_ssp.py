@@ -44,6 +44,9 @@ from taylor_npc.fmi.description import describe_fmu  # noqa: E402
 from taylor_npc.cosim.ssp import NS, SSD_NAME, export_ssp  # noqa: E402
 from taylor_npc.cosim.system import system_from_dict  # noqa: E402
 
+# one xdist worker runs this module: its module-scoped fixture is built once
+pytestmark = pytest.mark.xdist_group("ssp")
+
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEMS = ROOT / "studies" / "systems"
 RUNNER = Path(__file__).resolve().parents[1] / "libcosim_runner.py"

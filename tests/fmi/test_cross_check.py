@@ -17,9 +17,10 @@ from fmpy.cross_check.validate_vendor_repo import validate_test_fmu  # noqa: E40
 from taylor_npc.fmi import cross_check as xc  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-# fmpy 0.3.32's cross-check code imports scipy.ndimage.filters (deprecated in scipy)
-pytestmark = pytest.mark.filterwarnings(
-    "ignore:Please import `m:DeprecationWarning")
+# fmpy 0.3.32's cross-check code imports scipy.ndimage.filters (deprecated in scipy);
+# one xdist worker runs this module: its module-scoped packages are built once
+pytestmark = [pytest.mark.filterwarnings("ignore:Please import `m:DeprecationWarning"),
+              pytest.mark.xdist_group("cross_check")]
 
 
 @pytest.fixture(scope="module")

@@ -60,6 +60,8 @@ def rebuilt_fmus(build_module, tmp_path_factory):
     return {p.stem: p for p in build_module.build_all(tmp_path_factory.mktemp("again"))}
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("rebuild")  # one worker: one real rebuild for both tests
 def test_two_builds_are_byte_identical(fmus, rebuilt_fmus):
     """A second build_all into another folder writes the same bytes, FMU by FMU (and so
     the cache, which the session's FMUs come from, gives what a rebuild gives)."""
@@ -234,6 +236,8 @@ def test_documentation_example_runs(fmus, tmp_path, monkeypatch):
 
 
 # -------------------------------------------------------------- a second demo recomputes nothing
+@pytest.mark.slow
+@pytest.mark.xdist_group("rebuild")
 def test_rebuilt_fmus_keep_run_ids_and_a_second_study_run_executes_nothing(fmus, rebuilt_fmus,
                                                                            tmp_path):
     """The demo's study path (run_studies -> run_study) twice with a rebuild in between."""

@@ -19,7 +19,8 @@ from conftest import report
 pytest.importorskip("pythonfmu")
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = pytest.mark.slow
+# slow; and the wheel tests share one xdist worker: one wheel build and one fresh venv
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wheel")]
 
 
 def run(cmd, **kw):

@@ -15,6 +15,9 @@ from conftest import report  # noqa: E402
 from taylor_npc.fmi import toolchains  # noqa: E402
 from taylor_npc.fmi.native import NativeBuildError, build_native  # noqa: E402
 
+# one xdist worker runs this module: one wine prefix (700 MB), one pair of hosts
+pytestmark = pytest.mark.xdist_group("win64")
+
 ROOT = Path(__file__).resolve().parents[2]
 STEPS, DT = 50, 1e-3
 

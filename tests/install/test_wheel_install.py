@@ -10,6 +10,10 @@ from pathlib import Path
 
 import pytest
 
+# slow (a wheel, a fresh venv); the wheel tests share one xdist worker: one wheel build
+# and one fresh venv (conftest)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("wheel")]
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -17,6 +17,9 @@ from taylor_npc.peers.scenarios import peer_of  # noqa: E402
 from taylor_npc.peers.nmpc import ArmNmpc, NmpcController, arm_rhs_casadi  # noqa: E402
 from taylor_npc.control.simulate import simulate  # noqa: E402
 
+# one xdist worker runs this module: its module-scoped fixture is built once
+pytestmark = pytest.mark.xdist_group("nmpc")
+
 TIGHT = presets.get("arm-nominal-tight")
 
 

@@ -19,6 +19,9 @@ from taylor_npc.report import document as report
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 
+# one xdist worker runs this module: its module-scoped fixture is built once
+pytestmark = pytest.mark.xdist_group("claims")
+
 STUDIES = Path(__file__).resolve().parents[2] / "studies"
 TWINS = {"unicycle-readings.yaml": ({"backend": "core", "preset": "unicycle"}, 3.0),
          "arm-pareto-R.yaml": ({"backend": "core", "preset": "arm-nominal-tight"}, 0.3),

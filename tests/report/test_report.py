@@ -27,6 +27,9 @@ from taylor_npc.report import sweeps as sweep_plots
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 
+# one xdist worker runs this module: its module-scoped fixture is built once
+pytestmark = pytest.mark.xdist_group("report")
+
 def _names() -> dict[str, str]:
     """Parameter and signal names of the core backend: the systems' ``component.variable``
     names, or the older flat ones (then the signals' older names too)."""
