@@ -37,7 +37,6 @@ import atexit
 import hashlib
 import json
 import os
-import py_compile
 import re
 import shutil
 import subprocess
@@ -553,9 +552,11 @@ def bundle_python(modules: Dict[str, Optional[str]], src: Sources, python: Build
     zpath = lib / f"python{python.version.replace('.', '')}.zip"
     # Stored, not deflated: zipimport needs zlib to inflate, and zlib may itself be an
     # extension module in lib-dynload (pyenv builds); the FMU's zip compresses it anyway.
+    pycs = _pyc_batch({rel: (stdlib_files[rel], str(Path("<stdlib>") / rel))
+                       for rel in stdlib_files})
     with zipfile.ZipFile(zpath, "w", zipfile.ZIP_STORED) as zf:
         for rel in sorted(stdlib_files):
-            data = _pyc_bytes(stdlib_files[rel], str(Path("<stdlib>") / rel))
+            data = pycs[rel]
             info = zipfile.ZipInfo(rel, ZIP_DATE)
             info.compress_type = zipfile.ZIP_STORED
             zf.writestr(info, data)
@@ -571,12 +572,27 @@ def _stdlib_file(top: str, python: BuildPython) -> Optional[Path]:
     return None
 
 
-def _pyc_bytes(source: Path, dfile: str) -> bytes:
+_PYC_BATCH = r'''
+import json, py_compile, sys
+for source, cfile, dfile in json.load(open(sys.argv[1], encoding="utf-8")):
+    py_compile.compile(source, cfile=cfile, dfile=dfile, doraise=True,
+                       invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+'''
+
+
+def _pyc_batch(sources: Dict[str, Tuple[Path, str]]) -> Dict[str, bytes]:
+    """Unchecked-hash .pyc bytes of each ``rel: (source, dfile)``, compiled in one fresh
+    interpreter in sorted order, as :func:`_compile_tree` does and for its reason: a
+    .pyc compiled in the building process depends on what that process ran before (a
+    test worker's history, the FMUs built before it), so that a rebuild of the same
+    sources could differ from the cached FMU."""
     with tempfile.TemporaryDirectory(prefix="npc_pyc_") as tmp:
-        cfile = Path(tmp) / "m.pyc"
-        py_compile.compile(str(source), cfile=str(cfile), dfile=dfile, doraise=True,
-                           invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
-        return cfile.read_bytes()
+        jobs = [(str(src), str(Path(tmp) / f"{i}.pyc"), dfile)
+                for i, (src, dfile) in enumerate(sources[rel] for rel in sorted(sources))]
+        (Path(tmp) / "jobs.json").write_text(json.dumps(jobs), encoding="utf-8")
+        subprocess.run([sys.executable, "-I", "-c", _PYC_BATCH, str(Path(tmp) / "jobs.json")],
+                       check=True)
+        return {rel: Path(job[1]).read_bytes() for rel, job in zip(sorted(sources), jobs)}
 
 
 _PACKAGE_CACHE: Dict[Tuple[str, str], Path] = {}
