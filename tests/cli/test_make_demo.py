@@ -33,6 +33,7 @@ def make_demo(studies: Path, out: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, env=env, timeout=900)
 
 
+@pytest.mark.slow  # two `make demo`s: 50 s under a load average of 10
 def test_make_demo_twice_the_second_builds_nothing_and_runs_nothing(fmus, tmp_path):
     if shutil.which("make") is None or not (ROOT / ".venv" / "bin" / "taylor-npc").is_file():
         pytest.skip("needs make and the project's .venv (make venv)")
