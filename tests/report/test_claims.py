@@ -25,6 +25,9 @@ from taylor_npc.report import document as report
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 
+# one xdist worker runs this module: its module-scoped fixture is built once
+pytestmark = pytest.mark.xdist_group("claims")
+
 STUDIES = Path(__file__).resolve().parents[2] / "studies"
 # The archive holds two 60 s and eight 20 s runs of the core: about 40 s on two cores.
 pytestmark = pytest.mark.slow
