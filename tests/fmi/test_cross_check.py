@@ -123,7 +123,7 @@ def test_cli_writes_and_checks_the_tree(tmp_path, light_fmus):
     out = tmp_path / "xc"
     picked = [str(light_fmus["ArmReference"]), str(light_fmus["Unicycle"])]
     proc = subprocess.run([sys.executable, "-m", "taylor_npc", "cross-check", "--out",
-                           str(out), "--fmus", *picked], capture_output=True, text=True,
+                           str(out), "--fmu-files", *picked], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "2 FMU folders, 2 results, 0 problems" in proc.stdout
@@ -140,8 +140,8 @@ def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module):
     for argv, needle in (([str(fmu)], "NanSource: no Python twin"),
                          ([str(tmp_path / "missing.fmu")], "missing.fmu: not an FMU"),
                          ([str(broken)], "Broken.fmu: cannot read the FMU")):
-        proc = subprocess.run([sys.executable, "-m", "taylor_npc.fmi.cross_check", "--out",
-                               str(tmp_path / "xc"), "--fmus", *argv],
+        proc = subprocess.run([sys.executable, "-m", "taylor_npc", "cross-check", "--out",
+                               str(tmp_path / "xc"), "--fmu-files", *argv],
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2
         lines = proc.stderr.strip().splitlines()

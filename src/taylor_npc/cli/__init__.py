@@ -14,7 +14,7 @@ import sys
 
 from .guard import guarded
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "parse"]
 
 
 def _presets(args: argparse.Namespace) -> int:
@@ -28,8 +28,7 @@ def _presets(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The whole command line as one ``argparse`` parser (the CLI reference is made from it)."""
     from .. import __version__
-    from . import cosim as cosim_cli, demo, fmus, peers, report, run as study_cli
-    from ..fmi import cross_check
+    from . import cosim as cosim_cli, cross_check, demo, fmus, peers, report, run as study_cli
 
     parser = argparse.ArgumentParser(
         prog="taylor-npc", description=__doc__,
@@ -49,13 +48,25 @@ def build_parser() -> argparse.ArgumentParser:
     cosim_cli.add_ssp_parser(sub)
     peers.add_parser(sub)
     cross_check.add_parser(sub)
+    for p in (parser, *sub.choices.values()):
+        p.allow_abbrev = False  # see cli/options.py: no option is taken by a prefix
     return parser
+
+
+def parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, except that an unknown option is refused by the subcommand's
+    parser: its own usage line, not the top-level one (exit 2)."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        sub.choices[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (argparse's usage errors give 2)."""
     try:
-        args = build_parser().parse_args(argv)
+        args = parse(build_parser(), argv)
     except SystemExit as exc:  # --help (0) or a bad option (2, one line naming it)
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return guarded(args)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control import presets
+from ..common.wording import plural
 from ..control.simulate import SimResult, simulate
 
 __all__ = ["add_parser", "run_demo", "run_studies", "summarise"]
@@ -108,7 +109,7 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None,
             print(f"  {f.name}: {exc}, skipped")
             continue
         n_ok = sum(r["status"] == "ok" for r in outcome.runs)
-        print(f"  {study.name:28s} {len(outcome.runs):3d} runs, {n_ok} ok, "
+        print(f"  {study.name:28s} {plural(len(outcome.runs), 'run'):>8s}, {n_ok} ok, "
               f"{outcome.n_failed} failed ({time.perf_counter() - t0:.1f} s)")
         ran.append(study.name)
     return ran
@@ -118,7 +119,7 @@ def _main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     files = [] if args.presets else sorted(Path(args.studies).glob("*.yaml"))
     if files:
-        print(f"running {len(files)} studies from {args.studies}/ into {out}/")
+        print(f"running {plural(len(files), 'study')} from {args.studies}/ into {out}/")
         out.mkdir(parents=True, exist_ok=True)
         stream = None if args.quiet else sys.stderr
         if run_studies(files, out, args.workers, stream):
@@ -139,6 +140,8 @@ def _main(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     """Add ``demo`` to the CLI's subparsers."""
+    from .options import positive_int
+
     p = sub.add_parser("demo", help="run the paper's studies and write the report to --out",
                        description="Run every study file in --studies into OUT/<study>/ "
                                    "(finished runs are kept, so a second demo only reports), "
@@ -148,7 +151,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--studies", default="studies",
                    help="folder of study files to run (default: studies)")
-    p.add_argument("--workers", type=int, metavar="N", help="worker processes per study")
+    p.add_argument("--workers", type=positive_int, metavar="N", help="worker processes per study")
     p.add_argument("--presets", action="store_true",
                    help="run the core presets only (no studies, no archive)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -12,6 +12,7 @@ __all__ = ["add_parser", "cmd_report"]
 def cmd_report(args: argparse.Namespace) -> int:
     """Handler of ``report``; returns the exit status."""
     from ..report.document import build_report, report_steps
+    from ..common.wording import plural
     from .progress import Progress
 
     progress = Progress(report_steps(args.dir), None if args.quiet else sys.stderr)
@@ -21,8 +22,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     for line in skipped:  # even with --quiet: what is missing is never silent
         print(f"taylor-npc report: skipped: {line}", file=sys.stderr)
     if not args.quiet:
-        print(f"report written to {path.resolve()} ({len(pngs)} figures"
-              + (f", {len(skipped)} item(s) skipped" if skipped else "") + ")")
+        print(f"report written to {path.resolve()} ({plural(len(pngs), 'figure')}"
+              + (f", {plural(len(skipped), 'item')} skipped" if skipped else "") + ")")
     return 1 if skipped else 0
 
 

@@ -18,6 +18,7 @@ import sys
 from typing import Any
 
 from ..common.limits import MAX_RUNS, MAX_SAMPLES, RUN_TIMEOUT_S
+from .options import positive_int
 
 __all__ = ["add_run_parser", "cmd_run", "main"]
 
@@ -35,15 +36,16 @@ def _seconds(text: str) -> float:
     return v
 
 
-def _positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
+def _scheduler(text: str) -> str:
+    """argparse type: a Dask scheduler address, checked without contacting it."""
+    from ..studies.dask_executor import parse_scheduler_address
+
     try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return v
+        parse_scheduler_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -58,18 +60,19 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("study", metavar="STUDY.yaml", help="the study file")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--workers", type=_positive_int, metavar="N",
+    p.add_argument("--workers", type=positive_int, metavar="N",
                    help="local worker processes (default: the study's, else all CPUs)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="Dask distributed scheduler address, e.g. tcp://host:8786")
+    p.add_argument("--scheduler", metavar="ADDRESS", type=_scheduler,
+                   help="Dask distributed scheduler address, SCHEME://HOST:PORT, e.g. "
+                        "tcp://host:8786")
     p.add_argument("--retry-failed", action="store_true",
                    help="run the runs recorded as failed again")
     p.add_argument("--run-timeout", type=_seconds, metavar="S",
                    help="wall-clock limit of one run in seconds, 0 for none (default: the "
                         f"study's executor.run_timeout, else {RUN_TIMEOUT_S:g})")
-    p.add_argument("--max-runs", type=_positive_int, metavar="N",
+    p.add_argument("--max-runs", type=positive_int, metavar="N",
                    help=f"refuse a design of more runs (default: limits.runs, else {MAX_RUNS})")
-    p.add_argument("--max-samples", type=_positive_int, metavar="N",
+    p.add_argument("--max-samples", type=positive_int, metavar="N",
                    help="refuse runs of more samples, (stop - start) / step (default: "
                         f"limits.samples, else {MAX_SAMPLES})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -114,12 +117,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry point with the ``run`` subcommand only."""
-    parser = argparse.ArgumentParser(prog="taylor-npc")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_run_parser(sub)
-    args = parser.parse_args(argv)
+    from . import parse
     from .guard import guarded
 
+    parser = argparse.ArgumentParser(prog="taylor-npc", allow_abbrev=False)
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_run_parser(sub).allow_abbrev = False
+    try:
+        args = parse(parser, argv)
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return guarded(args)
 
 

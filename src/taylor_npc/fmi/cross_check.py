@@ -50,7 +50,7 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -59,7 +59,7 @@ from ..control.errors import TaylorNPCError
 
 __all__ = ["STOP_TIME", "LOOPS", "Package", "loop_signals", "importer_grid",
            "python_reference", "write_package", "generate", "simulate_back", "check",
-           "main", "add_parser"]
+           "collect_fmus", "build_default", "loop_samples"]
 
 #: Length of every cross-check run [s]: with the FMUs' 1 ms default step this is 1000
 #: communication steps, the most fmpy's importer takes before it doubles its interval.
@@ -374,6 +374,9 @@ def write_package(fmu: Path, out: Path, signals: Dict[str, Dict[str, np.ndarray]
         raise CrossCheckError(f"{fmu}: no outputs to compare")
     start = 0.0
     times = importer_grid(md, start, stop_time)
+    if len(times) < 2:
+        raise CrossCheckError(f"{fmu}: stop time {stop_time:g} s is shorter than one "
+                              "communication step of the importer")
     step = float(times[1] - times[0])
 
     inputs: Dict[str, np.ndarray] = {}
@@ -429,12 +432,27 @@ def write_package(fmu: Path, out: Path, signals: Dict[str, Dict[str, np.ndarray]
     return packages
 
 
-def generate(fmus: Sequence[Path], out: Path, stop_time: float = STOP_TIME) -> List[Package]:
-    """Write the cross-check folders of every FMU in ``fmus`` under ``out``."""
+def loop_samples(stop_time: float) -> float:
+    """Samples the core simulator computes for the loops of :data:`LOOPS` over
+    ``stop_time`` (the most of any loop): what :func:`generate` allocates, known before."""
+    from ..control.presets import get as preset
+
+    return max(stop_time / preset(name).Ts for name in LOOPS.values())
+
+
+def generate(fmus: Sequence[Path], out: Path, stop_time: float = STOP_TIME,
+             progress: Optional[Callable[[Path, List[Package]], None]] = None) -> List[Package]:
+    """Write the cross-check folders of every FMU in ``fmus`` under ``out``.
+
+    ``progress(fmu, packages)`` is called after each FMU with the folders written for it.
+    """
     signals = {kind: loop_signals(kind, stop_time) for kind in LOOPS}
     packages: List[Package] = []
     for fmu in fmus:
-        packages += write_package(Path(fmu), Path(out), signals, stop_time=stop_time)
+        written = write_package(Path(fmu), Path(out), signals, stop_time=stop_time)
+        packages += written
+        if progress is not None:
+            progress(Path(fmu), written)
     return packages
 
 
@@ -539,7 +557,8 @@ class CheckReport:
     deviation: Dict[str, float]
 
 
-def check(out: Path, packages: Sequence[Package]) -> CheckReport:
+def check(out: Path, packages: Sequence[Package],
+          progress: Optional[Callable[[Package], None]] = None) -> CheckReport:
     """Simulate every package of this platform back with fmpy and validate the tree.
 
     fmpy's results go to ``results/2.0/cs/<platform>/FMPy/<fmpy version>/taylor-npc/
@@ -547,7 +566,8 @@ def check(out: Path, packages: Sequence[Package]) -> CheckReport:
     ``fmpy.cross_check.validate_result``, found nothing) or ``failed``; then
     ``validate_repo`` checks the FMU folders and every ``passed`` result against its
     reference. A ``c-code`` FMU is compiled by fmpy's build first; FMUs of another
-    platform (win64 on Linux) are validated, not simulated.
+    platform (win64 on Linux) are validated, not simulated. ``progress(package)`` is
+    called after each package simulated back.
     """
     import fmpy
     from fmpy import platform as host_platform
@@ -567,6 +587,8 @@ def check(out: Path, packages: Sequence[Package]) -> CheckReport:
             result = simulate_back(package, Path(work.name))
         except Exception as exc:  # fmpy raises plain Exceptions
             problems.append(f"{folder}: fmpy could not simulate {name}.fmu: {exc}")
+            if progress is not None:
+                progress(package)
             continue
         reference = _read_csv(folder / f"{name}_ref.csv")
         opts = read_ref_opt_file(str(folder / f"{name}_ref.opt"))
@@ -584,13 +606,28 @@ def check(out: Path, packages: Sequence[Package]) -> CheckReport:
         (res_dir / ("passed" if problem is None else "failed")).touch()
         if problem is not None:
             problems.append(f"{res_dir}: {problem}")
+        if progress is not None:
+            progress(package)
     work.cleanup()
     fmu_count, result_count, repo_problems = validate_repo(str(out))
     return CheckReport(repo_problems + problems, fmu_count, result_count, deviation)
 
 
-# ---------------------------------------------------------------------------- CLI
-def _collect(paths: Sequence[Path]) -> List[Path]:
+def simulated_here(packages: Sequence[Package]) -> List[Package]:
+    """The packages :func:`check` simulates on this machine (this platform, c-code)."""
+    from fmpy import platform as host_platform
+
+    return [p for p in packages if p.platform in (host_platform, "c-code")]
+
+
+def collect_fmus(paths: Sequence[Path]) -> List[Path]:
+    """The FMU files named by ``paths`` (files, or folders of ``*.fmu``).
+
+    Raises
+    ------
+    FileNotFoundError
+        With one line naming a path that is neither, or when no FMU is found.
+    """
     fmus: List[Path] = []
     for path in paths:
         path = Path(path)
@@ -605,7 +642,7 @@ def _collect(paths: Sequence[Path]) -> List[Path]:
     return fmus
 
 
-def _build_default(dest: Path) -> List[Path]:
+def build_default(dest: Path) -> List[Path]:
     """The light pythonfmu FMUs (``--light``: the self-contained ones exceed the
     cross-check's 10 MB) and the native FMUs (win64 too where mingw-w64 is)."""
     import importlib.util
@@ -615,63 +652,3 @@ def _build_default(dest: Path) -> List[Path]:
     names = [n for n in ADAPTERS if n != "NmpcController" or importlib.util.find_spec("casadi")]
     return (build_all(dest / "python", names, light=True) +
             build_all(dest / "native", native=True))
-
-
-def _run(args) -> int:
-    import tempfile
-
-    with tempfile.TemporaryDirectory(prefix="npc_xc_") as tmp:
-        fmus = _collect(args.fmus) if args.fmus else _build_default(Path(tmp))
-        try:
-            packages = generate(fmus, args.out, args.stop_time)
-        except OSError as exc:
-            raise CrossCheckError(f"cannot write the packages into {args.out}: {exc}") from None
-        for package in packages:
-            print(f"wrote {package.path}")
-    if args.no_check:
-        return 0
-    report = check(args.out, packages)
-    for folder, value in sorted(report.deviation.items()):
-        print(f"simulated back by fmpy: {Path(folder).relative_to(args.out)}: max deviation "
-              f"from the reference {value:.3g} (relative to max(1, |y_ref|))")
-    print(f"fmpy validate_vendor_repo: {report.fmu_count} FMU folders, "
-          f"{report.result_count} results, {len(report.problems)} problems")
-    for problem in report.problems:
-        print(f"problem: {problem}", file=sys.stderr)
-    return 1 if report.problems else 0
-
-
-def add_parser(sub) -> None:
-    """Register ``taylor-npc cross-check``."""
-    p = sub.add_parser(
-        "cross-check", help="write FMI Cross-Check packages of the FMUs and check them",
-        description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, required=True,
-                   help="vendor tree to write (fmus/2.0/cs/<platform>/taylor-npc/...)")
-    p.add_argument("--fmus", type=Path, nargs="+",
-                   help="FMU files or folders (default: build the light pythonfmu FMUs "
-                        "and the native FMUs)")
-    p.add_argument("--stop-time", type=float, default=STOP_TIME,
-                   help=f"StopTime of every run [s] (default {STOP_TIME:g})")
-    p.add_argument("--no-check", action="store_true",
-                   help="only write the packages (no fmpy simulation and validation)")
-    p.set_defaults(func=_run)
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``python -m taylor_npc.fmi.cross_check``: the same as ``taylor-npc cross-check``."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="cross-check")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_parser(sub)
-    args = parser.parse_args(["cross-check", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except (TaylorNPCError, FileNotFoundError) as exc:
-        print(f"taylor-npc cross-check: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

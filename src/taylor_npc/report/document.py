@@ -34,6 +34,7 @@ import numpy as np
 
 from ..archive import runs as archive
 from ..common.records import unjson_float
+from ..common.wording import plural
 from .signals import LEGACY_PARAMETERS, UNITS, canonical_parameters, kind_of, plot_signals
 
 __all__ = ["StudyIndex", "load_index", "study_dirs", "build_report", "report_steps",
@@ -129,6 +130,31 @@ class UnreadableIndex(Exception):
 
 _RUN_KEYS = {"id": str, "status": str, "file": str}
 
+#: Deepest nesting of arrays and objects a ``manifest.json`` may have; the runner
+#: writes 4 (runs[i].metrics.name), a study's metric specs a few more.
+MAX_MANIFEST_DEPTH = 32
+
+
+def json_depth(text: str) -> int:
+    """Deepest nesting of ``[`` and ``{`` in a JSON text, found without recursion.
+
+    Brackets inside strings do not count (a string runs from an unescaped ``"`` to the
+    next one). The text need not be valid JSON: this only bounds what
+    :func:`json.loads`, which recurses once per level, would be asked to do.
+    """
+    depth = deepest = 0
+    for m in _JSON_TOKENS.finditer(text):
+        c = m.group()
+        if c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif c in "]}":
+            depth -= 1
+    return deepest
+
+
+_JSON_TOKENS = re.compile(r'"(?:[^"\\]|\\.)*"?|[\[\]{}]')
+
 
 def load_index(study_dir: str | Path, problems: list[str] | None = None) -> StudyIndex:
     """Read a study folder's ``manifest.json`` and the ``run`` record of each run file.
@@ -149,7 +175,12 @@ def load_index(study_dir: str | Path, problems: list[str] | None = None) -> Stud
     problems = problems if problems is not None else []
     mpath = study_dir / "manifest.json"
     try:
-        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+        text = mpath.read_text(encoding="utf-8")
+        depth = json_depth(text)
+        if depth > MAX_MANIFEST_DEPTH:  # json.loads recurses: refuse before it does
+            raise ValueError(f"nested {depth} levels deep, more than the "
+                             f"{MAX_MANIFEST_DEPTH} a study index can have")
+        manifest = json.loads(text)
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise UnreadableIndex(f"{mpath}: cannot read the study index: "
                               f"{getattr(exc, 'strerror', None) or exc}") from None
@@ -564,8 +595,8 @@ def build_report(root: str | Path, out: str | Path | None = None,
     n_failed = sum(r["status"] == "failed" for s in studies for r in s.runs)
     n_pending = sum(r["status"] == "pending" for s in studies for r in s.runs)
     md = [f"# Study report: {root.resolve().name}", "",
-          f"Written by `taylor-npc report` from the archive alone: {len(studies)} "
-          f"stud{'y' if len(studies) == 1 else 'ies'}, {n_ok} runs ok, {n_failed} failed"
+          f"Written by `taylor-npc report` from the archive alone: "
+          f"{plural(len(studies), 'study')}, {plural(n_ok, 'run')} ok, {n_failed} failed"
           + (f", {n_pending} not run yet" if n_pending else "") + ". "
           "Numbers are rounded to 4 significant digits; `summary.csv` of each study has "
           "them in full.", ""]
@@ -587,7 +618,7 @@ def build_report(root: str | Path, out: str | Path | None = None,
         m = st.manifest
         description = " ".join(str(m.get("description") or "").split())
         md += [f"### {st.name}", ""] + ([description, ""] if description else []) + [
-               f"Folder `{os.path.relpath(st.dir, out)}/`: {len(st.runs)} runs, "
+               f"Folder `{os.path.relpath(st.dir, out)}/`: {plural(len(st.runs), 'run')}, "
                + ", ".join(f"{v} {k}" for k, v in m.get("counts", {}).items()) + ".", ""]
         if st.metrics:
             md += ["Metrics: " + "; ".join(

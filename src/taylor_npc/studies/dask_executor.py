@@ -17,7 +17,7 @@ from .execute import Outcome, RunTask, execute_run, record_died
 from .local_executor import one_blas_thread
 from .workers import StorageFault, set_parent_death_signal
 
-__all__ = ["connect_dask", "run_dask", "execute_run_limited"]
+__all__ = ["connect_dask", "parse_scheduler_address", "run_dask", "execute_run_limited", "SCHEMES"]
 
 
 def execute_run_limited(task: RunTask, timeout: float) -> Outcome:
@@ -91,8 +91,66 @@ def _quiet_distributed() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
+#: Address schemes a scheduler may be reached by from another process (``inproc://``
+#: exists only inside one process; ``ucx://`` needs the separate ``distributed-ucxx``).
+SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+def _schemes() -> tuple[str, ...]:
+    import importlib.util
+
+    return SCHEMES + (("ucx",) if importlib.util.find_spec("distributed_ucxx") else ())
+
+
+def parse_scheduler_address(address: str) -> tuple[str, str, int]:
+    """``SCHEME://HOST:PORT`` (the scheme defaults to tcp) as its three parts.
+
+    Checked without contacting anything, so a malformed address is refused at once.
+
+    Raises
+    ------
+    ValueError
+        With one line saying what is wrong and what is expected.
+    """
+    import re
+
+    expected = f"expected SCHEME://HOST:PORT with SCHEME one of {', '.join(_schemes())}"
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in _schemes():
+        why = (" (ucx needs the package distributed-ucxx)" if scheme == "ucx" else
+               " (an inproc address exists only inside one process)" if scheme == "inproc"
+               else "")
+        raise ValueError(f"unsupported scheme {scheme!r}{why}; {expected}")
+    m = re.fullmatch(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([0-9]{1,5})", rest)
+    if m is None:
+        raise ValueError(f"{rest!r} is not HOST:PORT; {expected}")
+    host, port = m.group(1).strip("[]"), int(m.group(2))
+    if not 1 <= port <= 65535:
+        raise ValueError(f"port {port} is outside 1..65535")
+    return scheme, host, port
+
+
 def connect_dask(scheduler: str, timeout_s: float = 5.0) -> Any:
-    """A Dask client, or :class:`ExecutorError` with one line after ``timeout_s``."""
+    """A Dask client, or :class:`ExecutorError` with one line.
+
+    A malformed address (:func:`parse_scheduler_address`), a host that does not resolve
+    and a port where nothing listens are refused at once; a scheduler that accepts the
+    connection but does not answer, after ``timeout_s``.
+    """
+    import socket
+
+    try:
+        scheme, host, port = parse_scheduler_address(scheduler)
+    except ValueError as exc:
+        raise ExecutorError(f"Dask scheduler address {scheduler!r}: {exc}") from None
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass  # distributed would retry a refused connection for the whole timeout
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        raise ExecutorError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from None
     _quiet_distributed()
     from distributed import Client
 

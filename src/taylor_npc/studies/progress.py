@@ -7,6 +7,7 @@ import math
 import time
 from typing import IO, Any
 
+from ..common.wording import plural
 from .index import SUMMARY, StudyOutcome, summary_columns
 from .schema import Study
 
@@ -43,7 +44,7 @@ class Progress:
         filled = int(width * finished / self.total) if self.total else width
         bar = "#" * filled + "-" * (width - filled)
         eta_s = "--:--" if not math.isfinite(eta) else f"{int(eta) // 60:d}:{int(eta) % 60:02d}"
-        line = (f"[{bar}] {finished}/{self.total} runs done, {self.failed} failed, "
+        line = (f"[{bar}] {finished}/{plural(self.total, 'run')} done, {self.failed} failed, "
                 f"{rate:.2f} runs/s, ETA {eta_s}")
         self._printed_done = self.done == todo
         if self.tty:
@@ -99,7 +100,7 @@ def summary_table(study: Study, outcome: StudyOutcome) -> str:
         rows.append(row)
     cols = ["run", "status"] + varying + metric_names + (["error"] if outcome.n_failed else [])
     text = format_table(rows, cols)
-    text += (f"\n{len(outcome.runs)} runs: {outcome.n_ok} ok, {outcome.n_failed} failed; "
+    text += (f"\n{plural(len(outcome.runs), 'run')}: {outcome.n_ok} ok, {outcome.n_failed} failed; "
              f"{outcome.executed} executed now in {outcome.wall_s:.1f} s. "
              f"Results in {outcome.out_dir}/{SUMMARY}")
     return text

@@ -25,6 +25,7 @@ from typing import IO, Any
 from ..archive import runs as archive
 from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunResult, canonical_json
+from ..common.wording import plural
 from ..fmi.description import fmu_model_description
 from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
@@ -233,7 +234,8 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                     raise  # otherwise the error on its way out says what happened
         progress.update(True, final=True)
     elif stream is not None:
-        stream.write(f"nothing to run: all {len(plan)} runs of {study.name!r} are in "
+        stream.write(f"nothing to run: {'the' if len(plan) == 1 else 'all'} "
+                     f"{plural(len(plan), 'run')} of {study.name!r} {'is' if len(plan) == 1 else 'are'} in "
                      f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
                      " failed; --retry-failed runs those again)\n")
     return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
