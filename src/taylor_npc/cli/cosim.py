@@ -58,6 +58,7 @@ def add_system_arguments(p: argparse.ArgumentParser, out_help: str, set_help: st
     p.add_argument("--fmus", choices=("python", "native"), default=None,
                    help="run the pythonfmu FMUs or their native C twins (default: the file's "
                         "fmus key, else python)")
+    p.set_defaults(out_is_file=True)
 
 
 def print_system_error(system: str, exc: Exception) -> int:

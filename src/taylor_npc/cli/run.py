@@ -4,11 +4,13 @@
 also runs on its own: ``python -m taylor_npc.cli.run run STUDY.yaml --out DIR``.
 
 Exit status: 0 every run ok; 1 the study finished with failed runs (each recorded with
-its reason), or a write to the output folder failed during the study (disk full,
-read-only: one line naming the path and the error; the runs not written stay pending);
-2 an invalid study file or option (nothing written), an unusable output folder or an
-unreachable Dask scheduler; 130 interrupted by SIGINT, SIGTERM or SIGHUP (finished
-runs are kept, the runs in flight stay pending, the same command resumes).
+its reason), or a write to the output folder or the FMU extraction cache failed during
+the study (disk full, read-only: one line naming the path and the error; the runs not
+written stay pending); 2 an invalid study file or option (nothing written), an
+unusable output folder (not a folder, locked, a path too long, runs of another study
+without ``--allow-other-studies``) or an unreachable Dask scheduler; 130 interrupted by
+SIGINT, SIGTERM or SIGHUP in any phase (finished runs are kept, the runs in flight stay
+pending, the same command resumes).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def _scheduler(text: str) -> str:
     return text
 
 
-EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED_RUNS, EXIT_USAGE = 0, 1, 2
 
 
 def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -75,6 +77,9 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--max-samples", type=positive_int, metavar="N",
                    help="refuse runs of more samples, (stop - start) / step (default: "
                         f"limits.samples, else {MAX_SAMPLES})")
+    p.add_argument("--allow-other-studies", action="store_true",
+                   help="add this study's runs to a DIR that holds runs of another study "
+                        "(refused otherwise)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
     return p
@@ -84,8 +89,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Handler of ``run``; returns the exit status."""
     from ..studies.runner import (ExecutorError, StorageError, StudyDirError, run_study,
                                   summary_table)
+    from ..common.interrupts import reached
     from ..studies.schema import StudyError, load_study
 
+    reached("validation")
     try:
         study = load_study(args.study, max_runs=args.max_runs, max_samples=args.max_samples)
     except StudyError as exc:
@@ -98,7 +105,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         outcome = run_study(study, args.out, workers=args.workers, scheduler=args.scheduler,
                             retry_failed=args.retry_failed,
                             stream=None if args.quiet else sys.stderr,
-                            run_timeout=args.run_timeout)
+                            run_timeout=args.run_timeout,
+                            allow_other_studies=args.allow_other_studies)
     except (StudyDirError, ExecutorError) as exc:
         print(f"taylor-npc run: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -106,28 +114,22 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"taylor-npc run: cannot write {exc}; the runs not written stay pending, "
               "run the same command again once this is fixed", file=sys.stderr)
         return EXIT_FAILED_RUNS
-    except KeyboardInterrupt as exc:
-        why = f" ({exc.args[0]})" if exc.args else ""
-        print(f"\ninterrupted{why}: finished runs are kept; runs in flight stay pending; "
-              "run the same command to resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
     print(summary_table(study, outcome))
     return EXIT_FAILED_RUNS if outcome.n_failed else EXIT_OK
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point with the ``run`` subcommand only."""
-    from . import parse
-    from .guard import guarded
-
+def _run_only_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="taylor-npc", allow_abbrev=False)
     sub = parser.add_subparsers(dest="command", required=True)
     add_run_parser(sub).allow_abbrev = False
-    try:
-        args = parse(parser, argv)
-    except SystemExit as exc:
-        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    return guarded(args)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry point with the ``run`` subcommand only."""
+    from . import run_cli
+
+    return run_cli(_run_only_parser, argv)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from typing import IO, Any
 from ..archive import runs as archive
 from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunResult, canonical_json
+from ..common.paths import path_problem, short_path
 from ..common.wording import plural
 from ..fmi.description import fmu_model_description
 from .dask_executor import connect_dask, execute_run_limited, run_dask
@@ -38,6 +39,7 @@ from .plan import PlannedRun, fmu_hashes, plan_runs, run_id
 from .progress import Progress, summary_table
 from .schema import Study
 from .workers import StorageFault
+from ..common.interrupts import reached, restore_signals, stop_signals_interrupt
 
 __all__ = ["PlannedRun", "RunTask", "StudyOutcome", "plan_runs", "run_id", "run_study",
            "execute_run", "execute_run_limited", "summary_table", "StudyDirError",
@@ -52,6 +54,7 @@ def run_study(
     retry_failed: bool = False,
     stream: IO[str] | None = sys.stderr,
     run_timeout: float | None = None,
+    allow_other_studies: bool = False,
 ) -> StudyOutcome:
     """Run every unfinished run of a study and archive it in ``out_dir``.
 
@@ -75,6 +78,9 @@ def run_study(
     run_timeout : float, optional
         Wall-clock seconds per run, 0 for no limit; default the study's
         ``executor.run_timeout``, else :data:`taylor_npc.common.limits.RUN_TIMEOUT_S`.
+    allow_other_studies : bool
+        Run even when ``out_dir`` holds runs of another study (another ``study:`` name);
+        refused otherwise. Runs of an earlier version of this study are always allowed.
 
     Returns
     -------
@@ -83,7 +89,8 @@ def run_study(
     Raises
     ------
     StudyDirError
-        The folder cannot be used (found before any run: nothing is run).
+        The folder cannot be used (not a folder, a path too long, locked by another
+        runner, runs of another study): found before any run, nothing is run.
     ExecutorError
         The Dask scheduler does not answer (found before anything is written).
     StorageError
@@ -96,33 +103,42 @@ def run_study(
     timeout = float(run_timeout if run_timeout is not None
                     else study.executor.get("run_timeout", RUN_TIMEOUT_S))
     scheduler = scheduler or study.executor.get("scheduler")
-    plan = plan_runs(study)
-    client = connect_dask(scheduler) if scheduler else None  # before anything is written
+    previous = stop_signals_interrupt()  # a library caller gets them as Ctrl-C too
+    try:
+        reached("planning")
+        plan = plan_runs(study)
+        client = connect_dask(scheduler) if scheduler else None  # before anything is written
+    except BaseException:
+        restore_signals(previous)
+        raise
+    lock = None
     try:
         runs_dir = _prepare_dir(out_dir)
         lock = OutputLock(out_dir)
-    except BaseException:
-        if client is not None:
-            client.close()
-        raise
-    previous = _stop_signals_interrupt()
-    try:
         try:
             return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
-                               retry_failed, stream, timeout, t_start)
+                               retry_failed, stream, timeout, t_start, allow_other_studies)
         except OSError as exc:
             raise StorageError(_os_error_line(exc, out_dir)) from None
         except StorageFault as exc:
             raise StorageError(str(exc)) from None
     finally:
-        _restore_signals(previous)
-        lock.release()
-        if client is not None:
-            client.close()
+        try:
+            if lock is not None:
+                lock.release()
+            if client is not None:
+                client.close()
+        finally:
+            restore_signals(previous)
 
 
 def _os_error_line(exc: OSError, fallback: Path) -> str:
     return f"{exc.filename or fallback}: {exc.strerror or exc}"
+
+
+#: Bytes of the longest name written under DIR/runs/: ``.tmp-<id>.mcap.XXXXXXXX`` while a
+#: run file is written, ``<id>.mcap.unreadable`` (ids are 20 hex digits), with room.
+DEEPEST_RUN_FILE = 64
 
 
 def _prepare_dir(out_dir: Path) -> Path:
@@ -134,10 +150,13 @@ def _prepare_dir(out_dir: Path) -> Path:
         With one line naming the path and the OS error.
     """
     runs_dir = out_dir / RUNS_SUBDIR
-    for p in [*reversed(out_dir.parents), out_dir, runs_dir]:
-        if p.exists() and not p.is_dir():
-            raise StudyDirError(f"{p} exists and is not a folder")
+    problem = path_problem(runs_dir, deepest=DEEPEST_RUN_FILE)
+    if problem is not None:
+        raise StudyDirError(f"{short_path(out_dir)}: {problem}")
     try:
+        for p in [*reversed(out_dir.parents), out_dir, runs_dir]:
+            if p.exists() and not p.is_dir():
+                raise StudyDirError(f"{p} exists and is not a folder")
         runs_dir.mkdir(parents=True, exist_ok=True)
         for d in (out_dir, runs_dir):
             probe = d / f"{archive.TMP_PREFIX}probe-{os.getpid()}"
@@ -149,45 +168,27 @@ def _prepare_dir(out_dir: Path) -> Path:
     return runs_dir
 
 
-class _Stop(KeyboardInterrupt):
-    """SIGTERM or SIGHUP, handled like Ctrl-C."""
-
-
-def _stop_signals_interrupt() -> dict[int, Any]:
-    """SIGTERM and SIGHUP raise KeyboardInterrupt in the runner (main thread only)."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-
-    def handler(signum: int, frame: Any) -> None:
-        raise _Stop(signal.Signals(signum).name)
-
-    previous = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        previous[sig] = signal.signal(sig, handler)
-    return previous
-
-
-def _restore_signals(previous: dict[int, Any]) -> None:
-    import signal
-
-    for sig, h in previous.items():
-        signal.signal(sig, h)
-
-
 def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: Path,
                 lock: OutputLock, client: Any, workers: int | None, retry_failed: bool,
-                stream: IO[str] | None, timeout: float, t_start: float) -> StudyOutcome:
+                stream: IO[str] | None, timeout: float, t_start: float,
+                allow_other_studies: bool) -> StudyOutcome:
+    finished = scan_finished(runs_dir)
+    foreign = sorted(set(finished) - {r.id for r in plan})
+    others = _other_studies(study, runs_dir, foreign)
+    if others and not allow_other_studies:  # before anything of this study is written
+        names = ", ".join(repr(n) for n in sorted(set(others.values())))
+        raise StudyDirError(f"{out_dir} holds {plural(len(others), 'run')} of another study "
+                            f"({names}); use another --out, or --allow-other-studies to "
+                            "add this study's runs beside them")
+    if foreign and stream is not None:
+        stream.write(f"note: {runs_dir} also holds {plural(len(foreign), 'run')} that "
+                     f"{'is' if len(foreign) == 1 else 'are'} not part of this study"
+                     + (f" ({len(others)} of another study)" if others else
+                        " (of an earlier version of it)")
+                     + "; they are kept and left out of its index\n")
     study_copy = out_dir / "study.yaml"
     if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
         atomic_write_text(study_copy, study.text)
-    finished = scan_finished(runs_dir)
-    foreign = set(finished) - {r.id for r in plan}
-    if foreign and stream is not None:
-        stream.write(f"note: {runs_dir} also holds {len(foreign)} runs that are not part of "
-                     f"this study; they are kept and left out of its index\n")
     entries: dict[str, dict[str, Any]] = {}
     todo: list[PlannedRun] = []
     for r in plan:
@@ -211,6 +212,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
     progress = Progress(len(plan), len(plan) - len(todo), stream)
     workers = workers or study.executor.get("workers") or os.cpu_count() or 1
     if tasks:
+        reached("pool")
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
         last_index = time.monotonic()
@@ -228,6 +230,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
             clean = True
         finally:
             try:
+                reached("index")
                 write_index(study, out_dir, ordered())
             except OSError:
                 if clean:
@@ -239,6 +242,23 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                      f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
                      " failed; --retry-failed runs those again)\n")
     return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
+
+
+def _other_studies(study: Study, runs_dir: Path, ids: list[str]) -> dict[str, str]:
+    """Of the runs ``ids`` in ``runs_dir``, those of a study with another name: id -> name.
+
+    A run of this study's name that is not in its plan is from an earlier version of
+    it (a value taken out of the design): not foreign in the sense that matters here.
+    """
+    out = {}
+    for i in ids:
+        try:
+            name = archive.read_run_metadata(runs_dir / f"{i}.mcap").get("study", {}).get("name")
+        except Exception:  # noqa: BLE001 - scan_finished read it a moment ago
+            name = None
+        if name != study.name:
+            out[i] = str(name) if name else "unknown"
+    return out
 
 
 def _metrics_from_file(study: Study, path: Path, status: str) -> dict[str, float]:
