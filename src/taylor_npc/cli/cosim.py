@@ -77,23 +77,41 @@ def print_system_error(system: str, exc: Exception) -> int:
 
 
 def simulate_to_mcap(system_path: Path, out: Path, overrides: dict[str, Any], stop: float | None = None,
-                     fmus: str | None = None):
-    """Validate, run and archive; returns the :class:`~taylor_npc.cosim.master.CosimResult`."""
+                     fmus: str | None = None, max_samples: int | None = None,
+                     max_substeps: int | None = None):
+    """Validate, run and archive; returns the :class:`~taylor_npc.cosim.master.CosimResult`.
+
+    The run's samples and its controllers' samples times observer sub-steps are
+    checked against ``max_samples`` and ``max_substeps`` (default
+    :mod:`taylor_npc.common.limits`) before anything runs, as ``taylor-npc run`` does.
+    """
     from ..archive.runs import provenance, write_run
-    from ..common.limits import MAX_SAMPLES
+    from ..common.interrupts import last_interrupt, received
+    from ..common.limits import MAX_SAMPLES, MAX_SUBSTEPS
     from ..fmi.description import fmu_model_description, fmu_sha256
     from ..cosim.master import run_system
-    from ..cosim.system import load_system
+    from ..cosim.system import cost_problems, load_system
 
-    spec = load_system(system_path, overrides, fmus)
-    if stop is not None:
+    max_samples = max_samples or MAX_SAMPLES
+    max_substeps = max_substeps or MAX_SUBSTEPS
+    if stop is None:
+        spec = load_system(system_path, overrides, fmus, max_samples, max_substeps)
+    else:  # the file's own stop is not what runs: judge the costs at --stop instead
+        spec = load_system(system_path, overrides, fmus, max_samples=2**62,
+                           max_substeps=2**62)
         if not stop > spec.start:
             raise ValueError(f"--stop {stop:g}: must be greater than the start time "
                              f"{spec.start:g} s of {system_path}")
-        if (stop - spec.start) / spec.step > MAX_SAMPLES:
+        if (stop - spec.start) / spec.step > max_samples:
             raise ValueError(f"--stop {stop:g}: {(stop - spec.start) / spec.step:.6g} samples "
-                             f"of {spec.step:g} s, the limit is {MAX_SAMPLES}")
+                             f"of {spec.step:g} s, the limit is {max_samples} (raise it with "
+                             "--max-samples)")
+        for _, msg in cost_problems(spec, stop, max_substeps):
+            raise ValueError(f"--stop {stop:g}: {msg}")
+    signals_before = received()
     res = run_system(spec, stop=stop)
+    if received() != signals_before:  # swallowed by an in-process FMU: not the run's failure
+        raise last_interrupt()
     fmus = {name: c.fmu for name, c in spec.components.items()}
     meta = {
         "run": {
@@ -118,7 +136,8 @@ def _main(args: argparse.Namespace) -> int:
     try:
         overrides = parse_assignments(args.set or [])
         check_out_file(Path(args.out))
-        res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop, args.fmus)
+        res = simulate_to_mcap(Path(args.system), Path(args.out), overrides, args.stop, args.fmus,
+                               args.max_samples, args.max_substeps)
     except ValueError as exc:  # SystemFileError, AlgebraicLoopError, a bad --set
         return print_system_error(args.system, exc)
     except OSError as exc:
@@ -139,7 +158,7 @@ def _main(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     """Add ``simulate`` to the CLI's subparsers."""
-    from .options import add_stop_argument
+    from .options import add_limit_arguments, add_stop_argument
 
     p = sub.add_parser("simulate", help="co-simulate a system file and write one MCAP file",
                        description="Load the FMUs of a system file (docs/systems.md), "
@@ -149,6 +168,7 @@ def add_parser(sub) -> None:
                                    "failed (what was simulated is kept), 2 on a bad file.")
     add_system_arguments(p, "MCAP file to write", "override a parameter (repeatable)")
     add_stop_argument(p, "stop time, s (default: the system file's experiment.stop)")
+    add_limit_arguments(p)
     p.set_defaults(func=_main)
 
 

@@ -15,7 +15,8 @@ import argparse
 import math
 import sys
 
-__all__ = ["add_stop_argument", "add_alias", "finite", "positive_int", "DEPRECATED_ALIASES"]
+__all__ = ["add_stop_argument", "add_limit_arguments", "add_alias", "finite", "positive_int",
+           "DEPRECATED_ALIASES"]
 
 #: old option -> the option that replaces it (kept for one release), on every command
 #: that has the new one
@@ -74,3 +75,20 @@ def add_stop_argument(p: argparse.ArgumentParser, help: str, default: float | No
     for old, new in DEPRECATED_ALIASES.items():
         if new == "--stop":
             add_alias(p, old, new, type=finite)
+
+
+def add_limit_arguments(p: argparse.ArgumentParser, study: bool = False) -> None:
+    """``--max-samples N`` and ``--max-substeps N``: the cost limits of one run
+    (:mod:`taylor_npc.common.limits`); ``study``: a study's ``limits:`` key sets them too."""
+    from ..common.limits import MAX_SAMPLES, MAX_SUBSTEPS
+
+    def default(key: str, value: int) -> str:
+        return f"default: limits.{key}, else {value}" if study else f"default {value}"
+
+    p.add_argument("--max-samples", type=positive_int, metavar="N",
+                   help="refuse runs of more samples, (stop - start) / step "
+                        f"({default('samples', MAX_SAMPLES)})")
+    p.add_argument("--max-substeps", type=positive_int, metavar="N",
+                   help="refuse runs whose sampled controllers compute more samples times "
+                        "observer sub-steps (these grow with theta Ts, or are set by "
+                        f"observer_substeps; {default('substeps', MAX_SUBSTEPS)})")

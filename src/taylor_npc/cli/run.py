@@ -19,8 +19,8 @@ import argparse
 import sys
 from typing import Any
 
-from ..common.limits import MAX_RUNS, MAX_SAMPLES, RUN_TIMEOUT_S
-from .options import positive_int
+from ..common.limits import MAX_RUNS, RUN_TIMEOUT_S
+from .options import add_limit_arguments, positive_int
 
 __all__ = ["add_run_parser", "cmd_run", "main"]
 
@@ -74,9 +74,7 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
                         f"study's executor.run_timeout, else {RUN_TIMEOUT_S:g})")
     p.add_argument("--max-runs", type=positive_int, metavar="N",
                    help=f"refuse a design of more runs (default: limits.runs, else {MAX_RUNS})")
-    p.add_argument("--max-samples", type=positive_int, metavar="N",
-                   help="refuse runs of more samples, (stop - start) / step (default: "
-                        f"limits.samples, else {MAX_SAMPLES})")
+    add_limit_arguments(p, study=True)
     p.add_argument("--allow-other-studies", action="store_true",
                    help="add this study's runs to a DIR that holds runs of another study "
                         "(refused otherwise)")
@@ -94,7 +92,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     reached("validation")
     try:
-        study = load_study(args.study, max_runs=args.max_runs, max_samples=args.max_samples)
+        study = load_study(args.study, max_runs=args.max_runs, max_samples=args.max_samples,
+                           max_substeps=args.max_substeps)
     except StudyError as exc:
         for line in exc.errors:
             print(line, file=sys.stderr)

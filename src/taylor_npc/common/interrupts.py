@@ -23,7 +23,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Stop", "stop_signals_interrupt", "restore_signals", "reached", "PHASE_GATE"]
+__all__ = ["Stop", "stop_signals_interrupt", "restore_signals", "reached", "received",
+           "last_interrupt",
+           "PHASE_GATE"]
 
 PHASE_GATE = "TAYLOR_NPC_PHASE_GATE"
 
@@ -32,12 +34,37 @@ class Stop(KeyboardInterrupt):
     """SIGTERM or SIGHUP, handled like Ctrl-C; ``args[0]`` is the signal's name."""
 
 
+#: Signals received while the handlers were installed, in order (names).
+_RECEIVED: list[str] = []
+
+
+def received() -> int:
+    """How many of the signals handled here have arrived so far.
+
+    An interruption can be swallowed on its way: the :class:`KeyboardInterrupt` raised
+    inside an in-process pythonfmu FMU's ``doStep`` becomes that FMU's error and the
+    master ends the run as failed. A caller compares this count before and after such a
+    call and treats the call as interrupted, not failed, when it changed.
+    """
+    return len(_RECEIVED)
+
+
+def last_interrupt() -> KeyboardInterrupt:
+    """The exception of the last signal received (:class:`Stop`, or a plain Ctrl-C)."""
+    name = _RECEIVED[-1] if _RECEIVED else "SIGINT"
+    return KeyboardInterrupt() if name == "SIGINT" else Stop(name)
+
+
 def _raise_stop(signum: int, frame: Any) -> None:
-    raise Stop(signal.Signals(signum).name)
+    name = signal.Signals(signum).name
+    _RECEIVED.append(name)
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt  # as Python's own handler: the message names no signal
+    raise Stop(name)
 
 
 def stop_signals_interrupt() -> dict[int, Any]:
-    """Make SIGTERM and SIGHUP raise :class:`Stop` (main thread only; else no-op).
+    """Make SIGTERM and SIGHUP raise :class:`Stop`, and count Ctrl-C (main thread only).
 
     Returns
     -------
@@ -47,7 +74,9 @@ def stop_signals_interrupt() -> dict[int, Any]:
     if threading.current_thread() is not threading.main_thread():
         return {}
     previous = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        if sig == signal.SIGINT and signal.getsignal(sig) is not signal.default_int_handler:
+            continue  # Ctrl-C ignored or handled by the host program: leave it so
         previous[sig] = signal.signal(sig, _raise_stop)
     return previous
 

@@ -28,7 +28,7 @@ import numpy as np
 from .arm_model import ArmModel, ArmParameters
 from .errors import NonFiniteError, ParameterError, SingularMatrixError, require_finite, require_positive
 
-__all__ = ["riccati_S", "observer_gain", "GauthierObserver", "INTERPOLATIONS"]
+__all__ = ["riccati_S", "observer_gain", "substeps_needed", "GauthierObserver", "INTERPOLATIONS"]
 
 #: How the measurement is reconstructed between samples (docs/derivation.md, section 7).
 INTERPOLATIONS = ("linear", "cubic")
@@ -50,6 +50,16 @@ def observer_gain(theta: float) -> np.ndarray:
     """``S_i^-1 C_i^T`` (2-vector), the correction gain of (33)."""
     S = riccati_S(theta)
     return np.linalg.solve(S, C_i.T).ravel()
+
+
+def substeps_needed(theta: float, dt: float, fixed: float = 0) -> float:
+    """RK4 sub-steps of (33) over a sample of ``dt``: ``fixed`` if > 0, else the fewest
+    with ``theta dt / n <= 0.25``; a float, ``inf`` when ``theta dt`` overflows, so
+    that the cost of a run can be judged before anything runs (common/limits.py)."""
+    if fixed > 0:
+        return float(fixed)
+    x = theta * dt / 0.25
+    return max(1.0, float(math.ceil(x))) if math.isfinite(x) else math.inf
 
 
 class GauthierObserver:
@@ -106,9 +116,7 @@ class GauthierObserver:
 
     def substeps(self, dt: float) -> int:
         """RK4 sub-steps over ``dt``: ``observer_substeps`` if set, else ``theta dt / n <= 0.25``."""
-        if self.fixed_substeps:
-            return self.fixed_substeps
-        return max(1, math.ceil(self.theta * dt / 0.25))
+        return int(substeps_needed(self.theta, dt, self.fixed_substeps))
 
     @staticmethod
     def measurement_polynomial(y_hist: Sequence[Sequence[float]], interpolation: str = "linear"):

@@ -39,7 +39,7 @@ from typing import Any
 
 import jsonschema
 
-from ..common.limits import MAX_SAMPLES
+from ..common.limits import MAX_SAMPLES, MAX_SUBSTEPS, controller_work
 from ..common.yaml_marks import (YamlFileError, first_nonfinite, format_path, load_yaml_with_marks,
                                  read_yaml_text)
 
@@ -50,6 +50,7 @@ __all__ = [
     "SystemSpec",
     "load_system",
     "system_from_dict",
+    "cost_problems",
     "find_fmu",
 ]
 
@@ -190,7 +191,8 @@ def _schema_message(err: jsonschema.ValidationError) -> str:
 
 
 def load_system(path: str | Path, overrides: dict[str, Any] | None = None,
-                fmus: str | None = None) -> SystemSpec:
+                fmus: str | None = None, max_samples: int = MAX_SAMPLES,
+                max_substeps: int = MAX_SUBSTEPS) -> SystemSpec:
     """Read and validate a system file.
 
     Parameters
@@ -201,6 +203,9 @@ def load_system(path: str | Path, overrides: dict[str, Any] | None = None,
         study's parameters are checked against the FMUs like the file's own.
     fmus : {"python", "native"}, optional
         The twins to run, in place of the file's ``fmus`` key.
+    max_samples, max_substeps : int
+        Limits on the run's samples and on its controllers' samples times observer
+        sub-steps (:mod:`taylor_npc.common.limits`).
 
     Raises
     ------
@@ -214,13 +219,15 @@ def load_system(path: str | Path, overrides: dict[str, Any] | None = None,
         data, marks, errors = load_yaml_with_marks(read_yaml_text(path), str(path))
     except YamlFileError as exc:
         raise SystemFileError(exc.errors) from None
-    return system_from_dict(data, path, marks, errors, overrides, fmus)
+    return system_from_dict(data, path, marks, errors, overrides, fmus, max_samples,
+                            max_substeps)
 
 
 def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None = None,
                      overrides: dict[str, Any] | None = None,
                      fmus: str | None = None,
-                     max_samples: int = MAX_SAMPLES) -> SystemSpec:
+                     max_samples: int = MAX_SAMPLES,
+                     max_substeps: int = MAX_SUBSTEPS) -> SystemSpec:
     """Validate an already parsed system document (see :func:`load_system`)."""
     from ..fmi.description import describe_fmu  # fmpy is needed only from here on
 
@@ -302,6 +309,15 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
                 where(f"{c['fmu']}.{pname} is {v.type}, got {type(value).__name__} {value!r}")
             elif isinstance(value, float) and not math.isfinite(value):
                 where(f"{c['fmu']}.{pname}: expected a finite number, got {value!r}")
+    if not errors and stop > start:
+        for key, msg in controller_work(_cost_values(comps, descs), start, stop, max_substeps):
+            comp, _, var = key.partition(".")
+            if key in (overrides or {}):
+                errors.append(f"--set {key}: {msg}")
+            elif var in (data["components"][comp].get("parameters") or {}):
+                err(("components", comp, "parameters", var), msg)
+            else:
+                err(("components", comp), f"{msg} ({var} is the FMU's start value)")
     for key in overrides or {}:
         if key.partition(".")[0] not in data["components"]:
             errors.append(f"--set {key}: no component {key.partition('.')[0]!r} in {fname} "
@@ -352,6 +368,40 @@ def system_from_dict(data: Any, path: Path, marks=None, errors: list[str] | None
         name=data["system"], components=comps, connections=connections, start=start, stop=stop, step=step,
         record=record, description=data.get("description", ""), source=path, fmus=twins,
     )
+
+
+#: The parameters (by variable name) that set a sampled controller's cost.
+_COST_VARIABLES = ("Ts", "theta", "observer", "observer_substeps")
+
+
+def _cost_values(comps: dict[str, ComponentSpec], descs: dict[str, Any]) -> dict[str, float]:
+    """``component.variable`` -> value of the cost parameters (the FMU's start value
+    where the system sets none)."""
+    out = {}
+    for name, c in comps.items():
+        if name not in descs:
+            continue
+        for var in _COST_VARIABLES:
+            v = descs[name].variables.get(var)
+            value = c.parameters.get(var, v.start if v is not None else None)
+            if isinstance(value, str):  # fmpy keeps start values as written in the XML
+                value = {"true": 1.0, "false": 0.0}.get(value.strip().lower(), value)
+            try:
+                out[f"{name}.{var}"] = float(value)
+            except (TypeError, ValueError):
+                continue
+    return out
+
+
+def cost_problems(spec: SystemSpec, stop: float | None = None,
+                  limit: int = MAX_SUBSTEPS) -> list[tuple[str, str]]:
+    """:func:`~taylor_npc.common.limits.controller_work` of a loaded system run to
+    ``stop`` (default its own): the controllers over ``limit``, and why."""
+    from ..fmi.description import describe_fmu
+
+    descs = {name: describe_fmu(c.fmu) for name, c in spec.components.items()}
+    return controller_work(_cost_values(spec.components, descs), spec.start,
+                           spec.stop if stop is None else float(stop), limit)
 
 
 def _get(data: Any, path: tuple) -> Any:

@@ -39,7 +39,7 @@ from typing import Any, Mapping
 
 import jsonschema
 
-from ..common.limits import MAX_RUNS, MAX_SAMPLES
+from ..common.limits import MAX_RUNS, MAX_SAMPLES, MAX_SUBSTEPS, controller_work
 from ..common.yaml_marks import (Marks, Path_, YamlFileError, first_nonfinite, format_path,
                                  load_yaml_with_marks, read_yaml_text)
 from .backends import Group, System, backend_names, backend_spec_schemas, resolve_system
@@ -325,6 +325,7 @@ def build_schema(
                 "properties": {
                     "runs": {"type": "integer", "minimum": 1},
                     "samples": {"type": "integer", "minimum": 1},
+                    "substeps": {"type": "integer", "minimum": 1},
                 },
             },
         },
@@ -619,13 +620,19 @@ def design_size(d: Mapping[str, Any], groups: Mapping[str, Group]) -> float:
     return math.prod(design_size(x, groups) for x in body)
 
 
+#: The parameters (by variable name) that set a sampled controller's cost.
+_COST_PARAMETERS = ("Ts", "theta", "observer", "observer_substeps")
+
+
 def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Group],
-                marks: Marks, max_samples: int) -> list[tuple[Path_, bool, str]]:
+                marks: Marks, max_samples: int,
+                max_substeps: int = MAX_SUBSTEPS) -> list[tuple[Path_, bool, str]]:
     """Checks of every case of the (already size-checked) design against the system.
 
     A Boolean FMU parameter takes true/false (0/1); an Integer one a whole number; the
     run's time span must be non-empty and not exceed ``max_samples``; a metric window
-    must lie inside the run.
+    must lie inside the run; a sampled controller's samples times observer sub-steps
+    must not exceed ``max_substeps`` (:func:`~taylor_npc.common.limits.controller_work`).
     """
     from .designs import expand_design
 
@@ -642,6 +649,7 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
 
     seen: set[tuple[str, float]] = set()
     spans: set[tuple[float, float, float]] = set()
+    costs_seen: set[tuple] = set()
     cases = [c.parameters for c in expand_design(data["design"], groups, int(data.get("seed", 0)))]
     for values in [fixed] + [{**fixed, **c} for c in cases]:  # a fixed value the design
         # overrides is as meaningless when it is out of range
@@ -655,7 +663,16 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
             elif kind == "Integer" and not float(v).is_integer():
                 out.append((where(key), False, f"{key} is an Integer, got {v:g}"))
         if span is not None:
-            spans.add(tuple(span({**defaults, **values})))
+            merged = {**defaults, **values}
+            t_span = tuple(span(merged))
+            spans.add(t_span)
+            costly = tuple(sorted((k, v) for k, v in merged.items()
+                                  if k.rpartition(".")[2] in _COST_PARAMETERS))
+            if (t_span, costly) not in costs_seen:
+                costs_seen.add((t_span, costly))
+                for key, msg in controller_work(dict(costly), t_span[0], t_span[1],
+                                                max_substeps):
+                    out.append((where(key), False, msg))
     for start, stop, step in sorted(spans):
         where_t = where("experiment.stop")
         if not stop > start:
@@ -686,15 +703,16 @@ def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict
 
 
 def load_study(path: str | Path, max_runs: int | None = None,
-               max_samples: int | None = None) -> Study:
+               max_samples: int | None = None, max_substeps: int | None = None) -> Study:
     """Read and validate a study file.
 
     Parameters
     ----------
     path : str or Path
-    max_runs, max_samples : int, optional
-        Limits on the design's runs and on the samples of one run; default the study's
-        ``limits`` key, else :mod:`taylor_npc.common.limits`.
+    max_runs, max_samples, max_substeps : int, optional
+        Limits on the design's runs, on the samples of one run and on its controller
+        samples times observer sub-steps; default the study's ``limits`` key, else
+        :mod:`taylor_npc.common.limits`.
 
     Returns
     -------
@@ -788,11 +806,13 @@ def load_study(path: str | Path, max_runs: int | None = None,
     max_runs = int(max_runs if max_runs is not None else limits.get("runs", MAX_RUNS))
     max_samples = int(max_samples if max_samples is not None
                       else limits.get("samples", MAX_SAMPLES))
+    max_substeps = int(max_substeps if max_substeps is not None
+                       else limits.get("substeps", MAX_SUBSTEPS))
     n_runs = design_size(data["design"], groups)
     if n_runs > max_runs:
         raise StudyError(fmt([(("design",), True, f"{n_runs:.6g} runs, the limit is {max_runs} "
                                "(raise it with limits.runs or --max-runs)")]))
-    errors += fmt(_run_checks(data, system, groups, marks, max_samples))
+    errors += fmt(_run_checks(data, system, groups, marks, max_samples, max_substeps))
     if errors:
         raise StudyError(errors)
 
