@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from study_helpers import cli, cli_env, write_study
+from study_helpers import REPO, cli, cli_env, write_study
 
 BODY = """\
 design: {grid: {k: [1, 2, 3], r: [1, 2]}}
@@ -322,3 +322,208 @@ def test_a_read_only_folder_is_refused_before_the_first_run(tmp_path):
     assert (tmp_path / "rc").read_text().strip() == "2", err
     assert err.strip().splitlines() == [f"taylor-npc run: {ro}/out/runs: Read-only file system"]
     assert (tmp_path / "files").read_text() == ""
+
+
+# --- signals in every phase of a run (issue 25) ----------------------------------------------
+
+def held_at(phase: str, study: Path, out: Path, gate: Path, *extra: str) -> subprocess.Popen:
+    """``taylor-npc run`` held at ``phase`` (``TAYLOR_NPC_PHASE_GATE``) until ``gate`` exists."""
+    env = cli_env()
+    env["TAYLOR_NPC_PHASE_GATE"] = f"{phase}:{gate}"
+    proc = subprocess.Popen([sys.executable, "-m", "taylor_npc.cli", "run", str(study), "--out",
+                             str(out), "--workers", "2", "--quiet", *extra],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    poll(lambda: Path(f"{gate}.reached").exists() or proc.poll() is not None, 60,
+         what=f"the runner to reach {phase}")
+    assert proc.poll() is None, proc.stderr.read().decode()
+    return proc
+
+
+PHASES = ["import", "validation", "planning", "pool", "index"]
+SIGNALS = [(p, signal.SIGTERM) for p in PHASES] + [("import", signal.SIGINT),
+                                                  ("planning", signal.SIGHUP)]
+
+
+@pytest.mark.parametrize("phase,sig", SIGNALS, ids=[f"{p}-{s.name}" for p, s in SIGNALS])
+def test_a_signal_in_any_phase_is_an_interruption(tmp_path, reference, phase, sig):
+    """130 and the one message, however early or late the signal comes; nothing is
+    written before the output folder is prepared; once it is, nothing is recorded
+    failed and the plain rerun completes the study as if nothing had happened."""
+    p = write_study(tmp_path, BODY)
+    out, gate = tmp_path / "out", tmp_path / "gate"
+    proc = held_at(phase, p, out, gate)
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=60)
+    why = "" if sig == signal.SIGINT else f" ({sig.name})"
+    assert proc.returncode == 130, err
+    assert err.decode().strip().splitlines() == [
+        f"taylor-npc run: interrupted{why}: finished runs are kept; runs in flight stay "
+        "pending; run the same command to resume"]
+    if phase in ("import", "validation", "planning"):
+        assert not out.exists()  # interrupted before anything was written: nothing to redo
+        return
+    man = out / "manifest.json"
+    if man.exists():
+        assert json.loads(man.read_text())["counts"]["failed"] == 0
+    if phase == "index":  # every run file is written; only the index is behind
+        assert len(list((out / "runs").glob("*.mcap"))) == 6
+    again = subprocess.run(cli("run", str(p), "--out", str(out), "--quiet"), env=cli_env(),
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert metrics(out) == reference
+
+
+# --- runs of another study in --out (issue 24, point 6) -----------------------------------------
+
+def test_runs_of_another_study_are_refused_unless_allowed(tmp_path, reference):
+    first = write_study(tmp_path, BODY, name="first.yaml")
+    out = tmp_path / "out"
+    assert subprocess.run(cli("run", str(first), "--out", str(out), "--quiet"), env=cli_env(),
+                          capture_output=True, timeout=120).returncode == 0
+    before = {f.name: f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file()}
+    second = write_study(tmp_path, BODY.replace("r: [1, 2]", "r: [3]"), name="second.yaml",
+                         header=TOY_HEADER_OTHER)
+    refused = subprocess.run(cli("run", str(second), "--out", str(out)), env=cli_env(),
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 2
+    assert refused.stderr.strip().splitlines() == [
+        f"taylor-npc run: {out} holds 6 runs of another study ('toy'); use another --out, or "
+        "--allow-other-studies to add this study's runs beside them"]
+    assert {f.name: f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file()
+            and f.name != ".lock"} == {k: v for k, v in before.items() if k != ".lock"}
+    allowed = subprocess.run(cli("run", str(second), "--out", str(out), "--allow-other-studies"),
+                             env=cli_env(), capture_output=True, text=True, timeout=120)
+    assert allowed.returncode == 0, allowed.stderr
+    assert "also holds 6 runs that are not part of this study (6 of another study)" in allowed.stderr
+    assert json.loads((out / "manifest.json").read_text())["study"] == "other"
+    assert len(list((out / "runs").glob("*.mcap"))) == 9
+
+
+TOY_HEADER_OTHER = """\
+study: other
+system: {backend: python, callable: "toy_system:make", options: {t_final: 1.0}}
+"""
+
+
+# --- the FMU extraction cache (issue 24, point 4) -----------------------------------------------
+
+@pytest.fixture(scope="module")
+def arm_system(tmp_path_factory, fmus):
+    """The shipped arm system file, its FMUs those built for this session; 10 ms runs."""
+    d = tmp_path_factory.mktemp("arm-system")
+    text = (REPO / "studies" / "systems" / "arm.yaml").read_text()
+    text = text.replace("fmu_dir: ../../build/fmus", f"fmu_dir: {next(iter(fmus.values())).parent}")
+    text = text.replace("stop: 3.0", "stop: 0.01")
+    (d / "arm.yaml").write_text(text)
+    return d / "arm.yaml"
+
+
+def simulate(system: Path, out: Path, tmpdir: Path, **env_extra: str) -> subprocess.Popen:
+    env = cli_env()
+    env.update(TMPDIR=str(tmpdir), **env_extra)
+    env.pop("TAYLOR_NPC_FMU_DIR", None)
+    return subprocess.Popen([sys.executable, "-m", "taylor_npc.cli", "simulate", str(system),
+                             "--out", str(out), "--quiet"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def cache_of(tmpdir: Path) -> Path:
+    return tmpdir / f"taylor-npc-fmus-{os.getuid()}"
+
+
+def test_a_damaged_cache_is_repaired_and_partial_folders_are_removed(tmp_path, arm_system):
+    from taylor_npc.fmi.extraction import verify
+
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    try:
+        first = simulate(arm_system, tmp_path / "a.mcap", tmpdir)
+        assert first.wait(timeout=300) == 0, first.stderr.read()
+        folders = sorted(p for p in cache_of(tmpdir).iterdir())
+        assert len(folders) == 3 and all(verify(f) for f in folders)
+        so = next(cache_of(tmpdir).glob("*/binaries/linux64/ArmController.so"))
+        so.unlink()  # a damaged cache: what a cleaner of /tmp or a full disk leaves
+        assert not verify(so.parents[2])
+        # A partial folder of a dead process (its pid recorded with another start time).
+        dead = subprocess.Popen([sys.executable, "-c", "pass"])
+        dead.wait()
+        partial = cache_of(tmpdir) / f".tmp-{dead.pid}-1-abcdef"
+        (partial / "binaries").mkdir(parents=True)
+        (partial / "binaries" / "half.so").write_bytes(b"\0" * 1000)
+        second = simulate(arm_system, tmp_path / "b.mcap", tmpdir)
+        assert second.wait(timeout=300) == 0, second.stderr.read()
+        assert second.stderr.read() == ""
+        assert so.is_file() and verify(so.parents[2])  # unpacked again, complete
+        assert sorted(cache_of(tmpdir).iterdir()) == folders  # the partial is gone
+        from taylor_npc.archive.runs import read_run
+
+        a, b = read_run(tmp_path / "a.mcap"), read_run(tmp_path / "b.mcap")
+        assert b.run["status"] == "ok"
+        assert all((a.signals[k] == b.signals[k]).all() for k in a.signals)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)  # about 180 MB
+
+
+def test_kill_9_during_extraction_leaves_nothing_the_next_process_keeps(tmp_path, arm_system):
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    gate = tmp_path / "gate"
+    try:
+        proc = simulate(arm_system, tmp_path / "a.mcap", tmpdir,
+                        TAYLOR_NPC_PHASE_GATE=f"extraction:{gate}")
+        poll(lambda: Path(f"{gate}.reached").exists() or proc.poll() is not None, 120,
+             what="an extraction in progress")
+        partials = list(cache_of(tmpdir).glob(".tmp-*"))
+        assert len(partials) == 1 and any(partials[0].rglob("*.so"))
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        assert partials[0].is_dir()  # what kill -9 leaves
+        again = simulate(arm_system, tmp_path / "b.mcap", tmpdir)
+        assert again.wait(timeout=300) == 0, again.stderr.read()
+        assert not partials[0].exists() and not list(cache_of(tmpdir).glob(".*"))
+        assert len(list(cache_of(tmpdir).iterdir())) == 3
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+@needs_root
+def test_a_full_tmpdir_while_fmus_unpack_stops_the_study_as_a_storage_fault(tmp_path, arm_system):
+    """A real full tmpfs as $TMPDIR: exit 1 and one line naming the cache folder and the
+    OS error; no run recorded failed; no partial folder left; the rerun with room
+    completes every run."""
+    study = tmp_path / "arm.yaml"
+    study.write_text(textwrap.dedent(f"""\
+        study: arm-cache
+        system: {arm_system}
+        design: {{grid: {{controller.theta: [40.0, 60.0]}}}}
+        metrics:
+          e_rms: {{type: rms_error, signals: [plant.q1], references: [reference.q_ref1]}}
+        """))
+    disk, out = tmp_path / "disk", tmp_path / "out"
+    disk.mkdir()
+    res = in_namespace(tmp_path, f"""\
+        mount -t tmpfs -o size=24m tmpfs {disk}
+        TMPDIR={disk} "$PY" -m taylor_npc.cli run {study} --out {out} --quiet --workers 2 \
+            2> {tmp_path}/err1; echo $? > {tmp_path}/rc1
+        ls -A {disk}/taylor-npc-fmus-{os.getuid()} > {tmp_path}/cache1
+        cp {out}/manifest.json {tmp_path}/manifest1.json
+        mount -o remount,size=512m {disk}
+        TMPDIR={disk} "$PY" -m taylor_npc.cli run {study} --out {out} --quiet \
+            2> {tmp_path}/err2; echo $? > {tmp_path}/rc2
+        """)
+    assert res.returncode == 0, res.stderr
+    err1 = (tmp_path / "err1").read_text()
+    assert (tmp_path / "rc1").read_text().strip() == "1", err1
+    lines = err1.strip().splitlines()
+    assert len(lines) == 1, err1
+    assert lines[0].startswith(f"taylor-npc run: cannot write {disk}/taylor-npc-fmus-"
+                               f"{os.getuid()}: No space left on device (unpacking ")
+    assert lines[0].endswith("into the FMU extraction cache); the runs not written stay "
+                             "pending, run the same command again once this is fixed")
+    assert not [n for n in (tmp_path / "cache1").read_text().split() if n.startswith(".")]
+    counts = json.loads((tmp_path / "manifest1.json").read_text())["counts"]
+    assert counts == {"ok": 0, "failed": 0, "pending": 2}
+    assert (tmp_path / "rc2").read_text().strip() == "0", (tmp_path / "err2").read_text()
+    assert json.loads((out / "manifest.json").read_text())["counts"] == {
+        "ok": 2, "failed": 0, "pending": 0}

@@ -76,8 +76,10 @@ def _param_of(data: dict, info: dict) -> dict:
 
 def _study_mutants(info: dict) -> list[tuple[str, Callable[[dict], dict]]]:
     """Data-level mutants of a study, given what the valid study is (its Real parameter P,
-    a Boolean parameter B, a metric with a window)."""
+    a Boolean parameter B, a metric with a window, a sampled controller C with or
+    without an observer)."""
     P, B, W = info["real"], info["boolean"], info["windowed"]
+    C, O = info.get("sampled"), info.get("observer")
     m = [
         ("unknown-key", lambda d: _with(d, colour="blue")),
         ("runs-limit-grid", lambda d: _with(d, design={"grid": {P: {"start": 0.0, "stop": 1.0, "num": 10**7}}})),
@@ -117,6 +119,13 @@ def _study_mutants(info: dict) -> list[tuple[str, Callable[[dict], dict]]]:
             ("window-outside-run", lambda d: _with(d, metrics={**d["metrics"], W: {**d["metrics"][W], "window": [1.0e6, 1.0e7]}})),
             ("window-reversed", lambda d: _with(d, metrics={**d["metrics"], W: {**d["metrics"][W], "window": [2.0, 1.0]}})),
         ]
+    if C is not None:  # unbounded work per sample: refused before anything runs
+        m += [("substeps-limit-Ts", lambda d: _with(d, parameters={**_param_of(d, info), f"{C}.Ts": 1e-12}))]
+    if O is not None:
+        m += [
+            ("substeps-limit-theta", lambda d: _with(d, parameters={**_param_of(d, info), f"{O}.theta": 1e9})),
+            ("substeps-limit-fixed", lambda d: _with(d, design={"grid": {f"{O}.observer_substeps": [0, 1e9]}})),
+        ]
     if B is not None:
         m += [
             ("boolean-two", lambda d: _with(d, parameters={**_param_of(d, info), B: 2})),
@@ -138,7 +147,20 @@ def _system_mutants() -> list[tuple[str, Callable[[dict], dict]]]:
                     return _with(d, components=comps)
         raise LookupError("no Boolean parameter")
 
+    def controller(**kw):
+        def mutate(d):
+            comps = {k: dict(v) for k, v in d["components"].items()}
+            c = comps.get("controller")
+            if c is None or ("theta" in kw and "Arm" not in c["fmu"]):
+                raise LookupError("no arm controller with an observer")
+            c["parameters"] = {**(c.get("parameters") or {}), **kw}
+            return _with(d, components=comps)
+        return mutate
+
     return [
+        ("substeps-limit-theta", controller(theta=1e9)),
+        ("substeps-limit-fixed", controller(theta=50.0, observer_substeps=1e9)),
+        ("substeps-limit-Ts", controller(Ts=1e-12)),
         ("stop-nan", exp(stop=math.nan)),
         ("stop-inf", exp(stop=math.inf)),
         ("stop-negative", exp(stop=-1.0)),
@@ -186,7 +208,11 @@ def study_info(tree: Path, rel: str) -> dict:
                     and k != "experiment.stop")
         boolean = next((k for k in sorted(params) if types.get(k) == "Boolean"), None)
         windowed = next((k for k, m in st.metrics.items() if "window" in m), None)
-        _INFO[rel] = {"real": real, "boolean": boolean, "windowed": windowed}
+        sampled = next((k[:-3] for k in sorted(params) if k.endswith(".Ts")), None)
+        observer = next((k[:-6] for k in sorted(params) if k.endswith(".theta")
+                         and {f"{k[:-6]}.Ts", f"{k[:-6]}.observer_substeps"} <= set(params)), None)
+        _INFO[rel] = {"real": real, "boolean": boolean, "windowed": windowed,
+                      "sampled": sampled, "observer": observer}
     return _INFO[rel]
 
 
@@ -228,7 +254,8 @@ def test_study_file_text_mutant(tree, tmp_path, capsys, study, mutant):
 # of them on each other study (a different third per file): every file and every
 # mutant are covered, in a third of the time of the full cross product.
 _ALL_ON = {"arm-sweep-h.yaml", "unicycle.yaml", "peers/arm.yaml"}
-_NAMES = [n for n, _ in _study_mutants({"real": "P", "boolean": "B", "windowed": "W"})]
+_NAMES = [n for n, _ in _study_mutants({"real": "P", "boolean": "B", "windowed": "W",
+                                          "sampled": "C", "observer": "O"})]
 STUDY_DATA_CASES = [(s, n) for j, s in enumerate(STUDIES) for i, n in enumerate(_NAMES)
                     if s in _ALL_ON or (i + j) % 3 == 0]
 
@@ -239,7 +266,7 @@ def test_study_file_data_mutant(tree, tmp_path, capsys, study, mutant):
     info = study_info(tree, study)
     mutants = dict(_study_mutants(info))
     if mutant not in mutants:
-        pytest.skip(f"{study} has no {'Boolean parameter' if 'boolean' in mutant else 'windowed metric'}")
+        pytest.skip(f"{study} has no {'Boolean parameter' if 'boolean' in mutant else 'sampled controller' if 'substeps' in mutant else 'windowed metric'}")
     data = yaml.safe_load(src.read_text())
     bad = src.with_name(f"hostile-{mutant}.yaml")
     bad.write_text(_dump(mutants[mutant](data)))
@@ -247,8 +274,11 @@ def test_study_file_data_mutant(tree, tmp_path, capsys, study, mutant):
     lines = check_refused(capsys, ["run", str(bad), "--out", str(out)], out,
                           lambda ln: FILE_LINE.match(ln) is not None)
     assert lines[0].startswith(f"{bad}:")
-    if mutant.startswith(("runs-limit", "samples-limit")):
+    if mutant.startswith(("runs-limit", "samples-limit", "substeps-limit")):
         assert re.search(r"the limit is \d+", lines[0]), lines
+    if mutant.startswith("substeps-limit"):
+        key = {"Ts": ".Ts", "theta": ".theta", "fixed": ".observer_substeps"}[mutant.split("-")[-1]]
+        assert key in lines[0] and "raise it with limits.substeps or --max-substeps" in lines[0]
 
 
 SYSTEM_CASES = ([(s, "text:" + n) for s in SYSTEMS for n, _ in TEXT_MUTANTS]
@@ -271,6 +301,8 @@ def test_system_file_mutant(tree, tmp_path, capsys, system, mutant):
     lines = check_refused(capsys, ["simulate", str(bad), "--out", str(out)], out,
                           lambda ln: FILE_LINE.match(ln) is not None)
     assert lines[0].startswith(f"{bad}:")
+    if mutant.startswith("substeps-limit"):
+        assert re.search(r"the limit is \d+ sub-steps", lines[0]), lines
 
 
 def _option_shape(option: str) -> Callable[[str], bool]:
@@ -312,6 +344,40 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("export-ssp-out-is-a-folder", ["export-ssp", "{system}", "--out", "{dir}"], "--out"),
     ("export-ssp-set-bad-yaml", ["export-ssp", "{system}", "--out", "{out}", "--set", "controller.h=]"], "--set"),
     ("unknown-subcommand", ["frobnicate"], "frobnicate"),
+    # unbounded work per sample, through the command line (issue 24, point 3)
+    ("simulate-theta-huge", ["simulate", "{system}", "--out", "{out}", "--set", "controller.theta=1.0e9"],
+     "--set controller.theta: controller.theta = 1e+09 1/s"),
+    ("simulate-substeps-huge", ["simulate", "{system}", "--out", "{out}", "--set",
+                                "controller.observer_substeps=1.0e9"], "limits.substeps or --max-substeps"),
+    ("simulate-stop-with-costly-theta", ["simulate", "{system}", "--out", "{out}", "--stop", "2000",
+                                         "--set", "controller.theta=30000.0"], "--stop 2000: controller.theta"),
+    ("simulate-max-substeps-ten", ["simulate", "{system}", "--out", "{out}", "--max-substeps", "10"],
+     "the limit is 10 sub-steps"),
+    ("simulate-max-samples-ten", ["simulate", "{system}", "--out", "{out}", "--max-samples", "10"],
+     "the limit is 10"),
+    ("run-max-substeps-ten", ["run", "{study}", "--out", "{out}", "--max-substeps", "10"],
+     "the limit is 10 sub-steps"),
+    # cross-check's values checked before any allocation or build (issue 24, point 5)
+    ("cross-check-stop-nan", ["cross-check", "--out", "{out}", "--stop", "nan"], "--stop"),
+    ("cross-check-stop-negative", ["cross-check", "--out", "{out}", "--stop", "-1"], "--stop -1"),
+    ("cross-check-stop-zero", ["cross-check", "--out", "{out}", "--stop", "0"], "--stop 0"),
+    ("cross-check-stop-huge", ["cross-check", "--out", "{out}", "--stop", "1e9"], "the limit is"),
+    ("cross-check-stop-time-huge", ["cross-check", "--out", "{out}", "--stop-time", "1e9"], "the limit is"),
+    # --scheduler checked at once, without contacting anything (issue 24, point 5)
+    ("run-scheduler-nonsense", ["run", "{study}", "--out", "{out}", "--scheduler", "nonsense"],
+     "argument --scheduler: 'nonsense' is not HOST:PORT"),
+    ("run-scheduler-ucx", ["run", "{study}", "--out", "{out}", "--scheduler", "ucx://h:8786"],
+     "argument --scheduler: unsupported scheme 'ucx'"),
+    ("run-scheduler-inproc", ["run", "{study}", "--out", "{out}", "--scheduler", "inproc://x/1/2"],
+     "argument --scheduler: unsupported scheme 'inproc'"),
+    ("run-scheduler-port", ["run", "{study}", "--out", "{out}", "--scheduler", "tcp://h:99999"],
+     "argument --scheduler: port 99999"),
+    # paths the OS cannot hold (issue 25): exit 2 before anything is written
+    ("run-out-long-name", ["run", "{study}", "--out", "{out}/" + "a" * 300], "(NAME_MAX)"),
+    ("run-out-past-path-max", ["run", "{study}", "--out", "{out}/" + ("a" * 200 + "/") * 21], "(PATH_MAX)"),
+    ("simulate-out-long-name", ["simulate", "{system}", "--out", "{out}/" + "a" * 300 + ".mcap"], "(NAME_MAX)"),
+    ("report-out-past-path-max", ["report", "{dir}", "--out", "{out}/" + ("a" * 200 + "/") * 21], "(PATH_MAX)"),
+    ("cross-check-out-long-name", ["cross-check", "--out", "{out}/" + "b" * 256], "(NAME_MAX)"),
 ]
 
 

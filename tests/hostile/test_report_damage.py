@@ -50,6 +50,9 @@ CASES = {
     "random-bytes-run-file": lambda d, r: r[0].write_bytes(os.urandom(2000)),
     "run-files-deleted": lambda d, r: [p.unlink() for p in r],
     "run-file-is-a-folder": lambda d, r: (r[0].unlink(), r[0].mkdir()),
+    # json.loads recurses once per level: this was a RecursionError (issue 24, point 5)
+    "manifest-deeply-nested": lambda d, r: (d / "manifest.json").write_text(
+        '{"runs": [], "metrics": ' + "[" * 100_000 + "]" * 100_000 + "}"),
 }
 
 

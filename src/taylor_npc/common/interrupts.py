@@ -7,7 +7,8 @@ phase of it, from its first import on. :func:`stop_signals_interrupt` makes them
 points install it before they import anything heavy.
 
 :func:`reached` marks a phase (``import``, ``validation``, ``planning``, ``pool``,
-``index``). It does nothing unless the environment variable ``TAYLOR_NPC_PHASE_GATE``
+``index`` of ``taylor-npc run``; ``extraction``, an FMU unpacked but not yet marked
+complete, in any process). It does nothing unless the environment variable ``TAYLOR_NPC_PHASE_GATE``
 is ``PHASE:PATH``: then, at that phase, the process writes ``PATH.reached`` and waits
 until the file ``PATH`` exists. The fault tests interrupt a command at each phase that
 way, deterministically, without relying on wall time (as the toy system's

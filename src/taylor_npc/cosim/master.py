@@ -46,7 +46,7 @@ from fmpy.fmi2 import (
 
 from ..common.records import RunResult
 from ..fmi.description import FmuDescription, describe_fmu
-from ..fmi.extraction import extracted_folder
+from ..fmi.extraction import ExtractionError, extracted_folder
 from .system import SystemSpec
 
 __all__ = ["AlgebraicLoopError", "CosimResult", "Plan", "plan", "run_system"]
@@ -389,7 +389,7 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
                  f"during {phase} at t = {t_now:g}" + (f": {msg}" if msg else ""))
     except _NonFinite as exc:
         error = f"{exc.component}.{exc.variable} is not finite at t = {t_now:g}"
-    except AlgebraicLoopError:
+    except (AlgebraicLoopError, ExtractionError):  # the cache's storage fault: not the run's
         raise
     except Exception as exc:  # instantiation failures and the like: one line, keep going
         error = f"{current}: {type(exc).__name__} during {phase}: {exc}"

@@ -1,50 +1,193 @@
-"""FMU files unpacked once per user and shared by every process that runs them."""
+"""FMU files unpacked once per user and shared by every process that runs them.
+
+A self-contained FMU unpacks to about 60 MB, and a study's pool workers and Dask
+workers end without running ``atexit``: one extraction per process (or per run) would
+fill ``/tmp`` over a sweep. So each FMU file (by resolved path, mtime and size) is
+unpacked once into ``$TMPDIR/taylor-npc-fmus-<uid>/<key>/`` and reused by every later
+process. The cache is made to survive what happens to shared temporary space:
+
+- **Atomic and verified.** An FMU is unpacked into ``.tmp-<pid>-<start>-<random>/``,
+  then :data:`MARKER` is written into it, last: the size and mtime of every file
+  unpacked, and a hash of that list; then the folder is renamed to ``<key>``. A process
+  that takes a folder from the cache checks every listed file against the marker (a
+  ``stat`` each, no reading): a folder without a valid marker (half deleted, a file
+  gone or changed, written by an older version) is unpacked again and replaced.
+- **Partial folders removed.** A ``.tmp-*`` folder whose process is gone (``kill -9``
+  during an extraction) is deleted by the next process that uses the cache; so is an
+  unpacked-aside damaged folder.
+- **Storage faults are storage faults.** A full or read-only ``$TMPDIR`` raises
+  :class:`ExtractionError`, an :class:`OSError` naming the cache folder, which the study
+  runner reports as the storage fault it is (exit 1, the runs stay pending), never as
+  a failed run.
+
+An FMU never writes into its extracted folder.
+"""
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from fmpy import extract
 
-__all__ = ["extracted_folder"]
+from ..common.interrupts import reached
+from ..common.processes import is_gone, start_time
 
+__all__ = ["extracted_folder", "cache_root", "verify", "ExtractionError", "MARKER"]
+
+#: The completion marker, written last into an unpacked folder.
+MARKER = ".taylor-npc-complete.json"
+_TMP, _OLD = ".tmp-", ".old-"
+
+#: A partial folder of the old naming (no pid in its name) is removed once older than
+#: this: no extraction takes that long.
+_STALE_S = 3600.0
 
 _UNZIPPED: dict[tuple[str, int, int], str] = {}
+_CLEANED: set[str] = set()
+
+
+class ExtractionError(OSError):
+    """The extraction cache could not be written (full or read-only ``$TMPDIR``):
+    ``filename`` is the cache folder, ``strerror`` the OS error and the FMU."""
+
+
+def cache_root() -> Path:
+    """``$TMPDIR/taylor-npc-fmus-<uid>`` (``tempfile.gettempdir()``), not created."""
+    return Path(tempfile.gettempdir()) / f"taylor-npc-fmus-{os.getuid()}"
+
+
+def _manifest(folder: Path) -> dict[str, list[int]]:
+    files = {}
+    for dirpath, _, names in os.walk(folder):
+        for name in names:
+            p = Path(dirpath, name)
+            rel = p.relative_to(folder).as_posix()
+            if rel != MARKER:
+                st = p.lstat()
+                files[rel] = [st.st_size, st.st_mtime_ns]
+    return files
+
+
+def _digest(files: dict[str, list[int]]) -> str:
+    return hashlib.sha256(json.dumps(files, sort_keys=True).encode()).hexdigest()
+
+
+def verify(folder: str | Path) -> bool:
+    """True when ``folder`` holds a complete extraction: a valid :data:`MARKER` and every
+    file it lists with the size and mtime it records (a ``stat`` per file)."""
+    folder = Path(folder)
+    try:
+        marker = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+        files = marker["files"]
+        if not isinstance(files, dict) or marker.get("digest") != _digest(files):
+            return False
+        for rel, (size, mtime_ns) in files.items():
+            st = (folder / rel).lstat()
+            if st.st_size != size or st.st_mtime_ns != mtime_ns:
+                return False
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return True
+
+
+def _clean_partials(root: Path) -> None:
+    """Remove the ``.tmp-*`` and ``.old-*`` folders whose process is gone."""
+    try:
+        entries = list(os.scandir(root))
+    except OSError:
+        return
+    for e in entries:
+        if not e.name.startswith((_TMP, _OLD)):
+            continue
+        parts = e.name.split("-")  # .tmp-<pid>-<start>-<random>
+        try:
+            gone = is_gone(int(parts[2]), parts[3])
+        except (IndexError, ValueError):  # the old naming, .tmp-<random>
+            try:
+                gone = time.time() - e.stat(follow_symlinks=False).st_mtime > _STALE_S
+            except OSError:
+                continue
+        if gone:
+            shutil.rmtree(e.path, ignore_errors=True)
+
+
+def _storage_error(exc: OSError, root: Path, fmu: Path) -> ExtractionError:
+    return ExtractionError(exc.errno, f"{exc.strerror or exc} (unpacking {fmu.name} into "
+                                      "the FMU extraction cache)", str(root))
+
+
+def _unpack(fmu: Path, root: Path, final: Path) -> None:
+    """Unpack ``fmu`` beside ``final``, write the marker, and put it in ``final``'s place."""
+    me = f"{os.getpid()}-{start_time(os.getpid())}-"
+    tmp = Path(tempfile.mkdtemp(prefix=_TMP + me, dir=root))
+    try:
+        extract(str(fmu), unzipdir=str(tmp))
+        reached("extraction")  # a test's gate: kill -9 here leaves a partial folder
+        files = _manifest(tmp)
+        with open(tmp / MARKER, "w", encoding="utf-8") as f:
+            json.dump({"fmu": str(fmu), "files": files, "digest": _digest(files)}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        if final.exists():  # damaged: move it aside first (a rename does not replace a folder)
+            if verify(final):
+                return  # another process repaired it meanwhile
+            aside = Path(tempfile.mkdtemp(prefix=_OLD + me, dir=root))
+            try:
+                os.rename(final, aside / "x")
+            except FileNotFoundError:  # another process moved it meanwhile
+                pass
+            shutil.rmtree(aside, ignore_errors=True)
+        try:
+            os.rename(tmp, final)
+        except OSError:  # another process was first (ENOTEMPTY, EEXIST)
+            if not verify(final):
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def extracted_folder(path: str | Path) -> str:
     """The extracted folder of an FMU file, shared by every process of this user.
 
-    A self-contained FMU unpacks to about 60 MB, and a study's pool workers and Dask
-    workers end without running ``atexit``: one extraction per process (or per run)
-    would fill ``/tmp`` over a sweep. So each FMU file (by resolved path, mtime and
-    size) is unpacked once into ``$TMPDIR/taylor-npc-fmus-<uid>/<key>/``, atomically
-    (into a temporary folder, then renamed), and reused by every later process; an
-    FMU never writes into its extracted folder.
+    Verified against its completion marker the first time a process uses it, and
+    unpacked again when damaged (see the module docstring).
+
+    Raises
+    ------
+    ExtractionError
+        When the cache cannot be written; nothing half-written is left behind.
     """
     path = Path(path).resolve()
     st = path.stat()
     key = (str(path), st.st_mtime_ns, st.st_size)
-    if key not in _UNZIPPED:
-        digest = hashlib.sha256(repr(key).encode()).hexdigest()[:20]
-        root = Path(tempfile.gettempdir()) / f"taylor-npc-fmus-{os.getuid()}"
+    if key in _UNZIPPED and (Path(_UNZIPPED[key]) / MARKER).is_file():
+        return _UNZIPPED[key]
+    root = cache_root()
+    digest = hashlib.sha256(repr(key).encode()).hexdigest()[:20]
+    final = root / digest
+    try:
         root.mkdir(mode=0o700, exist_ok=True)
-        final = root / digest
-        for _ in range(2):
-            if (final / "modelDescription.xml").is_file():
+        if str(root) not in _CLEANED:
+            _clean_partials(root)
+            _CLEANED.add(str(root))
+        for _ in range(3):
+            if verify(final):
                 break
-            shutil.rmtree(final, ignore_errors=True)  # a folder left half-deleted
-            tmp = tempfile.mkdtemp(prefix=".tmp-", dir=root)
-            extract(str(path), unzipdir=tmp)
-            try:
-                os.rename(tmp, final)
-            except OSError:  # another process was first
-                shutil.rmtree(tmp, ignore_errors=True)
+            _unpack(path, root, final)
         else:
-            raise OSError(f"cannot extract {path} into {final}")
-        _UNZIPPED[key] = str(final)
+            raise ExtractionError(0, f"cannot make a complete extraction of {path.name} "
+                                     "(another process keeps replacing it)", str(final))
+    except ExtractionError:
+        raise
+    except OSError as exc:
+        if exc.filename is not None and Path(exc.filename) == path:
+            raise  # the FMU file itself, not the cache
+        raise _storage_error(exc, root, path) from None
+    _UNZIPPED[key] = str(final)
     return _UNZIPPED[key]

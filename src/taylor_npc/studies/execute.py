@@ -1,7 +1,9 @@
 """One run of a study, executed and archived: the function every executor calls.
 
 A failure of the simulation or of a metric is this run's result (status ``failed``,
-with its reason, in its file); only a failure to write the file propagates.
+with its reason, in its file); only a failure to write the file, or to unpack an FMU
+into the extraction cache (:class:`~taylor_npc.fmi.extraction.ExtractionError`),
+propagates: those are storage faults.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from ..archive import runs as archive
 from ..common.records import RunFailure, RunResult, canonical_json, jsonable
+from ..fmi.extraction import ExtractionError
 from .backends import resolve_system, run_case
 from .metrics import compute_metrics
 from .plan import PlannedRun
@@ -85,7 +88,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     Notes
     -----
     A failure of the simulation or of a metric is recorded (status ``failed``, with its
-    reason) in the run's file; only a failure to write the file propagates.
+    reason) in the run's file; only a failure to write the file or to unpack an FMU
+    into the extraction cache propagates.
     """
     run = task.run
     timings: dict[str, float] = {}
@@ -106,6 +110,8 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         status, error, result = "failed", exc.reason, exc.partial
         if result is not None:
             result.info["partial"] = True
+    except ExtractionError:
+        raise  # a full or read-only $TMPDIR: a storage fault, not this run's result
     except Exception as exc:  # any error of the simulation is this run's result
         status, error = "failed", f"{type(exc).__name__}: {exc}"
         tb = traceback.extract_tb(exc.__traceback__)

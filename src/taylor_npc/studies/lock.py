@@ -9,20 +9,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..common.processes import start_time as _start_time
 from .errors import StudyDirError
 
 __all__ = ["OutputLock"]
-
-
-def _start_time(pid: int) -> str | None:
-    """Start time of a process (clock ticks since boot, /proc/PID/stat field 22); None
-    when there is no such process. Compared with the recorded one, so that a new process
-    that got a dead runner's pid is not taken for it."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    return stat.rsplit(")", 1)[1].split()[19]
 
 
 class OutputLock:
