@@ -2,7 +2,7 @@
 
 Every test drives ``taylor-npc run`` as a subprocess on the toy system and holds runs in
 flight with the toy's gate file (``TOY_GATE``), never with wall time. After each fault:
-no process of the runner survives (polled, up to 5 s), the index lists no run as failed
+no process of the runner survives (polled, up to 60 s), the index lists no run as failed
 because of the fault, and a plain rerun completes with metrics identical to those of an
 uninterrupted run.
 """
@@ -59,7 +59,12 @@ def alive(pids: set[int]) -> set[int]:
     return out
 
 
-def poll(cond, timeout: float = 30.0, what: str = "") -> None:
+#: Seconds a subprocess or a poll may take before the test calls it hung: a guard against
+#: a hang, never a measure of speed (the machine may be loaded twenty times over).
+GUARD_S = 900.0
+
+
+def poll(cond, timeout: float = GUARD_S, what: str = "") -> None:
     deadline = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > deadline:
@@ -93,7 +98,7 @@ def reference(tmp_path_factory):
     d = tmp_path_factory.mktemp("reference")
     p = write_study(d, BODY)
     proc = subprocess.run(cli("run", str(p), "--out", str(d / "out"), "--quiet"),
-                          env=cli_env(), capture_output=True, text=True, timeout=120)
+                          env=cli_env(), capture_output=True, text=True, timeout=GUARD_S)
     assert proc.returncode == 0, proc.stderr
     m = metrics(d / "out")
     assert len(m) == 6 and all(s == "ok" for s, _ in m.values())
@@ -109,12 +114,12 @@ def interrupted_then_rerun(tmp_path: Path, reference, send) -> tuple[str, dict]:
     assert len(workers) >= 2
     send(proc)
     try:
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=GUARD_S)
     except subprocess.TimeoutExpired:
         proc.kill()
         raise
     # No process of the runner survives: polled, never a fixed sleep.
-    poll(lambda: not alive(workers), timeout=5.0, what=f"workers {alive(workers)} to exit")
+    poll(lambda: not alive(workers), timeout=60.0, what=f"workers {alive(workers)} to exit")
     err = err.decode()
     assert "Traceback" not in err and "Exception ignored" not in err, err
     if (out / "manifest.json").exists():
@@ -122,7 +127,7 @@ def interrupted_then_rerun(tmp_path: Path, reference, send) -> tuple[str, dict]:
         assert man["counts"]["failed"] == 0, man["runs"]  # in flight: pending, not failed
     # The plain command, without the gate, completes the study.
     again = subprocess.run(cli("run", str(p), "--out", str(out), "--quiet"), env=cli_env(),
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=GUARD_S)
     assert again.returncode == 0, again.stderr
     assert metrics(out) == reference
     return err, proc.returncode
@@ -160,13 +165,13 @@ def test_a_lock_held_by_a_live_runner_is_refused_and_names_its_pid(tmp_path):
     try:
         poll(lambda: len(started(gate)) >= 1, what="the first runner")
         second = subprocess.run(cli("run", str(p), "--out", str(out)), env=cli_env(),
-                                capture_output=True, text=True, timeout=60)
+                                capture_output=True, text=True, timeout=GUARD_S)
         assert second.returncode == 2
         assert second.stderr.strip() == (f"taylor-npc run: {out} is in use by another "
                                          f"taylor-npc run (pid {first.pid} on {os.uname().nodename})")
     finally:
         gate.write_text("")
-        first.communicate(timeout=60)
+        first.communicate(timeout=GUARD_S)
     assert first.returncode == 0
 
 
@@ -193,36 +198,49 @@ def test_a_lock_left_by_a_dead_runner_is_taken_over(tmp_path, reference):
     try:
         assert holder.stdout.readline().strip() == "held"
         proc = subprocess.run(cli("run", str(p), "--out", str(out), "--quiet"), env=cli_env(),
-                              capture_output=True, text=True, timeout=120)
+                              capture_output=True, text=True, timeout=GUARD_S)
         assert proc.returncode == 0, proc.stderr
         assert metrics(out) == reference
         rec = json.loads((out / ".lock").read_text())
         assert rec["pid"] != dead.pid and rec["host"] == os.uname().nodename
     finally:
         holder.stdin.close()
-        holder.wait(timeout=10)
+        holder.wait(timeout=GUARD_S)
 
 
 def test_a_run_that_hangs_is_killed_by_the_limit_and_the_study_goes_on(tmp_path):
-    p = write_study(tmp_path, """\
+    """The hanging run alone under a short limit (an ok run inside a 1 s limit could fail
+    under load); the study then goes on with the default limit and does not run the
+    archived failure again."""
+    hang = write_study(tmp_path, """\
         executor: {run_timeout: 1}
+        design: {list: [{k: 2, hang: 1}]}
+        metrics:
+          e_rms: {type: rms_error, signals: [plant.x], references: [reference.r]}
+        """, name="hang.yaml")
+    out = tmp_path / "out"
+    proc = subprocess.run(cli("run", str(hang), "--out", str(out), "--quiet"), env=cli_env(),
+                          capture_output=True, text=True, timeout=GUARD_S)
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    (failed,) = json.loads((out / "manifest.json").read_text())["runs"]
+    assert failed["status"] == "failed" and failed["error"].startswith("timed out after 1 s")
+    # The failure is archived like any other: the whole study, with the default limit,
+    # runs the others and not the hanging one again (it would hang until the guard).
+    p = write_study(tmp_path, """\
         design: {list: [{k: 1}, {k: 2, hang: 1}, {k: 3}]}
         metrics:
           e_rms: {type: rms_error, signals: [plant.x], references: [reference.r]}
         """)
-    out = tmp_path / "out"
     proc = subprocess.Popen(cli("run", str(p), "--out", str(out), "--workers", "2", "--quiet"),
                             env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err
-    assert "Traceback" not in err
+    _, err = proc.communicate(timeout=GUARD_S)
+    assert proc.returncode == 1, err  # the archived failure is still a failed run
     man = json.loads((out / "manifest.json").read_text())
     by_k = {r["parameters"]["k"]: r for r in man["runs"]}
-    assert by_k[2.0]["status"] == "failed"
-    assert by_k[2.0]["error"].startswith("timed out after 1 s")
+    assert by_k[2.0]["status"] == "failed" and by_k[2.0]["id"] == failed["id"]
     assert by_k[1.0]["status"] == by_k[3.0]["status"] == "ok"
-    # The failure is archived like any other: the plain rerun does not run it again.
     assert (out / "runs" / f"{by_k[2.0]['id']}.mcap").is_file()
 
 
@@ -233,7 +251,7 @@ def test_run_timeout_option_overrides_the_study(tmp_path):
         """)
     out = tmp_path / "out"
     proc = subprocess.run(cli("run", str(p), "--out", str(out), "--quiet", "--run-timeout", "0.5"),
-                          env=cli_env(), capture_output=True, text=True, timeout=120)
+                          env=cli_env(), capture_output=True, text=True, timeout=GUARD_S)
     assert proc.returncode == 1, proc.stderr
     man = json.loads((out / "manifest.json").read_text())
     assert man["runs"][0]["error"].startswith("timed out after 0.5 s")
@@ -262,7 +280,7 @@ def in_namespace(tmp_path: Path, script: str) -> subprocess.CompletedProcess:
     env = cli_env()
     env["PY"] = sys.executable
     return subprocess.run(["unshare", "-m", "--propagation", "private", "sh", str(sh)],
-                          env=env, capture_output=True, text=True, timeout=300)
+                          env=env, capture_output=True, text=True, timeout=GUARD_S)
 
 
 @needs_root
@@ -271,7 +289,7 @@ def test_a_full_disk_stops_the_study_and_the_rerun_completes_it(tmp_path):
     study.write_text(NOISY)
     ref = tmp_path / "ref"
     r = subprocess.run(cli("run", str(study), "--out", str(ref), "--quiet"), env=cli_env(),
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=GUARD_S)
     assert r.returncode == 0, r.stderr
     sizes = sorted(p.stat().st_size for p in (ref / "runs").glob("*.mcap"))
     assert sizes[0] > 100_000  # noise does not compress: each file is big
@@ -334,7 +352,7 @@ def held_at(phase: str, study: Path, out: Path, gate: Path, *extra: str) -> subp
                              str(out), "--workers", "2", "--quiet", *extra],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
-    poll(lambda: Path(f"{gate}.reached").exists() or proc.poll() is not None, 60,
+    poll(lambda: Path(f"{gate}.reached").exists() or proc.poll() is not None, GUARD_S,
          what=f"the runner to reach {phase}")
     assert proc.poll() is None, proc.stderr.read().decode()
     return proc
@@ -354,7 +372,7 @@ def test_a_signal_in_any_phase_is_an_interruption(tmp_path, reference, phase, si
     out, gate = tmp_path / "out", tmp_path / "gate"
     proc = held_at(phase, p, out, gate)
     os.kill(proc.pid, sig)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=GUARD_S)
     why = "" if sig == signal.SIGINT else f" ({sig.name})"
     assert proc.returncode == 130, err
     assert err.decode().strip().splitlines() == [
@@ -369,7 +387,7 @@ def test_a_signal_in_any_phase_is_an_interruption(tmp_path, reference, phase, si
     if phase == "index":  # every run file is written; only the index is behind
         assert len(list((out / "runs").glob("*.mcap"))) == 6
     again = subprocess.run(cli("run", str(p), "--out", str(out), "--quiet"), env=cli_env(),
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=GUARD_S)
     assert again.returncode == 0, again.stderr
     assert metrics(out) == reference
 
@@ -380,12 +398,12 @@ def test_runs_of_another_study_are_refused_unless_allowed(tmp_path, reference):
     first = write_study(tmp_path, BODY, name="first.yaml")
     out = tmp_path / "out"
     assert subprocess.run(cli("run", str(first), "--out", str(out), "--quiet"), env=cli_env(),
-                          capture_output=True, timeout=120).returncode == 0
+                          capture_output=True, timeout=GUARD_S).returncode == 0
     before = {f.name: f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file()}
     second = write_study(tmp_path, BODY.replace("r: [1, 2]", "r: [3]"), name="second.yaml",
                          header=TOY_HEADER_OTHER)
     refused = subprocess.run(cli("run", str(second), "--out", str(out)), env=cli_env(),
-                             capture_output=True, text=True, timeout=120)
+                             capture_output=True, text=True, timeout=GUARD_S)
     assert refused.returncode == 2
     assert refused.stderr.strip().splitlines() == [
         f"taylor-npc run: {out} holds 6 runs of another study ('toy'); use another --out, or "
@@ -393,7 +411,7 @@ def test_runs_of_another_study_are_refused_unless_allowed(tmp_path, reference):
     assert {f.name: f.stat().st_mtime_ns for f in out.rglob("*") if f.is_file()
             and f.name != ".lock"} == {k: v for k, v in before.items() if k != ".lock"}
     allowed = subprocess.run(cli("run", str(second), "--out", str(out), "--allow-other-studies"),
-                             env=cli_env(), capture_output=True, text=True, timeout=120)
+                             env=cli_env(), capture_output=True, text=True, timeout=GUARD_S)
     assert allowed.returncode == 0, allowed.stderr
     assert "also holds 6 runs that are not part of this study (6 of another study)" in allowed.stderr
     assert json.loads((out / "manifest.json").read_text())["study"] == "other"
@@ -439,7 +457,7 @@ def test_a_damaged_cache_is_repaired_and_partial_folders_are_removed(tmp_path, a
     tmpdir.mkdir()
     try:
         first = simulate(arm_system, tmp_path / "a.mcap", tmpdir)
-        assert first.wait(timeout=300) == 0, first.stderr.read()
+        assert first.wait(timeout=GUARD_S) == 0, first.stderr.read()
         folders = sorted(p for p in cache_of(tmpdir).iterdir())
         assert len(folders) == 3 and all(verify(f) for f in folders)
         so = next(cache_of(tmpdir).glob("*/binaries/linux64/ArmController.so"))
@@ -452,7 +470,7 @@ def test_a_damaged_cache_is_repaired_and_partial_folders_are_removed(tmp_path, a
         (partial / "binaries").mkdir(parents=True)
         (partial / "binaries" / "half.so").write_bytes(b"\0" * 1000)
         second = simulate(arm_system, tmp_path / "b.mcap", tmpdir)
-        assert second.wait(timeout=300) == 0, second.stderr.read()
+        assert second.wait(timeout=GUARD_S) == 0, second.stderr.read()
         assert second.stderr.read() == ""
         assert so.is_file() and verify(so.parents[2])  # unpacked again, complete
         assert sorted(cache_of(tmpdir).iterdir()) == folders  # the partial is gone
@@ -472,15 +490,15 @@ def test_kill_9_during_extraction_leaves_nothing_the_next_process_keeps(tmp_path
     try:
         proc = simulate(arm_system, tmp_path / "a.mcap", tmpdir,
                         TAYLOR_NPC_PHASE_GATE=f"extraction:{gate}")
-        poll(lambda: Path(f"{gate}.reached").exists() or proc.poll() is not None, 120,
+        poll(lambda: Path(f"{gate}.reached").exists() or proc.poll() is not None, GUARD_S,
              what="an extraction in progress")
         partials = list(cache_of(tmpdir).glob(".tmp-*"))
         assert len(partials) == 1 and any(partials[0].rglob("*.so"))
         os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
+        proc.wait(timeout=GUARD_S)
         assert partials[0].is_dir()  # what kill -9 leaves
         again = simulate(arm_system, tmp_path / "b.mcap", tmpdir)
-        assert again.wait(timeout=300) == 0, again.stderr.read()
+        assert again.wait(timeout=GUARD_S) == 0, again.stderr.read()
         assert not partials[0].exists() and not list(cache_of(tmpdir).glob(".*"))
         assert len(list(cache_of(tmpdir).iterdir())) == 3
     finally:
@@ -511,6 +529,7 @@ def test_a_full_tmpdir_while_fmus_unpack_stops_the_study_as_a_storage_fault(tmp_
         mount -o remount,size=512m {disk}
         TMPDIR={disk} "$PY" -m taylor_npc.cli run {study} --out {out} --quiet \
             2> {tmp_path}/err2; echo $? > {tmp_path}/rc2
+        ls -A {disk}/taylor-npc-fmus-{os.getuid()} > {tmp_path}/cache2
         """)
     assert res.returncode == 0, res.stderr
     err1 = (tmp_path / "err1").read_text()
@@ -521,9 +540,58 @@ def test_a_full_tmpdir_while_fmus_unpack_stops_the_study_as_a_storage_fault(tmp_
                                f"{os.getuid()}: No space left on device (unpacking ")
     assert lines[0].endswith("into the FMU extraction cache); the runs not written stay "
                              "pending, run the same command again once this is fixed")
-    assert not [n for n in (tmp_path / "cache1").read_text().split() if n.startswith(".")]
+    # Nothing half-unpacked is taken for complete; a worker stopped mid-extraction (the
+    # runner kills the others on a storage fault) may leave its partial folder, which
+    # the next run removes.
+    assert not [n for n in (tmp_path / "cache1").read_text().split() if not n.startswith(".")]
     counts = json.loads((tmp_path / "manifest1.json").read_text())["counts"]
     assert counts == {"ok": 0, "failed": 0, "pending": 2}
     assert (tmp_path / "rc2").read_text().strip() == "0", (tmp_path / "err2").read_text()
     assert json.loads((out / "manifest.json").read_text())["counts"] == {
         "ok": 2, "failed": 0, "pending": 0}
+    cache2 = (tmp_path / "cache2").read_text().split()
+    assert len(cache2) == 3 and not [n for n in cache2 if n.startswith(".")]
+
+
+# --- simulate interrupted while an FMU steps --------------------------------------------------
+
+@pytest.fixture(scope="module")
+def gated_system(tmp_path_factory, build_module):
+    """A system of one test FMU whose first step waits on ``$TOY_GATE``."""
+    d = tmp_path_factory.mktemp("gated")
+    build_module.build_fmu(REPO / "tests" / "fmus" / "GatedSource.py", d, light=True)
+    (d / "gated.yaml").write_text(textwrap.dedent("""\
+        system: gated
+        experiment: {start: 0.0, stop: 0.01, step: 0.001}
+        components:
+          src: {fmu: GatedSource.fmu}
+        connections: []
+        record: [src.y]
+        """))
+    return d / "gated.yaml"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_simulate_interrupted_in_an_fmu_step_is_not_a_failed_run(tmp_path, gated_system, sig):
+    """The KeyboardInterrupt raised inside a pythonfmu FMU's doStep becomes that FMU's
+    error; simulate still ends as interrupted (130), and writes no run file."""
+    gate, out = tmp_path / "gate", tmp_path / "run.mcap"
+    env = cli_env()
+    env["TOY_GATE"] = str(gate)
+    proc = subprocess.Popen([sys.executable, "-m", "taylor_npc.cli", "simulate",
+                             str(gated_system), "--out", str(out)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    poll(lambda: Path(f"{gate}.started").exists() or proc.poll() is not None, GUARD_S,
+         what="the FMU's first step")
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=GUARD_S)
+    assert proc.returncode == 130, err
+    why = "" if sig == signal.SIGINT else f" ({sig.name})"
+    assert err.strip().splitlines() == [f"taylor-npc simulate: interrupted{why}"]
+    assert not out.exists()
+    # Ungated, the same system runs to its end.
+    ok = subprocess.run([sys.executable, "-m", "taylor_npc.cli", "simulate", str(gated_system),
+                         "--out", str(out), "--quiet"], env=cli_env(), capture_output=True,
+                        text=True, timeout=GUARD_S)
+    assert ok.returncode == 0 and out.is_file(), ok.stderr

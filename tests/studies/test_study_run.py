@@ -250,10 +250,12 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
     env = {**cli_env(), "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
     proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
                               f"tcp://127.0.0.1:{port}"), env=env, capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=900)  # a hang guard, not a speed limit
     assert proc.returncode == 2
-    last = proc.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")
+    # A port where nothing listens is refused at once, not after distributed's retries.
+    assert proc.stderr.strip().splitlines() == [
+        f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}: "
+        "Connection refused"]
 
 
 def test_workers_see_the_environment_of_each_study(tmp_path, monkeypatch):
