@@ -469,11 +469,17 @@ def test_a_damaged_cache_is_repaired_and_partial_folders_are_removed(tmp_path, a
         partial = cache_of(tmpdir) / f".tmp-{dead.pid}-1-abcdef"
         (partial / "binaries").mkdir(parents=True)
         (partial / "binaries" / "half.so").write_bytes(b"\0" * 1000)
+        # ... and one of a live process (this one), which must be left alone.
+        from taylor_npc.common.processes import start_time
+
+        live = cache_of(tmpdir) / f".tmp-{os.getpid()}-{start_time(os.getpid())}-abcdef"
+        live.mkdir()
         second = simulate(arm_system, tmp_path / "b.mcap", tmpdir)
         assert second.wait(timeout=GUARD_S) == 0, second.stderr.read()
         assert second.stderr.read() == ""
         assert so.is_file() and verify(so.parents[2])  # unpacked again, complete
-        assert sorted(cache_of(tmpdir).iterdir()) == folders  # the partial is gone
+        assert sorted(cache_of(tmpdir).iterdir()) == sorted([*folders, live])  # partial gone
+        assert live.is_dir()
         from taylor_npc.archive.runs import read_run
 
         a, b = read_run(tmp_path / "a.mcap"), read_run(tmp_path / "b.mcap")

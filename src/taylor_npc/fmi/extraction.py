@@ -62,15 +62,28 @@ def cache_root() -> Path:
     return Path(tempfile.gettempdir()) / f"taylor-npc-fmus-{os.getuid()}"
 
 
-def _manifest(folder: Path) -> dict[str, list[int]]:
+class _Incomplete(Exception):
+    """An unpacked folder lacks a member of its FMU (something removed it meanwhile)."""
+
+
+def _manifest(fmu: Path, folder: Path) -> dict[str, list[int]]:
+    """Size and mtime of every member of ``fmu`` as unpacked in ``folder``, each checked
+    against the archive: the marker then says the extraction is complete, not only what
+    happened to be there."""
+    import zipfile
+
     files = {}
-    for dirpath, _, names in os.walk(folder):
-        for name in names:
-            p = Path(dirpath, name)
-            rel = p.relative_to(folder).as_posix()
-            if rel != MARKER:
-                st = p.lstat()
-                files[rel] = [st.st_size, st.st_mtime_ns]
+    with zipfile.ZipFile(fmu) as zf:
+        for info in zf.infolist():
+            if info.is_dir():
+                continue
+            try:
+                st = (folder / info.filename).lstat()
+            except FileNotFoundError:
+                raise _Incomplete(info.filename) from None
+            if st.st_size != info.file_size:
+                raise _Incomplete(info.filename)
+            files[info.filename] = [st.st_size, st.st_mtime_ns]
     return files
 
 
@@ -107,8 +120,10 @@ def _clean_partials(root: Path) -> None:
             continue
         parts = e.name.split("-")  # .tmp-<pid>-<start>-<random>
         try:
-            gone = is_gone(int(parts[2]), parts[3])
-        except (IndexError, ValueError):  # the old naming, .tmp-<random>
+            if not parts[2].isdigit():
+                raise ValueError(parts[2])
+            gone = is_gone(int(parts[1]), parts[2])
+        except (IndexError, ValueError):  # the old naming .tmp-<random>, or no /proc
             try:
                 gone = time.time() - e.stat(follow_symlinks=False).st_mtime > _STALE_S
             except OSError:
@@ -124,12 +139,12 @@ def _storage_error(exc: OSError, root: Path, fmu: Path) -> ExtractionError:
 
 def _unpack(fmu: Path, root: Path, final: Path) -> None:
     """Unpack ``fmu`` beside ``final``, write the marker, and put it in ``final``'s place."""
-    me = f"{os.getpid()}-{start_time(os.getpid())}-"
+    me = f"{os.getpid()}-{start_time(os.getpid()) or 'x'}-"
     tmp = Path(tempfile.mkdtemp(prefix=_TMP + me, dir=root))
     try:
         extract(str(fmu), unzipdir=str(tmp))
         reached("extraction")  # a test's gate: kill -9 here leaves a partial folder
-        files = _manifest(tmp)
+        files = _manifest(fmu, tmp)
         with open(tmp / MARKER, "w", encoding="utf-8") as f:
             json.dump({"fmu": str(fmu), "files": files, "digest": _digest(files)}, f)
             f.flush()
@@ -179,7 +194,10 @@ def extracted_folder(path: str | Path) -> str:
         for _ in range(3):
             if verify(final):
                 break
-            _unpack(path, root, final)
+            try:
+                _unpack(path, root, final)
+            except _Incomplete:
+                continue  # a member vanished while unpacking: unpack again
         else:
             raise ExtractionError(0, f"cannot make a complete extraction of {path.name} "
                                      "(another process keeps replacing it)", str(final))
