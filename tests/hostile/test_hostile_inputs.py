@@ -276,7 +276,9 @@ def test_study_file_data_mutant(tree, tmp_path, capsys, study, mutant):
     assert lines[0].startswith(f"{bad}:")
     if mutant.startswith(("runs-limit", "samples-limit", "substeps-limit")):
         assert re.search(r"the limit is \d+", lines[0]), lines
-    if mutant.startswith("substeps-limit"):
+    if mutant == "substeps-limit-Ts" and "samples per run" in lines[0]:
+        pass  # the core's Ts is its integration step too: the samples limit refuses it first
+    elif mutant.startswith("substeps-limit"):
         key = {"Ts": ".Ts", "theta": ".theta", "fixed": ".observer_substeps"}[mutant.split("-")[-1]]
         assert key in lines[0] and "raise it with limits.substeps or --max-substeps" in lines[0]
 
@@ -345,10 +347,10 @@ CLI_CASES: list[tuple[str, list[str], str]] = [
     ("export-ssp-set-bad-yaml", ["export-ssp", "{system}", "--out", "{out}", "--set", "controller.h=]"], "--set"),
     ("unknown-subcommand", ["frobnicate"], "frobnicate"),
     # unbounded work per sample, through the command line (issue 24, point 3)
-    ("simulate-theta-huge", ["simulate", "{system}", "--out", "{out}", "--set", "controller.theta=1.0e9"],
+    ("simulate-theta-huge", ["simulate", "{system}", "--out", "{out}", "--set", "controller.theta=1.0e+9"],
      "--set controller.theta: controller.theta = 1e+09 1/s"),
     ("simulate-substeps-huge", ["simulate", "{system}", "--out", "{out}", "--set",
-                                "controller.observer_substeps=1.0e9"], "limits.substeps or --max-substeps"),
+                                "controller.observer_substeps=1.0e+9"], "limits.substeps or --max-substeps"),
     ("simulate-stop-with-costly-theta", ["simulate", "{system}", "--out", "{out}", "--stop", "2000",
                                          "--set", "controller.theta=30000.0"], "--stop 2000: controller.theta"),
     ("simulate-max-substeps-ten", ["simulate", "{system}", "--out", "{out}", "--max-substeps", "10"],

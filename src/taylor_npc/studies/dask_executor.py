@@ -89,6 +89,19 @@ def _quiet_distributed() -> None:
 
     for name in ("distributed", "distributed.client", "distributed.comm", "tornado", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
+    # A Client whose connection failed closes itself when collected, and that close
+    # times out too: Python prints it as "Exception ignored in Client.__del__" with a
+    # traceback after the one line that already said the scheduler does not answer.
+    previous = sys.unraisablehook
+    if getattr(previous, "_taylor_npc", False):
+        return
+
+    def hook(unraisable: Any) -> None:
+        if getattr(unraisable.object, "__qualname__", "") != "Client.__del__":
+            previous(unraisable)
+
+    hook._taylor_npc = True  # type: ignore[attr-defined]
+    sys.unraisablehook = hook
 
 
 #: Address schemes a scheduler may be reached by from another process (``inproc://``
