@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ..archive import runs as archive
+from ..common.files import read_regular
 from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunResult, canonical_json
 from ..common.paths import path_problem, short_path
@@ -187,7 +188,11 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                         " (of an earlier version of it)")
                      + "; they are kept and left out of its index\n")
     study_copy = out_dir / "study.yaml"
-    if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
+    try:  # a FIFO or a device in its place is refused unread, then replaced
+        same = read_regular(study_copy).decode("utf-8") == study.text
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if not same:
         atomic_write_text(study_copy, study.text)
     entries: dict[str, dict[str, Any]] = {}
     todo: list[PlannedRun] = []
@@ -215,7 +220,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
         reached("pool")
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
-        last_index = time.monotonic()
+        last_index, index_every = time.monotonic(), 1.0
         clean = False
         try:
             for out in it:
@@ -224,9 +229,13 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                     e.update(status=out["status"], error=out["error"], metrics=out["metrics"],
                              timings=out["timings"])
                     progress.update(out["status"] == "ok")
-                if time.monotonic() - last_index > 1.0:  # at least every 2 s while waiting
+                if time.monotonic() - last_index > index_every:  # heartbeats come every 2 s
+                    t_write = time.monotonic()
                     write_index(study, out_dir, ordered())
                     last_index = time.monotonic()
+                    # The index of a large study takes a while to write, on a core the
+                    # workers need: at most 5 % of the runner's time goes to it.
+                    index_every = max(1.0, 20.0 * (last_index - t_write))
             clean = True
         finally:
             try:
