@@ -825,10 +825,11 @@ def load_study(path: str | Path, max_runs: int | None = None,
         With one line per problem, each naming the file, the line and the key path.
     """
     with gc_paused():  # see gc_paused: a generated design is a million small objects
-        return _load_study(Path(path), max_runs, max_samples)
+        return _load_study(Path(path), max_runs, max_samples, max_substeps)
 
 
-def _load_study(path: Path, max_runs: int | None, max_samples: int | None) -> Study:
+def _load_study(path: Path, max_runs: int | None, max_samples: int | None,
+                max_substeps: int | None = None) -> Study:
     fname = str(path)
     try:
         text = read_yaml_text(path, fname)
