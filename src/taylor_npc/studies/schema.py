@@ -39,7 +39,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 import jsonschema
 
-from ..common.limits import MAX_RUNS, MAX_SAMPLES
+from ..common.limits import MAX_RUNS, MAX_SAMPLES, MAX_SUBSTEPS, controller_work
 from ..common.yaml_marks import (Marks, Path_, YamlFileError, format_path, gc_paused,
                                  load_yaml_with_marks, read_yaml_text)
 from .backends import Group, System, backend_names, backend_spec_schemas, resolve_system
@@ -331,6 +331,7 @@ def build_schema(
                 "properties": {
                     "runs": {"type": "integer", "minimum": 1},
                     "samples": {"type": "integer", "minimum": 1},
+                    "substeps": {"type": "integer", "minimum": 1},
                 },
             },
         },
@@ -906,13 +907,19 @@ def design_size(d: Mapping[str, Any], groups: Mapping[str, Group]) -> float:
     return math.prod(design_size(x, groups) for x in body)
 
 
+#: The parameters (by variable name) that set a sampled controller's cost.
+_COST_PARAMETERS = ("Ts", "theta", "observer", "observer_substeps")
+
+
 def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Group],
-                marks: Marks, max_samples: int) -> list[tuple[Path_, bool, str]]:
+                marks: Marks, max_samples: int,
+                max_substeps: int = MAX_SUBSTEPS) -> list[tuple[Path_, bool, str]]:
     """Checks of every case of the (already size-checked) design against the system.
 
     A Boolean FMU parameter takes true/false (0/1); an Integer one a whole number; the
     run's time span must be non-empty and not exceed ``max_samples``; a metric window
-    must lie inside the run.
+    must lie inside the run; a sampled controller's samples times observer sub-steps
+    must not exceed ``max_substeps`` (:func:`~taylor_npc.common.limits.controller_work`).
     """
     from .designs import expand_design, probe_cases
 
@@ -944,9 +951,20 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
     # A fixed value the design overrides is as meaningless when it is out of range, so
     # the fixed values are checked alone too, then each case over them.
     base = {**defaults, **fixed}
+    cost_keys = [k for k in base if k.rpartition(".")[2] in _COST_PARAMETERS]
+    costs_seen: set[tuple] = set()
+
+    def check_costs(values: Mapping[str, float], t_span: tuple[float, ...]) -> None:
+        costly = tuple((k, values[k]) for k in cost_keys)
+        if (t_span, costly) not in costs_seen:
+            costs_seen.add((t_span, costly))
+            for key, msg in controller_work(dict(costly), t_span[0], t_span[1], max_substeps):
+                out.append((where(key), False, msg))
+
     check_types(fixed)
     if span is not None:
         spans.add(tuple(span(base)))
+        check_costs(base, tuple(span(base)))
     design = data["design"]
     # An optimisation has no fixed cases: the ends of its ranges, its choices and its
     # baselines are what the system is checked against.
@@ -955,7 +973,10 @@ def _run_checks(data: Mapping[str, Any], system: System, groups: Mapping[str, Gr
     for case in cases:
         check_types(case.parameters)
         if span is not None:
-            spans.add(tuple(span(_Over(case.parameters, base))))
+            view = _Over(case.parameters, base)
+            t_span = tuple(span(view))
+            spans.add(t_span)
+            check_costs(view, t_span)
     for start, stop, step in sorted(spans):
         where_t = where("experiment.stop")
         if not stop > start:
@@ -1007,15 +1028,16 @@ def _fixed_values(given: Mapping[str, Any], groups: Mapping[str, Group]) -> dict
 
 
 def load_study(path: str | Path, max_runs: int | None = None,
-               max_samples: int | None = None) -> Study:
+               max_samples: int | None = None, max_substeps: int | None = None) -> Study:
     """Read and validate a study file.
 
     Parameters
     ----------
     path : str or Path
-    max_runs, max_samples : int, optional
-        Limits on the design's runs and on the samples of one run; default the study's
-        ``limits`` key, else :mod:`taylor_npc.common.limits`.
+    max_runs, max_samples, max_substeps : int, optional
+        Limits on the design's runs, on the samples of one run and on its controller
+        samples times observer sub-steps; default the study's ``limits`` key, else
+        :mod:`taylor_npc.common.limits`.
 
     Returns
     -------
@@ -1027,10 +1049,11 @@ def load_study(path: str | Path, max_runs: int | None = None,
         With one line per problem, each naming the file, the line and the key path.
     """
     with gc_paused():  # see gc_paused: a generated design is a million small objects
-        return _load_study(Path(path), max_runs, max_samples)
+        return _load_study(Path(path), max_runs, max_samples, max_substeps)
 
 
-def _load_study(path: Path, max_runs: int | None, max_samples: int | None) -> Study:
+def _load_study(path: Path, max_runs: int | None, max_samples: int | None,
+                max_substeps: int | None = None) -> Study:
     fname = str(path)
     try:
         text = read_yaml_text(path, fname)
@@ -1119,11 +1142,13 @@ def _load_study(path: Path, max_runs: int | None, max_samples: int | None) -> St
     max_runs = int(max_runs if max_runs is not None else limits.get("runs", MAX_RUNS))
     max_samples = int(max_samples if max_samples is not None
                       else limits.get("samples", MAX_SAMPLES))
+    max_substeps = int(max_substeps if max_substeps is not None
+                       else limits.get("substeps", MAX_SUBSTEPS))
     n_runs = design_size(data["design"], groups)
     if n_runs > max_runs:
         raise StudyError(fmt([(("design",), True, f"{n_runs:.6g} runs, the limit is {max_runs} "
                                "(raise it with limits.runs or --max-runs)")]))
-    errors += fmt(_run_checks(data, system, groups, marks, max_samples))
+    errors += fmt(_run_checks(data, system, groups, marks, max_samples, max_substeps))
     if errors:
         raise StudyError(errors)
 
