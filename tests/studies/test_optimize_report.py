@@ -19,6 +19,8 @@ from taylor_npc.report.document import build_report
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 
+pytestmark = pytest.mark.xdist_group("optimize-report")  # its module fixture
+
 TUNING = Path(__file__).resolve().parents[2] / "studies" / "tuning"
 CORE = {"../systems/arm.yaml": {"backend": "core", "preset": "arm-nominal-tight"},
         "../systems/unicycle.yaml": {"backend": "core", "preset": "unicycle"}}

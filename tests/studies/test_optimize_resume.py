@@ -22,6 +22,8 @@ from study_helpers import cli, cli_env, write_study
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 
+pytestmark = pytest.mark.xdist_group("optimize-resume")  # its module fixture
+
 BODY = """\
 design:
   optimize:
