@@ -16,6 +16,9 @@ from npc_fmu_adapter import SampledSlave
 from taylor_npc.control.scenarios import ArmScenario
 
 FIXED = Fmi2Variability.fixed
+#: The most RK4 sub-steps per sample a master may ask for: bounded work per sample (the
+#: automatic count is bounded by the observer itself).
+MAX_OBSERVER_SUBSTEPS = 1000
 
 
 class ArmController(SampledSlave):
@@ -49,7 +52,7 @@ class ArmController(SampledSlave):
         p("Ts", 1e-3, "s", "Sample period of the controller (zero-order hold)", FIXED, above=0)
         p("observer_substeps", 0.0, None, "RK4 sub-steps of the observer (33) per sample "
                                           "(integer; 0: automatic, theta Ts / n <= 0.25)", FIXED,
-          min=0)
+          min=0, max=MAX_OBSERVER_SUBSTEPS, integer=True)
         self.flag("observer_cubic", False, "Observer (33) driven by the cubic through the last "
                                            "four measurements instead of the line through the "
                                            "last two (interpolation error O(Ts^4), not O(Ts^2))")

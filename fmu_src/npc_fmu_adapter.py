@@ -15,17 +15,21 @@ implements these hooks, which delegate to the :mod:`taylor_npc` core:
     recompute the outputs from the inputs now set, without changing any state; it is
     called lazily by an output getter after an input changed or the state moved.
 
-Errors: the FMUs run on the project's own export library (``fmu_src/export/npc_fmi2.c``),
-which turns a Python exception escaping any call into ``fmi2Error`` with the exception's
-message logged (``fmi2Fatal`` only for ``SystemExit``/``KeyboardInterrupt``), and which
-enforces the FMI 2.0 call order itself. So this glue raises: an :class:`NpcFmuError` (or
-the core's ``ParameterError``) whose message names the variable. Every refusal leaves
-the instance as it was: ``set_real``/``set_boolean`` check every value reference of a
-call before storing any value, a parameter changed after initialisation is validated
-at once (and restored if the core refuses it), and a failed step leaves the state and
-the time where they were. An invalid parameter set during initialisation makes
-``fmi2ExitInitializationMode`` return ``fmi2Error``; the master may correct it and call
-it again.
+Errors: the FMUs run on the project's FMI 2.0 glue (``native/src/fmi2.c``, the same as the
+native twins'), which holds every FMI rule: the call order, the checks of every value a
+master sets against this declaration (type, causality, variability, ``min``/``max``, an
+exclusive minimum and integer-ness from :class:`UnitReal`'s tool annotation, a finite
+input at ``fmi2DoStep``), the bound on the samples of one step
+(:attr:`NpcSlave.SAMPLE_PERIOD`), the FMU state. Its Python bridge
+(``fmu_src/export/python_bridge.c``) turns a Python exception escaping any call into
+``fmi2Error`` with the exception's message logged (``fmi2Fatal`` only for
+``SystemExit``/``KeyboardInterrupt``). So this module raises only what the core decides:
+an :class:`NpcFmuError` (or the core's ``ParameterError``) whose message names the
+variable. Every refusal leaves the instance as it was: a parameter changed after
+initialisation is validated at once (and restored if the core refuses it), and a failed
+step leaves the state and the time where they were. An invalid parameter set during
+initialisation makes ``fmi2ExitInitializationMode`` return ``fmi2Error``; the master may
+correct it and call it again.
 """
 
 import copy
@@ -40,6 +44,9 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 _CORE_STATE_KEY = "__core_state__"
+#: The ``name`` of this project's tool annotations in a model description, read by the
+#: FMI glue's table generator (``taylor_npc.fmi.declaration.TOOL``).
+TOOL = "taylor-npc"
 _INPUT, _TUNABLE, _FIXED = range(3)
 
 #: SI base-unit exponents of every unit an adapter may use (FMI 2.0 ``<BaseUnit>``).
@@ -114,13 +121,16 @@ class UnitReal(Real):
     """
 
     def __init__(self, name: str, unit: Optional[str] = None, min: Optional[float] = None,
-                 max: Optional[float] = None, open_min: bool = False, **kwargs: Any):
+                 max: Optional[float] = None, open_min: bool = False, integer: bool = False,
+                 **kwargs: Any):
         super().__init__(name, **kwargs)
         self.unit = unit
         self.min = None if min is None else float(min)
         self.max = None if max is None else float(max)
         #: Whether ``min`` is an open bound (the value must be > min; FMI's is inclusive).
         self.open_min = bool(open_min)
+        #: Whether the value must be an integer (a Real holding a count).
+        self.integer = bool(integer)
         #: The ``<SimpleType>`` of :data:`TYPES` the unit maps to (None: no type).
         self.declared_type = TYPES[unit][0] if unit in TYPES else None
 
@@ -138,6 +148,11 @@ class UnitReal(Real):
             real.set("max", f"{self.max:.16g}")
         if start is not None:
             real.set("start", start)
+        if self.open_min or self.integer:
+            # What FMI 2.0 cannot say, for the glue's checks (taylor_npc.fmi.declaration).
+            tool = SubElement(SubElement(node, "Annotations"), "Tool", name=TOOL)
+            SubElement(tool, "Range", {k: "true" for k, on in (
+                ("minExclusive", self.open_min), ("integer", self.integer)) if on})
         return node
 
 
@@ -149,9 +164,16 @@ class NpcSlave(Fmi2Slave):
     DIRECT_FEEDTHROUGH : bool
         Whether the outputs depend directly on the inputs at the same communication
         point; ``build_fmu.py`` writes the outputs' ``dependencies`` from it.
+    SAMPLE_PERIOD : str or None
+        The fixed parameter that is the model's sample period, if it has one: one
+        ``fmi2DoStep`` may then span at most :attr:`MAX_SAMPLES_PER_STEP` of them (the
+        glue refuses a longer step, so every call does bounded work). Written into the
+        model description as a tool annotation.
     """
 
     DIRECT_FEEDTHROUGH: ClassVar[bool] = False
+    SAMPLE_PERIOD: ClassVar[Optional[str]] = None
+    MAX_SAMPLES_PER_STEP: ClassVar[int] = 100_000
     #: ``discrete`` for the outputs of a sampled controller (zero-order hold: they change
     #: only at sample instants, which are communication points; FMI 2.0 section 2.2.7 and
     #: docs/fmus.md), ``continuous`` otherwise.
@@ -181,7 +203,7 @@ class NpcSlave(Fmi2Slave):
     def parameter(self, name: str, start: float, unit: Optional[str], description: str,
                   variability: Fmi2Variability = Fmi2Variability.tunable, *,
                   min: Optional[float] = None, max: Optional[float] = None,
-                  above: Optional[float] = None) -> None:
+                  above: Optional[float] = None, integer: bool = False) -> None:
         """Declare a Real parameter stored as attribute ``name``.
 
         Parameters
@@ -200,8 +222,14 @@ class NpcSlave(Fmi2Slave):
             Inclusive range the core requires (FMI 2.0 ``min``/``max``).
         above : float, optional
             Open lower bound (the value must be > ``above``): written as the inclusive
-            ``min`` FMI knows, with "> above; above itself is refused" added to the
-            description. The core refuses the bound itself (``configure`` raises).
+            ``min`` FMI knows plus the tool annotation ``minExclusive``, with "> above;
+            above itself is refused" added to the description.
+        integer : bool
+            The value must be an integer (tool annotation ``integer``).
+
+        The FMU's glue refuses a value outside the range (or not an integer) at
+        ``fmi2ExitInitializationMode``, or when it is set after initialisation, with the
+        core's wording, before the core sees it.
         """
         if above is not None:
             if min is not None:
@@ -213,7 +241,7 @@ class NpcSlave(Fmi2Slave):
         setattr(self, name, float(start))
         self._parameter_names.append(name)
         self.register_variable(UnitReal(
-            name, unit=unit, min=min, max=max, open_min=above is not None,
+            name, unit=unit, min=min, max=max, open_min=above is not None, integer=integer,
             causality=Fmi2Causality.parameter,
             variability=variability, description=description,
             setter=self._parameter_setter(name)))
@@ -408,6 +436,13 @@ class NpcSlave(Fmi2Slave):
                     attrs["displayUnit"] = DISPLAY_UNITS[unit][0]
                 SubElement(simple, "Real", attrs)
             root.insert(position, node)
+        if self.SAMPLE_PERIOD is not None:
+            # FMI 2.0 order: VendorAnnotations come right before ModelVariables.
+            vendor = Element("VendorAnnotations")
+            SubElement(SubElement(vendor, "Tool", name=TOOL), "Step",
+                       samplePeriod=self.SAMPLE_PERIOD,
+                       maxSamplesPerStep=str(self.MAX_SAMPLES_PER_STEP))
+            root.insert(list(root).index(root.find("ModelVariables")), vendor)
         return root
 
     # ------------------------------------------------------------ adapter hooks
@@ -443,35 +478,11 @@ class NpcSlave(Fmi2Slave):
         plant's initial state.
         """
         if not self._configured:
-            self.check_ranges()
             self.configure()
             self._configured = True
             self._stale = True
             if not self._started:
                 self.initial_outputs()
-
-    def check_ranges(self) -> None:
-        """Refuse a parameter outside its declared ``min``/``max`` (or at an open ``min``).
-
-        Raises
-        ------
-        NpcFmuError
-            Naming the first parameter out of range, its value and its range.
-        """
-        for var in self.vars.values():
-            if not isinstance(var, UnitReal) or var.causality != Fmi2Causality.parameter:
-                continue
-            low, high = var.min, var.max
-            if low is None and high is None:
-                continue
-            value = getattr(self, var.name)
-            below = low is not None and not (value > low if var.open_min else value >= low)
-            if below or (high is not None and not value <= high):
-                bound = " and ".join(
-                    ([f"> {low:g}" if var.open_min else f">= {low:g}"] if low is not None else [])
-                    + ([f"<= {high:g}"] if high is not None else []))
-                # the core's wording (taylor_npc.control.errors.require_positive)
-                raise NpcFmuError(f"{var.name} must be a finite number {bound}, got {value!r}")
 
     def _initial_preview(self) -> None:
         self._ensure_configured()
@@ -480,14 +491,6 @@ class NpcSlave(Fmi2Slave):
                          tolerance: Optional[float] = None) -> None:
         """Record the start time (the controllers' sample grid starts there)."""
         self.start_time = float(start_time)
-
-    def _check_inputs(self) -> None:
-        values = [self.__dict__[name] for name in self._input_names]
-        if all(map(math.isfinite, values)):
-            return
-        for name, value in zip(self._input_names, values):
-            if not math.isfinite(value):
-                raise NpcFmuError(f"input {name} = {value!r} is not finite")
 
     def exit_initialization_mode(self) -> None:
         """Validate the parameters and compute the initial outputs.
@@ -503,8 +506,9 @@ class NpcSlave(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         """Advance one communication step; raise (``fmi2Error``) on any error.
 
-        The export library has already checked that ``current_time`` is the FMU's time
-        and that ``step_size`` is finite and > 0; checked again here for in-process use.
+        In an FMU the glue has checked the call (the step size, the time, the inputs);
+        the step size is checked again here only because an in-process caller could
+        otherwise spin a sampled controller's loop forever.
         """
         if not (step_size > 0.0 and math.isfinite(step_size)):
             raise NpcFmuError(f"communication step size {step_size!r} must be finite and > 0")
@@ -514,7 +518,6 @@ class NpcSlave(Fmi2Slave):
         if not self._started:  # in-process use without exit_initialization_mode
             self.initial_outputs()
             self._started = True
-        self._check_inputs()
         self.advance(current_time, step_size)
         self._stale = True
         return True
@@ -575,11 +578,11 @@ class NpcSlave(Fmi2Slave):
                 raise
 
     def set_real(self, vrs: List[int], values: List[float]) -> None:
-        """``fmi2SetReal``: inputs and parameters; any refused reference refuses the call.
+        """``fmi2SetReal``: inputs and parameters (the glue decided that they may be set).
 
-        Refused (``fmi2Error``, no value changed, the message names the variable): an
-        unknown value reference, a variable that is not a Real input or parameter, a
-        fixed parameter after initialisation.
+        A reference that is not a Real input or parameter raises (for in-process callers,
+        before any value is stored); a parameter the core refuses after initialisation
+        is restored and raises.
         """
         setters = self._real_access()[0]
         try:
@@ -598,9 +601,6 @@ class NpcSlave(Fmi2Slave):
             if entry is None:
                 self._refuse(vr, "Real input or parameter",
                              "is not a settable Real variable (an output, or not a Real)")
-            if entry[1] == _FIXED and self._started:
-                raise NpcFmuError(f"{entry[0]} is a fixed parameter: it cannot be changed "
-                                  "after initialisation")
             entries.append(entry)
         params, param_values = [], []
         for (name, kind), value in zip(entries, values):
@@ -624,16 +624,12 @@ class NpcSlave(Fmi2Slave):
             raise
 
     def set_boolean(self, vrs: List[int], values: List[bool]) -> None:
-        """``fmi2SetBoolean``: the flags; refused like :meth:`set_real`."""
+        """``fmi2SetBoolean``: the flags, as :meth:`set_real`."""
         names = []
         for vr in vrs:
             var = self.vars.get(vr)
             if not isinstance(var, Boolean) or var.causality != Fmi2Causality.parameter:
                 self._refuse(vr, "Boolean parameter")
-            if self._started and var.variability in (Fmi2Variability.fixed,
-                                                     Fmi2Variability.constant):
-                raise NpcFmuError(f"{var.name} is a {var.variability.name} parameter: it "
-                                  "cannot be changed after initialisation")
             names.append(var.name)
         self._set_parameters(names, [bool(v) for v in values])
 
@@ -724,6 +720,7 @@ class SampledSlave(NpcSlave):
 
     DIRECT_FEEDTHROUGH = True
     OUTPUT_VARIABILITY = Fmi2Variability.discrete
+    SAMPLE_PERIOD = "Ts"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

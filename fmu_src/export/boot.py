@@ -1,4 +1,4 @@
-"""Start-up of a taylor-npc FMU's Python side, run by npc_fmi2.c at every fmi2Instantiate.
+"""Start-up of a taylor-npc FMU's Python side, run by python_bridge.c at every fmi2Instantiate.
 
 The C library executes this file in a fresh namespace and calls :func:`make_slave`. It
 

@@ -17,8 +17,8 @@ declaration (:mod:`taylor_npc.fmi.documentation`).
 pythonfmu writes each FMU's model description from its adapter (``NpcSlave.to_xml``:
 units, output dependencies, InitialUnknowns); :func:`taylor_npc.fmi.runtime.package_fmu`
 then replaces pythonfmu's prebuilt export binary and resources with the project's own:
-the FMI 2.0 export library compiled here from ``fmu_src/export/npc_fmi2.c``, the FMU's
-Python code in a package named after its content hash, and (by default) the Python it
+the FMI 2.0 export library compiled here (the glue ``native/src/fmi2.c`` over the Python
+bridge ``fmu_src/export/python_bridge.c``), the FMU's Python code in a package named after its content hash, and (by default) the Python it
 runs on: libpython, the standard-library modules and the packages (numpy) it imports.
 Such a self-contained FMU runs on any Linux x86-64 machine, with or without Python, and
 in Python hosts of the same minor version.
@@ -95,7 +95,7 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
     light : bool
         Without the bundled Python (see the module docstring).
     export_library : pathlib.Path, optional
-        A compiled ``npc_fmi2.c``; compiled here if not given.
+        A compiled export library (``runtime.compile_export_library``); compiled here if not given.
     core : pathlib.Path
         The ``taylor_npc`` package folder whose modules are bundled (a test builds an
         FMU from a changed copy).
@@ -116,7 +116,7 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Iterable[Path] = (),
     with tempfile.TemporaryDirectory(prefix="npc_build_") as tmp:
         tmp = Path(tmp)
         if export_library is None:
-            export_library = runtime.compile_export_library(tmp / "npc_fmi2.so")
+            export_library = runtime.compile_export_library(tmp / "npc_export.so")
         built = FmuBuilder.build_FMU(
             script, dest=tmp / "stock", project_files=support,
             canGetAndSetFMUstate=True, canSerializeFMUstate=True)
@@ -216,7 +216,7 @@ def build_all(dest_dir: Optional[Path] = None, names: Optional[Sequence[str]] = 
         raise UnknownFmuError(f"unknown FMU {', '.join(unknown)}; known: "
                               f"{', '.join(ADAPTERS)}")
     with tempfile.TemporaryDirectory(prefix="npc_export_") as tmp:
-        library = runtime.compile_export_library(Path(tmp) / "npc_fmi2.so")
+        library = runtime.compile_export_library(Path(tmp) / "npc_export.so")
         return [build_fmu(ADAPTERS[name], dest_dir, [*COMMON_FILES, *ADAPTER_BASES.get(name, ())],
                           light=light, export_library=library)
                 for name in names]

@@ -55,13 +55,6 @@ CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-ffp-contract=off
           "-fno-builtin-pow")
 
 GENERATION_TOOL = "taylor-npc native (declaration from the pythonfmu adapter)"
-_TYPES = {"Real": "NPC_REAL", "Boolean": "NPC_BOOLEAN", "Integer": "NPC_INTEGER",
-          "Enumeration": "NPC_INTEGER"}
-_CAUSALITY = {"parameter": "NPC_PARAMETER", "calculatedParameter": "NPC_CALCULATED_PARAMETER",
-              "input": "NPC_INPUT", "output": "NPC_OUTPUT", "local": "NPC_LOCAL",
-              "independent": "NPC_INDEPENDENT"}
-_VARIABILITY = {"constant": "NPC_CONSTANT", "fixed": "NPC_FIXED", "tunable": "NPC_TUNABLE",
-                "discrete": "NPC_DISCRETE", "continuous": "NPC_CONTINUOUS"}
 
 
 class NativeBuildError(RuntimeError):
@@ -146,65 +139,32 @@ def model_description(name: str, declared: Optional[Element] = None) -> str:
 
 
 # -------------------------------------------------------------------- C header
-def _c_double(text: Optional[str]) -> str:
-    value = float(text) if text is not None else 0.0
-    return value.hex() if value == value and abs(value) != float("inf") else (
-        "(1.0 / 0.0)" if value > 0 else "(-1.0 / 0.0)" if value < 0 else "(0.0 / 0.0)")
-
-
-def _c_string(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
 def config_header(name: str, description_xml: str) -> str:
     """``config.h`` of a native model, from its ``modelDescription.xml`` alone.
 
-    Value references as an enum ``vr_<name>``, the variable table (type, causality,
-    variability, start, min and max, a ``declaredType``'s min/max when the variable has
-    none) and ``DIRECT_FEEDTHROUGH`` from the outputs' ``dependencies``.
+    Value references as an enum ``vr_<name>``, the variable table the glue checks
+    against (:func:`taylor_npc.fmi.declaration.c_table`: type, causality, variability,
+    start, min and max, a ``declaredType``'s min/max when the variable has none, the
+    exclusive minimum and integer-ness of the tool annotation), the step limit and
+    ``DIRECT_FEEDTHROUGH`` from the outputs' dependencies.
     """
     from xml.etree.ElementTree import fromstring
 
-    root = fromstring(description_xml)
-    types: Dict[str, Dict[str, str]] = {}
-    for t in root.iter("SimpleType"):
-        child = next(iter(t), None)
-        if child is not None:
-            types[t.get("name")] = dict(child.attrib)
-    variables = list(root.find("ModelVariables"))
-    rows, enum = [], []
-    for index, sv in enumerate(variables):
-        vname = sv.get("name")
-        if not vname.isidentifier():
-            raise NativeBuildError(f"{name}: variable {vname!r} is not a C identifier")
-        vr = int(sv.get("valueReference"))
-        if vr != index:
-            raise NativeBuildError(f"{name}: variable {vname} has valueReference {vr}, "
-                                   f"expected {index} (the glue indexes by value reference)")
-        kind = sv[0]
-        if kind.tag not in _TYPES:
-            raise NativeBuildError(f"{name}: variable {vname} is of type {kind.tag}, which "
-                                   f"the native glue does not support")
-        attrs = dict(types.get(kind.get("declaredType"), {}))
-        attrs.update(kind.attrib)
-        causality = sv.get("causality", "local")
-        variability = sv.get("variability", "continuous")
-        if kind.tag == "Boolean":
-            start = "1.0" if attrs.get("start") in ("true", "1") else "0.0"
-        else:
-            start = _c_double(attrs.get("start"))
-        has_min, has_max = "min" in attrs, "max" in attrs
-        rows.append(f"    {{{_c_string(vname)}, {_TYPES[kind.tag]}, {_CAUSALITY[causality]}, "
-                    f"{_VARIABILITY[variability]}, {start}, {int(has_min)}, "
-                    f"{_c_double(attrs.get('min'))}, {int(has_max)}, "
-                    f"{_c_double(attrs.get('max'))}}}")
-        enum.append(f"    vr_{vname} = {vr}")
-    structure = root.find("ModelStructure")
-    outputs = structure.find("Outputs") if structure is not None else None
-    feedthrough = any((u.get("dependencies") is None or u.get("dependencies").strip())
-                      for u in (outputs if outputs is not None else []))
-    guid = root.get("guid")
-    table = ", \\\n".join(rows)
+    from .declaration import DeclarationError, c_table, read_declaration
+
+    try:
+        decl = read_declaration(description_xml)
+    except DeclarationError as exc:
+        raise NativeBuildError(f"{name}: {exc}") from None
+    for v in decl.variables:
+        if not v.name.isidentifier():
+            raise NativeBuildError(f"{name}: variable {v.name!r} is not a C identifier")
+        if v.type == "String":
+            raise NativeBuildError(f"{name}: variable {v.name} is of type String, which "
+                                   f"the native models do not support")
+    enum = [f"    vr_{v.name} = {v.vr}" for v in decl.variables]
+    guid = fromstring(description_xml).get("guid")
+    period = -1 if decl.sample_period is None else decl.sample_period
     return f"""/* Generated by taylor_npc.fmi.native from the declaration of the Python twin
  * ({name}.py through modelDescription.xml). Do not edit: rebuild. */
 #ifndef CONFIG_H
@@ -212,15 +172,17 @@ def config_header(name: str, description_xml: str) -> str:
 
 #define MODEL_NAME "{name}"
 #define MODEL_GUID "{guid}"
-#define N_VARIABLES {len(variables)}
-#define DIRECT_FEEDTHROUGH {int(feedthrough)}
+#define N_VARIABLES {len(decl.variables)}
+#define DIRECT_FEEDTHROUGH {int(decl.direct_feedthrough)}
+#define NPC_SAMPLE_PERIOD {period}L /* value reference of the sample period, -1: none */
+#define NPC_MAX_SAMPLES_PER_STEP {decl.max_samples_per_step!r}
 
 enum {{
 {(","+chr(10)).join(enum)}
 }};
 
 #define NPC_VARIABLE_TABLE {{ \\
-{table} \\
+{c_table(decl)} \\
 }}
 
 #include "{name}.h"
@@ -234,7 +196,8 @@ def _c_sources(name: str) -> List[Path]:
     model = NATIVE / "models" / f"{name}.c"
     if not model.is_file():
         raise NativeBuildError(f"{name}: no native model {model}")
-    return [NATIVE / "src" / "fmi2.c", NATIVE / "src" / "npc_core.c", model]
+    return [NATIVE / "src" / "fmi2.c", NATIVE / "src" / "npc_slave.c",
+            NATIVE / "src" / "npc_core.c", model]
 
 
 def _headers(name: str) -> List[Path]:

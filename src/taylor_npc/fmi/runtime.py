@@ -4,13 +4,18 @@
 the FMU the product ships:
 
 ``binaries/linux64/<id>.so``
-    the project's own FMI 2.0 export library (``fmu_src/export/npc_fmi2.c``), compiled by
-    :func:`compile_export_library` with this Python's headers; it links against no
-    libpython and finds every C-API function with ``dlsym``;
+    the project's own FMI 2.0 export library: the glue ``native/src/fmi2.c`` (every FMI
+    rule, shared with the native twins) over the Python bridge
+    ``fmu_src/export/python_bridge.c``, compiled by :func:`compile_export_library` with
+    this Python's headers; it links against no libpython and finds every C-API
+    function with ``dlsym``;
 ``binaries/linux64/libpython3.X.so.1.0``
     this Python's libpython, stripped (self-contained build only);
 ``resources/npc_fmu/runtime.cfg`` and ``boot.py``
     how the C library starts or joins an interpreter and imports the FMU's code;
+``resources/npc_fmu/declaration.cfg``
+    the variable table the glue checks every call against, generated from the model
+    description (:mod:`taylor_npc.fmi.declaration`);
 ``resources/npc_fmu_<hash>/``
     the FMU's Python code in one package named after the hash of its files: the
     adapter, the shared glue, the part of ``taylor_npc`` the adapter imports (static
@@ -47,6 +52,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Set, Tuple
+from .declaration import cfg_text, read_declaration
 from .reproducible import adapter_root, adapter_summary, finish_fmu
 
 #: Third-party packages an FMU imports from the build machine instead of bundling them.
@@ -66,6 +72,9 @@ PYTHONFMU_RUNTIME = ("_version", "default_experiment", "enums", "fmi2slave", "lo
 TRACE_STEPS, TRACE_DT = 50, 1e-3
 
 EXPORT_DIR = adapter_root() / "fmu_src" / "export"  # the repository's, or the wheel's
+#: The FMI 2.0 glue (every FMI rule, shared with the native twins) and its headers.
+GLUE_DIR = adapter_root() / "native" / "src"
+FMI_HEADERS = adapter_root() / "native" / "include"
 
 
 class BundleError(RuntimeError):
@@ -120,31 +129,23 @@ def _tool(name: str) -> str:
     return found
 
 
-def fmi_headers() -> Path:
-    """The FMI 2.0 C headers (shipped by fmpy, a build dependency: the [fmi] extra)."""
-    try:
-        import fmpy
-    except ImportError:
-        raise BundleError("fmpy is not installed: install the project's [fmi] extra "
-                          "(pip install 'taylor-npc[fmi]'); the build uses its FMI headers") from None
-    headers = Path(fmpy.__file__).parent / "c-code"
-    if not (headers / "fmi2Functions.h").is_file():
-        raise BundleError(f"fmi2Functions.h not found in {headers}")
-    return headers
+def compile_export_library(out: Path, python: Optional[BuildPython] = None,
+                           glue: Path = GLUE_DIR, bridge: Path = EXPORT_DIR) -> Path:
+    """Compile the export library into ``out`` (a shared library).
 
-
-def compile_export_library(out: Path, python: Optional[BuildPython] = None) -> Path:
-    """Compile ``fmu_src/export/npc_fmi2.c`` into ``out`` (a shared library).
-
-    ``--no-undefined`` proves that the library references no libpython symbol: it
-    loads in any host and reports a missing Python itself.
+    It is the FMI 2.0 glue ``native/src/fmi2.c`` (the one the native twins compile) over
+    the Python bridge ``fmu_src/export/python_bridge.c``. ``--no-undefined`` proves that
+    the library references no libpython symbol: it loads in any host and reports a
+    missing Python itself. ``glue`` and ``bridge`` name other source folders (a test
+    builds from a changed copy).
     """
     python = python or BuildPython.current()
     out.parent.mkdir(parents=True, exist_ok=True)
     subprocess.run(
         [_tool("gcc"), "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror",
-         "-Wno-format-truncation", "-fvisibility=hidden", f"-I{python.include}", f"-I{fmi_headers()}",
-         str(EXPORT_DIR / "npc_fmi2.c"), "-o", str(out), "-ldl", "-lm",
+         "-Wno-format-truncation", "-fvisibility=hidden", f"-I{python.include}",
+         f"-I{glue}", f"-I{FMI_HEADERS}", str(Path(glue) / "fmi2.c"),
+         str(Path(bridge) / "python_bridge.c"), "-o", str(out), "-ldl", "-lm",
          "-Wl,--no-undefined", "-Wl,-Bsymbolic", "-Wl,--build-id=none"],
         check=True)
     return out
@@ -579,7 +580,7 @@ def _prune(directory: str, names: List[str]) -> List[str]:
 
 
 def _write_config(resources: Path, entries: List[Tuple[str, str]]) -> None:
-    text = "# taylor-npc FMU runtime (taylor_npc.fmi.runtime); read by npc_fmi2.c and boot.py\n"
+    text = "# taylor-npc FMU runtime (taylor_npc.fmi.runtime); read by python_bridge.c and boot.py\n"
     text += "".join(f"{k}={v}\n" for k, v in entries)
     (resources / "npc_fmu" / "runtime.cfg").write_text(text, encoding="utf-8")
 
@@ -599,7 +600,7 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
     adapter, support, core : pathlib.Path
         The adapter script, the top-level modules it imports, the ``taylor_npc`` folder.
     export_library : pathlib.Path
-        The compiled ``npc_fmi2.c`` (:func:`compile_export_library`).
+        The compiled export library (:func:`compile_export_library`).
     light : bool
         Carry no Python (see the module docstring).
 
@@ -616,6 +617,10 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
         resources = tmp / "resources"
         (resources / "npc_fmu").mkdir(parents=True)
         shutil.copy2(EXPORT_DIR / "boot.py", resources / "npc_fmu" / "boot.py")
+        with zipfile.ZipFile(stock) as zf:
+            description = zf.read("modelDescription.xml")
+        (resources / "npc_fmu" / "declaration.cfg").write_text(
+            cfg_text(read_declaration(description)), encoding="utf-8")
         package = stage_package(src, resources)
         head = [("format", FORMAT), ("python", python.version), ("soabi", python.soabi),
                 ("abiflags", python.abiflags), ("package", package),
