@@ -107,6 +107,20 @@ struct npc_instance_record {
 
 static npc_instance_record *freed_records;
 
+#if defined(__GNUC__)
+/* The library is being unloaded (dlclose): no pointer into it can be called any more, so
+ * the freed records can go too. */
+__attribute__((destructor)) static void release_freed_records(void)
+{
+    while (freed_records != NULL) {
+        npc_instance_record *next = freed_records->next_freed;
+        free(freed_records->name);
+        free(freed_records);
+        freed_records = next;
+    }
+}
+#endif
+
 typedef struct {
     uint32_t magic;
     npc_state fmi_state;
@@ -789,7 +803,9 @@ static fmi2Status no_status(npc_instance_record *c, const char *call, int kind)
 fmi2Status fmi2GetStatus(fmi2Component component, const fmi2StatusKind s, fmi2Status *value)
 {
     ENTER("fmi2GetStatus", M_STATUS);
-    if (s == fmi2DoStepStatus && value != NULL) {
+    if (value == NULL)
+        return refuse(c, "fmi2GetStatus", "value is NULL");
+    if (s == fmi2DoStepStatus) {
         *value = L->state == ST_STEP_FAILED ? fmi2Discard : fmi2OK;
         return fmi2OK;
     }
@@ -799,7 +815,9 @@ fmi2Status fmi2GetStatus(fmi2Component component, const fmi2StatusKind s, fmi2St
 fmi2Status fmi2GetRealStatus(fmi2Component component, const fmi2StatusKind s, fmi2Real *value)
 {
     ENTER("fmi2GetRealStatus", M_STATUS);
-    if (s == fmi2LastSuccessfulTime && value != NULL) {
+    if (value == NULL)
+        return refuse(c, "fmi2GetRealStatus", "value is NULL");
+    if (s == fmi2LastSuccessfulTime) {
         *value = L->time;
         return fmi2OK;
     }
@@ -810,8 +828,9 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component component, const fmi2StatusKind s,
                                 fmi2Integer *value)
 {
     ENTER("fmi2GetIntegerStatus", M_STATUS);
+    if (value == NULL)
+        return refuse(c, "fmi2GetIntegerStatus", "value is NULL");
     (void)L;
-    (void)value;
     return no_status(c, "fmi2GetIntegerStatus", (int)s);
 }
 
@@ -819,8 +838,10 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component component, const fmi2StatusKind s,
                                 fmi2Boolean *value)
 {
     ENTER("fmi2GetBooleanStatus", M_STATUS);
+    if (value == NULL)
+        return refuse(c, "fmi2GetBooleanStatus", "value is NULL");
     (void)L;
-    if (s == fmi2Terminated && value != NULL) {
+    if (s == fmi2Terminated) {
         *value = fmi2False; /* the FMU never asks the master to stop */
         return fmi2OK;
     }
@@ -831,8 +852,9 @@ fmi2Status fmi2GetStringStatus(fmi2Component component, const fmi2StatusKind s,
                                fmi2String *value)
 {
     ENTER("fmi2GetStringStatus", M_STATUS);
+    if (value == NULL)
+        return refuse(c, "fmi2GetStringStatus", "value is NULL");
     (void)L;
-    (void)value;
     return no_status(c, "fmi2GetStringStatus", (int)s);
 }
 

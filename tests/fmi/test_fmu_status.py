@@ -3,6 +3,7 @@ refused value, in a C host (``tests/c_host/fmi2_calls_host.c``, compiled here) a
 fmpy, asserting the returned status, the one logged message and that the instance and
 the host survive."""
 import math
+import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -272,4 +273,69 @@ def test_refused_values_through_fmpy(fmus):
     assert inst.slave.getBoolean([inst.vr("integral"), inst.vr("observer")]) == [False, True]
     assert inst.get(["tau1", "tau2"]) == tau  # 1712 N m stays 1712 N m
     assert inst.step(0.0, DT) == OK
+    inst.free()
+
+
+# ------------------------------------------------- one glue for both kinds (issue 23)
+FIXED_RULE = ("if (v->variability == NPC_FIXED && L->state != ST_INSTANTIATED && "
+              "L->state != ST_INIT_MODE) {")
+
+
+def _extracted_copy(fmu: Path, where: Path) -> Path:
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(where)
+    return where
+
+
+def test_a_refusal_rule_changed_in_the_glue_changes_both_kinds_of_fmu(fmus, native_fmus,
+                                                                     tmp_path):
+    """The rule "a fixed parameter cannot be changed after initialisation" is written once,
+    in native/src/fmi2.c: switched off in a copy of that file, the Python FMU (its export
+    library compiled from the copy) and the native FMU (its sources/ compiled with the
+    copy) both accept Ts after initialisation, where the shipped ones refuse it."""
+    from taylor_npc.fmi import runtime
+
+    glue = tmp_path / "glue"
+    shutil.copytree(ROOT / "native" / "src", glue)
+    text = (glue / "fmi2.c").read_text()
+    assert text.count(FIXED_RULE) == 1
+    (glue / "fmi2.c").write_text(text.replace(FIXED_RULE, "if (0) { /* switched off */"))
+    python = _extracted_copy(fmus["ArmController"], tmp_path / "python")
+    runtime.compile_export_library(python / "binaries" / "linux64" / "ArmController.so",
+                                   glue=glue)
+    native = _extracted_copy(native_fmus["ArmController"], tmp_path / "native")
+    shutil.copy(glue / "fmi2.c", native / "sources" / "fmi2.c")
+    sources = [str(native / "sources" / f) for f in ("fmi2.c", "npc_slave.c", "npc_core.c",
+                                                     "ArmController.c")]
+    subprocess.run(["gcc", "-std=c99", "-O1", "-fPIC", "-shared", *sources, "-o",
+                    str(native / "binaries" / "linux64" / "ArmController.so"), "-lm"],
+                   check=True)
+    cases = [(fmus["ArmController"], None, False), (native_fmus["ArmController"], None, False),
+             (fmus["ArmController"], python, True), (native_fmus["ArmController"], native, True)]
+    for fmu, unzipped, changed in cases:
+        inst = Instance(fmu, "rule", unzip_dir=str(unzipped) if unzipped else None)
+        assert inst.initialize() == OK
+        status = fmpy_status(inst.slave.setReal, [inst.vr("Ts")], [2e-3])
+        assert status == (OK if changed else ERROR), (fmu.parent.name, changed)
+        assert inst.get(["Ts"]) == [2e-3 if changed else 1e-3]
+        assert changed or "Ts is a fixed parameter" in inst.errors()[-1]
+        inst.free()
+
+
+@pytest.mark.parametrize("kind", ["python", "native"])
+def test_every_fmi_call_does_bounded_work(fmus, native_fmus, kind):
+    """Issue 24, point 3: fmi2DoStep(0, 1e9) on ArmController (10^12 samples) is refused
+    naming the declared limit, and so is observer_substeps = 1e9; the instance goes on."""
+    inst = Instance((fmus if kind == "python" else native_fmus)["ArmController"], "bounded")
+    assert inst.initialize(observer_substeps=1e9) == ERROR
+    assert ("observer_substeps must be an integer >= 0 and <= 1000, got 1000000000"
+            in inst.errors()[-1])
+    inst.set(observer_substeps=0.0)
+    assert fmpy_status(inst.slave.exitInitializationMode) == OK
+    assert inst.step(0.0, 1e9) == ERROR
+    assert ("communicationStepSize 1000000000 is 1000000000000 samples of Ts = 0.001, more "
+            "than the 100000 one step may take (maxSamplesPerStep" in inst.errors()[-1])
+    assert inst.step(0.0, 100.001) == ERROR  # just over 1e5 samples of 1 ms
+    assert "step by at most 100 at a time" in inst.errors()[-1]
+    assert inst.step(0.0, 2e-3) == OK  # two samples in one step
     inst.free()

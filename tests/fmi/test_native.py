@@ -328,8 +328,8 @@ def test_native_interface_is_the_python_twins(name, fmus, native_fmus):
 def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_path, monkeypatch):
     """min/max, a TypeDefinition and variability="discrete" added to the declaration (as the
     Python adapters may add them) appear in the native model description, which stays
-    valid; an Integer parameter added there works. Ranges are enforced where the Python
-    twin enforces them, by the model's own checks (test_a_bad_parameter_fails_...)."""
+    valid; an Integer parameter added there works, and the added ranges are enforced by
+    the glue, generated from the declaration (test_declared_ranges_...)."""
     from xml.etree.ElementTree import Element, SubElement
 
     from taylor_npc.fmi import native
@@ -366,7 +366,12 @@ def test_attributes_added_to_the_python_declaration_reach_the_native_fmu(tmp_pat
     assert (float(v["h"].min), float(v["h"].max)) == (0.005, 0.5)
     assert v["Q1_11"].declaredType.name == "Weight" and v["tau1"].variability == "discrete"
     inst = Instance(fmu, "declared")
-    assert inst.initialize(h=0.02, Q1_11=10.0) == OK and inst.step(0.0, 1e-3) == OK
+    assert inst.initialize(h=0.7) == ERROR  # the added max
+    assert "h must be a finite number > 0.005 and <= 0.5, got 0.7" in _last_error(inst)
+    inst.set(h=0.02, Q1_11=10.0)
+    assert inst.call(inst.slave.exitInitializationMode) == OK and inst.step(0.0, 1e-3) == OK
+    assert inst.call(inst.slave.setInteger, [inst.vr("extra_count")], [10]) == ERROR
+    assert "extra_count must be an integer >= 0 and <= 9, got 10" in _last_error(inst)
     assert inst.slave.getInteger([inst.vr("extra_count")]) == [3]  # an Integer, too
     inst.slave.setInteger([inst.vr("extra_count")], [9])
     assert inst.slave.getInteger([inst.vr("extra_count")]) == [9]
@@ -485,6 +490,132 @@ def test_closed_loop_in_a_sanitized_c_host_reports_nothing(native_fmus, tmp_path
     assert all(map(math.isfinite, result)) and abs(result[0] - 0.1) > 1e-3  # it moved
 
 
+#: What tests/c_host/fmi2_illegal_host.c's calls return on every native FMU: 0/1 for a
+#: NULL/an instance from fmi2Instantiate, else the fmi2Status. "step-1e9" may complete on a
+#: plant or a reference (bounded work); a sampled controller refuses it.
+ILLEGAL = {
+    **dict.fromkeys(["instantiate-null-name", "instantiate-empty-name",
+                     "instantiate-model-exchange", "instantiate-wrong-guid",
+                     "instantiate-null-guid"], 0),
+    "instantiate-no-callbacks": 1, "instantiate": 1,
+    **dict.fromkeys(["setup", "enter", "exit", "set-none-null", "freestate-null",
+                     "freestate-null-state", "getstate", "getstate-again", "size", "serialize",
+                     "deserialize", "setstate", "step", "freestate", "freestate-twice",
+                     "freestate-last", "terminate", "reset", "freed-twice"], OK),
+    **dict.fromkeys(["null-setup", "null-step", "null-get", "null-set", "null-getstate",
+                     "null-reset", "quiet-illegal-step", "debug-logging-null-categories",
+                     "debug-logging-unknown-category", "debug-logging-null-category",
+                     "setup-nan-start", "setup-stop-before-start", "set-null-vr",
+                     "set-null-values", "set-integer-unknown-vr", "get-null-vr",
+                     "get-null-values", "get-vr-max", "get-boolean-of-a-real",
+                     "status-null-value", "cancel", "step-nan-size", "step-nan-time",
+                     "getstate-null", "setstate-null", "setstate-junk", "size-junk",
+                     "size-null", "serialize-short-buffer", "serialize-null-buffer",
+                     "deserialize-null", "deserialize-truncated", "deserialize-too-long",
+                     "deserialize-null-state", "deserialize-bad-magic",
+                     "deserialize-other-guid", "terminate-twice", "exit-after-reset",
+                     "step-after-free", "get-after-free", "set-after-free",
+                     "getstate-after-free", "reset-after-free", "terminate-after-free",
+                     "logging-after-free"], ERROR),
+}
+SANITIZE = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer",
+            "-fno-sanitize-recover=all"]
+
+
+@pytest.fixture(scope="module")
+def illegal_host(tmp_path_factory):
+    """tests/c_host/fmi2_illegal_host.c under ASan and UBSan (skips where gcc cannot)."""
+    import fmpy
+
+    where = tmp_path_factory.mktemp("illegal_host")
+    probe = where / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    if subprocess.run(["gcc", *SANITIZE, str(probe), "-o", str(where / "probe")],
+                      capture_output=True).returncode != 0:
+        pytest.skip("gcc cannot link -fsanitize=address,undefined here (libasan/libubsan missing)")
+    host = where / "illegal_host"
+    subprocess.run([*STRICT[:-1], "-g", *SANITIZE, f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(ROOT / "tests" / "c_host" / "fmi2_illegal_host.c"), "-o", str(host),
+                    "-ldl", "-lm"], check=True)
+    return host
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_every_illegal_call_order_in_a_sanitized_c_host(name, native_fmus, illegal_host,
+                                                        tmp_path):
+    """Issue 24, point 1: a second fmi2FreeInstance, every call after it, a NULL instance,
+    NULL arrays and state pointers, damaged serialised states, a step of 1e9 s: each is
+    refused (or done) without a byte of freed memory read, under ASan and UBSan, from
+    sources/ built as the FMU ships them."""
+    fmu = native_fmus[name]
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(tmp_path / name)
+    src = tmp_path / name / "sources"
+    lib = tmp_path / f"{name}_san.so"
+    subprocess.run([*STRICT, "-g", "-O1", *SANITIZE, "-fPIC", "-shared",
+                    *[str(src / f) for f in _sources(fmu)], "-o", str(lib), "-lm"], check=True)
+    md = read_model_description(str(fmu))
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:abort_on_error=0",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    env.pop("LD_PRELOAD", None)
+    proc = subprocess.run([str(illegal_host), str(lib), (tmp_path / name / "resources").as_uri(),
+                           md.guid], capture_output=True, text=True, env=env, timeout=300)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and proc.stdout.rstrip().endswith("DONE"), text
+    for alarm in ("AddressSanitizer", "LeakSanitizer", "runtime error"):
+        assert alarm not in text, text
+    got = dict(line.split()[1:] for line in proc.stdout.splitlines() if line.startswith("CASE"))
+    sampled = any(v.name == "Ts" for v in md.modelVariables)
+    assert int(got.pop("step-1e9")) in ((ERROR,) if sampled else (OK, ERROR))
+    assert {k: int(v) for k, v in got.items()} == ILLEGAL
+    assert "fmi2FreeInstance called twice: ignored" in proc.stderr
+    assert "fmi2DoStep called after fmi2FreeInstance: ignored" in proc.stderr
+    assert "quiet [logStatusError]: fmi2DoStep is not allowed in state instantiated" in \
+        proc.stderr  # no logger: the message on stderr
+
+
+def _violations(variable):
+    """Values the declaration of ``variable`` (a taylor_npc.fmi.declaration.Variable)
+    refuses: below its minimum, at an exclusive minimum, above its maximum, a fraction
+    where it must be an integer."""
+    lo, hi = variable.min, variable.max
+    out = [] if lo is None else [lo - 1.0] + ([lo] if variable.min_exclusive else [])
+    out += [] if hi is None else [hi + 1.0]
+    return out + ([(lo or 0.0) + 0.5] if variable.integer else [])
+
+
+@pytest.mark.parametrize("name", NATIVE_MODELS)
+def test_declared_ranges_are_refused_by_both_twins_with_one_message(name, fmus, native_fmus):
+    """Issue 24, point 2: every declared min/max (exclusive where declared so, integer
+    where declared so) refused at fmi2ExitInitializationMode, with the same message from
+    the Python twin and the native one, generated from the one declaration."""
+    from taylor_npc.fmi.declaration import read_declaration
+
+    twins = {kind: Instance(path, f"range-{kind}")
+             for kind, path in (("python", fmus[name]), ("native", native_fmus[name]))}
+    with zipfile.ZipFile(fmus[name]) as z:
+        declared = read_declaration(z.read("modelDescription.xml"))
+    ranged = [v for v in declared.variables
+              if v.causality == "parameter" and v.type == "Real" and _violations(v)]
+    assert ranged  # every model declares some
+    checked = 0
+    for v in ranged:
+        for value in _violations(v):
+            messages = {}
+            for kind, inst in twins.items():
+                inst.slave.reset()
+                assert inst.initialize(**{v.name: value}) == ERROR, (kind, v.name, value)
+                messages[kind] = _last_error(inst)
+            assert messages["python"] == messages["native"], (v.name, value)
+            assert messages["native"].startswith(f"fmi2ExitInitializationMode: {v.name} must be")
+            checked += 1
+    for inst in twins.values():
+        inst.slave.reset()
+        assert inst.initialize() == OK and inst.step(0.0, 1e-3) == OK  # the start values pass
+        inst.free()
+    report(f"{name}: declared bounds refused alike by both twins", checked)
+
+
 def test_do_step_allocates_nothing(native_fmus, tmp_path):
     """The shipped binaries in a C host under a malloc counter: 10 or 2000 steps of the
     closed loop allocate the same number of times."""
@@ -591,20 +722,22 @@ def _last_error(instance):
 def test_illegal_call_order_is_an_error_naming_the_call_and_state(native_fmus):
     fmu = Instance(native_fmus["ArmController"], "order")
     assert fmu.step(0.0, 1e-3) == ERROR
-    assert "fmi2DoStep" in _last_error(fmu) and "Instantiated" in _last_error(fmu)
+    assert "fmi2DoStep" in _last_error(fmu) and "instantiated" in _last_error(fmu)
     assert fmu.call(fmu.slave.exitInitializationMode) == ERROR
     assert "fmi2ExitInitializationMode" in _last_error(fmu)
     assert fmu.initialize() == OK
     assert fmu.call(fmu.slave.enterInitializationMode) == ERROR
-    assert "StepComplete" in _last_error(fmu)
+    assert "stepComplete" in _last_error(fmu)
     fmu.free()
 
 
 @pytest.mark.parametrize("what, action, named", [
     ("fixed parameter after initialisation", lambda f: f.set(Ts=2e-3), "Ts"),
     ("tunable parameter the law refuses", lambda f: f.set(h=-1.0), "h must be a finite number > 0"),
-    ("tunable weight the law refuses", lambda f: f.set(R_22=-1.0), "R_22 must be >= 0"),
-    ("non-finite input", lambda f: f.set(q1=math.nan), "q1"),
+    ("tunable weight outside its range", lambda f: f.set(R_22=-1.0),
+     "R_22 must be a finite number >= 0"),
+    ("non-finite tunable parameter", lambda f: f.set(theta=math.nan),
+     "theta must be a finite number > 0, got nan"),
     ("an output", lambda f: f.set(tau1=1.0), "tau1"),
     ("unknown value reference", lambda f: f.slave.setReal([999], [1.0]), "999"),
     ("Boolean through setReal", lambda f: f.slave.setReal([f.vr("observer")], [1.0]),
@@ -636,16 +769,16 @@ def test_do_step_at_another_time_than_the_fmus_is_refused(native_fmus):
 
 @pytest.mark.parametrize("name, parameter, value, words", [
     ("ArmController", "h", -1.0, "h must be a finite number > 0"),
-    ("ArmController", "Q1_22", 0.0, "Q1_22 must be > 0"),
-    ("ArmController", "tau_max1", -5.0, "tau_max1 must be > 0"),
+    ("ArmController", "Q1_22", 0.0, "Q1_22 must be a finite number > 0, got 0"),
+    ("ArmController", "tau_max1", -5.0, "tau_max1 must be a finite number >= 0, got -5"),
     ("ArmController", "theta", 1e12, "observer sub-steps per sample"),
     ("TwoLinkArm", "m1", -1.0, "m1 must be a finite number > 0"),
     ("TwoLinkArm", "delta_m2", -6.0, "m2 + delta_m2 must be > 0"),
-    ("UnicycleController", "R_11", -1.0, "R_11 must be >= 0"),
+    ("UnicycleController", "R_11", -1.0, "R_11 must be a finite number >= 0"),
     ("KanayamaController", "Kx", 0.0, "Kx must be a finite number > 0"),
     ("ArmReference", "w2", 0.0, "w2 must be a finite number > 0"),
     ("Unicycle", "rtol", 0.0, "rtol must be a finite number > 0"),
-    ("ComputedTorqueController", "Kd_11", -1.0, "Kd_11 must be > 0"),
+    ("ComputedTorqueController", "Kd_11", -1.0, "Kd_11 must be a finite number > 0"),
 ])
 def test_a_bad_parameter_fails_initialisation_naming_it(name, parameter, value, words,
                                                         native_fmus):
