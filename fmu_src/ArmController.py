@@ -16,8 +16,9 @@ from npc_fmu_adapter import SampledSlave
 from taylor_npc.control.scenarios import ArmScenario
 
 FIXED = Fmi2Variability.fixed
-#: The most RK4 sub-steps per sample a master may ask for: bounded work per sample (the
-#: automatic count is bounded by the observer itself).
+#: The most RK4 sub-steps per sample a master may ask for, so that one sample is bounded
+#: work (1000 covers theta Ts up to 250 at the default's theta Ts / n <= 0.25; the glue
+#: refuses more, issue 24).
 MAX_OBSERVER_SUBSTEPS = 1000
 
 

@@ -9,23 +9,11 @@
 
 #include "npc_fmu.h"
 
-static int gain(npc_instance *c, const char *name, double v, int definite) {
-    if (!isfinite(v)) return npc_fail(c, "%s has a non-finite entry (%.17g)", name, v);
-    if (definite && !(v > 0.0))
-        return npc_fail(c, "%s must be > 0 (positive definite gain), got %.17g", name, v);
-    if (!definite && !(v >= 0.0))
-        return npc_fail(c, "%s must be >= 0 (positive semi-definite gain), got %.17g", name, v);
-    return 0;
-}
-
 int model_configure(npc_instance *c) {
     ModelState *s = STATE(c);
     npc_arm_parameters p;
-    if (gain(c, "Kp_11", R(c, Kp_11), 1) || gain(c, "Kp_22", R(c, Kp_22), 1) ||
-        gain(c, "Kd_11", R(c, Kd_11), 1) || gain(c, "Kd_22", R(c, Kd_22), 1))
-        return 1;
-    if (B(c, integral) && (gain(c, "Ki_11", R(c, Ki_11), 0) || gain(c, "Ki_22", R(c, Ki_22), 0)))
-        return 1;
+    /* Kp, Kd > 0, Ki >= 0, theta, Ts > 0, the initial estimate finite: the declared
+     * ranges, checked by the glue before this runs */
     p.m1 = R(c, m1), p.m2 = R(c, m2), p.l1 = R(c, l1), p.l2 = R(c, l2);
     p.lc1 = R(c, lc1), p.lc2 = R(c, lc2), p.I1 = R(c, I1), p.I2 = R(c, I2), p.g = R(c, g);
     p.delta_m2 = p.delta_l2 = p.delta_I2 = p.f_v = p.f_c = 0.0; /* nominal() */
@@ -34,13 +22,6 @@ int model_configure(npc_instance *c) {
     if (npc_saturation_init(c, &s->saturation, "tau_max1", R(c, tau_max1), "tau_max2",
                             R(c, tau_max2)))
         return 1;
-    if (B(c, observer) && npc_require_positive(c, "theta", R(c, theta))) return 1;
-    if (npc_require_finite(c, "q_hat0_1", R(c, q_hat0_1)) ||
-        npc_require_finite(c, "q_hat0_2", R(c, q_hat0_2)) ||
-        npc_require_finite(c, "q_dot_hat0_1", R(c, q_dot_hat0_1)) ||
-        npc_require_finite(c, "q_dot_hat0_2", R(c, q_dot_hat0_2)))
-        return 1;
-    if (npc_require_positive(c, "Ts", R(c, Ts))) return 1;
     s->Kp[0] = R(c, Kp_11), s->Kp[1] = 0.0, s->Kp[2] = 0.0, s->Kp[3] = R(c, Kp_22);
     s->Kd[0] = R(c, Kd_11), s->Kd[1] = 0.0, s->Kd[2] = 0.0, s->Kd[3] = R(c, Kd_22);
     s->Ki[0] = R(c, Ki_11), s->Ki[1] = 0.0, s->Ki[2] = 0.0, s->Ki[3] = R(c, Ki_22);

@@ -8,27 +8,13 @@
 
 #include "npc_fmu.h"
 
-static int weight(npc_instance *c, const char *name, double v, int definite) {
-    if (!isfinite(v)) return npc_fail(c, "%s has a non-finite entry (%.17g)", name, v);
-    if (definite && !(v > 0.0))
-        return npc_fail(c, "%s must be > 0 (positive definite weight), got %.17g", name, v);
-    if (!definite && !(v >= 0.0))
-        return npc_fail(c, "%s must be >= 0 (positive semi-definite weight), got %.17g", name, v);
-    return 0;
-}
-
 int model_configure(npc_instance *c) {
     ModelState *s = STATE(c);
     double Q[3];
-    if (npc_require_positive(c, "h", R(c, h))) return 1;
-    if (weight(c, "Q_11", R(c, Q_11), 1) || weight(c, "Q_22", R(c, Q_22), 1) ||
-        weight(c, "Q_33", R(c, Q_33), 1) || weight(c, "R_11", R(c, R_11), 0) ||
-        weight(c, "R_22", R(c, R_22), 0))
-        return 1;
-    if (npc_require_finite(c, "d", R(c, d))) return 1;
+    /* h, Q > 0, R >= 0, Ts > 0, the saturations >= 0: the declared ranges, checked by the
+     * glue before this runs */
     if (npc_saturation_init(c, &s->saturation, "v_max", R(c, v_max), "w_max", R(c, w_max)))
         return 1;
-    if (npc_require_positive(c, "Ts", R(c, Ts))) return 1;
     Q[0] = R(c, Q_11), Q[1] = R(c, Q_22), Q[2] = R(c, Q_33);
     npc_unicycle_gains(R(c, h), Q, s->K, s->Gamma, s->V1);
     s->R[0] = R(c, R_11), s->R[1] = 0.0, s->R[2] = 0.0, s->R[3] = R(c, R_22);

@@ -10,7 +10,7 @@
 #include "npc_fmu.h"
 
 int model_configure(npc_instance *c) {
-    (void)c; /* every value is checked finite when it is set */
+    (void)c; /* the glue checks every parameter against its declaration: nothing else */
     return 0;
 }
 
@@ -28,14 +28,4 @@ static void evaluate(npc_instance *c, double t) {
     R(c, x_dot_ref) = v * cos(th), R(c, y_dot_ref) = v * sin(th), R(c, theta_dot_ref) = w;
 }
 
-void model_initial_outputs(npc_instance *c) { evaluate(c, c->x.start_time); }
-
-int model_refresh_outputs(npc_instance *c) {
-    (void)c;
-    return 0;
-}
-
-int model_advance(npc_instance *c, double t, double dt) {
-    evaluate(c, t + dt);
-    return 0;
-}
+#include "reference_evaluated.h" /* initial outputs, the outputs after each step */
