@@ -557,6 +557,17 @@ class NpcSlave(Fmi2Slave):
             raise NpcFmuError(self._describe(vr))
         raise NpcFmuError(f"{var.name} (valueReference {vr}) {why or f'is not a {expected}'}")
 
+    @staticmethod
+    def _refuse_fixed(name: str) -> None:
+        """An in-process caller changed a fixed parameter (``Ts``) after initialisation.
+
+        In an FMU the glue refuses this first (its rule and message are the ones a
+        master sees); the slave refuses it too because a sample grid rebuilt mid-run
+        from any value (a ``Ts`` of 1e-300) would spin the in-process caller's step.
+        """
+        raise NpcFmuError(f"{name} is a fixed parameter: it cannot be changed after "
+                          "initialisation")
+
     def _set_parameters(self, names: List[str], values: List[Any]) -> None:
         """Store parameter values; after initialisation validate them at once.
 
@@ -580,9 +591,10 @@ class NpcSlave(Fmi2Slave):
     def set_real(self, vrs: List[int], values: List[float]) -> None:
         """``fmi2SetReal``: inputs and parameters (the glue decided that they may be set).
 
-        A reference that is not a Real input or parameter raises (for in-process callers,
-        before any value is stored); a parameter the core refuses after initialisation
-        is restored and raises.
+        For in-process callers, before any value is stored: a reference that is not a
+        Real input or parameter raises, and so does a fixed parameter after
+        initialisation. A parameter the core refuses after initialisation is restored
+        and raises.
         """
         setters = self._real_access()[0]
         try:
@@ -601,6 +613,8 @@ class NpcSlave(Fmi2Slave):
             if entry is None:
                 self._refuse(vr, "Real input or parameter",
                              "is not a settable Real variable (an output, or not a Real)")
+            if entry[1] == _FIXED and self._started:  # see _refuse_fixed
+                self._refuse_fixed(entry[0])
             entries.append(entry)
         params, param_values = [], []
         for (name, kind), value in zip(entries, values):
@@ -630,6 +644,8 @@ class NpcSlave(Fmi2Slave):
             var = self.vars.get(vr)
             if not isinstance(var, Boolean) or var.causality != Fmi2Causality.parameter:
                 self._refuse(vr, "Boolean parameter")
+            if self._started and var.variability == Fmi2Variability.fixed:
+                self._refuse_fixed(var.name)
             names.append(var.name)
         self._set_parameters(names, [bool(v) for v in values])
 

@@ -277,8 +277,7 @@ def test_refused_values_through_fmpy(fmus):
 
 
 # ------------------------------------------------- one glue for both kinds (issue 23)
-FIXED_RULE = ("if (v->variability == NPC_FIXED && L->state != ST_INSTANTIATED && "
-              "L->state != ST_INIT_MODE) {")
+RANGE_RULE = "    if (isfinite(value) && !below && !above && !fraction)\n        return 0;"
 
 
 def _extracted_copy(fmu: Path, where: Path) -> Path:
@@ -289,17 +288,19 @@ def _extracted_copy(fmu: Path, where: Path) -> Path:
 
 def test_a_refusal_rule_changed_in_the_glue_changes_both_kinds_of_fmu(fmus, native_fmus,
                                                                      tmp_path):
-    """The rule "a fixed parameter cannot be changed after initialisation" is written once,
-    in native/src/fmi2.c: switched off in a copy of that file, the Python FMU (its export
+    """The rule "a parameter stays inside its declared range" is written once, in
+    native/src/fmi2.c: switched off in a copy of that file, the Python FMU (its export
     library compiled from the copy) and the native FMU (its sources/ compiled with the
-    copy) both accept Ts after initialisation, where the shipped ones refuse it."""
+    copy) both accept observer_substeps = 2000 (declared max 1000, which neither the core
+    nor the C model checks), where the shipped ones refuse it with the same message."""
     from taylor_npc.fmi import runtime
 
     glue = tmp_path / "glue"
     shutil.copytree(ROOT / "native" / "src", glue)
     text = (glue / "fmi2.c").read_text()
-    assert text.count(FIXED_RULE) == 1
-    (glue / "fmi2.c").write_text(text.replace(FIXED_RULE, "if (0) { /* switched off */"))
+    assert text.count(RANGE_RULE) == 1
+    (glue / "fmi2.c").write_text(text.replace(RANGE_RULE, RANGE_RULE.replace(
+        "if (", "if (1 || (").replace(")\n", "))\n")))
     python = _extracted_copy(fmus["ArmController"], tmp_path / "python")
     runtime.compile_export_library(python / "binaries" / "linux64" / "ArmController.so",
                                    glue=glue)
@@ -312,14 +313,18 @@ def test_a_refusal_rule_changed_in_the_glue_changes_both_kinds_of_fmu(fmus, nati
                    check=True)
     cases = [(fmus["ArmController"], None, False), (native_fmus["ArmController"], None, False),
              (fmus["ArmController"], python, True), (native_fmus["ArmController"], native, True)]
+    refusals = []
     for fmu, unzipped, changed in cases:
         inst = Instance(fmu, "rule", unzip_dir=str(unzipped) if unzipped else None)
-        assert inst.initialize() == OK
-        status = fmpy_status(inst.slave.setReal, [inst.vr("Ts")], [2e-3])
+        status = inst.initialize(observer_substeps=2000.0)
         assert status == (OK if changed else ERROR), (fmu.parent.name, changed)
-        assert inst.get(["Ts"]) == [2e-3 if changed else 1e-3]
-        assert changed or "Ts is a fixed parameter" in inst.errors()[-1]
+        if changed:
+            assert inst.get(["observer_substeps"]) == [2000.0] and inst.step(0.0, DT) == OK
+        else:
+            refusals.append(inst.errors()[-1])
         inst.free()
+    assert refusals == ["fmi2ExitInitializationMode: observer_substeps must be an integer "
+                        ">= 0 and <= 1000, got 2000"] * 2
 
 
 @pytest.mark.parametrize("kind", ["python", "native"])
