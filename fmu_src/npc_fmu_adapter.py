@@ -484,6 +484,33 @@ class NpcSlave(Fmi2Slave):
             if not self._started:
                 self.initial_outputs()
 
+    def check_ranges(self) -> None:
+        """Refuse a parameter outside its declared range, in-process.
+
+        The FMU does not call this: its glue (``native/src/fmi2.c``, ``check_value``)
+        checks the same declaration, read from the model description, before the slave
+        sees a value. This is the declaration's own view of what it excludes, for
+        in-process callers and the tests of the declaration.
+
+        Raises
+        ------
+        NpcFmuError
+            Naming the first parameter out of range, its value and its range.
+        """
+        for var in self.vars.values():
+            if not isinstance(var, UnitReal) or var.causality != Fmi2Causality.parameter:
+                continue
+            low, high = var.min, var.max
+            if low is None and high is None:
+                continue
+            value = getattr(self, var.name)
+            below = low is not None and not (value > low if var.open_min else value >= low)
+            if below or (high is not None and not value <= high):
+                bound = " and ".join(
+                    ([f"> {low:g}" if var.open_min else f">= {low:g}"] if low is not None else [])
+                    + ([f"<= {high:g}"] if high is not None else []))
+                raise NpcFmuError(f"{var.name} must be a finite number {bound}, got {value!r}")
+
     def _initial_preview(self) -> None:
         self._ensure_configured()
 
