@@ -89,7 +89,8 @@ def law(tmp: Path, passes: int = 51) -> dict:
     exe = work / "law_timing"
     cc = subprocess.run(["gcc", *native.CFLAGS, f"-I{sources}",
                          str(HERE / "native" / "law_timing.c"), str(sources / "fmi2.c"),
-                         str(sources / "npc_core.c"), "-o", str(exe), "-lm"],
+                         str(sources / "npc_slave.c"), str(sources / "npc_core.c"), "-o",
+                         str(exe), "-lm"],
                         capture_output=True, text=True)  # the native build's own flags
     if cc.returncode != 0:
         raise SystemExit(f"benchmarks/native/law_timing.c does not compile:\n{cc.stderr}")

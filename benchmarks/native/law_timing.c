@@ -3,21 +3,23 @@
  * usage: law_timing INPUTS.bin N PASSES R TAU_OUT.bin
  * INPUTS.bin holds N rows of 10 doubles (x_hat[4], q_ref[2], q_dot_ref[2],
  * q_ddot_ref[2]) recorded from a closed loop. The controller is instantiated and
- * configured through its own FMI entry points (R_11 = R_22 = R), then the model file's
- * torque() (eq. (11), the very function fmi2GetReal evaluates) runs over the N rows,
+ * configured through the model interface the FMI glue calls (native/src/npc_model.h;
+ * R_11 = R_22 = R), then the model file's torque() (eq. (11), the very function
+ * fmi2GetReal evaluates) runs over the N rows,
  * PASSES times; each pass prints "PASS ns_per_evaluation". TAU_OUT.bin receives the N
  * torques (from an untimed pass first), for the caller to compare with the Python law. */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "ArmController.c"
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                   fmi2String category, fmi2String message, ...) {
-    (void)env; (void)category;
-    fprintf(stderr, "%s status %d: %s\n", name, (int)status, message);
+static void logger(npc_host *host, fmi2Status status, const char *category,
+                   const char *text) {
+    (void)host; (void)category;
+    fprintf(stderr, "law_timing status %d: %s\n", (int)status, text);
 }
 
 static double now_ns(void) {
@@ -41,19 +43,23 @@ int main(int argc, char **argv) {
         return 2;
     }
     fclose(f);
-    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component comp = fmi2Instantiate("law_timing", fmi2CoSimulation, MODEL_GUID, "",
-                                         &cb, fmi2False, fmi2False);
+    npc_host host;
+    npc_declaration decl;
+    npc_model *m = NULL;
+    memset(&host, 0, sizeof host);
+    host.log = logger;
     fmi2ValueReference vrs[2] = {vr_R_11, vr_R_22};
     fmi2Real values[2] = {weight, weight};
-    if (!comp || fmi2SetupExperiment(comp, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK ||
-        fmi2EnterInitializationMode(comp) != fmi2OK ||
-        fmi2SetReal(comp, vrs, 2, values) != fmi2OK ||
-        fmi2ExitInitializationMode(comp) != fmi2OK) {
-        fprintf(stderr, "law_timing: the controller did not initialise\n");
+    if (npc_model_declare(&host, NULL, &decl) ||
+        !(m = npc_model_instantiate(&host, &decl, "law_timing", NULL, 0, 0)) ||
+        npc_model_setup_experiment(m, 0.0, 0, 0.0, 0, 0.0) != fmi2OK ||
+        npc_model_enter_initialization(m) != fmi2OK ||
+        npc_model_set(m, NPC_REAL, vrs, 2, values) != fmi2OK ||
+        npc_model_exit_initialization(m) != fmi2OK) {
+        fprintf(stderr, "law_timing: the controller did not initialise: %s\n", host.message);
         return 3;
     }
-    npc_instance *c = (npc_instance *)comp;
+    npc_instance *c = npc_slave_instance(m);
     const ModelState *s = STATE(c);
     volatile double sink = 0.0;
     for (long i = 0; i < n; i++) { /* untimed: the torques to compare with Python's */
@@ -74,7 +80,7 @@ int main(int argc, char **argv) {
     f = fopen(argv[5], "wb");
     if (!f || fwrite(taus, sizeof(double) * 2, (size_t)n, f) != (size_t)n) return 2;
     fclose(f);
-    fmi2FreeInstance(comp);
+    npc_model_free(m);
     free(rows);
     free(taus);
     return sink == sink ? 0 : 5;

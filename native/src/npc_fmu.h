@@ -47,6 +47,10 @@ struct npc_instance {
 #define I(c, var) ((c)->x.i[vr_##var])
 #define STATE(c) (&(c)->x.s)
 
+/* The model file's instance behind an npc_model of npc_slave.c (for a harness that drives
+ * a model through npc_model.h and then calls the model file's own functions). */
+npc_instance *npc_slave_instance(npc_model *m);
+
 int model_configure(npc_instance *c);
 void model_initial_outputs(npc_instance *c);
 int model_refresh_outputs(npc_instance *c);

@@ -126,6 +126,8 @@ npc_model *npc_model_instantiate(npc_host *host, const npc_declaration *decl,
 
 void npc_model_free(npc_model *m) { free(m); }
 
+npc_instance *npc_slave_instance(npc_model *m) { return &m->c; }
+
 fmi2Status npc_model_setup_experiment(npc_model *m, double start_time, int has_stop,
                                       double stop_time, int has_tolerance, double tolerance)
 {
