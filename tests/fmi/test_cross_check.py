@@ -17,9 +17,10 @@ from fmpy.cross_check.validate_vendor_repo import validate_test_fmu  # noqa: E40
 from taylor_npc.fmi import cross_check as xc  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-# fmpy 0.3.32's cross-check code imports scipy.ndimage.filters (deprecated in scipy)
-pytestmark = pytest.mark.filterwarnings(
-    "ignore:Please import `m:DeprecationWarning")
+# fmpy 0.3.32's cross-check code imports scipy.ndimage.filters (deprecated in scipy);
+# one xdist worker runs this module: its module-scoped packages are built once
+pytestmark = [pytest.mark.filterwarnings("ignore:Please import `m:DeprecationWarning"),
+              pytest.mark.xdist_group("cross_check")]
 
 
 @pytest.fixture(scope="module")
@@ -28,13 +29,14 @@ def signals():
 
 
 @pytest.fixture(scope="module")
-def light_fmus(tmp_path_factory):
+def light_fmus(tmp_path_factory, fmu_cache):
     """Every light pythonfmu FMU (the self-contained ones exceed the cross-check's 10 MB),
-    built by the real build."""
+    built by the real build (once for all sessions: the FMU cache)."""
     pytest.importorskip("pythonfmu")
     from taylor_npc.fmi.build import build_all
 
-    return {p.stem: p for p in build_all(tmp_path_factory.mktemp("light"), light=True)}
+    return {p.stem: p for p in build_all(tmp_path_factory.mktemp("light"), light=True,
+                                         cache=fmu_cache)}
 
 
 @pytest.fixture(scope="module")
@@ -131,10 +133,10 @@ def test_cli_writes_and_checks_the_tree(tmp_path, light_fmus):
             "Unicycle_py" / "Unicycle_py_in.csv").is_file()
 
 
-def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module):
+def test_cli_names_an_fmu_it_cannot_package(tmp_path, build_module, fmu_cache):
     pytest.importorskip("pythonfmu")
     fmu = build_module.build_fmu(ROOT / "tests" / "fmus" / "NanSource.py", tmp_path / "f",
-                                 light=True)
+                                 light=True, cache=fmu_cache)
     broken = tmp_path / "Broken.fmu"
     broken.write_bytes(b"not a zip")
     for argv, needle in (([str(fmu)], "NanSource: no Python twin"),

@@ -7,16 +7,21 @@ Channel ``/signals``
     (s) and every signal, those of a block nested under its name, so ``"plant.q1"`` is
     the field ``plant.q1`` that Foxglove plots as ``/signals.plant.q1``. A value is a
     number, or a list of numbers for a vector signal; log and publish time are the
-    simulated time in nanoseconds. One message per sample (not per block) keeps the
-    writer's per-message cost down. Non-finite values, which JSON cannot hold, are
-    written as ``null`` and read back as NaN.
+    simulated time in nanoseconds. One message per sample (not per block); the
+    messages are formatted and assembled in bulk (:mod:`taylor_npc.archive.mcapfile`),
+    with no Python per message. Non-finite values, which JSON cannot hold, are written
+    as ``null`` and read back as NaN.
 Metadata records (MCAP metadata: string to string; structured values are JSON)
     ``study``: name, file, file_sha256, description.
     ``run``: id, status (``ok`` or ``failed``), error, seed, parameters, labels,
     metrics, metric_specs (the definitions they were computed with), timings, info.
-    ``provenance``: fmu_sha256, packages (versions), python, platform.
+    ``provenance``: fmu_sha256 and fmu_files (the FMUs the run loaded, by instance),
+    system_file (path and SHA-256), packages (versions), python, platform (of the
+    process that ran it).
 Attachments
-    The study file, and ``<instance>/modelDescription.xml`` of each FMU.
+    The study file, the system file (``system/<name>``; ``system/identity.json`` for a
+    system without a file), and ``<instance>/modelDescription.xml`` of each FMU the run
+    loaded.
 
 A file is written under a temporary name in the same folder and then renamed, so a
 file under its final name is always complete.
@@ -38,9 +43,10 @@ from typing import Any, Mapping
 import numpy as np
 import orjson
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
+from ..common.files import open_regular, read_regular
 from ..common.records import RunResult, unjson_float
+from .mcapfile import write_mcap
 
 __all__ = [
     "ArchivedRun",
@@ -49,6 +55,8 @@ __all__ = [
     "read_run",
     "read_run_metadata",
     "package_versions",
+    "provenance",
+    "machine_provenance",
     "is_temporary",
 ]
 
@@ -69,10 +77,37 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-def provenance(fmu_hashes: Mapping[str, str]) -> dict[str, str]:
-    """The ``provenance`` metadata record."""
+def provenance(fmu_hashes: Mapping[str, str], fmu_files: Mapping[str, str] | None = None,
+               system_file: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The ``provenance`` metadata record: what ran, and on what software.
+
+    Parameters
+    ----------
+    fmu_hashes : mapping of str to str
+        SHA-256 of each FMU the run loaded, by instance name.
+    fmu_files : mapping of str to str, optional
+        The path each of those FMUs was loaded from, by instance name.
+    system_file : mapping of str to str, optional
+        ``{"path": ..., "sha256": ...}`` of the system file the run was read from.
+
+    Returns
+    -------
+    dict of str to str
+        ``fmu_sha256``, ``fmu_files`` and ``system_file`` (JSON) when given, and the
+        machine's part (:func:`machine_provenance`), taken in the calling process: call
+        it where the run executes.
+    """
+    out = {"fmu_sha256": json.dumps(dict(fmu_hashes), sort_keys=True)}
+    if fmu_files is not None:
+        out["fmu_files"] = json.dumps(dict(fmu_files), sort_keys=True)
+    if system_file is not None:
+        out["system_file"] = json.dumps(dict(system_file), sort_keys=True)
+    return {**out, **machine_provenance()}
+
+
+def machine_provenance() -> dict[str, str]:
+    """``packages`` (versions, JSON), ``python`` and ``platform`` of this process."""
     return {
-        "fmu_sha256": json.dumps(dict(fmu_hashes), sort_keys=True),
         "packages": json.dumps(package_versions(), sort_keys=True),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
@@ -87,19 +122,6 @@ def is_temporary(path: Path) -> bool:
 def _split(name: str) -> tuple[str | None, str]:
     block, dot, field = name.partition(".")
     return (block, field) if dot else (None, name)
-
-
-def _json_number_column(a: np.ndarray) -> list[bytes]:
-    """Each sample as JSON text: shortest round-trip repr of each double (exact),
-    ``null`` for NaN and +-inf. orjson formats a whole column in C, several times
-    faster than a Python repr per value, which dominated the writing time."""
-    text = orjson.dumps(np.ascontiguousarray(a, dtype=np.float64),
-                        option=orjson.OPT_SERIALIZE_NUMPY)
-    if a.ndim == 1:
-        inner = text[1:-1]
-        return inner.split(b",") if inner else []
-    # [[a,b],[c,d]] -> [b"[a,b]", b"[c,d]"]
-    return [b"[" + row + b"]" for row in text[2:-2].split(b"],[")] if a.shape[0] else []
 
 
 _NULL_NOTE = "null where the value is NaN or infinite"
@@ -186,15 +208,11 @@ def write_run(
     fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            w = Writer(f, compression=CompressionType.ZSTD)
-            w.start(profile="", library="taylor-npc")
-            if result is not None and result.t.size:
-                _write_signals(w, result)
-            for name, rec in metadata.items():
-                w.add_metadata(name, {k: str(v) for k, v in rec.items()})
-            for name, (media_type, data) in (attachments or {}).items():
-                w.add_attachment(0, 0, name, media_type, bytes(data))
-            w.finish()
+            schema, log_times, messages = (_signals(result) if result is not None
+                                           and result.t.size else (None, [], []))
+            write_mcap(f, schema, TOPIC, "json", log_times, messages,
+                       {name: {k: str(v) for k, v in rec.items()} for name, rec in metadata.items()},
+                       attachments or {}, library="taylor-npc")
             f.flush()
             os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
             if fsync:
@@ -209,26 +227,38 @@ def write_run(
     return time.perf_counter() - t_start
 
 
-def _write_signals(w: Writer, result: RunResult) -> None:
+def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, list[bytes]]:
+    """The schema, log times and JSON messages of a run's samples.
+
+    Every value is formatted by orjson in one call over the matrix of all signals
+    (shortest round-trip repr of each double, so exact; ``null`` for NaN and +-inf),
+    and every message by one ``%`` of the template repeated once per sample, with a
+    newline (which JSON text never holds unescaped) to split them apart again.
+    """
     ns = np.round(result.t * 1e9).astype(np.int64)
     if (ns < 0).any():
         raise ValueError("MCAP log times are unsigned: simulated time must be >= 0")
+    n = len(ns)
     blocks = _layout(result.signals)
     schema = _signals_schema(blocks)
-    sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-    cid = w.register_channel(TOPIC, "json", sid)
-    parts, cols = [b'"t":%b'], [_json_number_column(result.t)]
+
+    def key(name: str) -> bytes:  # a '%' in a name must not read as a format
+        return json.dumps(name).encode().replace(b"%", b"%%") + b":"
+
+    def slot(a: np.ndarray) -> bytes:
+        return b"%b" if a.ndim == 1 else b"[" + b",".join([b"%b"] * a.shape[1]) + b"]"
+
+    parts, columns = [b'"t":%b'], [result.t.reshape(n, 1)]
     for block, fields in blocks.items():
-        inner = [json.dumps(f).encode() + b":%b" for f in fields]
-        cols += [_json_number_column(a) for a in fields.values()]
-        if block is None:
-            parts += inner
-        else:
-            parts.append(json.dumps(block).encode() + b":{" + b",".join(inner) + b"}")
-    template = b"{" + b",".join(parts) + b"}"
-    add = w.add_message
-    for i, (stamp, row) in enumerate(zip(ns.tolist(), zip(*cols))):
-        add(cid, log_time=stamp, publish_time=stamp, sequence=i, data=template % row)
+        inner = [key(f) + slot(a) for f, a in fields.items()]
+        columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
+        parts += inner if block is None else [key(block) + b"{" + b",".join(inner) + b"}"]
+    flat = np.ascontiguousarray(np.hstack(columns), dtype=np.float64).ravel()  # row by row
+    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+    template = b"{" + b",".join(parts) + b"}\n"
+    messages = ((template * n) % tuple(values)).split(b"\n")[:n]
+    return ((schema["title"], "jsonschema", json.dumps(schema).encode()), ns.astype(np.uint64),
+            messages)
 
 
 @dataclass
@@ -297,7 +327,7 @@ def read_run(path: str | Path) -> ArchivedRun:
     ArchivedRun
         Signals under the names they were written with (``"plant.q1"``).
     """
-    with open(path, "rb") as f:
+    with open_regular(path) as f:  # a FIFO or a device is refused, not waited on
         reader = make_reader(f)
         summary = reader.get_summary()
         schemas = {}
@@ -327,7 +357,7 @@ def read_run_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     Exception
         From the mcap reader, if the file is not a complete MCAP file.
     """
-    with open(path, "rb") as f:
+    with open_regular(path) as f:  # a FIFO or a device is refused, not waited on
         reader = make_reader(f)
         if reader.get_summary() is None:
             raise ValueError(f"{path}: no summary section (incomplete file)")
@@ -352,7 +382,7 @@ def read_index(out_dir: str | Path) -> dict[str, Any]:
         ``metrics``, ``timings`` and ``file`` (relative to ``out_dir``; read it with
         :func:`read_run`). Non-finite metric values come back as floats.
     """
-    manifest = json.loads((Path(out_dir) / "manifest.json").read_text(encoding="utf-8"))
+    manifest = json.loads(read_regular(Path(out_dir) / "manifest.json").decode("utf-8"))
     for r in manifest.get("runs", []):
         for k in ("metrics", "parameters", "timings"):
             r[k] = {n: unjson_float(v) for n, v in r.get(k, {}).items()}

@@ -38,10 +38,10 @@ on a machine with that Python at that path; elsewhere ``fmi2Instantiate`` says s
 from __future__ import annotations
 
 import ast
+import atexit
 import hashlib
 import json
 import os
-import py_compile
 import re
 import shutil
 import subprocess
@@ -174,12 +174,46 @@ def _imports(tree: ast.AST) -> Iterable[Tuple[int, str, Tuple[str, ...]]]:
             yield node.level, node.module or "", tuple(a.name for a in node.names)
 
 
-def collect_sources(adapter: Path, support: Sequence[Path], core: Path) -> Sources:
+_IMPORTS_CACHE: Dict[Tuple[str, int, int], Tuple[Tuple[int, str, Tuple[str, ...]], ...]] = {}
+
+
+def _file_imports(path: Path) -> Tuple[Tuple[int, str, Tuple[str, ...]], ...]:
+    """:func:`_imports` of the file ``path``, parsed once per content (by size and
+    modification time): the build cache's keys walk the same files for every FMU."""
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if key not in _IMPORTS_CACHE:
+        _IMPORTS_CACHE[key] = tuple(_imports(ast.parse(path.read_text(encoding="utf-8"),
+                                                       str(path))))
+    return _IMPORTS_CACHE[key]
+
+
+def collect_sources(adapter: Path, support: Sequence[Path], core: Path,
+                    modules: Sequence[str] = ()) -> Sources:
     """The static import closure of ``adapter`` within the bundle.
 
     Every module of ``core`` reachable from the adapter through any import (also one
     inside a function) is bundled, so that no code path can miss a file; ``pythonfmu``
-    contributes its runtime modules.
+    contributes its runtime modules. This is the project's one import walker: the
+    bundle, :func:`taylor_npc.fmi.build.package_modules` and the build cache's key
+    (:func:`taylor_npc.fmi.build.fmu_key`) all read their module sets from it.
+
+    Parameters
+    ----------
+    adapter : pathlib.Path
+        The adapter script (a top-level module).
+    support : sequence of pathlib.Path
+        Other top-level modules it imports (the glue, a base adapter).
+    core : pathlib.Path
+        The ``taylor_npc`` package folder.
+    modules : sequence of str
+        Dotted names of ``core`` modules to walk from as well (the build code, whose
+        closure the cache key covers); empty for a bundle.
+
+    Returns
+    -------
+    Sources
+        ``files`` maps each file's bundle-relative path to the file.
     """
     src = Sources(Path(adapter), tuple(map(Path, support)), Path(core))
     tops = {p.stem: p for p in (src.adapter, *src.support)}
@@ -202,17 +236,19 @@ def collect_sources(adapter: Path, support: Sequence[Path], core: Path) -> Sourc
             found = True
         return found
 
+    for dotted in modules:
+        if not add_core_module(dotted):
+            raise BundleError(f"{dotted}: no such module in {src.core}")
     while pending:
         rel, path = pending.pop()
         if rel in seen:
             continue
         seen.add(rel)
         src.files[rel] = path
-        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
         package = rel.rsplit("/", 1)[0].replace("/", ".") if "/" in rel else ""
         if rel.endswith("/__init__.py"):
             package = rel[: -len("/__init__.py")].replace("/", ".")
-        for level, module, names in _imports(tree):
+        for level, module, names in _file_imports(path):
             if level:
                 base = package.split(".") if package else []
                 base = base[: len(base) - (level - 1)] if level > 1 else base
@@ -517,9 +553,11 @@ def bundle_python(modules: Dict[str, Optional[str]], src: Sources, python: Build
     zpath = lib / f"python{python.version.replace('.', '')}.zip"
     # Stored, not deflated: zipimport needs zlib to inflate, and zlib may itself be an
     # extension module in lib-dynload (pyenv builds); the FMU's zip compresses it anyway.
+    pycs = _pyc_batch({rel: (stdlib_files[rel], str(Path("<stdlib>") / rel))
+                       for rel in stdlib_files})
     with zipfile.ZipFile(zpath, "w", zipfile.ZIP_STORED) as zf:
         for rel in sorted(stdlib_files):
-            data = _pyc_bytes(stdlib_files[rel], str(Path("<stdlib>") / rel))
+            data = pycs[rel]
             info = zipfile.ZipInfo(rel, ZIP_DATE)
             info.compress_type = zipfile.ZIP_STORED
             zf.writestr(info, data)
@@ -535,12 +573,27 @@ def _stdlib_file(top: str, python: BuildPython) -> Optional[Path]:
     return None
 
 
-def _pyc_bytes(source: Path, dfile: str) -> bytes:
+_PYC_BATCH = r'''
+import json, py_compile, sys
+for source, cfile, dfile in json.load(open(sys.argv[1], encoding="utf-8")):
+    py_compile.compile(source, cfile=cfile, dfile=dfile, doraise=True,
+                       invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+'''
+
+
+def _pyc_batch(sources: Dict[str, Tuple[Path, str]]) -> Dict[str, bytes]:
+    """Unchecked-hash .pyc bytes of each ``rel: (source, dfile)``, compiled in one fresh
+    interpreter in sorted order, as :func:`_compile_tree` does and for its reason: a
+    .pyc compiled in the building process depends on what that process ran before (a
+    test worker's history, the FMUs built before it), so that a rebuild of the same
+    sources could differ from the cached FMU."""
     with tempfile.TemporaryDirectory(prefix="npc_pyc_") as tmp:
-        cfile = Path(tmp) / "m.pyc"
-        py_compile.compile(str(source), cfile=str(cfile), dfile=dfile, doraise=True,
-                           invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
-        return cfile.read_bytes()
+        jobs = [(str(src), str(Path(tmp) / f"{i}.pyc"), dfile)
+                for i, (src, dfile) in enumerate(sources[rel] for rel in sorted(sources))]
+        (Path(tmp) / "jobs.json").write_text(json.dumps(jobs), encoding="utf-8")
+        subprocess.run([sys.executable, "-I", "-c", _PYC_BATCH, str(Path(tmp) / "jobs.json")],
+                       check=True)
+        return {rel: Path(job[1]).read_bytes() for rel, job in zip(sorted(sources), jobs)}
 
 
 _PACKAGE_CACHE: Dict[Tuple[str, str], Path] = {}
@@ -564,6 +617,9 @@ def _copy_package(top: str, python: BuildPython, site: Path) -> None:
     staged = _PACKAGE_CACHE.get(key)
     if staged is None or not staged.is_dir():
         staged = Path(tempfile.mkdtemp(prefix=f"npc_pkg_{top}_"))
+        # kept for the process's later builds (the copy and its .pyc take seconds), and
+        # removed with it: numpy's is 50 MB of the temporary folder
+        atexit.register(shutil.rmtree, staged, ignore_errors=True)
         for name in (top, f"{top}.libs"):
             if (folder / name).is_dir():
                 shutil.copytree(folder / name, staged / name, ignore=_prune)

@@ -14,6 +14,11 @@ uses the file's ``fmus`` key, so the parameters and run ids of a study that does
 name the twins are unchanged.  Boolean and Integer FMU variables take 0/1 and whole numbers.  Groups ``payload``, ``friction`` and
 ``mismatch`` exist when a component has the arm plant's mismatch parameters.
 Signals are the recorded ``component.variable`` of the master.
+
+The FMU instances are kept between the runs of a process (a study's worker): each run
+takes them back through ``fmi2Reset`` (:class:`taylor_npc.cosim.master.InstanceCache`),
+which records the same values to the bit as fresh instances and saves loading and
+instantiating every FMU per run, the larger part of a short run's cost.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class CosimSystem:
         from ..cosim.system import load_system
 
         self.path = Path(path)
+        self._instances = None  # the process's InstanceCache, made by the first run
         self.spec = load_system(self.path)
         self._specs = {self.spec.fmus: self.spec}
         self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
@@ -62,6 +68,10 @@ class CosimSystem:
                     value = value.strip().lower() in ("true", "1") if var.type == "Boolean" else float(value)
                 self._defaults[key] = float(value) if value is not None else 0.0
                 self._types[key] = var.type
+
+    def __getstate__(self) -> dict[str, Any]:
+        # FMU instances belong to the process that made them: a copy starts without
+        return {**self.__dict__, "_instances": None}
 
     def identity(self) -> dict[str, Any]:
         return {"backend": "cosim", "system": self.spec.name, "file": self.path.name,
@@ -90,7 +100,23 @@ class CosimSystem:
         return outs + [f"{c}.{v}" for c, v in self.spec.record if f"{c}.{v}" not in outs]
 
     def fmus(self) -> dict[str, Path]:
+        """The FMU files of the system file's own ``fmus`` key, by instance name."""
         return {n: c.fmu for n, c in self.spec.components.items()}
+
+    def fmus_for(self, parameters: Mapping[str, float]) -> dict[str, Path]:
+        """The FMU files a run with these parameters loads: those of the twins its
+        ``system.fmus`` selects (the file's ``fmus`` key when unset), as resolved.
+
+        Raises
+        ------
+        RunFailure
+            When those twins cannot be loaded (not built).
+        """
+        return {n: c.fmu for n, c in self._spec_for(parameters).components.items()}
+
+    def system_file(self) -> Path:
+        """The system file, as the study's ``system`` entry resolved it."""
+        return self.path
 
     def time_span(self, parameters: Mapping[str, float]) -> tuple[float, float, float]:
         """(start, stop, step) of a run: the file's experiment, ``experiment.stop`` set."""
@@ -103,10 +129,9 @@ class CosimSystem:
 
     def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
         from ..cosim.master import run_system
-        from ..cosim.system import TWINS
 
         overrides: dict[str, Any] = {}
-        spec = self._twin(parameters.get(TWINS_KEY, TWINS.index(self.spec.fmus)))
+        spec = self._spec_for(parameters)
         for key, value in parameters.items():
             if key in ("experiment.stop", TWINS_KEY):
                 continue
@@ -115,11 +140,22 @@ class CosimSystem:
                 raise RunFailure(f"system {self.spec.name!r} has no parameter {key!r}")
             overrides[key] = bool(value) if kind == "Boolean" else int(value) if kind == "Integer" else float(value)
         stop = parameters.get("experiment.stop", self.spec.stop)
-        res = run_system(spec.with_parameters(overrides), stop=stop)
+        if self._instances is None:
+            from ..cosim.master import InstanceCache
+
+            self._instances = InstanceCache()
+        res = run_system(spec.with_parameters(overrides), stop=stop, instances=self._instances)
         result = RunResult(res.t, res.signals, {**res.info, "fmus": spec.fmus})
         if res.error is not None:
             raise RunFailure(res.error, partial=result)
         return result
+
+    def _spec_for(self, parameters: Mapping[str, float]):
+        """The system spec a run with these parameters loads (one function for what runs
+        and what is hashed, recorded and attached)."""
+        from ..cosim.system import TWINS
+
+        return self._twin(parameters.get(TWINS_KEY, TWINS.index(self.spec.fmus)))
 
     def _twin(self, index: float):
         """The system with the twins ``TWINS[index]`` (loaded once, validated like the file)."""
