@@ -14,8 +14,8 @@
 #include "npc_fmu.h"
 
 int model_configure(npc_instance *c) {
-    /* every value is checked finite when it is set */
-    return npc_require_nonnegative(c, "d", R(c, d));
+    (void)c; /* the glue checks every parameter against its declaration: nothing else */
+    return 0;
 }
 
 static void evaluate(npc_instance *c, double t) {
@@ -45,14 +45,4 @@ static void evaluate(npc_instance *c, double t) {
     R(c, x_dot_ref) = v * co, R(c, y_dot_ref) = v * si; /* Eq. (29) */
 }
 
-void model_initial_outputs(npc_instance *c) { evaluate(c, c->x.start_time); }
-
-int model_refresh_outputs(npc_instance *c) {
-    (void)c;
-    return 0;
-}
-
-int model_advance(npc_instance *c, double t, double dt) {
-    evaluate(c, t + dt);
-    return 0;
-}
+#include "reference_evaluated.h" /* initial outputs, the outputs after each step */

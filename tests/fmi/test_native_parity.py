@@ -386,19 +386,16 @@ def test_observer_options_in_c_equal_the_core_to_the_bit(core, rng):
 
 @pytest.mark.parametrize("twins", ["python", "native"])
 @pytest.mark.parametrize("value, words", [
-    (2.5, "observer_substeps must be an integer >= 0, got 2.5"),
-    (1e6, "observer_substeps = 1000000 is more than 100000")])
+    (2.5, "observer_substeps must be an integer >= 0 and <= 1000, got 2.5"),
+    (1e6, "observer_substeps must be an integer >= 0 and <= 1000, got 1000000")])
 def test_a_bad_observer_substeps_fails_initialisation_naming_it(fmus, native_fmus, twins,
                                                                 value, words):
-    """Both twins refuse a fractional count with the same words; only the native one
-    bounds it (an int must hold it), the Python twin takes a million sub-steps."""
-    from fmpy_tools import ERROR, OK, Instance
+    """Both twins refuse a fractional count and one above the declared maximum with the
+    same words: the FMI glue checks the declared range (issue 24: a million sub-steps
+    per sample is no longer a hang of the Python twin)."""
+    from fmpy_tools import ERROR, Instance
 
     fmu = Instance((native_fmus if twins == "native" else fmus)["ArmController"], "substeps")
-    status = fmu.initialize(observer_substeps=value)
-    if twins == "python" and value == 1e6:
-        assert status == OK
-    else:
-        assert status == ERROR
-        assert any(words in m for m in fmu.errors()), fmu.errors()
+    assert fmu.initialize(observer_substeps=value) == ERROR
+    assert fmu.errors()[-1] == f"fmi2ExitInitializationMode: {words}", fmu.errors()
     fmu.free()
