@@ -126,7 +126,7 @@ def _run_only_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry point with the ``run`` subcommand only."""
-    from . import run_cli
+    from .entry import run_cli
 
     return run_cli(_run_only_parser, argv)
 

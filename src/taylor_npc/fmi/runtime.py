@@ -405,7 +405,21 @@ def _compile_tree(root: Path) -> None:
             "for py in sorted(root.rglob('*.py')):\n"
             "    py_compile.compile(str(py), dfile=str(py.relative_to(root.parent)), "
             "doraise=True, invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)\n")
-    subprocess.run([sys.executable, "-I", "-c", code, str(root)], check=True)
+    _run_fresh(code, str(root))
+
+
+def _run_fresh(code: str, *args: str) -> None:
+    """Run ``code`` in a fresh isolated interpreter; its failure is an ``OSError`` (or a
+    ``RuntimeError``) carrying its last line, e.g. "No space left on device", not a
+    traceback on the builder's stderr."""
+    res = subprocess.run([sys.executable, "-I", "-c", code, *args],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if res.returncode:
+        last = (res.stderr.strip().splitlines() or [f"exit status {res.returncode}"])[-1]
+        if last.startswith("OSError: [Errno "):
+            number, _, message = last[len("OSError: [Errno "):].partition("] ")
+            raise OSError(int(number), message) if number.isdigit() else OSError(last)
+        raise RuntimeError(f"compiling the bundled .pyc failed: {last}")
 
 
 # ---------------------------------------------------------------------- the trace
@@ -591,8 +605,7 @@ def _pyc_batch(sources: Dict[str, Tuple[Path, str]]) -> Dict[str, bytes]:
         jobs = [(str(src), str(Path(tmp) / f"{i}.pyc"), dfile)
                 for i, (src, dfile) in enumerate(sources[rel] for rel in sorted(sources))]
         (Path(tmp) / "jobs.json").write_text(json.dumps(jobs), encoding="utf-8")
-        subprocess.run([sys.executable, "-I", "-c", _PYC_BATCH, str(Path(tmp) / "jobs.json")],
-                       check=True)
+        _run_fresh(_PYC_BATCH, str(Path(tmp) / "jobs.json"))
         return {rel: Path(job[1]).read_bytes() for rel, job in zip(sorted(sources), jobs)}
 
 
