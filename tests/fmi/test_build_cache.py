@@ -158,7 +158,14 @@ def test_the_key_follows_what_the_fmu_is_built_from_and_nothing_else(build_modul
     monkeypatch.setattr(runtime, "EXPORT_DIR", export)
     assert key() == k2
     (export / "npc_extra.c").write_text("/* a file the glue may add */\n")
-    assert key() not in (k0, k1, k2)
+    k3 = key()
+    assert k3 not in (k0, k1, k2)
+    glue = tmp_path / "src"  # the FMI glue the export library is compiled from, too
+    shutil.copytree(runtime.GLUE_DIR, glue)
+    monkeypatch.setattr(runtime, "GLUE_DIR", glue)
+    assert key() == k3
+    (glue / "fmi2.c").write_text((glue / "fmi2.c").read_text() + "\n/* a changed rule */\n")
+    assert key() not in (k0, k1, k2, k3)
 
 
 def test_the_native_key_covers_every_file_of_the_native_folder(build_module, tmp_path,

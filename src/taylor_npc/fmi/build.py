@@ -16,9 +16,9 @@ declaration (:mod:`taylor_npc.fmi.documentation`).
 pythonfmu writes each FMU's model description from its adapter (``NpcSlave.to_xml``:
 units, output dependencies, InitialUnknowns); :func:`taylor_npc.fmi.runtime.package_fmu`
 then replaces pythonfmu's prebuilt export binary and resources with the project's own:
-the FMI 2.0 export library compiled here from ``fmu_src/export/npc_fmi2.c``, the FMU's
-Python code in a package named after its content hash, and (by default) the Python it
-runs on: libpython, the standard-library modules and the packages (numpy) it imports.
+the FMI 2.0 export library compiled here (the glue ``native/src/fmi2.c`` over the Python
+bridge ``fmu_src/export/python_bridge.c``), the FMU's Python code in a package named after
+its content hash, and (by default) the Python it runs on: libpython, the standard-library modules and the packages (numpy) it imports.
 Such a self-contained FMU runs on any Linux x86-64 machine, with or without Python, and
 in Python hosts of the same minor version.
 
@@ -195,8 +195,8 @@ def fmu_key(script: Path, support: Sequence[Path] = (), light: bool = False,
 
     It covers, file by file, the adapter, its support modules and the ``taylor_npc``
     modules the FMU bundles (the import walker's closure), the build's own code (the
-    closure of :data:`BUILD_MODULES`), every file of the export library's folder
-    ``fmu_src/export/``, the variant (light or self-contained) and the environment: the
+    closure of :data:`BUILD_MODULES`), every file the export library is compiled from
+    (``fmu_src/export/``, the FMI glue ``native/src/`` and ``native/include/``), the variant (light or self-contained) and the environment: the
     Python (version, paths, libpython), every installed distribution's version and the
     C tools. Two builds with the same key write the same bytes.
 
@@ -211,7 +211,8 @@ def fmu_key(script: Path, support: Sequence[Path] = (), light: bool = False,
     _feed(digest, KEY_FORMAT, "light" if light else "bundled")
     for rel in sorted(src.files):
         _feed(digest, rel, src.files[rel].read_bytes())
-    _feed_tree(digest, runtime.EXPORT_DIR)
+    for folder in (runtime.EXPORT_DIR, runtime.GLUE_DIR, runtime.FMI_HEADERS):
+        _feed_tree(digest, folder)
     _feed(digest, _environment())
     return digest.hexdigest()
 
@@ -323,7 +324,7 @@ def _build_in_temporary_folder(script: Path, out_dir: Path, support: Sequence[Pa
         tmp = Path(tmp)
         with _temporary_space(tmp, variant, f"building {Path(script).stem}"):
             if export_library is None:
-                export_library = runtime.compile_export_library(tmp / "npc_fmi2.so")
+                export_library = runtime.compile_export_library(tmp / "npc_export.so")
             built = FmuBuilder.build_FMU(
                 script, dest=tmp / "stock", project_files=support,
                 canGetAndSetFMUstate=True, canSerializeFMUstate=True)
@@ -479,7 +480,7 @@ def _make_all(items: Sequence[_Item], dest: Path, cache: Optional[Path], force: 
 
 
 class _ExportLibrary:
-    """``npc_fmi2.c`` compiled once per :func:`build_all`, when a first FMU needs it."""
+    """The export library compiled once per :func:`build_all`, when a first FMU needs it."""
 
     def __init__(self, stack: contextlib.ExitStack):
         self.stack, self.path = stack, None
@@ -488,7 +489,7 @@ class _ExportLibrary:
         if self.path is None:
             tmp = Path(self.stack.enter_context(tempfile.TemporaryDirectory(prefix="npc_export_")))
             with _temporary_space(tmp, "light", "compiling the FMI export library"):
-                self.path = runtime.compile_export_library(tmp / "npc_fmi2.so")
+                self.path = runtime.compile_export_library(tmp / "npc_export.so")
         return self.path
 
 
@@ -509,7 +510,7 @@ def build_fmu(script: Path, dest_dir: Path, project_files: Sequence[Path] = (),
     light : bool
         Without the bundled Python (see the module docstring).
     export_library : pathlib.Path, optional
-        A compiled ``npc_fmi2.c``; compiled here if not given.
+        A compiled export library (``runtime.compile_export_library``); compiled here if not given.
     core : pathlib.Path
         The ``taylor_npc`` package folder whose modules are bundled (a test builds an
         FMU from a changed copy).
