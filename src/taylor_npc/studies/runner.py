@@ -1,5 +1,8 @@
 """Running a study: plan, execute locally or on Dask, archive, resume.
 
+An ``optimize`` design is one branch: :mod:`~taylor_npc.studies.optimize` asks
+Optuna for trials and runs them on the same executors, archive, lock and index.
+
 The parts, one module each: :mod:`~taylor_npc.studies.plan` (the runs and their
 content-derived ids), :mod:`~taylor_npc.studies.execute` (one run, executed and
 archived), :mod:`~taylor_npc.studies.local_executor` and
@@ -21,7 +24,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Iterator
 
 from ..archive import runs as archive
 from ..common.files import read_regular
@@ -35,9 +38,10 @@ from .errors import ExecutorError, StorageError, StudyDirError
 from .execute import RunTask, execute_run, failed_metrics
 from .index import (RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, previous_timings,
                     scan_finished, write_index)
-from .local_executor import run_local
+from .local_executor import LocalPool, run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
+from .optimize import is_optimization, run_optimization
 from .plan import PlannedRun, plan_runs, run_id
 from .progress import Progress, summary_table
 from .schema import Study
@@ -109,7 +113,8 @@ def run_study(
     previous = stop_signals_interrupt()  # a library caller gets them as Ctrl-C too
     try:
         reached("planning")
-        plan = plan_runs(study)
+        optimizing = is_optimization(study)
+        plan = [] if optimizing else plan_runs(study)  # an optimisation plans as it goes
         client = connect_dask(scheduler) if scheduler else None  # before anything is written
     except BaseException:
         restore_signals(previous)
@@ -119,6 +124,19 @@ def run_study(
         runs_dir = _prepare_dir(out_dir)
         lock = OutputLock(out_dir)
         try:
+            if optimizing:
+                if not allow_other_studies:
+                    _refuse_other_studies(out_dir, _other_studies(
+                        study, runs_dir, sorted(scan_finished(runs_dir))))
+                execute = _Batches(study, client, workers, timeout, lock)
+                try:
+                    return run_optimization(
+                        study, out_dir, runs_dir, execute,
+                        lambda todo: _make_tasks(study, todo, runs_dir),
+                        lambda path, status: _metrics_from_file(study, path, status),
+                        retry_failed, stream, t_start)
+                finally:
+                    execute.close()
             return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
                                retry_failed, stream, timeout, t_start, allow_other_studies)
         except OSError as exc:
@@ -178,11 +196,8 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
     finished = scan_finished(runs_dir)
     foreign = sorted(set(finished) - {r.id for r in plan})
     others = _other_studies(study, runs_dir, foreign)
-    if others and not allow_other_studies:  # before anything of this study is written
-        names = ", ".join(repr(n) for n in sorted(set(others.values())))
-        raise StudyDirError(f"{out_dir} holds {plural(len(others), 'run')} of another study "
-                            f"({names}); use another --out, or --allow-other-studies to "
-                            "add this study's runs beside them")
+    if not allow_other_studies:  # before anything of this study is written
+        _refuse_other_studies(out_dir, others)
     if foreign and stream is not None:
         stream.write(f"note: {runs_dir} also holds {plural(len(foreign), 'run')} that "
                      f"{'is' if len(foreign) == 1 else 'are'} not part of this study"
@@ -255,6 +270,38 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                      f"{out_dir} ({sum(e['status'] == 'failed' for e in entries.values())}"
                      " failed; --retry-failed runs those again)\n")
     return StudyOutcome(ordered(), len(tasks), time.monotonic() - t_start, out_dir)
+
+
+def _refuse_other_studies(out_dir: Path, others: dict[str, str]) -> None:
+    """StudyDirError when ``out_dir`` holds runs of other studies (run id -> name)."""
+    if others:
+        names = ", ".join(repr(n) for n in sorted(set(others.values())))
+        raise StudyDirError(f"{out_dir} holds {plural(len(others), 'run')} of another study "
+                            f"({names}); use another --out, or --allow-other-studies to "
+                            "add this study's runs beside them")
+
+
+class _Batches:
+    """``execute(tasks)`` for batch after batch (an optimisation): on Dask like any
+    study; locally on one pool of workers kept from batch to batch."""
+
+    def __init__(self, study: Study, client: Any, workers: int | None, timeout: float,
+                 lock: OutputLock) -> None:
+        self.client, self.timeout = client, timeout
+        self.n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
+        self.lock_fd = lock.fd
+        self.local: LocalPool | None = None
+
+    def __call__(self, tasks: list[RunTask]) -> Iterator[Any]:
+        if self.client is not None:
+            return run_dask(tasks, self.client, self.timeout)
+        if self.local is None:
+            self.local = LocalPool(self.n, self.timeout, self.lock_fd)
+        return self.local.run(tasks)
+
+    def close(self) -> None:
+        if self.local is not None:
+            self.local.close()
 
 
 def _kept_timings(in_file: dict[str, float], indexed: dict[str, float]) -> dict[str, float]:
