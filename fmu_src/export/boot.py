@@ -5,9 +5,11 @@ The C library executes this file in a fresh namespace and calls :func:`make_slav
 1. reads ``resources/npc_fmu/runtime.cfg`` (written by ``taylor_npc.fmi.runtime``);
 2. in an interpreter started by one of our FMUs, appends this FMU's own standard-library
    zip, ``lib-dynload`` and ``site-packages`` to ``sys.path`` (the first FMU's come first;
-   every path is inside an FMU, none from the host's environment); in a Python host,
-   checks that the host's ABI is the one the FMU was built for and leaves the host's
-   ``sys.path`` alone, adding the FMU's bundled packages only for those the host lacks;
+   every path is inside an FMU, none from the host's environment); in a Python host
+   whose ABI is the one the FMU was built for (:func:`abi_mismatch`, which the C library
+   asks first: on a mismatch it runs the FMU in a child process of its own instead),
+   leaves the host's ``sys.path`` alone, adding the FMU's bundled packages only for
+   those the host lacks;
 3. imports the FMU's code, a package named after the hash of its files
    (``npc_fmu_<hash>``), from ``resources/`` without putting ``resources/`` on ``sys.path``,
    and imports eagerly every module the FMU's run needs, so that nothing is imported
@@ -60,16 +62,27 @@ class _ExternalPackages:
         return importlib.machinery.PathFinder.find_spec(name, [self.folder])
 
 
-def _check_abi(cfg, host_version):
+def abi_mismatch(resources):
+    """Why this FMU's code cannot run in the running (host's) interpreter, or "".
+
+    Called by python_bridge.c before it joins a host's interpreter of the FMU's minor
+    version; a mismatch makes the export library run the FMU in a process of its own.
+    """
+    cfg = _read_config(resources)
     built = (cfg["python"], cfg.get("soabi", ""), cfg.get("abiflags", ""))
     running = ("%d.%d" % sys.version_info[:2], _soabi(), sys.abiflags)
-    if built != running:
-        raise ImportError(
-            "this FMU was built for Python %s (%s%s) but the host runs Python %s (%s%s); "
-            "use a host with the FMU's Python, or rebuild the FMU with the host's Python"
-            % (cfg["python"], built[1], ", abiflags %r" % built[2] if built[2] else "",
-               host_version.split()[0], running[1],
+    if built == running:
+        return ""
+    return ("this FMU was built for Python %s (%s%s) but the host runs Python %s (%s%s)"
+            % (built[0], built[1], ", abiflags %r" % built[2] if built[2] else "",
+               sys.version.split()[0], running[1],
                ", abiflags %r" % running[2] if running[2] else ""))
+
+
+def _check_abi(resources):
+    why = abi_mismatch(resources)
+    if why:
+        raise ImportError(why)
 
 
 def _soabi():
@@ -109,7 +122,7 @@ def make_slave(instance_name, resources, visible, embedded, host_version):
             if path not in sys.path:
                 sys.path.append(path)
     else:
-        _check_abi(cfg, host_version)
+        _check_abi(resources)
         site = [_absolute(resources, p) for p in cfg["path"] if "site-packages" in p]
         for top in cfg.get("third_party", "").split(","):
             if top and importlib.util.find_spec(top) is None:

@@ -1,13 +1,11 @@
-/* The Python FMUs' model implementation (native/src/npc_model.h): a bridge to pythonfmu.
+/* The Python FMUs' bridge to pythonfmu, in process (python_bridge.h).
  *
- * One binary for every taylor-npc pythonfmu FMU, linked with the FMI 2.0 glue
- * (native/src/fmi2.c, the native twins' too), which enforces every FMI rule. What is
- * here is only what is Python's: it reads the FMU's declaration
- * (resources/npc_fmu/declaration.cfg, the variable table the glue checks against, and
- * the GUID of modelDescription.xml) and its runtime description
- * (resources/npc_fmu/runtime.cfg, both written by taylor_npc.fmi.runtime), starts or
- * joins a CPython interpreter, runs resources/npc_fmu/boot.py to import the FMU's Python
- * code and create the Fmi2Slave, and forwards every call to that object.
+ * It reads the FMU's runtime description (resources/npc_fmu/runtime.cfg, written by
+ * taylor_npc.fmi.runtime), starts or joins a CPython interpreter, runs
+ * resources/npc_fmu/boot.py to import the FMU's Python code and create the Fmi2Slave,
+ * and forwards every call to that object. python_model.c puts it under the FMI 2.0 glue
+ * (native/src/fmi2.c) in the host's process, where that is possible (npc_py_way); the
+ * launcher child_main.c runs it in a process of the FMU's own where it is not.
  *
  * What it guarantees (README, "FMUs on another machine"):
  *  - Isolation from the host's environment. An interpreter it starts is configured with
@@ -20,6 +18,11 @@
  *    machine's for a light FMU), loaded by absolute path with RTLD_GLOBAL. A missing
  *    library or symbol is one logged message and fmi2Instantiate returns NULL, never a
  *    symbol-lookup error of the dynamic loader.
+ *  - An interpreter is joined only if the FMU's code can run in it: the same minor
+ *    version, the same free-threading and debug flavour (npc_py_way, from what the
+ *    process exports, before any call into it), and the same SOABI (boot.py). Otherwise
+ *    python_model.c runs the FMU out of process; nothing here is ever called with
+ *    another interpreter's object layout.
  *  - Python's errors as FMI statuses. An exception escaping the slave is fmi2Error with
  *    its message ("Type: message" unless it is the adapters' NpcFmuError or the core's
  *    ParameterError, whose messages name the variable); SystemExit and KeyboardInterrupt
@@ -29,7 +32,7 @@
  *    extension-module teardown code (casadi, OpenBLAS threads) after parts of the process
  *    are already gone. The process exits with its memory reclaimed by the OS; the
  *    libpython this library loaded is marked RTLD_NODELETE so no code it needs is
- *    unmapped while the process lives. npc_model_free releases the slave's objects.
+ *    unmapped while the process lives. npc_py_free releases the slave's objects.
  */
 #define _GNU_SOURCE
 #define PY_SSIZE_T_CLEAN
@@ -45,10 +48,9 @@
 #include <string.h>
 #include <unistd.h>
 
-#include "npc_model.h"
+#include <link.h>
 
-#define NPC_MAX_PATHS 16
-#define NPC_PATH_MAX 4096
+#include "python_bridge.h"
 
 /* ------------------------------------------------------------------ C-API by dlsym */
 typedef struct {
@@ -179,17 +181,6 @@ static int npc_resolve(void *handle, char *err, size_t errlen)
 }
 
 /* ---------------------------------------------------------------- runtime config */
-typedef struct {
-    char python[32];      /* "3.11" */
-    char mode[16];        /* "bundled" or "light" */
-    char libpython[NPC_PATH_MAX];
-    char home[NPC_PATH_MAX];
-    char paths[NPC_MAX_PATHS][NPC_PATH_MAX];
-    int npaths;
-    char hint[512];       /* what to do when libpython cannot be loaded */
-    char preload[NPC_MAX_PATHS][NPC_PATH_MAX]; /* libraries the bundled modules need */
-    int npreload;
-} npc_config;
 
 /* Absolute path: relative entries in runtime.cfg are relative to resources/. */
 static void npc_abspath(char *out, size_t n, const char *resources, const char *value)
@@ -200,7 +191,7 @@ static void npc_abspath(char *out, size_t n, const char *resources, const char *
         snprintf(out, n, "%s/%s", resources, value);
 }
 
-static int npc_read_config(const char *resources, npc_config *cfg, char *err, size_t errlen)
+int npc_read_config(const char *resources, npc_config *cfg, char *err, size_t errlen)
 {
     char file[NPC_PATH_MAX];
     snprintf(file, sizeof file, "%s/npc_fmu/runtime.cfg", resources);
@@ -222,6 +213,12 @@ static int npc_read_config(const char *resources, npc_config *cfg, char *err, si
         const char *key = line, *value = eq + 1;
         if (strcmp(key, "python") == 0)
             snprintf(cfg->python, sizeof cfg->python, "%s", value);
+        else if (strcmp(key, "abiflags") == 0)
+            snprintf(cfg->abiflags, sizeof cfg->abiflags, "%s", value);
+        else if (strcmp(key, "glibc") == 0)
+            snprintf(cfg->glibc, sizeof cfg->glibc, "%s", value);
+        else if (strcmp(key, "glibc_from") == 0)
+            snprintf(cfg->glibc_from, sizeof cfg->glibc_from, "%s", value);
         else if (strcmp(key, "mode") == 0)
             snprintf(cfg->mode, sizeof cfg->mode, "%s", value);
         else if (strcmp(key, "libpython") == 0)
@@ -335,23 +332,99 @@ static int npc_start_interpreter(const npc_config *cfg, char *err, size_t errlen
     return 0;
 }
 
-/* Join the interpreter already in the process, or load and start one. GIL not held. */
+/* ------------------------------------------------------------- which process */
+typedef struct {
+    const char *own; /* the FMU's libpython file name */
+    char found[NPC_PATH_MAX];
+} npc_foreign;
+
+static int npc_foreign_object(struct dl_phdr_info *info, size_t size, void *data)
+{
+    npc_foreign *f = (npc_foreign *)data;
+    const char *name = info->dlpi_name ? info->dlpi_name : "";
+    const char *base = strrchr(name, '/');
+    (void)size;
+    base = base ? base + 1 : name;
+    if (strncmp(base, "libpython", 9) == 0 && strcmp(base, f->own) != 0) {
+        snprintf(f->found, sizeof f->found, "%s", name);
+        return 1;
+    }
+    return 0;
+}
+
+npc_way npc_py_way(const npc_config *cfg, char *why, size_t n)
+{
+    const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    why[0] = '\0';
+    if (version != NULL) {
+        /* Decided from exported symbols only: an interpreter of another ABI must not be
+         * called with this library's view of PyObject. A free-threaded build exports the
+         * shared-refcount helpers its inline Py_DECREF calls, a debug build its
+         * refcount check; a release build of the default ABI neither. */
+        const char *v = version();
+        char running[32], shown[128];
+        npc_minor(v, running, sizeof running);
+        int free_threaded = strstr(v, "free-threading") != NULL ||
+                            dlsym(RTLD_DEFAULT, "_Py_DecRefShared") != NULL;
+        int debug = dlsym(RTLD_DEFAULT, "_Py_NegativeRefcount") != NULL;
+        if (strcmp(running, cfg->python) == 0 &&
+            free_threaded == (strchr(cfg->abiflags, 't') != NULL) &&
+            debug == (strchr(cfg->abiflags, 'd') != NULL))
+            return NPC_WAY_JOIN;
+        size_t k = strcspn(v, "(");
+        while (k > 0 && v[k - 1] == ' ')
+            k--;
+        snprintf(shown, sizeof shown, "%.*s", (int)(k < 100 ? k : 100), v);
+        snprintf(why, n, "the host process runs Python %s%s%s", shown,
+                 free_threaded && !strstr(v, "free-threading") ? ", free-threaded" : "",
+                 debug ? ", a debug build" : "");
+        return NPC_WAY_CHILD;
+    }
+    /* A libpython the host loaded with RTLD_LOCAL exports nothing to dlsym; a second
+     * interpreter beside it would bind the host's extension modules to this one. */
+    npc_foreign f;
+    f.own = strrchr(cfg->libpython, '/') ? strrchr(cfg->libpython, '/') + 1 : cfg->libpython;
+    f.found[0] = '\0';
+    if (dl_iterate_phdr(npc_foreign_object, &f) != 0) {
+        snprintf(why, n, "the host process has loaded %s", f.found);
+        return NPC_WAY_CHILD;
+    }
+    return NPC_WAY_START;
+}
+
+static int npc_version_number(const char *text, long *major, long *minor)
+{
+    char *end;
+    if (text == NULL || !*text)
+        return -1;
+    *major = strtol(text, &end, 10);
+    if (end == text || *end != '.')
+        return -1;
+    text = end + 1;
+    *minor = strtol(text, &end, 10);
+    return end == text ? -1 : 0;
+}
+
+int npc_glibc_older(const char *running, const char *floor)
+{
+    long a, b, c, d;
+    if (npc_version_number(running, &a, &b) || npc_version_number(floor, &c, &d))
+        return 0;
+    return a < c || (a == c && b < d);
+}
+
+/* Join the interpreter already in the process, or load and start one. GIL not held.
+ * -2: the interpreter in the process cannot be joined (python_model.c then runs the FMU
+ * out of process). */
 static int npc_interpreter(const npc_config *cfg, int *embedded, char *err, size_t errlen)
 {
     *embedded = 0;
-    void *existing = dlsym(RTLD_DEFAULT, "Py_GetVersion");
-    if (existing != NULL) {
-        char running[32];
-        npc_minor(((const char *(*)(void))existing)(), running, sizeof running);
-        if (strcmp(running, cfg->python) != 0) {
-            snprintf(err, errlen, "this FMU was built for Python %s but the host process "
-                     "already runs Python %s (%s); use it in a host with Python %s, or "
-                     "rebuild the FMU with Python %s", cfg->python, running,
-                     ((const char *(*)(void))existing)(), cfg->python, running);
-            return -1;
-        }
+    npc_way way = npc_py_way(cfg, err, errlen);
+    if (way == NPC_WAY_CHILD)
+        return -2;
+    if (way == NPC_WAY_JOIN) {
         if (!P.loaded && npc_resolve(RTLD_DEFAULT, err, errlen))
-            return -1;
+            return -2; /* a Python that lacks part of the C-API this bridge calls */
         if (P.Py_IsInitialized())
             return 0; /* a Python host, or another taylor-npc FMU started it */
         *embedded = 1; /* libpython is in the process but nobody started it */
@@ -395,15 +468,6 @@ static int npc_interpreter(const npc_config *cfg, int *embedded, char *err, size
 }
 
 /* ------------------------------------------------------------------- utilities */
-static char *npc_strdup(const char *s)
-{
-    size_t n = strlen(s) + 1;
-    char *d = malloc(n);
-    if (d)
-        memcpy(d, s, n);
-    return d;
-}
-
 static int npc_hex(char ch)
 {
     if (ch >= '0' && ch <= '9') return ch - '0';
@@ -439,7 +503,7 @@ static int npc_uri_to_path(const char *uri, char *out, size_t n)
     return 0;
 }
 
-static char *npc_read_file(const char *path, char *err, size_t errlen)
+char *npc_read_file(const char *path, char *err, size_t errlen)
 {
     FILE *f = fopen(path, "rb");
     if (f == NULL) {
@@ -464,49 +528,7 @@ static char *npc_read_file(const char *path, char *err, size_t errlen)
 }
 
 /* The guid="..." attribute of modelDescription.xml beside resources/ (empty if none). */
-static void npc_model_guid(const char *resources, char *out, size_t n)
-{
-    char file[NPC_PATH_MAX], err[16];
-    out[0] = '\0';
-    snprintf(file, sizeof file, "%s/../modelDescription.xml", resources);
-    char *text = npc_read_file(file, err, sizeof err);
-    if (text == NULL)
-        return;
-    const char *g = strstr(text, " guid=\"");
-    if (g != NULL) {
-        g += 7;
-        size_t i = 0;
-        while (g[i] && g[i] != '"' && i + 1 < n) {
-            out[i] = g[i];
-            i++;
-        }
-        out[i] = '\0';
-    }
-    free(text);
-}
-
-
-/* ------------------------------------------------------------- the declaration */
-/* resources/npc_fmu/declaration.cfg, written by taylor_npc.fmi.declaration.cfg_text. */
-typedef struct {
-    npc_variable *variables;
-    char *names; /* every name, NUL-terminated, one after the other */
-    char *model_name;
-    char *guid;
-} npc_table;
-
-static void npc_table_free(npc_table *t)
-{
-    if (t == NULL)
-        return;
-    free(t->variables);
-    free(t->names);
-    free(t->model_name);
-    free(t->guid);
-    free(t);
-}
-
-static int npc_resources_of(npc_host *host, const char *uri, char *resources, size_t n)
+int npc_resources_of(npc_host *host, const char *uri, char *resources, size_t n)
 {
     if (uri == NULL) {
         npc_host_fail(host, "fmuResourceLocation is NULL: pass the file URI of the extracted "
@@ -522,89 +544,8 @@ static int npc_resources_of(npc_host *host, const char *uri, char *resources, si
 
 /* One "variable=" line: vr type causality variability start hasMin min hasMax max
  * minExclusive integer name. */
-static int npc_parse_variable(const char *text, npc_table *t, size_t n, size_t *names)
-{
-    npc_variable v;
-    long vr;
-    int used = 0;
-    memset(&v, 0, sizeof v);
-    if (sscanf(text, "%ld %d %d %d %lf %d %lf %d %lf %d %d %n", &vr, &v.type, &v.causality,
-               &v.variability, &v.start, &v.has_min, &v.min, &v.has_max, &v.max,
-               &v.min_exclusive, &v.integer, &used) != 11 ||
-        vr < 0 || (size_t)vr >= n || text[used] == '\0' || v.type < NPC_REAL ||
-        v.type > NPC_STRING || v.causality < NPC_PARAMETER || v.causality > NPC_INDEPENDENT ||
-        v.variability < NPC_CONSTANT || v.variability > NPC_CONTINUOUS)
-        return -1;
-    char *name = t->names + *names;
-    strcpy(name, text + used);
-    *names += strlen(name) + 1;
-    v.name = name;
-    t->variables[vr] = v;
-    return 0;
-}
-
-int npc_model_declare(npc_host *host, const char *resource_uri, npc_declaration *decl)
-{
-    char resources[NPC_PATH_MAX], file[NPC_PATH_MAX], guid[128], err[NPC_PATH_MAX + 256];
-    memset(decl, 0, sizeof *decl);
-    decl->sample_period = -1;
-    if (npc_resources_of(host, resource_uri, resources, sizeof resources))
-        return 1;
-    snprintf(file, sizeof file, "%s/npc_fmu/declaration.cfg", resources);
-    char *text = npc_read_file(file, err, sizeof err);
-    if (text == NULL) {
-        npc_host_fail(host, "%s", err);
-        return 1;
-    }
-    size_t n = 0, names = 0;
-    for (const char *line = text; line; line = strchr(line, '\n'), line = line ? line + 1 : NULL)
-        if (strncmp(line, "variables=", 10) == 0)
-            n = strtoul(line + 10, NULL, 10);
-    npc_table *t = calloc(1, sizeof *t);
-    int bad = t == NULL || n == 0 || n > 1000000 ||
-              (t->variables = calloc(n, sizeof *t->variables)) == NULL ||
-              (t->names = malloc(strlen(text) + 1)) == NULL;
-    for (char *line = text; !bad && line;) {
-        char *end = strchr(line, '\n');
-        if (end)
-            *end = '\0';
-        if (strncmp(line, "model=", 6) == 0 && t->model_name == NULL)
-            bad = (t->model_name = npc_strdup(line + 6)) == NULL;
-        else if (strncmp(line, "samplePeriod=", 13) == 0)
-            decl->sample_period = strtol(line + 13, NULL, 10);
-        else if (strncmp(line, "maxSamplesPerStep=", 18) == 0)
-            decl->max_samples_per_step = strtod(line + 18, NULL);
-        else if (strncmp(line, "variable=", 9) == 0)
-            bad = npc_parse_variable(line + 9, t, n, &names) != 0;
-        line = end ? end + 1 : NULL;
-    }
-    free(text);
-    if (bad || t->model_name == NULL || decl->sample_period >= (long)n ||
-        (decl->sample_period >= 0 && t->variables[decl->sample_period].type != NPC_REAL)) {
-        npc_table_free(t);
-        npc_host_fail(host, "%s is damaged: rebuild the FMU", file);
-        return 1;
-    }
-    npc_model_guid(resources, guid, sizeof guid);
-    t->guid = npc_strdup(guid);
-    decl->model_name = t->model_name;
-    decl->guid = t->guid ? t->guid : "";
-    decl->variables = t->variables;
-    decl->n_variables = n;
-    decl->owner = t;
-    return 0;
-}
-
-void npc_model_release(npc_declaration *decl)
-{
-    npc_table_free((npc_table *)decl->owner);
-    decl->owner = NULL;
-    decl->variables = NULL;
-    decl->n_variables = 0;
-}
-
 /* ------------------------------------------------------------------ the slave */
-struct npc_model {
+struct npc_py {
     npc_host *host;
     PyObject *slave;
     PyObject *log_queue;
@@ -647,7 +588,7 @@ static fmi2Status npc_python_error(npc_host *host)
  * `keep_error`, the last error the slave logged becomes the call's failure (host->message,
  * logged once by the glue) instead of being forwarded. Returns the worst status logged
  * (fmi2Fatal counts as fmi2Error: the slave only said so). */
-static fmi2Status npc_drain_log(npc_model *m, int keep_error)
+static fmi2Status npc_drain_log(npc_py *m, int keep_error)
 {
     fmi2Status worst = fmi2OK;
     if (m->log_queue == NULL)
@@ -689,7 +630,7 @@ static fmi2Status npc_drain_log(npc_model *m, int keep_error)
 
 /* Call `callable(*args)` (GIL held; steals `args`). Returns the result (a new reference)
  * or NULL, and the call's status in *status. */
-static PyObject *npc_call(npc_model *m, PyObject *callable, PyObject *args, fmi2Status *status)
+static PyObject *npc_call(npc_py *m, PyObject *callable, PyObject *args, fmi2Status *status)
 {
     PyObject *r = args ? P.PyObject_CallObject(callable, args) : NULL;
     *status = r != NULL ? fmi2OK : npc_python_error(m->host);
@@ -701,7 +642,7 @@ static PyObject *npc_call(npc_model *m, PyObject *callable, PyObject *args, fmi2
     return r;
 }
 
-static fmi2Status npc_call_method(npc_model *m, const char *method, PyObject *args)
+static fmi2Status npc_call_method(npc_py *m, const char *method, PyObject *args)
 {
     fmi2Status st;
     PyObject *callable = P.PyObject_GetAttrString(m->slave, method);
@@ -716,7 +657,7 @@ static fmi2Status npc_call_method(npc_model *m, const char *method, PyObject *ar
     return st;
 }
 
-static PyObject *npc_method(npc_model *m, const char *name)
+static PyObject *npc_method(npc_py *m, const char *name)
 {
     PyObject *method = P.PyObject_GetAttrString(m->slave, name);
     if (method == NULL && P.PyErr_Occurred())
@@ -725,7 +666,7 @@ static PyObject *npc_method(npc_model *m, const char *name)
 }
 
 /* Cache the slave's bound methods; GIL held. */
-static int npc_bind(npc_model *m)
+static int npc_bind(npc_py *m)
 {
     static const char *const get[4] = {"get_real", "get_boolean", "get_integer", "get_string"};
     static const char *const set[4] = {"set_real", "set_boolean", "set_integer", "set_string"};
@@ -740,7 +681,7 @@ static int npc_bind(npc_model *m)
     return m->log_queue && m->m_get[NPC_REAL] && m->m_set[NPC_REAL] && m->m_do_step;
 }
 
-static void npc_unbind(npc_model *m)
+static void npc_unbind(npc_py *m)
 {
     PyObject **refs[] = {&m->m_get[0], &m->m_get[1], &m->m_get[2], &m->m_get[3],
                          &m->m_set[0], &m->m_set[1], &m->m_set[2], &m->m_set[3],
@@ -753,29 +694,25 @@ static void npc_unbind(npc_model *m)
     }
 }
 
-npc_model *npc_model_instantiate(npc_host *host, const npc_declaration *decl,
-                                 const char *instance_name, const char *resource_uri,
-                                 int visible, int logging_on)
+npc_py *npc_py_instantiate(npc_host *host, const npc_config *cfg, const char *resources,
+                           const char *instance_name, int visible, int *wrong_abi)
 {
-    char resources[NPC_PATH_MAX], err[4096];
-    (void)decl;
-    (void)logging_on; /* the glue filters what the slave logs */
-    if (npc_resources_of(host, resource_uri, resources, sizeof resources))
-        return NULL;
-    npc_config cfg;
-    if (npc_read_config(resources, &cfg, err, sizeof err)) {
+    char err[4096];
+    *wrong_abi = 0;
+    for (int i = 0; i < cfg->npaths; i++)
+        if (access(cfg->paths[i], R_OK) != 0) {
+            npc_host_fail(host, "the FMU's Python module folder %s is missing or unreadable "
+                          "(%s). %s", cfg->paths[i], strerror(errno),
+                          cfg->hint[0] ? cfg->hint : "Extract the whole FMU again.");
+            return NULL;
+        }
+    int embedded = 0, joined = npc_interpreter(cfg, &embedded, err, sizeof err);
+    if (joined == -2) {
+        *wrong_abi = 1;
         npc_host_fail(host, "%s", err);
         return NULL;
     }
-    for (int i = 0; i < cfg.npaths; i++)
-        if (access(cfg.paths[i], R_OK) != 0) {
-            npc_host_fail(host, "the FMU's Python module folder %s is missing or unreadable "
-                          "(%s). %s", cfg.paths[i], strerror(errno),
-                          cfg.hint[0] ? cfg.hint : "Extract the whole FMU again.");
-            return NULL;
-        }
-    int embedded = 0;
-    if (npc_interpreter(&cfg, &embedded, err, sizeof err)) {
+    if (joined) {
         npc_host_fail(host, "%s", err);
         return NULL;
     }
@@ -786,7 +723,7 @@ npc_model *npc_model_instantiate(npc_host *host, const npc_declaration *decl,
         npc_host_fail(host, "%s", err);
         return NULL;
     }
-    npc_model *m = calloc(1, sizeof *m);
+    npc_py *m = calloc(1, sizeof *m);
     if (m == NULL) {
         free(boot);
         npc_host_fail(host, "out of memory");
@@ -797,10 +734,30 @@ npc_model *npc_model_instantiate(npc_host *host, const npc_declaration *decl,
     PyGILState_STATE gil = P.PyGILState_Ensure();
     PyObject *globals = P.PyDict_New();
     PyObject *result = NULL, *make = NULL, *args = NULL;
-    int ok = 0;
+    int ok = 0, reported = 0;
     if (globals && P.PyDict_SetItemString(globals, "__builtins__", P.PyEval_GetBuiltins()) == 0) {
         result = P.PyRun_StringFlags(boot, Py_file_input, globals, globals, NULL);
         make = result ? P.PyDict_GetItemString(globals, "make_slave") : NULL; /* borrowed */
+    }
+    if (make != NULL && !embedded) {
+        /* The host's interpreter: the same minor version and flavour (npc_py_way), but
+         * its SOABI decides whether the FMU's extension modules load in it. */
+        PyObject *check = P.PyDict_GetItemString(globals, "abi_mismatch"); /* borrowed */
+        PyObject *cargs = P.PyTuple_New(1);
+        P.PyTuple_SetItem(cargs, 0, P.PyUnicode_FromString(resources));
+        PyObject *why = check ? P.PyObject_CallObject(check, cargs) : NULL;
+        const char *text = why ? P.PyUnicode_AsUTF8(why) : NULL;
+        if (text == NULL) {
+            npc_python_error(host);
+            reported = 1;
+        } else if (text[0]) {
+            npc_host_fail(host, "%s", text);
+            *wrong_abi = reported = 1;
+        }
+        if (reported)
+            make = NULL;
+        if (why) P.Py_DecRef(why);
+        P.Py_DecRef(cargs);
     }
     if (make != NULL) {
         args = P.PyTuple_New(5);
@@ -822,7 +779,7 @@ npc_model *npc_model_instantiate(npc_host *host, const npc_declaration *decl,
                           "get_real, set_real, do_step)");
         else
             npc_drain_log(m, 0);
-    } else {
+    } else if (!reported) {
         npc_python_error(host);
     }
     if (args) P.Py_DecRef(args);
@@ -842,7 +799,9 @@ npc_model *npc_model_instantiate(npc_host *host, const npc_declaration *decl,
     return m;
 }
 
-void npc_model_free(npc_model *m)
+const char *npc_py_version(void) { return P.loaded ? P.Py_GetVersion() : ""; }
+
+void npc_py_free(npc_py *m)
 {
     PyGILState_STATE gil = P.PyGILState_Ensure();
     npc_unbind(m);
@@ -862,7 +821,7 @@ static PyObject *npc_optional(int defined, double value)
     return P.None;
 }
 
-fmi2Status npc_model_setup_experiment(npc_model *m, double start_time, int has_stop,
+fmi2Status npc_py_setup_experiment(npc_py *m, double start_time, int has_stop,
                                       double stop_time, int has_tolerance, double tolerance)
 {
     PyGILState_STATE gil = P.PyGILState_Ensure();
@@ -875,7 +834,7 @@ fmi2Status npc_model_setup_experiment(npc_model *m, double start_time, int has_s
     return st;
 }
 
-static fmi2Status npc_simple(npc_model *m, const char *method)
+static fmi2Status npc_simple(npc_py *m, const char *method)
 {
     PyGILState_STATE gil = P.PyGILState_Ensure();
     fmi2Status st = npc_call_method(m, method, P.PyTuple_New(0));
@@ -883,19 +842,19 @@ static fmi2Status npc_simple(npc_model *m, const char *method)
     return st;
 }
 
-fmi2Status npc_model_enter_initialization(npc_model *m)
+fmi2Status npc_py_enter_initialization(npc_py *m)
 {
     return npc_simple(m, "enter_initialization_mode");
 }
 
-fmi2Status npc_model_exit_initialization(npc_model *m)
+fmi2Status npc_py_exit_initialization(npc_py *m)
 {
     return npc_simple(m, "exit_initialization_mode");
 }
 
-fmi2Status npc_model_terminate(npc_model *m) { return npc_simple(m, "terminate"); }
+fmi2Status npc_py_terminate(npc_py *m) { return npc_simple(m, "terminate"); }
 
-fmi2Status npc_model_reset(npc_model *m)
+fmi2Status npc_py_reset(npc_py *m)
 {
     /* A new slave from the same code, as fmi2Instantiate made it; the old one is kept if
      * that fails. */
@@ -927,7 +886,7 @@ static PyObject *npc_vr_list(const fmi2ValueReference vr[], size_t nvr)
     return list;
 }
 
-fmi2Status npc_model_get(npc_model *m, int type, const fmi2ValueReference vr[], size_t nvr,
+fmi2Status npc_py_get(npc_py *m, int type, const fmi2ValueReference vr[], size_t nvr,
                          void *values)
 {
     fmi2Status st = fmi2OK;
@@ -967,7 +926,7 @@ fmi2Status npc_model_get(npc_model *m, int type, const fmi2ValueReference vr[], 
     return st;
 }
 
-fmi2Status npc_model_set(npc_model *m, int type, const fmi2ValueReference vr[], size_t nvr,
+fmi2Status npc_py_set(npc_py *m, int type, const fmi2ValueReference vr[], size_t nvr,
                          const void *values)
 {
     fmi2Status st = fmi2OK;
@@ -998,7 +957,7 @@ fmi2Status npc_model_set(npc_model *m, int type, const fmi2ValueReference vr[], 
     return st;
 }
 
-fmi2Status npc_model_do_step(npc_model *m, double t, double dt)
+fmi2Status npc_py_do_step(npc_py *m, double t, double dt)
 {
     fmi2Status st = fmi2OK;
     PyGILState_STATE gil = P.PyGILState_Ensure();
@@ -1019,7 +978,7 @@ fmi2Status npc_model_do_step(npc_model *m, double t, double dt)
 }
 
 /* The slave's state as bytes: _fmu_state_to_bytes(_get_fmu_state()) (pythonfmu's JSON). */
-fmi2Status npc_model_save(npc_model *m, unsigned char **buffer, size_t *capacity,
+fmi2Status npc_py_save(npc_py *m, unsigned char **buffer, size_t *capacity,
                           size_t *size)
 {
     fmi2Status st = fmi2OK;
@@ -1065,7 +1024,7 @@ fmi2Status npc_model_save(npc_model *m, unsigned char **buffer, size_t *capacity
     return st;
 }
 
-fmi2Status npc_model_restore(npc_model *m, const unsigned char *bytes, size_t size)
+fmi2Status npc_py_restore(npc_py *m, const unsigned char *bytes, size_t size)
 {
     fmi2Status st = fmi2OK;
     PyGILState_STATE gil = P.PyGILState_Ensure();

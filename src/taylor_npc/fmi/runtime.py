@@ -5,14 +5,20 @@ the FMU the product ships:
 
 ``binaries/linux64/<id>.so``
     the project's own FMI 2.0 export library: the glue ``native/src/fmi2.c`` (every FMI
-    rule, shared with the native twins) over the Python bridge
-    ``fmu_src/export/python_bridge.c``, compiled by :func:`compile_export_library` with
-    this Python's headers; it links against no libpython and finds every C-API
-    function with ``dlsym``;
+    rule, shared with the native twins) over the Python FMUs' model interface
+    ``fmu_src/export/python_model.c`` (the bridge ``python_bridge.c`` in process, or
+    ``out_of_process.c`` where the host's interpreter cannot run the FMU), compiled by
+    :func:`compile_export_library` with this Python's headers; it links against no
+    libpython, finds every C-API function with ``dlsym`` and needs glibc 2.17;
+``binaries/linux64/npc_fmu_child``
+    the launcher of the out-of-process mode: the bridge in a process of its own,
+    started by the export library through the dynamic loader;
 ``binaries/linux64/libpython3.X.so.1.0``
     this Python's libpython, stripped (self-contained build only);
 ``resources/npc_fmu/runtime.cfg`` and ``boot.py``
-    how the C library starts or joins an interpreter and imports the FMU's code;
+    how the C library starts or joins an interpreter and imports the FMU's code, and
+    (self-contained build) ``glibc=``, the oldest glibc every bundled binary runs on
+    (:func:`glibc_floor`), which ``fmi2Instantiate`` checks before it loads any;
 ``resources/npc_fmu/declaration.cfg``
     the variable table the glue checks every call against, generated from the model
     description (:mod:`taylor_npc.fmi.declaration`);
@@ -75,6 +81,16 @@ EXPORT_DIR = adapter_root() / "fmu_src" / "export"  # the repository's, or the w
 #: The FMI 2.0 glue (every FMI rule, shared with the native twins) and its headers.
 GLUE_DIR = adapter_root() / "native" / "src"
 FMI_HEADERS = adapter_root() / "native" / "include"
+#: Force-included into the export library and the launcher: they need no symbol version
+#: above GLIBC_2.17, so that on an older machine the FMU loads and says what it needs.
+GLIBC_HEADERS = (adapter_root() / "native" / "platform" / "glibc_2_17.h",
+                 EXPORT_DIR / "glibc_2_17_dl.h")
+#: The export library's sources in ``fmu_src/export`` beside the glue's ``fmi2.c``.
+EXPORT_SOURCES = ("python_model.c", "python_bridge.c", "out_of_process.c")
+#: The launcher of the out-of-process mode (``binaries/linux64/npc_fmu_child``) and its
+#: sources: the in-process bridge behind the protocol of ``oop_protocol.h``.
+CHILD_LAUNCHER = "npc_fmu_child"
+CHILD_SOURCES = ("child_main.c", "python_bridge.c")
 
 
 class BundleError(RuntimeError):
@@ -129,26 +145,61 @@ def _tool(name: str) -> str:
     return found
 
 
-def compile_export_library(out: Path, python: Optional[BuildPython] = None,
-                           glue: Path = GLUE_DIR, bridge: Path = EXPORT_DIR) -> Path:
-    """Compile the export library into ``out`` (a shared library).
-
-    It is the FMI 2.0 glue ``native/src/fmi2.c`` (the one the native twins compile) over
-    the Python bridge ``fmu_src/export/python_bridge.c``. ``--no-undefined`` proves that
-    the library references no libpython symbol: it loads in any host and reports a
-    missing Python itself. ``glue`` and ``bridge`` name other source folders (a test
-    builds from a changed copy).
-    """
-    python = python or BuildPython.current()
+def _compile(sources: Sequence[Path], out: Path, python: BuildPython, glue: Path,
+             shared: bool) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
+    forced = [arg for header in GLIBC_HEADERS for arg in ("-include", str(header))]
     subprocess.run(
-        [_tool("gcc"), "-shared", "-fPIC", "-O2", "-std=c11", "-Wall", "-Wextra", "-Werror",
-         "-Wno-format-truncation", "-fvisibility=hidden", f"-I{python.include}",
-         f"-I{glue}", f"-I{FMI_HEADERS}", str(Path(glue) / "fmi2.c"),
-         str(Path(bridge) / "python_bridge.c"), "-o", str(out), "-ldl", "-lm",
-         "-Wl,--no-undefined", "-Wl,-Bsymbolic", "-Wl,--build-id=none"],
+        [_tool("gcc"), *(["-shared", "-fPIC"] if shared else []), "-O2", "-std=c11", "-Wall",
+         "-Wextra", "-Werror", "-Wno-format-truncation", "-fvisibility=hidden", *forced,
+         f"-I{python.include}", f"-I{glue}", f"-I{FMI_HEADERS}", *map(str, sources),
+         "-o", str(out), "-Wl,--no-as-needed", "-l:libdl.so.2", "-lm", "-Wl,--no-undefined",
+         *(["-Wl,-Bsymbolic"] if shared else []), "-Wl,--build-id=none"],
         check=True)
     return out
+
+
+def compile_export_library(out: Path, python: Optional[BuildPython] = None,
+                           glue: Path = GLUE_DIR, bridge: Path = EXPORT_DIR) -> Path:
+    """Compile the export library into ``out`` (a shared library), and the launcher of
+    the out-of-process mode beside it (``out.parent / CHILD_LAUNCHER``).
+
+    The library is the FMI 2.0 glue ``native/src/fmi2.c`` (the one the native twins
+    compile) over the Python FMUs' model interface ``fmu_src/export/python_model.c``: the
+    bridge ``python_bridge.c`` in process, or ``out_of_process.c`` forwarding each call to
+    the launcher (``child_main.c`` over the same bridge) where the host's interpreter
+    cannot run the FMU. ``--no-undefined`` proves that neither references a libpython
+    symbol: they load in any host and report a missing Python themselves. Both need no
+    glibc symbol above 2.17 (:data:`GLIBC_HEADERS`). ``glue`` and ``bridge`` name other
+    source folders (a test builds from a changed copy).
+    """
+    python = python or BuildPython.current()
+    _compile([Path(glue) / "fmi2.c", *(Path(bridge) / s for s in EXPORT_SOURCES)], out,
+             python, Path(glue), shared=True)
+    _compile([Path(bridge) / s for s in CHILD_SOURCES], out.parent / CHILD_LAUNCHER, python,
+             Path(glue), shared=False)
+    return out
+
+
+#: A symbol version of glibc as ``objdump -T`` prints it: ``(GLIBC_2.35)``.
+_GLIBC_VERSION = re.compile(r"\(GLIBC_(\d+)\.(\d+)(?:\.\d+)?\)")
+
+
+def glibc_floor(binaries: Iterable[Path]) -> Tuple[Tuple[int, int], Optional[Path]]:
+    """The oldest glibc every one of ``binaries`` runs on, and the binary that needs it.
+
+    Read from the symbol versions the binaries reference (``objdump -T``); ``(2, 2)`` and
+    ``None`` if none references a versioned glibc symbol.
+    """
+    floor: Tuple[int, int] = (2, 2)
+    needs: Optional[Path] = None
+    for binary in sorted(binaries):
+        out = subprocess.run([_tool("objdump"), "-T", str(binary)], capture_output=True,
+                             text=True, check=True).stdout
+        for major, minor in _GLIBC_VERSION.findall(out):
+            if (int(major), int(minor)) > floor:
+                floor, needs = (int(major), int(minor)), binary
+    return floor, needs
 
 
 # ------------------------------------------------------------------ the FMU's code
@@ -667,17 +718,29 @@ def package_fmu(stock: Path, target: Path, adapter: Path, support: Sequence[Path
             info = {"third_party": runtime.third_party, "stdlib": len(runtime.stdlib),
                     "dynload": len(runtime.dynload),
                     "libraries": [lib.name for lib in runtime.libraries]}
-        cfg += ext_entries + [("module", m) for m in pkg_modules] + [("import", m) for m in imports]
-        _write_config(resources, cfg)
         binaries = tmp / "binaries" / "linux64"
         binaries.mkdir(parents=True)
         shutil.copy2(export_library, binaries / f"{model_identifier}.so")
+        launcher = Path(export_library).with_name(CHILD_LAUNCHER)
+        if not launcher.is_file():  # an export library compiled without its launcher
+            compile_export_library(Path(tmp) / "export" / "npc_export.so", python)
+            launcher = Path(tmp) / "export" / CHILD_LAUNCHER
+        shutil.copy2(launcher, binaries / CHILD_LAUNCHER)
         if not light:
             lib = binaries / python.libpython.name
             shutil.copy2(python.libpython, lib)
             subprocess.run([_tool("strip"), "--strip-unneeded", str(lib)], check=True)
             for dependency in runtime.libraries:
                 shutil.copy2(dependency.resolve(), binaries / dependency.name)
+            # The oldest glibc the FMU's own Python runs on: fmi2Instantiate checks it
+            # before it loads any of these (python_model.c).
+            floor, needs = glibc_floor([*binaries.iterdir(),
+                                        *(resources / "python").rglob("*.so*")])
+            cfg += [("glibc", "%d.%d" % floor)]
+            cfg += [("glibc_from", str(needs.relative_to(tmp)))] if needs else []
+            info["glibc"] = "%d.%d" % floor
+        cfg += ext_entries + [("module", m) for m in pkg_modules] + [("import", m) for m in imports]
+        _write_config(resources, cfg)
         _write_zip(stock, target, tmp, adapter_summary(adapter))
     info.update(package=package, modules=len(pkg_modules), external=external, light=light,
                 size=target.stat().st_size)
