@@ -4,7 +4,8 @@ Python on the machine, next to any other of our FMUs, and lets the host exit cle
 Every host here is a real process started with an environment built explicitly
 (``env`` is passed whole; nothing is inherited from the test runner): the C hosts are
 compiled from ``tests/c_host/`` by gcc in the test, the Python hosts are this venv's
-fmpy, another pyenv Python (other minor version) and the system's Python 3.11.
+fmpy, another pyenv Python (other minor version: the FMU runs in a child process,
+issue 21, tests/fmi/test_fmu_oop.py) and the system's Python 3.11.
 """
 import os
 import shutil
@@ -177,11 +178,13 @@ def make_cell(cell: str, tmp_path: Path):
         env["LD_LIBRARY_PATH"] = str(unrelated)
     elif cell == "cwd-root":
         cwd = "/"
+    elif cell == "child-process":
+        env["TAYLOR_NPC_FMU_PROCESS"] = "child"  # issue 21: each FMU in a child of its own
     return env, cwd
 
 
 CELLS = ["path-usr-bin", "empty", "other-python-first", "pythonhome", "pythonpath-fakes",
-         "ld-library-path", "cwd-root", "no-python"]
+         "ld-library-path", "cwd-root", "no-python", "child-process"]
 
 
 @pytest.mark.parametrize("cell", CELLS)
@@ -208,9 +211,16 @@ def test_every_fmu_runs_in_every_environment(fmus, extracted, fmpy_reference, ma
         assert ok[name] == fmpy_reference[name], name
         resources = extracted[name] / "resources"
         assert f"taylor_npc from {resources}/npc_fmu_" in out, out
-    # The one interpreter of the process was started by the first FMU, from its folder.
-    first = extracted[sorted(fmus)[0]] / "resources"
-    assert f"from {first}/python/site-packages/numpy" in out, out
+    if cell == "child-process":
+        # Each FMU's own interpreter in its own child, numpy from its own folder.
+        for name in expected_ok:
+            assert f"from {extracted[name] / 'resources'}/python/site-packages/numpy" in out
+        children = [x for x in out.splitlines() if "running in a child process" in x]
+        assert len(children) == len(fmus), out
+    else:
+        # The one interpreter of the process was started by the first FMU, from its folder.
+        first = extracted[sorted(fmus)[0]] / "resources"
+        assert f"from {first}/python/site-packages/numpy" in out, out
     if cell == "no-python":
         assert failed == [f"FAILED {NMPC} instantiate"], out
         message = next(line for line in out.splitlines() if "needs casadi" in line)
@@ -415,19 +425,21 @@ def _other_python(minor_differs: bool):
     return None, None
 
 
-def test_python_host_of_another_minor_version_is_refused_and_keeps_running(fmus, extracted,
-                                                                          tmp_path):
+def test_python_host_of_another_minor_version_runs_the_fmu_in_a_child_process(fmus, extracted,
+                                                                           tmp_path):
+    """Issue 21: no longer refused. The FMU runs its own Python in a child process,
+    says so once (with loggingOn), and the host goes on."""
     exe, version = _other_python(minor_differs=True)
     if exe is None:
         pytest.skip("no Python of another minor version on this machine")
     proc = run_python_host(exe, fmus["ArmController"], extracted["ArmController"], tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "RESULT NULL -1" in proc.stdout, proc.stdout
-    errors = [line for line in proc.stdout.splitlines() if line.startswith("LOG 3")]
-    assert len(errors) == 1, proc.stdout
+    assert "RESULT instance 0" in proc.stdout, proc.stdout
+    assert not [line for line in proc.stdout.splitlines() if line.startswith("LOG 3")]
     mine = "%d.%d" % sys.version_info[:2]
-    assert f"built for Python {mine}" in errors[0] and f"Python {version}" in errors[0], errors
-    assert proc.stdout.rstrip().endswith(f"ALIVE {version}") or f"ALIVE {version}" in proc.stdout
+    (line,) = [x for x in proc.stdout.splitlines() if "running in a child process" in x]
+    assert f"runs Python {version}" in line and f"own Python {mine}." in line, line
+    assert f"ALIVE {version}" in proc.stdout
 
 
 def test_python_host_of_the_same_minor_version_but_another_build_runs_the_fmu(fmus, extracted,
