@@ -20,7 +20,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 #: the cheap ones first; any other benchmark in the folder runs after these, by name
-ORDER = ["law.py", "simulate.py", "fmu_step.py", "cosim.py", "study_throughput.py", "peers.py",
+ORDER = ["law.py", "simulate.py", "fmu_step.py", "fmu_oop.py", "cosim.py", "study_throughput.py", "peers.py",
          "native.py"]
 
 

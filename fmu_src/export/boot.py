@@ -68,6 +68,9 @@ def abi_mismatch(resources):
     Called by python_bridge.c before it joins a host's interpreter of the FMU's minor
     version; a mismatch makes the export library run the FMU in a process of its own.
     """
+    process = sys.modules.get(_PROCESS)
+    if process is not None and process.embedded:
+        return ""  # an interpreter one of our FMUs started: its paths are FMUs' own
     cfg = _read_config(resources)
     built = (cfg["python"], cfg.get("soabi", ""), cfg.get("abiflags", ""))
     running = ("%d.%d" % sys.version_info[:2], _soabi(), sys.abiflags)
@@ -86,8 +89,10 @@ def _check_abi(resources):
 
 
 def _soabi():
-    import sysconfig
-    return sysconfig.get_config_var("SOABI") or ""
+    # sysconfig's SOABI, read from what the import system loads (sysconfig itself is not
+    # bundled): ".cpython-311-x86_64-linux-gnu.so" -> "cpython-311-x86_64-linux-gnu"
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    return suffix[1:-3] if suffix.startswith(".") and suffix.endswith(".so") else ""
 
 
 def _load_package(name, resources):
