@@ -21,7 +21,8 @@ the FMI 2.0 export library compiled here (the glue ``native/src/fmi2.c`` over th
 bridge ``fmu_src/export/python_bridge.c``), the FMU's Python code in a package named after its content hash, and (by default) the Python it
 runs on: libpython, the standard-library modules and the packages (numpy) it imports.
 Such a self-contained FMU runs on any Linux x86-64 machine, with or without Python, and
-in Python hosts of the same minor version.
+in a Python host of any version (one whose interpreter it cannot join runs it in a child
+process, on its own Python).
 
 ``--light`` builds FMUs without the bundled Python: they use the build machine's
 libpython, standard library and site-packages by absolute path, and run only where
