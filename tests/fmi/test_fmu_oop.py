@@ -611,3 +611,80 @@ def test_a_python_host_it_joins_needs_no_glibc_check(fmus, glibc_shim, tmp_path)
                                "NPC_TEST_GLIBC": "2.17"})
     assert proc.returncode == 0 and "STEPPED" in proc.stdout, proc.stdout + proc.stderr
     assert "child process" not in proc.stdout and "glibc" not in proc.stdout
+
+
+# ------------------------------------- logs, strings, integers and a growing block
+CHATTY = r'''
+"""A test FMU: logs `lines` messages per step, echoes a String parameter."""
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+
+class Chatty(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.lines = 0.0
+        self.word = "w"
+        self.echo = ""
+        self.steps = 0
+        self.register_variable(Real("lines", causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous))
+        self.register_variable(String("word", causality=Fmi2Causality.parameter,
+                                      variability=Fmi2Variability.tunable))
+        self.register_variable(String("echo", causality=Fmi2Causality.output,
+                                      variability=Fmi2Variability.discrete))
+        self.register_variable(Integer("steps", causality=Fmi2Causality.output,
+                                       variability=Fmi2Variability.discrete))
+
+    def do_step(self, current_time, step_size):
+        for i in range(int(self.lines)):
+            self.log("line %d of step %d: %s" % (i, self.steps, self.word[:40]),
+                     Fmi2Status.warning if i % 7 == 3 else Fmi2Status.ok, "logAll")
+        self.steps += 1
+        self.echo = self.word + "|" + self.word[::-1]
+        return True
+'''
+
+
+@pytest.fixture(scope="session")
+def chatty_fmu(build_module, tmp_path_factory):
+    where = tmp_path_factory.mktemp("chatty")
+    (where / "Chatty.py").write_text(CHATTY)
+    return build_module.build_fmu(where / "Chatty.py", where / "fmu", light=True)
+
+
+def _chat(fmu: Path, out_of_process: bool, monkeypatch):
+    from fmpy.fmi2 import fmi2True
+    if out_of_process:
+        monkeypatch.setenv(CHILD, "child")
+    inst = Instance(fmu, "chatty")
+    monkeypatch.delenv(CHILD, raising=False)
+    s = inst.slave
+    assert inst.initialize() == OK
+    s.setDebugLogging(fmi2True, [])
+    seen = []
+    for k, (lines, word) in enumerate([(0, "short"), (3000, "x" * 300_000 + "é€"), (5, "again")]):
+        s.setString([inst.vr("word")], [word])
+        s.setReal([inst.vr("lines")], [float(lines)])
+        before = len(inst.messages)
+        assert inst.step(k * 0.1, 0.1) == OK
+        seen.append((inst.messages[before:], s.getString([inst.vr("echo")]),
+                     s.getInteger([inst.vr("steps")])))
+    inst.free()
+    return seen
+
+
+def test_logs_strings_and_integers_cross_the_process_boundary(chatty_fmu, monkeypatch):
+    """3000 log records in one step (many times the block's log area, so the child
+    flushes them to the host mid-call), a 300 kB String set and read back (the shared
+    block grows both ways), an Integer: the child gives the host what the in-process
+    instance gives, record for record, in order, with their statuses."""
+    inside = _chat(chatty_fmu, False, monkeypatch)
+    outside = _chat(chatty_fmu, True, monkeypatch)
+    assert outside == inside
+    records = inside[1][0]
+    assert len(records) == 3000 and records[0][2].startswith("line 0 of step 1: xxx")
+    assert records[2999][2].startswith("line 2999 of step 1")
+    assert [status for status, _, _ in records[:8]] == [0, 0, 0, 1, 0, 0, 0, 0]
+    word = "x" * 300_000 + "é€"
+    assert inside[1][1] == [(word + "|" + word[::-1]).encode()] and inside[2][2] == [3]
