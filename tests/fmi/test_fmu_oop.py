@@ -22,14 +22,12 @@ import signal
 import subprocess
 import sys
 import time
-import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from fmpy import read_model_description
 
-from fmpy_tools import ERROR, FATAL, OK, Instance
+from fmpy_tools import FATAL, OK, Instance
 from test_fmu_portable import compile_host, extract, fmu_arg, parse_results
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -147,7 +145,6 @@ def _interpreters():
 
 
 INTERPRETERS = _interpreters()
-_FMPY_TARGETS = {}
 
 
 def _install_fmpy(python: str, target: Path, minor: str):
@@ -176,17 +173,14 @@ def fmpy_for(tmp_path_factory):
     """interpreter -> (folder with fmpy for it, or None, and the reason); installed for
     every interpreter of this machine on first use, two at a time."""
     root = tmp_path_factory.mktemp("fmpy_hosts")
-    todo = [(i, exe) for i, exe in INTERPRETERS if exe is not None]
 
     def install(item):
         ident, exe = item
         minor = re.match(r"\d+\.\d+", ident.split("-")[-1]).group(0)
         return exe, _install_fmpy(exe, root / ident, minor)
 
-    if not _FMPY_TARGETS:
-        with ThreadPoolExecutor(2) as pool:
-            _FMPY_TARGETS.update(pool.map(install, todo))
-    return _FMPY_TARGETS
+    with ThreadPoolExecutor(2) as pool:
+        return dict(pool.map(install, [(i, exe) for i, exe in INTERPRETERS if exe is not None]))
 
 
 def run_closed_loop(python: str, folder: Path, tmp_path: Path, pythonpath=None):
