@@ -682,3 +682,23 @@ def test_logs_strings_and_integers_cross_the_process_boundary(chatty_fmu, monkey
     assert [status for status, _, _ in records[:8]] == [0, 0, 0, 1, 0, 0, 0, 0]
     word = "x" * 300_000 + "é€"
     assert inside[1][1] == [(word + "|" + word[::-1]).encode()] and inside[2][2] == [3]
+
+
+def test_the_thread_that_instantiated_may_end(fmus, monkeypatch):
+    """The child's parent-death signal comes when the thread that started it ends; a
+    host whose worker thread instantiated the FMU goes on using it from another thread:
+    the child stays (it exits only once the host process is gone)."""
+    import threading
+    monkeypatch.setenv(CHILD, "child")
+    made = {}
+    worker = threading.Thread(target=lambda: made.update(inst=Instance(fmus["ArmController"], "t")))
+    worker.start()
+    worker.join()
+    inst = made["inst"]
+    pid = child_pid([m for _, _, m in inst.messages])
+    assert inst.initialize() == OK
+    for k in range(20):
+        assert inst.step(k * DT, DT) == OK, inst.errors()
+    assert process_state(pid) in ("S", "R")
+    inst.free()
+    assert process_state(pid) is None
