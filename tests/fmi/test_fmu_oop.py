@@ -204,6 +204,7 @@ def in_process_loop(fmus, tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("fmpy_hosts")  # one worker installs fmpy for every interpreter
 @pytest.mark.parametrize("ident,python", INTERPRETERS, ids=[i for i, _ in INTERPRETERS])
 def test_fmpy_on_every_python_runs_the_closed_loop_bitwise(fmus, fmpy_for, in_process_loop,
                                                            tmp_path, ident, python):
@@ -414,6 +415,24 @@ def test_out_of_process_is_in_process_call_for_call(fmus, monkeypatch):
     assert not [m for m in inside[2] if "child process" in m]
 
 
+@pytest.mark.parametrize("damage,expected", [
+    ("resources/npc_fmu/boot.py", "cannot read"),
+    ("binaries/linux64/npc_fmu_child", "its launcher"),
+])
+def test_a_damaged_fmu_fails_at_instantiate_in_a_child_too(fmus, matrix_host, tmp_path, damage,
+                                                            expected):
+    """Out of process, a damaged FMU is one logged message and NULL, as in process."""
+    unzipped = extract(fmus["ArmController"], tmp_path / "fmu")
+    (unzipped / damage).unlink()
+    args = [str(matrix_host), "seq", "1", repr(DT), fmu_arg(fmus["ArmController"], unzipped)]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
+                          env={**HOST_ENV, CHILD: "child"})
+    errors = [x for x in proc.stdout.splitlines() if x.startswith("LOG") and "status=3" in x]
+    assert proc.returncode == 0 and "FAILED ArmController instantiate" in proc.stdout
+    assert len(errors) == 1 and expected in errors[0] and Path(damage).name in errors[0], errors
+    assert "fmi2Instantiate" in errors[0] and "symbol" not in proc.stdout + proc.stderr
+
+
 def test_an_unknown_process_mode_is_one_message(fmus, arm_extracted, matrix_host):
     args = [str(matrix_host), "seq", "1", repr(DT), fmu_arg(fmus["ArmController"], arm_extracted)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
@@ -425,9 +444,19 @@ def test_an_unknown_process_mode_is_one_message(fmus, arm_extracted, matrix_host
 
 # ------------------------------------------------ hosts this machine does not have
 FAKE_PYTHON = r'''
+#include <dlfcn.h>
 #include <stdlib.h>
+#ifdef LOAD_LOCAL
+/* A host that embeds another Python privately: nothing of it is global. */
+__attribute__((constructor)) static void load(void)
+{
+    if (!dlopen(getenv("OTHER_LIBPYTHON"), RTLD_NOW | RTLD_LOCAL))
+        abort();
+}
+#else
 /* What an interpreter of another flavour exports, as the export library sees it. */
 const char *Py_GetVersion(void) { return getenv("FAKE_PY_VERSION"); }
+#endif
 #ifdef FAKE_FREE_THREADED
 void _Py_DecRefShared(void *op) { (void)op; }
 #endif
@@ -446,7 +475,16 @@ FLAVOURS = {
                          f"Python {MINE}.7, a debug build"),
     "no-interpreter-behind-the-version": ([], f"{MINE}.7 (main, Jan  1 2026)",
                                           "the Python library has no symbol"),
+    "another-libpython-loaded-locally": (["-DLOAD_LOCAL"], "", "the host process has loaded "),
 }
+
+
+def _other_libpython():
+    """A libpython of another minor version on this machine, or None."""
+    for lib in sorted(glob.glob("/root/.pyenv/versions/3.*/lib/libpython3.*.so.1.0")):
+        if f"libpython{MINE}." not in lib:
+            return lib
+    return None
 
 
 @pytest.fixture(scope="session")
@@ -477,6 +515,11 @@ def test_a_host_of_another_flavour_runs_the_fmu_in_a_child(fmus, arm_extracted, 
     in a child on its own Python, with the in-process values bit for bit."""
     import fmpy
     defines, version, reason = FLAVOURS[flavour]
+    other = _other_libpython()
+    if "-DLOAD_LOCAL" in defines:
+        if other is None:
+            pytest.skip("no libpython of another minor version on this machine")
+        reason += other
     (tmp_path / "fake_python.c").write_text(FAKE_PYTHON)
     host = tmp_path / "host"
     subprocess.run(["gcc", "-std=c99", "-rdynamic", *defines,
@@ -486,7 +529,8 @@ def test_a_host_of_another_flavour_runs_the_fmu_in_a_child(fmus, arm_extracted, 
                    check=True, env=HOST_ENV)
     args = [str(host), "seq", "50", repr(DT), fmu_arg(fmus["ArmController"], arm_extracted)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
-                          env={**HOST_ENV, "FAKE_PY_VERSION": version})
+                          env={**HOST_ENV, "FAKE_PY_VERSION": version,
+                               "OTHER_LIBPYTHON": other or ""})
     assert proc.returncode == 0 and proc.stdout.rstrip().endswith("EXIT"), proc.stdout + proc.stderr
     ok, failed = parse_results(proc.stdout)
     assert failed == [] and ok["ArmController"] == arm_reference, proc.stdout
