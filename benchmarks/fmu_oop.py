@@ -35,10 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import build_fmu  # noqa: E402
-from fmu_step import ARM_INPUTS, Slave  # noqa: E402
-
-from taylor_npc import presets  # noqa: E402
-from taylor_npc.control.simulate import simulate_arm  # noqa: E402
+from fmu_step import ARM_INPUTS, Slave, arm_inputs  # noqa: E402
 
 CHILD = "TAYLOR_NPC_FMU_PROCESS"
 
@@ -76,11 +73,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures as JSON here")
     args = parser.parse_args(argv)
 
-    scenario = presets.get("arm-nominal-printed")
-    result = simulate_arm(scenario)
-    Ts = scenario.Ts
-    rows = [list(q) + list(qd) + list(r) + list(rd) + list(rdd) for q, qd, r, rd, rdd in zip(
-        result["q"], result["q_dot"], result["q_ref"], result["q_dot_ref"], result["q_ddot_ref"])]
+    rows, Ts, _ = arm_inputs()
     per_round = max(1, args.n // args.rounds)
     with tempfile.TemporaryDirectory(prefix="npc_bench_oop_") as tmp:
         (fmu,) = build_fmu.build_all(Path(tmp), ["ArmController"])

@@ -105,6 +105,17 @@ def time_cycles(slave: Slave, in_names, out_names, rows, dt: float, n: int,
     return samples
 
 
+def arm_inputs():
+    """(rows, Ts): ArmController's inputs at every sample of the core's closed loop
+    (preset ``arm-nominal-printed``, observer on), in :data:`ARM_INPUTS` order; and the
+    simulation's result."""
+    scenario = presets.get("arm-nominal-printed")
+    result = simulate_arm(scenario)
+    rows = [list(q) + list(qd) + list(r) + list(rd) + list(rdd) for q, qd, r, rd, rdd in zip(
+        result["q"], result["q_dot"], result["q_ref"], result["q_dot_ref"], result["q_ddot_ref"])]
+    return rows, scenario.Ts, result
+
+
 def median_us(samples) -> float:
     return statistics.median(samples) / 1000.0
 
@@ -115,11 +126,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures as JSON here")
     args = parser.parse_args(argv)
 
-    scenario = presets.get("arm-nominal-printed")
-    result = simulate_arm(scenario)
-    Ts = scenario.Ts
-    arm_rows = [list(q) + list(qd) + list(r) + list(rd) + list(rdd) for q, qd, r, rd, rdd in zip(
-        result["q"], result["q_dot"], result["q_ref"], result["q_dot_ref"], result["q_ddot_ref"])]
+    arm_rows, Ts, result = arm_inputs()
     tau_rows = [list(tau) for tau in result["tau"]]
 
     with tempfile.TemporaryDirectory(prefix="npc_bench_") as tmp:

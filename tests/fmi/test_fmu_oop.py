@@ -46,6 +46,11 @@ def child_pid(messages) -> int:
     return found[0]
 
 
+def logged_errors(out: str):
+    """The fmi2Error lines a C host (tests/c_host/fmi2_matrix_host.c) logged."""
+    return [x for x in out.splitlines() if x.startswith("LOG") and "status=3" in x]
+
+
 def wait_gone(pid: int) -> None:
     """Block until process ``pid`` (not necessarily our child) has exited."""
     try:
@@ -233,12 +238,11 @@ def test_fmpy_on_every_python_runs_the_closed_loop_bitwise(fmus, fmpy_for, in_pr
 
 
 # -------------------------------------------------------------- the child's lifetime
-KILL_HOST = r'''
+FMPY_HOST = r'''
 import sys
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 md = read_model_description(sys.argv[1])
-lines = []
 fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(sys.argv[1]),
                 modelIdentifier=md.coSimulation.modelIdentifier, instanceName="k")
 fmu.instantiate(loggingOn=True)
@@ -249,9 +253,13 @@ fmu.doStep(0.0, 1e-3)
 print("READY", flush=True)
 if sys.argv[2] == "idle":
     sys.stdin.read()
-else:
+elif sys.argv[2] == "in-a-call":
     print("STEPPING", flush=True)
     fmu.doStep(1e-3, 99.0)  # 99000 samples of Ts: seconds of work in the child
+else:
+    for k in range(1, 5):
+        fmu.doStep(k * 1e-3, 1e-3)
+    fmu.freeInstance()
     print("STEPPED", flush=True)
 '''
 
@@ -266,8 +274,8 @@ def test_kill_9_of_the_host_leaves_no_child(fmus, tmp_path, when):
     """The host killed with SIGKILL while its FMU's child waits for a request (it sees
     end-of-file on the socket) and while the child computes a long step (its
     parent-death signal): either way the child exits."""
-    script = tmp_path / "kill_host.py"
-    script.write_text(KILL_HOST)
+    script = tmp_path / "fmpy_host.py"
+    script.write_text(FMPY_HOST)
     host = subprocess.Popen([sys.executable, str(script), str(fmus["ArmController"]), when],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                             env={**HOST_ENV, CHILD: "child"}, cwd=str(tmp_path))
@@ -427,7 +435,7 @@ def test_a_damaged_fmu_fails_at_instantiate_in_a_child_too(fmus, matrix_host, tm
     args = [str(matrix_host), "seq", "1", repr(DT), fmu_arg(fmus["ArmController"], unzipped)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
                           env={**HOST_ENV, CHILD: "child"})
-    errors = [x for x in proc.stdout.splitlines() if x.startswith("LOG") and "status=3" in x]
+    errors = logged_errors(proc.stdout)
     assert proc.returncode == 0 and "FAILED ArmController instantiate" in proc.stdout
     assert len(errors) == 1 and expected in errors[0] and Path(damage).name in errors[0], errors
     assert "fmi2Instantiate" in errors[0] and "symbol" not in proc.stdout + proc.stderr
@@ -437,7 +445,7 @@ def test_an_unknown_process_mode_is_one_message(fmus, arm_extracted, matrix_host
     args = [str(matrix_host), "seq", "1", repr(DT), fmu_arg(fmus["ArmController"], arm_extracted)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
                           env={**HOST_ENV, CHILD: "sideways"})
-    errors = [x for x in proc.stdout.splitlines() if x.startswith("LOG") and "status=3" in x]
+    errors = logged_errors(proc.stdout)
     assert proc.returncode == 0 and "FAILED ArmController instantiate" in proc.stdout
     assert len(errors) == 1 and f"{CHILD}=sideways: expected auto" in errors[0], proc.stdout
 
@@ -607,7 +615,7 @@ def test_an_older_glibc_is_one_message_and_null(fmus, arm_extracted, arm_referen
         proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
                               env={**env, "NPC_TEST_GLIBC": older})
         assert proc.returncode == 0, proc.stdout + proc.stderr
-        errors = [x for x in proc.stdout.splitlines() if x.startswith("LOG") and "status=3" in x]
+        errors = logged_errors(proc.stdout)
         assert len(errors) == 1 and "FAILED ArmController instantiate" in proc.stdout, proc.stdout
         assert (f"needs glibc {floor} or newer ({cfg['glibc_from']} was built against it) and "
                 f"this machine has glibc {older}") in errors[0], errors
@@ -620,30 +628,12 @@ def test_an_older_glibc_is_one_message_and_null(fmus, arm_extracted, arm_referen
         assert ("running in a child process" in proc.stdout) == (mode == "child")
 
 
-SHORT_HOST = r'''
-import sys
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
-md = read_model_description(sys.argv[1])
-fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(sys.argv[1]),
-                modelIdentifier=md.coSimulation.modelIdentifier, instanceName="j")
-fmu.instantiate(loggingOn=True)
-fmu.setupExperiment(startTime=0.0)
-fmu.enterInitializationMode()
-fmu.exitInitializationMode()
-for k in range(5):
-    fmu.doStep(k * 1e-3, 1e-3)
-fmu.freeInstance()
-print("STEPPED", flush=True)
-'''
-
-
 def test_a_python_host_it_joins_needs_no_glibc_check(fmus, glibc_shim, tmp_path):
     """Joining the host's interpreter loads none of the FMU's bundled binaries: an fmpy
     host of the FMU's Python runs it whatever glibc the check would see."""
-    script = tmp_path / "host.py"
-    script.write_text(SHORT_HOST)
-    proc = subprocess.run([sys.executable, str(script), str(fmus["ArmController"])],
+    script = tmp_path / "fmpy_host.py"
+    script.write_text(FMPY_HOST)
+    proc = subprocess.run([sys.executable, str(script), str(fmus["ArmController"]), "short"],
                           capture_output=True, text=True, timeout=GUARD,
                           env={**HOST_ENV, "LD_PRELOAD": str(glibc_shim),
                                "NPC_TEST_GLIBC": "2.17"})
