@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from fmpy_tools import FATAL, OK, Instance
+from fmpy_tools import ERROR, FATAL, OK, Instance
 from test_fmu_portable import compile_host, extract, fmu_arg, parse_results
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -736,3 +736,58 @@ def test_the_thread_that_instantiated_may_end(fmus, monkeypatch):
     assert process_state(pid) in ("S", "R")
     inst.free()
     assert process_state(pid) is None
+
+
+def test_a_serialized_state_moves_between_the_two_modes(fmus, monkeypatch):
+    """A state serialised by the in-process instance, deserialised into one in a child
+    (and back): each goes on exactly as the instance it came from."""
+    monkeypatch.delenv(CHILD, raising=False)
+    inside = Instance(fmus["ArmController"], "inside")
+    monkeypatch.setenv(CHILD, "child")
+    outside = Instance(fmus["ArmController"], "outside")
+    monkeypatch.delenv(CHILD)
+    for inst in (inside, outside):
+        assert inst.initialize(R_11=1e-12, R_22=1e-12) == OK
+
+    def steps(inst, t, n=10):
+        out = []
+        for k in range(n):
+            inst.set(q1=0.1 + 0.02 * k, q_ref1=0.3)
+            out.append(inst.get(["tau1", "tau2", "q_hat1"]))
+            assert inst.step(t + k * DT, DT) == OK, inst.errors()
+        return out
+
+    steps(inside, 0.0)
+    moved = inside.slave.serializeFMUstate(inside.slave.getFMUstate())
+    expected = steps(inside, 10 * DT)
+    outside.slave.setFMUstate(outside.slave.deSerializeFMUstate(moved))
+    assert steps(outside, 10 * DT) == expected
+    back = outside.slave.serializeFMUstate(outside.slave.getFMUstate())
+    inside.slave.setFMUstate(inside.slave.deSerializeFMUstate(back))
+    assert steps(inside, 20 * DT) == steps(outside, 20 * DT)
+    inside.free()
+    outside.free()
+
+
+def test_a_forked_host_cannot_use_its_parents_instance(fmus, monkeypatch):
+    """The child serves the process that started it: a fork of the host gets fmi2Error
+    with one message from a call on the inherited instance; the parent goes on."""
+    monkeypatch.setenv(CHILD, "child")
+    inst = Instance(fmus["ArmController"], "forked")
+    assert inst.initialize() == OK
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the fork: one call, its status and message to the parent, then out
+        try:
+            status = inst.step(0.0, DT)
+            os.write(write, json.dumps([status, inst.errors()]).encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as f:
+        status, errors = json.loads(f.read())
+    os.waitpid(pid, 0)
+    assert status == ERROR and len(errors) == 1, errors
+    assert "this instance belongs to process %d" % os.getpid() in errors[0], errors
+    assert inst.step(0.0, DT) == OK
+    inst.free()
