@@ -123,8 +123,8 @@ def _bundled_library_copies(fmus):
     for fmu in fmus.values():
         for n in zipfile.ZipFile(fmu).namelist():
             base = n.rsplit("/", 1)[-1]
-            if n.startswith("binaries/linux64/") and base not in (f"{fmu.stem}.so", "npc_fmu_child") \
-                    and not base.startswith("libpython"):
+            if n.startswith("binaries/linux64/") and not base.startswith("libpython") \
+                    and base not in (f"{fmu.stem}.so", "npc_fmu_child"):
                 names.add(base.split(".so")[0] + ".so")
     found = set()
     for name in names:
