@@ -99,7 +99,8 @@ def instantiate(name, parameters):
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     if parameters:
-        fmu.setReal([vr[k] for k in sorted(parameters)], [parameters[k] for k in sorted(parameters)])
+        names = sorted(parameters)
+        fmu.setReal([vr[k] for k in names], [parameters[k] for k in names])
     fmu.exitInitializationMode()
     return fmu, vr
 
@@ -142,7 +143,8 @@ def _interpreters():
                 continue
             seen.add(real)
             version = re.search(r"3\.\d+(\.\d+)?", exe.split("/versions/")[-1]).group(0)
-            where = "pyenv" if "/.pyenv/" in exe else Path(exe).parent.as_posix().strip("/").replace("/", "-")
+            where = ("pyenv" if "/.pyenv/" in exe
+                     else Path(exe).parent.as_posix().strip("/").replace("/", "-"))
             found.append((f"{where}-{version}", exe))
     minors = {re.match(r"\d+\.\d+", i.split("-")[-1]).group(0) for i, _ in found}
     found += [(f"python3.{m}-absent", None) for m in range(8, 15) if f"3.{m}" not in minors]
@@ -323,7 +325,8 @@ def test_a_dead_child_is_fatal_for_its_instance_only(fmus, monkeypatch):
     message saying how it died, every later one fmi2Fatal; the host and another
     instance go on."""
     monkeypatch.setenv(CHILD, "child")
-    victim, other = Instance(fmus["ArmController"], "victim"), Instance(fmus["ArmController"], "other")
+    victim = Instance(fmus["ArmController"], "victim")
+    other = Instance(fmus["ArmController"], "other")
     for inst in (victim, other):
         assert inst.initialize() == OK and inst.step(0.0, DT) == OK
     pid = child_pid([m for _, _, m in victim.messages])
@@ -609,7 +612,9 @@ def test_an_older_glibc_is_one_message_and_null(fmus, arm_extracted, arm_referen
     any child started; the floor itself and newer ones run."""
     cfg = _runtime_cfg(arm_extracted)
     floor = cfg["glibc"]
-    env = {**HOST_ENV, "LD_PRELOAD": str(glibc_shim), **({CHILD: "child"} if mode == "child" else {})}
+    env = {**HOST_ENV, "LD_PRELOAD": str(glibc_shim)}
+    if mode == "child":
+        env[CHILD] = "child"
     args = [str(matrix_host), "seq", "50", repr(DT), fmu_arg(fmus["ArmController"], arm_extracted)]
     for older in _lower(floor):
         proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
@@ -620,7 +625,8 @@ def test_an_older_glibc_is_one_message_and_null(fmus, arm_extracted, arm_referen
         assert (f"needs glibc {floor} or newer ({cfg['glibc_from']} was built against it) and "
                 f"this machine has glibc {older}") in errors[0], errors
         assert "child process" not in proc.stdout and "symbol" not in proc.stdout + proc.stderr
-    for newer in (floor, "%d.%d" % (int(floor.split(".")[0]), int(floor.split(".")[1]) + 10), "3.0"):
+    major, minor = map(int, floor.split("."))
+    for newer in (floor, f"{major}.{minor + 10}", "3.0"):
         proc = subprocess.run(args, capture_output=True, text=True, timeout=GUARD,
                               env={**env, "NPC_TEST_GLIBC": newer})
         ok, failed = parse_results(proc.stdout)
@@ -691,7 +697,8 @@ def _chat(fmu: Path, out_of_process: bool, monkeypatch):
     assert inst.initialize() == OK
     s.setDebugLogging(fmi2True, [])
     seen = []
-    for k, (lines, word) in enumerate([(0, "short"), (3000, "x" * 300_000 + "é€"), (5, "again")]):
+    calls = [(0, "short"), (3000, "x" * 300_000 + "é€"), (5, "again")]
+    for k, (lines, word) in enumerate(calls):
         s.setString([inst.vr("word")], [word])
         s.setReal([inst.vr("lines")], [float(lines)])
         before = len(inst.messages)
