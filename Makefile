@@ -8,17 +8,27 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+# setup.py and kernel.c: the editable install compiles the master loop, so a change
+# to either must reinstall (a library of another ABI is refused at run time).
+# pip prints what it collects and installs (minutes on a fresh machine); the filter hides
+# setuptools' "Editable installation" notice, which every editable install of a package
+# that maps folders (setup.py: the adapters as package data) prints and which asks nothing.
+$(STAMP): pyproject.toml setup.py src/taylor_npc/cosim/kernel.c
+	@echo "creating $(VENV) and installing the package with its dev tools (a few minutes the first time)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev]"
+	PYTHONWARNINGS="ignore:Editable installation:UserWarning" $(PY) -m pip install -e ".[dev]"
 	touch $(STAMP)
 
-# Builds the FMUs, runs every study in studies/ into results/<study>/ (the core presets
-# when there is none) and writes results/report.md with the figures.
+# Builds the FMUs (only those whose sources changed: build/fmus keeps each FMU's content
+# key, build/fmu-cache the FMUs by key), runs every study in studies/ into
+# results/<study>/ (the core presets when there is none; finished runs are kept) and
+# writes results/report.md with the figures. A second `make demo` builds and runs nothing.
+DEMO_OUT ?= results
+DEMO_STUDIES ?= studies
 demo: venv
 	$(PY) build_fmu.py
-	$(VENV)/bin/taylor-npc demo --out results --studies studies
+	$(VENV)/bin/taylor-npc demo --out $(DEMO_OUT) --studies $(DEMO_STUDIES)
 
 # Debian packages the tests need beyond Python: the C cross-compiler for the native FMUs'
 # win64 binaries (binaries/win64/<id>.dll), and oneTBB's runtime, which ecospy's bundled
@@ -55,11 +65,15 @@ toolchains:
 	fi
 
 # The import-linter contracts of pyproject.toml (the package's layers), the API reference
-# built with warnings as errors (into a temporary folder), then the suite.
+# built with warnings as errors (into a temporary folder), then the whole suite, slow
+# tests included, on two pytest-xdist workers (`--dist loadgroup`: the tests of an
+# `xdist_group` share one worker and its module fixtures; the FMUs come from the build
+# cache, built once for both workers). A developer's fast set: pytest -m "not slow".
+TEST_WORKERS ?= 2
 test: venv toolchains
 	$(VENV)/bin/lint-imports
 	$(MAKE) --no-print-directory docs SITE=$$(mktemp -d)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 # The documentation site (docs/, the API reference from the docstrings) into $(SITE).
 SITE ?= site

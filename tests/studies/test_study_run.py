@@ -208,7 +208,9 @@ def test_fmu_hashes_and_model_descriptions_are_archived(tmp_path):
     assert back.attachments["toy/modelDescription.xml"] == (
         "application/xml", b'<fmiModelDescription modelName="toy" guid="{1}"/>')
     assert json.loads(back.metadata["provenance"]["fmu_sha256"]) == {"toy": sha}
-    assert read_index(tmp_path / "out")["fmu_sha256"] == {"toy": sha}
+    index = read_index(tmp_path / "out")
+    assert index["fmus"] == {str(fmu.resolve()): sha}
+    assert index["runs"][0]["fmu_sha256"] == {"toy": sha}
     # Another FMU under the same name is another system: new run ids.
     make_fmu('<fmiModelDescription modelName="toy" guid="{2}"/>')
     assert plan_runs(load_study(p))[0].id != res.runs[0]["id"]
@@ -250,10 +252,12 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(tmp_path):
     env = {**cli_env(), "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
     proc = subprocess.run(cli("run", str(p), "--out", str(tmp_path / "out"), "--scheduler",
                               f"tcp://127.0.0.1:{port}"), env=env, capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=900)  # a hang guard, not a speed limit
     assert proc.returncode == 2
-    last = proc.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}")
+    # A port where nothing listens is refused at once, not after distributed's retries.
+    assert proc.stderr.strip().splitlines() == [
+        f"taylor-npc run: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}: "
+        "Connection refused"]
 
 
 def test_workers_see_the_environment_of_each_study(tmp_path, monkeypatch):

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control import presets
+from ..common.wording import plural
 from ..control.simulate import SimResult, simulate
 
 __all__ = ["add_parser", "run_demo", "run_studies", "summarise"]
@@ -88,12 +89,15 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None,
     """Run each study file into ``out/<study name>``; returns the names of those that ran.
 
     An invalid study file is reported and skipped; failed runs are kept in the archive
-    (the report shows them).
+    (the report shows them). Each study's line says how many runs were executed now and
+    how many were found archived (a second demo executes none), and a last line adds
+    them up.
     """
     from ..studies.runner import StudyDirError, run_study
     from ..studies.schema import StudyError, load_study
 
     ran = []
+    executed = archived = 0
     for f in files:
         try:
             study = load_study(f)
@@ -108,9 +112,15 @@ def run_studies(files: list[Path], out: Path, workers: int | None = None,
             print(f"  {f.name}: {exc}, skipped")
             continue
         n_ok = sum(r["status"] == "ok" for r in outcome.runs)
-        print(f"  {study.name:28s} {len(outcome.runs):3d} runs, {n_ok} ok, "
-              f"{outcome.n_failed} failed ({time.perf_counter() - t0:.1f} s)")
+        kept = len(outcome.runs) - outcome.executed
+        print(f"  {study.name:28s} {plural(len(outcome.runs), 'run'):>8s}, {n_ok} ok, "
+              f"{outcome.n_failed} failed; {outcome.executed} executed, {kept} archived "
+              f"before ({time.perf_counter() - t0:.1f} s)")
+        executed, archived = executed + outcome.executed, archived + kept
         ran.append(study.name)
+    if ran:
+        print(f"{plural(len(ran), 'study')}: {plural(executed, 'run')} executed, "
+              f"{archived} found archived")
     return ran
 
 
@@ -118,7 +128,7 @@ def _main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     files = [] if args.presets else sorted(Path(args.studies).glob("*.yaml"))
     if files:
-        print(f"running {len(files)} studies from {args.studies}/ into {out}/")
+        print(f"running {plural(len(files), 'study')} from {args.studies}/ into {out}/")
         out.mkdir(parents=True, exist_ok=True)
         stream = None if args.quiet else sys.stderr
         if run_studies(files, out, args.workers, stream):
@@ -139,6 +149,8 @@ def _main(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     """Add ``demo`` to the CLI's subparsers."""
+    from .options import positive_int
+
     p = sub.add_parser("demo", help="run the paper's studies and write the report to --out",
                        description="Run every study file in --studies into OUT/<study>/ "
                                    "(finished runs are kept, so a second demo only reports), "
@@ -148,7 +160,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--studies", default="studies",
                    help="folder of study files to run (default: studies)")
-    p.add_argument("--workers", type=int, metavar="N", help="worker processes per study")
+    p.add_argument("--workers", type=positive_int, metavar="N", help="worker processes per study")
     p.add_argument("--presets", action="store_true",
                    help="run the core presets only (no studies, no archive)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
