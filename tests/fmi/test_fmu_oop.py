@@ -681,10 +681,11 @@ class Chatty(Fmi2Slave):
 
 
 @pytest.fixture(scope="session")
-def chatty_fmu(build_module, tmp_path_factory):
+def chatty_fmu(build_module, tmp_path_factory, fmu_cache):
     where = tmp_path_factory.mktemp("chatty")
     (where / "Chatty.py").write_text(CHATTY)
-    return build_module.build_fmu(where / "Chatty.py", where / "fmu", light=True)
+    return build_module.build_fmu(where / "Chatty.py", where / "fmu", light=True,
+                                  cache=fmu_cache)
 
 
 def _chat(fmu: Path, out_of_process: bool, monkeypatch):

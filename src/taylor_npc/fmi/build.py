@@ -197,9 +197,11 @@ def fmu_key(script: Path, support: Sequence[Path] = (), light: bool = False,
     It covers, file by file, the adapter, its support modules and the ``taylor_npc``
     modules the FMU bundles (the import walker's closure), the build's own code (the
     closure of :data:`BUILD_MODULES`), every file the export library is compiled from
-    (``fmu_src/export/``, the FMI glue ``native/src/`` and ``native/include/``), the variant (light or self-contained) and the environment: the
-    Python (version, paths, libpython), every installed distribution's version and the
-    C tools. Two builds with the same key write the same bytes.
+    (``fmu_src/export/``, the FMI glue ``native/src/`` and ``native/include/``, the
+    glibc header ``native/platform/glibc_2_17.h``), the variant (light or
+    self-contained) and the environment: the Python (version, paths, libpython), every
+    installed distribution's version and the C tools. Two builds with the same key
+    write the same bytes.
 
     Parameters
     ----------
@@ -214,6 +216,8 @@ def fmu_key(script: Path, support: Sequence[Path] = (), light: bool = False,
         _feed(digest, rel, src.files[rel].read_bytes())
     for folder in (runtime.EXPORT_DIR, runtime.GLUE_DIR, runtime.FMI_HEADERS):
         _feed_tree(digest, folder)
+    for header in runtime.GLIBC_HEADERS:  # force-included into the export library
+        _feed(digest, header.name, header.read_bytes())
     _feed(digest, _environment())
     return digest.hexdigest()
 
