@@ -20,7 +20,8 @@ the FMI 2.0 export library compiled here (the glue ``native/src/fmi2.c`` over th
 bridge ``fmu_src/export/python_bridge.c``), the FMU's Python code in a package named after
 its content hash, and (by default) the Python it runs on: libpython, the standard-library modules and the packages (numpy) it imports.
 Such a self-contained FMU runs on any Linux x86-64 machine, with or without Python, and
-in Python hosts of the same minor version.
+in a Python host of any version (one whose interpreter it cannot join runs it in a child
+process, on its own Python).
 
 ``--light`` builds FMUs without the bundled Python: they use the build machine's
 libpython, standard library and site-packages by absolute path, and run only where
@@ -196,9 +197,11 @@ def fmu_key(script: Path, support: Sequence[Path] = (), light: bool = False,
     It covers, file by file, the adapter, its support modules and the ``taylor_npc``
     modules the FMU bundles (the import walker's closure), the build's own code (the
     closure of :data:`BUILD_MODULES`), every file the export library is compiled from
-    (``fmu_src/export/``, the FMI glue ``native/src/`` and ``native/include/``), the variant (light or self-contained) and the environment: the
-    Python (version, paths, libpython), every installed distribution's version and the
-    C tools. Two builds with the same key write the same bytes.
+    (``fmu_src/export/``, the FMI glue ``native/src/`` and ``native/include/``, the
+    glibc header ``native/platform/glibc_2_17.h``), the variant (light or
+    self-contained) and the environment: the Python (version, paths, libpython), every
+    installed distribution's version and the C tools. Two builds with the same key
+    write the same bytes.
 
     Parameters
     ----------
@@ -213,6 +216,8 @@ def fmu_key(script: Path, support: Sequence[Path] = (), light: bool = False,
         _feed(digest, rel, src.files[rel].read_bytes())
     for folder in (runtime.EXPORT_DIR, runtime.GLUE_DIR, runtime.FMI_HEADERS):
         _feed_tree(digest, folder)
+    for header in runtime.GLIBC_HEADERS:  # force-included into the export library
+        _feed(digest, header.name, header.read_bytes())
     _feed(digest, _environment())
     return digest.hexdigest()
 
