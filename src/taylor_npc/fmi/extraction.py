@@ -15,6 +15,11 @@ process. The cache is made to survive what happens to shared temporary space:
 - **Partial folders removed.** A ``.tmp-*`` folder whose process is gone (``kill -9``
   during an extraction) is deleted by the next process that uses the cache; so is an
   unpacked-aside damaged folder.
+- **Stale folders pruned.** A complete folder whose FMU file is gone or was rewritten
+  (its key no longer matches the file's path, mtime and size) is deleted by the next
+  process that uses the cache once nobody has used it for :data:`_STALE_S` (each process
+  touches its folders' markers when it takes them and at most once a minute after);
+  without this every rebuild of a self-contained FMU left 60 MB behind for good.
 - **Storage faults are storage faults.** A full or read-only ``$TMPDIR`` raises
   :class:`ExtractionError`, an :class:`OSError` naming the cache folder, which the study
   runner reports as the storage fault it is (exit 1, the runs stay pending), never as
@@ -45,11 +50,15 @@ MARKER = ".taylor-npc-complete.json"
 _TMP, _OLD = ".tmp-", ".old-"
 
 #: A partial folder of the old naming (no pid in its name) is removed once older than
-#: this: no extraction takes that long.
+#: this (no extraction takes that long); so is a complete folder whose FMU file is gone
+#: or changed and whose marker nobody touched for this long.
 _STALE_S = 3600.0
+#: How often a process touches the marker of a folder it keeps using.
+_TOUCH_S = 60.0
 
 _UNZIPPED: dict[tuple[str, int, int], str] = {}
 _CLEANED: set[str] = set()
+_TOUCHED: dict[str, float] = {}
 
 
 class ExtractionError(OSError):
@@ -109,14 +118,56 @@ def verify(folder: str | Path) -> bool:
     return True
 
 
-def _clean_partials(root: Path) -> None:
-    """Remove the ``.tmp-*`` and ``.old-*`` folders whose process is gone."""
+def _key_digest(path: str, mtime_ns: int, size: int) -> str:
+    """The folder name of an FMU file's extraction."""
+    return hashlib.sha256(repr((path, mtime_ns, size)).encode()).hexdigest()[:20]
+
+
+def _touch(folder: Path) -> None:
+    """Say that ``folder`` is in use (its marker's mtime), at most every :data:`_TOUCH_S`."""
+    now = time.monotonic()
+    if now - _TOUCHED.get(str(folder), -_TOUCH_S) < _TOUCH_S:
+        return
+    _TOUCHED[str(folder)] = now
+    try:
+        os.utime(folder / MARKER)
+    except OSError:  # a read-only cache or a folder another process is replacing
+        pass
+
+
+def _is_stale(folder: Path) -> bool:
+    """A complete extraction whose FMU file is gone or rewritten, unused for a while."""
+    marker = folder / MARKER
+    try:
+        if time.time() - marker.stat().st_mtime <= _STALE_S:
+            return False
+        fmu = json.loads(marker.read_text(encoding="utf-8"))["fmu"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False  # no valid marker: verify() and the next unpack deal with it
+    try:
+        st = os.stat(fmu)
+    except OSError:
+        return True
+    return _key_digest(str(fmu), st.st_mtime_ns, st.st_size) != folder.name
+
+
+def _clean(root: Path) -> None:
+    """Remove the ``.tmp-*`` and ``.old-*`` folders whose process is gone, and the stale
+    complete folders (:func:`_is_stale`)."""
     try:
         entries = list(os.scandir(root))
     except OSError:
         return
     for e in entries:
         if not e.name.startswith((_TMP, _OLD)):
+            if e.is_dir(follow_symlinks=False) and _is_stale(Path(e.path)):
+                aside = Path(e.path).with_name(f"{_OLD}{os.getpid()}-"
+                                               f"{start_time(os.getpid()) or 'x'}-{e.name}")
+                try:  # out of the way first: a process looking it up unpacks afresh
+                    os.rename(e.path, aside)
+                except OSError:
+                    continue
+                shutil.rmtree(aside, ignore_errors=True)
             continue
         parts = e.name.split("-")  # .tmp-<pid>-<start>-<random>
         try:
@@ -182,14 +233,14 @@ def extracted_folder(path: str | Path) -> str:
     st = path.stat()
     key = (str(path), st.st_mtime_ns, st.st_size)
     if key in _UNZIPPED and (Path(_UNZIPPED[key]) / MARKER).is_file():
+        _touch(Path(_UNZIPPED[key]))
         return _UNZIPPED[key]
     root = cache_root()
-    digest = hashlib.sha256(repr(key).encode()).hexdigest()[:20]
-    final = root / digest
+    final = root / _key_digest(*key)
     try:
         root.mkdir(mode=0o700, exist_ok=True)
         if str(root) not in _CLEANED:
-            _clean_partials(root)
+            _clean(root)
             _CLEANED.add(str(root))
         for _ in range(3):
             if verify(final):
@@ -207,5 +258,6 @@ def extracted_folder(path: str | Path) -> str:
         if exc.filename is not None and Path(exc.filename) == path:
             raise  # the FMU file itself, not the cache
         raise _storage_error(exc, root, path) from None
+    _touch(final)
     _UNZIPPED[key] = str(final)
     return _UNZIPPED[key]
