@@ -417,7 +417,14 @@ def test_out_of_process_is_in_process_call_for_call(fmus, monkeypatch):
     inside_from = [origin.search(m).groups() for m in inside[2] if origin.search(m)]
     outside_from = [origin.search(m).groups() for m in outside[2] if origin.search(m)]
     assert len(inside_from) == len(outside_from) == 3  # inst, fresh, inst after fmi2Reset
-    assert [a for a, _ in inside_from] == [a for a, _ in outside_from]
+    # The same package of the FMU (npc_fmu_<hash>/taylor_npc) in both modes; its folder
+    # is the child's own extraction out of process, and in process the extraction this
+    # process imported it from first (another test of this worker may have loaded the
+    # same FMU from another folder: a package is imported once per process).
+    package = [Path(a).relative_to(Path(a).parents[2]) for a, _ in inside_from]
+    assert package == [Path(a).relative_to(Path(a).parents[2]) for a, _ in outside_from]
+    assert all(p.parts[0] == "resources" and p.parts[1].startswith("npc_fmu_")
+               for p in package)
     import numpy
     assert all(b == os.path.dirname(numpy.__file__) for _, b in inside_from)
     assert all(b.endswith("/resources/python/site-packages/numpy") for _, b in outside_from)
