@@ -19,6 +19,10 @@ from taylor_npc.control.unicycle_model import UnicycleParameters
 DEG = math.pi / 180
 
 
+# One xdist worker runs this module: its module-scoped fixture is built once.
+pytestmark = pytest.mark.xdist_group("paper-results")
+
+
 @pytest.fixture(scope="module")
 def runs():
     names = [

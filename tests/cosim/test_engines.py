@@ -42,6 +42,10 @@ SHIPPED = [(p.name, twins) for p in sorted(SYSTEMS.glob("*.yaml"))
            for twins in ("python", "native") if twins == "python" or _has_native_twins(p)]
 
 
+# One xdist worker runs this module: its module-scoped fixture is built once.
+pytestmark = pytest.mark.xdist_group("engines")
+
+
 @pytest.fixture(scope="module")
 def fault_dir(tmp_path_factory, build_module):
     """The test-only FMUs NanSource and StepFault (light builds) in a folder of their own."""

@@ -86,22 +86,27 @@ def test_zip_members_sorted_dated_and_guid_from_content(fmus, name):
     assert root.get("guid") == content_guid(fmu_entries(fmu))
 
 
-def test_guid_changes_when_a_source_changes(fmus, build_module, tmp_path):
+def test_guid_changes_when_a_source_changes(build_module, fmu_cache, tmp_path):
     """The same adapter with one changed line in a bundled file gets another GUID (and
-    hash); an unchanged rebuild gets the same GUID."""
+    hash); an unchanged rebuild from a copy of the core gets the same GUID and bytes.
+    Light builds (the GUID is computed alike for every variant, and the core is bundled
+    alike): the self-contained ones' byte identity is test_two_builds_are_byte_identical's."""
     b = build_module
     name = "ArmReference"
     support = [*b.COMMON_FILES, *b.ADAPTER_BASES.get(name, ())]
+    built = b.build_fmu(b.ADAPTERS[name], tmp_path / "built", support, light=True,
+                        cache=fmu_cache)
     core = tmp_path / "core" / "taylor_npc"
     shutil.copytree(b.CORE, core, ignore=shutil.ignore_patterns("__pycache__"))
-    same = b.build_fmu(b.ADAPTERS[name], tmp_path / "same", support, core=core)
+    same = b.build_fmu(b.ADAPTERS[name], tmp_path / "same", support, light=True, core=core)
     refs = core / "control" / "references.py"
     refs.write_text(refs.read_text() + "\n# a changed line\n")
-    changed = b.build_fmu(b.ADAPTERS[name], tmp_path / "changed", support, core=core)
-    guid = {p: model_description(p).get("guid") for p in (fmus[name], same, changed)}
+    changed = b.build_fmu(b.ADAPTERS[name], tmp_path / "changed", support, light=True,
+                          core=core)
+    guid = {p: model_description(p).get("guid") for p in (built, same, changed)}
     report("GUIDs (built, rebuilt, changed source)", list(guid.values()))
-    assert guid[same] == guid[fmus[name]]
-    assert same.read_bytes() == fmus[name].read_bytes()
+    assert guid[same] == guid[built]
+    assert same.read_bytes() == built.read_bytes()
     assert guid[changed] != guid[same]
     assert changed.read_bytes() != same.read_bytes()
 

@@ -25,12 +25,11 @@ from taylor_npc.report import document as report
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 
-# one xdist worker runs this module: its module-scoped fixture is built once
-pytestmark = pytest.mark.xdist_group("claims")
-
 STUDIES = Path(__file__).resolve().parents[2] / "studies"
 # The archive holds two 60 s and eight 20 s runs of the core: about 40 s on two cores.
-pytestmark = pytest.mark.slow
+# One xdist worker runs this module, so that its module-scoped fixture is built once (a
+# second `pytestmark = ...` line used to replace the group mark: it was built twice).
+pytestmark = [pytest.mark.xdist_group("claims"), pytest.mark.slow]
 ARM = {"backend": "core", "preset": "arm-nominal-tight"}
 _R = [1.0e-14, 1.0e-12, 1.0e-8, 1.0e-6]
 TWINS = {

@@ -68,6 +68,10 @@ def _files(out: Path) -> dict[str, int]:
     return {p.stem: p.stat().st_mtime_ns for p in (out / "runs").glob("*.mcap")}
 
 
+# One xdist worker runs this module: its module-scoped fixture is built once.
+pytestmark = pytest.mark.xdist_group("provenance")
+
+
 @pytest.fixture(scope="module")
 def story(tmp_path_factory, fmus, native_fmus):
     """What the archive looked like after each step (the steps run once, in order)."""
