@@ -7,13 +7,14 @@ and the record of a run whose worker died.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from multiprocessing import get_context
 from typing import Any, Iterator
 
 from .execute import Outcome, RunTask, execute_run, record_died
 from .workers import WorkerPool
 
-__all__ = ["run_local", "LocalPool", "one_blas_thread"]
+__all__ = ["run_local", "LocalPool", "one_blas_thread", "split_task", "join_task"]
 
 
 def run_local(tasks: list[RunTask], workers: int, timeout: float,
@@ -24,8 +25,26 @@ def run_local(tasks: list[RunTask], workers: int, timeout: float,
     it was executing with it, which is recorded failed; so does a run past ``timeout``.
     """
     pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread, record_died,
-                      timeout=timeout, close_fds=(lock_fd,))
+                      timeout=timeout, close_fds=(lock_fd,), split=split_task,
+                      join=join_task)
     yield from pool.run(tasks)
+
+
+_SHARED = ("system_spec", "metrics", "study_record", "attachments")
+
+
+def split_task(task: RunTask) -> tuple[tuple, RunTask]:
+    """The parts of a task that the study's other tasks share (the same objects, made
+    once by the runner: the system, the metrics, the study record, the attachments),
+    and the task without them. The pool sends each part to a worker once instead of
+    with every run (46 KB of attachments per short run, pickled on both sides)."""
+    return (tuple(getattr(task, k) for k in _SHARED),
+            replace(task, **{k: None for k in _SHARED}))
+
+
+def join_task(rest: RunTask, parts: tuple) -> RunTask:
+    """:func:`split_task` undone, in the worker."""
+    return replace(rest, **dict(zip(_SHARED, parts)))
 
 
 class LocalPool:
@@ -34,7 +53,8 @@ class LocalPool:
 
     def __init__(self, workers: int, timeout: float, lock_fd: int) -> None:
         self._pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread,
-                                record_died, timeout=timeout, close_fds=(lock_fd,), keep=True)
+                                record_died, timeout=timeout, close_fds=(lock_fd,), keep=True,
+                                split=split_task, join=join_task)
 
     def run(self, tasks: list[RunTask]) -> Iterator[Outcome | None]:
         yield from self._pool.run(tasks)

@@ -6,8 +6,14 @@ tell which run killed a worker; its workers outlive a runner killed with ``kill 
 (and hold its lock), and its queue threads print "Exception ignored" at exit after a
 worker died. Here each worker is a process with a pipe of its own:
 
-- the runner sends one task, the worker answers with one message, so the runner knows
-  what every worker is doing and since when;
+- the runner sends a task, the worker answers with one message per task, in order, so
+  the runner knows what every worker is doing and since when; a worker holds at most
+  one task more than the one it runs (:data:`DEPTH`), so it starts the next run the
+  moment it answered, without waiting for the runner to wake up and send it (on a
+  short run that round trip was a third of the wall time);
+- the parts a study's tasks share (``shared``: its system, metrics, attachments) are
+  sent to each worker once, then referred to by a token (``split``, ``join``):
+  a short run's task pickled 46 KB of attachments, per run, on both sides of the pipe;
 - a worker asks the kernel for SIGKILL when its parent dies (``PR_SET_PDEATHSIG``,
   Linux), and exits when the pipe to the runner reads end-of-file (any POSIX system);
 - a worker ignores SIGINT, SIGTERM and SIGHUP: the runner, which gets them too when a
@@ -30,6 +36,9 @@ from typing import Any, Callable, Iterator
 __all__ = ["StorageFault", "WorkerPool", "set_parent_death_signal"]
 
 _PR_SET_PDEATHSIG = 1
+
+#: Tasks a worker holds at once: the one it runs and the next.
+DEPTH = 2
 
 
 class StorageFault(Exception):
@@ -56,8 +65,22 @@ def _storage_message(exc: OSError, fallback: str) -> str:
     return f"{where}: {exc.strerror or exc}"
 
 
+def _read_task(msg: Any, shared: dict[int, Any], join: Callable[[Any, tuple], Any] | None
+               ) -> Any:
+    """The task of one message ``(reset, new shared objects, their tokens, the rest)``;
+    None to stop."""
+    if msg is None:
+        return None
+    reset, new, tokens, rest = msg
+    if reset:
+        shared.clear()
+    shared.update(new)
+    return join(rest, tuple(shared[t] for t in tokens)) if join is not None else rest
+
+
 def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
-                execute: Callable[[Any], dict[str, Any]], init: Callable[[], None]) -> None:
+                execute: Callable[[Any], dict[str, Any]], init: Callable[[], None],
+                join: Callable[[Any, tuple], Any] | None = None) -> None:
     """Body of a worker process: run the tasks the pipe brings until it closes."""
     set_parent_death_signal(signal.SIGKILL)
     if os.getppid() != parent_pid:  # the runner died before the line above took effect
@@ -70,9 +93,10 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
         except OSError:
             pass
     init()
+    shared: dict[int, Any] = {}
     while True:
         try:
-            task = conn.recv()
+            task = _read_task(conn.recv(), shared, join)
         except (EOFError, OSError):
             os._exit(0)
         if task is None:
@@ -90,18 +114,47 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
 
 
 class _Worker:
-    def __init__(self, ctx: Any, close_fds: tuple[int, ...], execute: Callable, init: Callable):
+    def __init__(self, ctx: Any, close_fds: tuple[int, ...], execute: Callable, init: Callable,
+                 join: Callable | None = None):
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=worker_main, daemon=True,
-                                args=(child, os.getpid(), close_fds, execute, init))
+                                args=(child, os.getpid(), close_fds, execute, init, join))
         self.proc.start()
         child.close()
-        self.task: Any = None
-        self.since = 0.0
+        self.tasks: deque = deque()  # given, not answered; the first is running
+        self.since = 0.0  # when the first started (as far as the runner can tell)
+        self.sent: set[int] = set()  # tokens of the shared objects this worker holds
+        self.generation = -1  # of the pool's tokens when ``sent`` was filled
 
-    def give(self, task: Any) -> None:
-        self.conn.send(task)
-        self.task, self.since = task, time.monotonic()
+    @property
+    def task(self) -> Any:
+        """The task it runs, or None."""
+        return self.tasks[0] if self.tasks else None
+
+    def give(self, task: Any, rest: Any, parts: tuple, tokens: dict[int, int],
+             generation: int) -> None:
+        """Send ``task`` as ``rest`` and the tokens of its shared ``parts`` (those this
+        worker does not hold yet with it)."""
+        reset = generation != self.generation
+        if reset:
+            self.sent, self.generation = set(), generation
+        new, mine = {}, []
+        for obj in parts:
+            token = tokens[id(obj)]
+            mine.append(token)
+            if token not in self.sent:
+                new[token] = obj
+                self.sent.add(token)
+        self.conn.send((reset, new, tuple(mine), rest))
+        if not self.tasks:
+            self.since = time.monotonic()
+        self.tasks.append(task)
+
+    def answered(self) -> Any:
+        """The first task is answered: the next, if any, runs from now."""
+        task = self.tasks.popleft()
+        self.since = time.monotonic()
+        return task
 
     def kill(self) -> None:
         if self.proc.is_alive():
@@ -132,15 +185,28 @@ class WorkerPool:
         Keep the workers alive after a call of :meth:`run` that ended normally, for the
         next call (an optimisation runs its trials batch by batch, and a worker's first
         co-simulated run costs seconds more than the next); :meth:`close` ends them.
+    split : callable, optional
+        ``split(task) -> (parts, rest)``: the objects the task refers to that other
+        tasks of the same call of :meth:`run` refer to as well (the same objects, by
+        identity), and the task without them; each part is sent to a worker once per
+        call, ``rest`` with every task.
+    join : callable, optional
+        ``join(rest, parts) -> task`` in the worker (module level, picklable); given
+        with ``split``.
     """
 
     def __init__(self, ctx: Any, workers: int, execute: Callable, init: Callable,
                  on_died: Callable[[Any, str], dict[str, Any]], timeout: float = 0.0,
-                 close_fds: tuple[int, ...] = (), keep: bool = False) -> None:
+                 close_fds: tuple[int, ...] = (), keep: bool = False,
+                 split: Callable[[Any], tuple[tuple, Any]] | None = None,
+                 join: Callable[[Any, tuple], Any] | None = None) -> None:
+        if (split is None) != (join is None):
+            raise ValueError("split and join go together")
         self.ctx, self.n, self.execute, self.init = ctx, workers, execute, init
         self.on_died, self.timeout, self.close_fds = on_died, float(timeout), close_fds
-        self.keep = keep
+        self.keep, self.split, self.join = keep, split, join
         self._idle: list[_Worker] = []
+        self._generation = 0
 
     def close(self) -> None:
         """End the workers kept by ``keep``."""
@@ -149,7 +215,7 @@ class WorkerPool:
         self._idle = []
 
     def _new(self) -> _Worker:
-        return _Worker(self.ctx, self.close_fds, self.execute, self.init)
+        return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join)
 
     def run(self, tasks: list[Any], heartbeat_s: float = 2.0) -> Iterator[dict[str, Any] | None]:
         """Yield the outcome of every task, and None every ``heartbeat_s`` while waiting.
@@ -164,13 +230,34 @@ class WorkerPool:
         want = min(self.n, len(tasks))
         pool, self._idle = self._idle[:want], self._idle[want:]
         pool += [self._new() for _ in range(want - len(pool))]
+        # The shared objects of this call, by identity; ``keep_alive`` holds them so
+        # that no id is reused while the tokens stand.
+        self._generation += 1
+        tokens: dict[int, int] = {}
+        keep_alive: list[Any] = []
+
+        def give(w: _Worker) -> None:
+            task = pending.popleft()
+            parts, rest = self.split(task) if self.split is not None else ((), task)
+            for obj in parts:
+                if id(obj) not in tokens:
+                    tokens[id(obj)] = len(keep_alive)
+                    keep_alive.append(obj)
+            w.give(task, rest, parts, tokens, self._generation)
+
         ended = False
         try:
-            while pending or any(w.task is not None for w in pool):
+            while pending or any(w.tasks for w in pool):
                 for w in pool:
-                    if w.task is None and pending:
-                        w.give(pending.popleft())
-                busy = [w for w in pool if w.task is not None]
+                    if not w.tasks and pending:
+                        give(w)
+                # a second task each, while there are more than enough for every worker
+                # (at the end of the study a run queued behind a long one would wait
+                # while another worker idles)
+                for w in pool:
+                    if len(w.tasks) < DEPTH and len(pending) >= len(pool):
+                        give(w)
+                busy = [w for w in pool if w.tasks]
                 now = time.monotonic()
                 wait_s = heartbeat_s
                 if self.timeout > 0:
@@ -193,10 +280,11 @@ class WorkerPool:
                             how = (f"signal {signal.Signals(-code).name}" if code and code < 0
                                    else f"exit code {code}")
                             pool[i] = self._new()
+                            pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
                             yield self.on_died(task, "worker process died while running this "
                                                      f"case ({how})")
                         else:
-                            w.task = None
+                            w.answered()
                             kind, body = msg
                             if kind == "storage":
                                 raise StorageFault(body)
@@ -205,6 +293,7 @@ class WorkerPool:
                     elif self.timeout > 0 and time.monotonic() - w.since >= self.timeout:
                         w.kill()
                         pool[i] = self._new()
+                        pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
                         yield self.on_died(task, f"timed out after {self.timeout:g} s "
                                                  "(executor.run_timeout, --run-timeout)")
                         progressed = True
