@@ -54,13 +54,41 @@ class RunTask:
 
 
 _SYSTEM_CACHE: dict[str, Any] = {}
+#: (spec, base_dir, system) of the last run: a local worker receives a study's spec
+#: once and every task refers to that same object, so the canonical JSON of the spec
+#: (the cache's key) is not written again per run
+_LAST_SYSTEM: tuple[Any, str, Any] | None = None
 
 
 def _system_for(spec: Any, base_dir: str) -> Any:
+    global _LAST_SYSTEM
+    last = _LAST_SYSTEM
+    if last is not None and last[0] is spec and last[1] == base_dir:
+        return last[2]
     key = canonical_json({"spec": spec, "base": base_dir})
     if key not in _SYSTEM_CACHE:
         _SYSTEM_CACHE[key] = resolve_system(spec, Path(base_dir))
+    _LAST_SYSTEM = (spec, base_dir, _SYSTEM_CACHE[key])
     return _SYSTEM_CACHE[key]
+
+
+#: resolved path by (path as the system names it, and the device, inode, size and
+#: modification time of the file it leads to): resolving walks every component of the
+#: path (an lstat each), the stat alone is one call; another file behind the same name
+#: (a link re-pointed, a rebuild) has another key and is resolved again
+_RESOLVED: dict[tuple[str, int, int, int, int], str] = {}
+
+
+def _resolved(path: Path) -> tuple[str, os.stat_result]:
+    """The resolved path of ``path`` and the stat of the file it leads to (now)."""
+    st = os.stat(path)
+    key = (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    here = _RESOLVED.get(key)
+    if here is None:
+        if len(_RESOLVED) > 1024:
+            _RESOLVED.clear()
+        here = _RESOLVED[key] = str(path.resolve())
+    return here, st
 
 
 def check_fmus(system: Any, run: PlannedRun) -> None:
@@ -82,11 +110,10 @@ def check_fmus(system: Any, run: PlannedRun) -> None:
                          f"planned with {sorted(run.fmus) or 'none'}")
     for name, path in actual.items():
         planned = run.fmus[name]
-        here = str(path.resolve())
+        here, st = _resolved(path)
         if here != planned.path:
             raise RunFailure(f"{name}: this process loads {here}, the study was planned with "
                              f"{planned.path} (every worker needs the runner's FMU paths)")
-        st = os.stat(here)
         if (st.st_size, st.st_mtime_ns) != (planned.size, planned.mtime_ns):
             raise RunFailure(f"{name}: {here} changed after the study was planned (rebuilt "
                              "while it ran?); run the study again to plan with the new file")
