@@ -56,19 +56,62 @@ def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
     return hashlib.sha256(canonical_json(content).encode()).hexdigest()[:20]
 
 
-def _run_ids(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str]
-             ) -> Callable[[Mapping[str, float], int], str]:
+class _Fragments:
+    """The canonical JSON of ``{**base, **varying}`` from the ``"key":value`` fragments
+    of ``base``, written once, and those of the few ``varying`` values: a run of a
+    study sets two of its system's sixty parameters, and encoding all sixty (sorting
+    the keys, formatting each number) was most of what planning cost per run.
+
+    The text is the one ``json.dumps(..., sort_keys=True, separators=(",", ":"))``
+    writes: keys in sorted order, each as ``json.dumps`` quotes it, each finite float
+    by ``float.__repr__`` (what both of json's encoders use).
+    """
+
+    def __init__(self, base: Mapping[str, Any]) -> None:
+        self.keys = sorted(base)
+        self.pos = {k: i for i, k in enumerate(self.keys)}
+        self.heads = [json.dumps(k) + ":" for k in self.keys]
+        values = [float(base[k]) for k in self.keys]
+        self.finite = all(map(math.isfinite, values))
+        self.frags = [h + repr(v) for h, v in zip(self.heads, values)]
+
+    def body(self, varying: Mapping[str, Any]) -> str | None:
+        """The JSON, or None where it cannot be assembled here (a key that is not in
+        ``base``, a value JSON cannot hold as a number)."""
+        if not self.finite:
+            return None
+        frags = self.frags.copy()
+        for k, v in varying.items():
+            i = self.pos.get(k)
+            v = float(v)
+            if i is None or not math.isfinite(v):
+                return None
+            frags[i] = self.heads[i] + repr(v)
+        return "{" + ",".join(frags) + "}"
+
+
+def _run_ids(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
+             base: Mapping[str, Any] | None = None) -> Callable[..., str]:
     """:func:`run_id` for one system: the same ids, with the JSON of the system's
     identity and of the FMU hashes written once instead of once per run (a study of
     10^5 runs spent most of its planning there).
 
     The canonical JSON of the content is its four keys in sorted order, so it is the
-    concatenation of their parts.
+    concatenation of their parts. With ``base`` (the values every run starts from),
+    ``rid(parameters, seed, varying)`` for ``parameters == {**base, **varying}``
+    writes only the ``varying`` values (:class:`_Fragments`).
     """
     head = '{"fmus":' + canonical_json(dict(fmu_hashes)) + ',"parameters":'
     tail = ',"system":' + canonical_json(identity) + "}"
+    fragments = _Fragments(base) if base is not None else None
 
-    def rid(parameters: Mapping[str, float], seed: int) -> str:
+    def rid(parameters: Mapping[str, float], seed: int,
+            varying: Mapping[str, Any] | None = None) -> str:
+        body = (fragments.body(varying) if fragments is not None and varying is not None
+                else None)
+        if body is not None:
+            text = f'{head}{body},"seed":{int(seed)}{tail}'
+            return hashlib.sha256(text.encode()).hexdigest()[:20]
         values = {k: float(v) for k, v in parameters.items()}
         if all(map(math.isfinite, values.values())):  # what jsonable would leave as it is
             body = json.dumps(values, sort_keys=True, separators=(",", ":"), allow_nan=False)
@@ -152,20 +195,21 @@ def run_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, Path]:
 
 def plan_runs(study: Study) -> list[PlannedRun]:
     """Every distinct run of a study, in design order (duplicates dropped)."""
-    defaults = study.system.parameters()
     identity = study.system.identity()
+    # what every run starts from: the system's defaults, then the study's fixed values
+    base = {**{k: float(v) for k, v in study.system.parameters().items()}, **study.parameters}
     files: dict[tuple, dict[str, PlannedFmu]] = {}
-    ids: dict[tuple, Callable[[Mapping[str, float], int], str]] = {}  # per set of FMU files
+    ids: dict[tuple, Callable[..., str]] = {}  # per set of FMU files
     out, seen = [], set()
     for case in expand_design(study.design, study.groups, study.seed):
         set_values = {**study.parameters, **case.parameters}
-        full = {**{k: float(v) for k, v in defaults.items()}, **set_values}
+        full = {**base, **case.parameters}
         seed = case.seed if case.seed is not None else study.seed
         fmus = planned_fmus(study.system, full, files)
         key = tuple(sorted((n, f.sha256) for n, f in fmus.items()))
         if key not in ids:
-            ids[key] = _run_ids(identity, dict(key))
-        rid = ids[key](full, seed)
+            ids[key] = _run_ids(identity, dict(key), base)
+        rid = ids[key](full, seed, case.parameters)
         if rid in seen:
             continue
         seen.add(rid)
