@@ -240,6 +240,31 @@ def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, lis
         raise ValueError("MCAP log times are unsigned: simulated time must be >= 0")
     n = len(ns)
     blocks = _layout(result.signals)
+    shape = tuple((b, tuple((f, a.shape[1:]) for f, a in fields.items()))
+                  for b, fields in blocks.items())
+    cached = _TEMPLATES.get(shape)
+    if cached is None:
+        if len(_TEMPLATES) > 64:
+            _TEMPLATES.clear()
+        cached = _TEMPLATES[shape] = _template(blocks)
+    schema, template = cached
+    columns = [result.t.reshape(n, 1)]
+    for fields in blocks.values():
+        columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
+    flat = np.ascontiguousarray(np.hstack(columns), dtype=np.float64).ravel()  # row by row
+    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+    messages = ((template * n) % tuple(values)).split(b"\n")[:n]
+    return schema, ns.astype(np.uint64), messages
+
+
+#: (schema record, message template) by the layout of the signals (names and widths):
+#: every run of a study has the same
+_TEMPLATES: dict[tuple, tuple[tuple[str, str, bytes], bytes]] = {}
+
+
+def _template(blocks: Mapping[str | None, Mapping[str, np.ndarray]]
+              ) -> tuple[tuple[str, str, bytes], bytes]:
+    """The schema record and the ``%`` template of one message (see :func:`_signals`)."""
     schema = _signals_schema(blocks)
 
     def key(name: str) -> bytes:  # a '%' in a name must not read as a format
@@ -248,17 +273,12 @@ def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, lis
     def slot(a: np.ndarray) -> bytes:
         return b"%b" if a.ndim == 1 else b"[" + b",".join([b"%b"] * a.shape[1]) + b"]"
 
-    parts, columns = [b'"t":%b'], [result.t.reshape(n, 1)]
+    parts = [b'"t":%b']
     for block, fields in blocks.items():
         inner = [key(f) + slot(a) for f, a in fields.items()]
-        columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
         parts += inner if block is None else [key(block) + b"{" + b",".join(inner) + b"}"]
-    flat = np.ascontiguousarray(np.hstack(columns), dtype=np.float64).ravel()  # row by row
-    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
-    template = b"{" + b",".join(parts) + b"}\n"
-    messages = ((template * n) % tuple(values)).split(b"\n")[:n]
-    return ((schema["title"], "jsonschema", json.dumps(schema).encode()), ns.astype(np.uint64),
-            messages)
+    return ((schema["title"], "jsonschema", json.dumps(schema).encode()),
+            b"{" + b",".join(parts) + b"}\n")
 
 
 @dataclass
