@@ -193,17 +193,19 @@ metrics:
           references: [reference.q_ref1, reference.q_ref2]}}
 """
 
-#: a child interpreter runs one study with the runner on its sys.path; prints runs and wall
+#: a child interpreter runs one study with the runner on its sys.path; prints runs, wall,
+#: the runner's own CPU time and its workers' (those it waited for), s
 CHILD = """\
-import sys, time
+import resource, sys, time
 from pathlib import Path
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 study = load_study(Path(sys.argv[1]))
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 res = run_study(study, Path(sys.argv[2]), workers=int(sys.argv[3]), stream=None)
-wall = time.perf_counter() - t0
-print(res.executed, res.n_failed, wall)
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(res.executed, res.n_failed, wall, cpu, ch.ru_utime + ch.ru_stime)
 """
 
 
@@ -228,7 +230,7 @@ def study_rate(tmp: Path, system: Path, n: int, stop: float, workers: int, tag: 
                            str(workers)], capture_output=True, text=True, env=env)
     if proc.returncode != 0:
         raise SystemExit(f"study {tag} failed: {proc.stderr.strip()[-500:]}")
-    executed, failed, wall = proc.stdout.split()[-3:]
+    executed, failed, wall, cpu, workers_cpu = proc.stdout.split()[-5:]
     if int(failed):
         raise SystemExit(f"study {tag}: {failed} runs failed")
     runs = json.loads((folder / "out" / "manifest.json").read_text())["runs"]
@@ -237,7 +239,10 @@ def study_rate(tmp: Path, system: Path, n: int, stop: float, workers: int, tag: 
     # the fastest run: what a run costs when no other process takes the core meanwhile
     fastest = min(r["timings"]["total_s"] for r in runs) * 1e3
     return {"runs": int(executed), "wall_s": float(wall), "runs_per_s": int(executed) / float(wall),
-            "per_run_ms": per_run, "fastest_run_ms": fastest}
+            "per_run_ms": per_run, "fastest_run_ms": fastest,
+            # CPU per run: the runner's own (planning, pool, index) and its workers'
+            "runner_cpu_ms": float(cpu) / int(executed) * 1e3,
+            "workers_cpu_ms": float(workers_cpu) / int(executed) * 1e3}
 
 
 def baseline_tree(tmp: Path, rev: str) -> Path | None:
@@ -340,8 +345,9 @@ def main(argv=None) -> int:
                 print(f"   {workers} worker(s): {st[workers]['wall_s']:7.2f} s, "
                       f"{st[workers]['runs_per_s']:7.1f} runs/s; per run (median, in the worker): "
                       f"simulate {ms['simulate_s']:.2f} ms, write {ms['write_s']:.2f} ms, "
-                      f"total {ms['total_s']:.2f} ms (fastest {st[workers]['fastest_run_ms']:.2f} ms)",
-                      flush=True)
+                      f"total {ms['total_s']:.2f} ms (fastest {st[workers]['fastest_run_ms']:.2f} ms); "
+                      f"CPU per run: runner {st[workers]['runner_cpu_ms']:.2f} ms, workers "
+                      f"{st[workers]['workers_cpu_ms']:.2f} ms", flush=True)
             print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
                   f"(>= {AIMS['two_workers']:g}x); two processes of plain Python get "
                   f"{ceiling:.2f}x on this machine right now")
