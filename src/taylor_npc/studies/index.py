@@ -106,7 +106,7 @@ def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]],
         "runs": runs,
     }
     text = json.dumps(jsonable(manifest), indent=1, allow_nan=False) + "\n"
-    if _changed(out_dir / MANIFEST, manifest):
+    if _changed(out_dir / MANIFEST, text):
         atomic_write_text(out_dir / MANIFEST, text)
     keys, metric_names = summary_columns(study, runs)
     buf = io.StringIO()
@@ -135,8 +135,12 @@ def _read(path: Path) -> str | None:
         return None
 
 
-def _changed(path: Path, manifest: Mapping[str, Any]) -> bool:
-    """False when ``path`` holds this manifest but for its time stamp."""
+def _changed(path: Path, text: str) -> bool:
+    """False when ``path`` holds the manifest of ``text`` but for its time stamp.
+
+    Both are compared as read back from their JSON (the text about to be written is
+    decoded again rather than the manifest made JSON-able a second time: a large
+    study's index is rewritten while it runs, on a core its workers need)."""
     old = _read(path)
     if old is None:
         return True
@@ -147,8 +151,9 @@ def _changed(path: Path, manifest: Mapping[str, Any]) -> bool:
     if not isinstance(before, dict):
         return True
     before.pop("updated", None)
-    now = {k: v for k, v in jsonable(manifest).items() if k != "updated"}
-    return before != json.loads(json.dumps(now, allow_nan=False))
+    now = json.loads(text)
+    now.pop("updated", None)
+    return before != now
 
 
 def previous_timings(out_dir: Path) -> dict[str, dict[str, float]]:
