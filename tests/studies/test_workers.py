@@ -7,6 +7,8 @@ import os
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
 
+import pytest
+
 from taylor_npc.studies.workers import WorkerPool
 
 
@@ -44,10 +46,11 @@ def died(task: Task, reason: str) -> dict:
     return {"name": task.name, "died": reason}
 
 
-def test_shared_parts_reach_each_worker_once_and_whole():
+@pytest.mark.parametrize("method", ["fork", "spawn"])  # spawn: a runner with threads
+def test_shared_parts_reach_each_worker_once_and_whole(method):
     blob = bytes(range(256)) * 200
     tasks = [Task(str(i), blob) for i in range(12)]
-    pool = WorkerPool(get_context("fork"), 2, execute, init, died, split=split, join=join)
+    pool = WorkerPool(get_context(method), 2, execute, init, died, split=split, join=join)
     out = [o for o in pool.run(tasks) if o is not None]
     assert sorted(o["name"] for o in out) == sorted(t.name for t in tasks)
     assert all(o["blob_len"] == len(blob) for o in out)
