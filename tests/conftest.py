@@ -20,6 +20,17 @@ ROOT = Path(__file__).resolve().parents[1]
 FMU_CACHE = Path(os.environ.get("TAYLOR_NPC_FMU_CACHE") or ROOT / "build" / "fmu-cache")
 
 
+def pytest_collection_modifyitems(config, items):
+    """The longest work first: tests marked ``slow``, then those of an ``xdist_group``
+    (modules sharing a costly fixture), then the rest, each in collection order. Under
+    ``--dist loadgroup`` the workers take groups and single tests in this order, so the
+    long ones start early and the short ones fill the end, instead of one worker idling
+    while the other finishes a long group collected last. Order only: every test is
+    independent of the others."""
+    items.sort(key=lambda item: (item.get_closest_marker("slow") is None,
+                                 item.get_closest_marker("xdist_group") is None))
+
+
 @pytest.fixture(scope="session")
 def build_module():
     """The top-level ``build_fmu`` module."""
@@ -143,7 +154,9 @@ def wheel_venv(tmp_path_factory, wheel):
     """
     venv = tmp_path_factory.mktemp("venv") / "env"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-    proc = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q", str(wheel)],
-                          capture_output=True, text=True)
+    # --no-compile: pip's .pyc pass over every dependency (scipy, matplotlib, dask, optuna,
+    # sqlalchemy ...) is CPU time spent on nothing these tests look at
+    proc = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q",
+                           "--no-compile", str(wheel)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return venv / "bin"
