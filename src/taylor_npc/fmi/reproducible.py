@@ -27,6 +27,7 @@ import hashlib
 import re
 import uuid
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Mapping, Optional, Tuple
 
@@ -39,6 +40,63 @@ MODEL_DESCRIPTION = "modelDescription.xml"
 #: zlib's default level: 9 took three times the CPU (9 s against 3 s for a 64 MB
 #: self-contained FMU, 70 % of its build) for a file 0.7 % smaller.
 _COMPRESS_LEVEL = 6
+
+#: Members at least this large have their deflate stream kept by content (below).
+_KEEP_FROM = 64 << 10
+#: Compressed bytes kept per process at most.
+_KEEP_AT_MOST = 512 << 20
+#: Deflate stream by SHA-256 of a member's bytes: the nine self-contained FMUs of a build
+#: bundle the same libpython, standard library and numpy (about 60 MB each), and zlib
+#: took 2.7 s of each 9 s build compressing them again. The stream of the same bytes at
+#: the same level is the same, so the FMU's bytes are those of compressing afresh.
+_DEFLATED: dict = {}
+
+
+class _Replay:
+    """A compressor that gives back a deflate stream made before: what
+    ``zipfile.ZipFile.writestr`` writes is the stream of one ``compress(data)`` and
+    ``flush()`` (its CRC and sizes it computes itself from ``data``)."""
+
+    def __init__(self, stream: bytes) -> None:
+        self.stream = stream
+
+    def compress(self, data: bytes) -> bytes:
+        return b""
+
+    def flush(self) -> bytes:
+        return self.stream
+
+
+def _deflated(data: bytes) -> Optional[bytes]:
+    """The raw deflate stream of ``data`` at :data:`_COMPRESS_LEVEL`, kept for a later
+    member with the same bytes; ``None`` for a small member (zipfile compresses it)."""
+    if len(data) < _KEEP_FROM:
+        return None
+    key = hashlib.sha256(data).digest()
+    stream = _DEFLATED.get(key)
+    if stream is None:
+        c = zlib.compressobj(_COMPRESS_LEVEL, zlib.DEFLATED, -15)  # zipfile's own settings
+        stream = c.compress(data) + c.flush()
+        if sum(map(len, _DEFLATED.values())) + len(stream) <= _KEEP_AT_MOST:
+            _DEFLATED[key] = stream
+    return stream
+
+
+def _write_member(out: zipfile.ZipFile, info: zipfile.ZipInfo, data: bytes) -> None:
+    """``out.writestr(info, data)`` at :data:`_COMPRESS_LEVEL`, with the deflate stream
+    of a large member taken from :func:`_deflated` (the same bytes either way:
+    tests/fmi/test_fmu_trust.py)."""
+    if hasattr(info, "compress_level"):  # what writestr(compresslevel=) sets (3.13+)
+        info.compress_level = _COMPRESS_LEVEL
+    else:
+        info._compresslevel = _COMPRESS_LEVEL
+    info.file_size = len(data)  # as writestr: decides zip64 at open
+    stream = _deflated(data)
+    with out.open(info, "w") as dest:
+        if stream is not None and hasattr(dest, "_compressor"):
+            dest._compressor = _Replay(stream)
+        dest.write(data)
+
 
 _GUID = re.compile(rb'(<fmiModelDescription\b[^>]*?\sguid=")([^"]*)(")', re.S)
 _DATE = re.compile(rb'\s+generationDateAndTime="[^"]*"')
@@ -128,7 +186,7 @@ def write_fmu(target: Path, entries: Mapping[str, bytes],
             is_exec = name in executable if executable is not None \
                 else name.startswith("binaries/")
             info.external_attr = (0o100755 if is_exec else 0o100644) << 16
-            out.writestr(info, entries[name], compresslevel=_COMPRESS_LEVEL)
+            _write_member(out, info, entries[name])
     partial.replace(target)  # a reader never sees a half-written FMU
     return target
 

@@ -174,11 +174,41 @@ def compile_export_library(out: Path, python: Optional[BuildPython] = None,
     source folders (a test builds from a changed copy).
     """
     python = python or BuildPython.current()
+    launcher = out.parent / CHILD_LAUNCHER
+    key = _export_key(python, Path(glue), Path(bridge))
+    if key in _EXPORT_BUILT:  # the same sources, headers, compiler and flags: the same bytes
+        out.parent.mkdir(parents=True, exist_ok=True)
+        for path, data in zip((out, launcher), _EXPORT_BUILT[key]):
+            path.write_bytes(data)
+            path.chmod(0o755)
+        return out
     _compile([Path(glue) / "fmi2.c", *(Path(bridge) / s for s in EXPORT_SOURCES)], out,
              python, Path(glue), shared=True)
-    _compile([Path(bridge) / s for s in CHILD_SOURCES], out.parent / CHILD_LAUNCHER, python,
+    _compile([Path(bridge) / s for s in CHILD_SOURCES], launcher, python,
              Path(glue), shared=False)
+    _EXPORT_BUILT[key] = (out.read_bytes(), launcher.read_bytes())
     return out
+
+
+#: The export library and launcher compiled by this process, by :func:`_export_key`:
+#: every Python FMU of a build compiles the same two binaries (their model is read from
+#: ``declaration.cfg`` at run time), 2 s of gcc each time.
+_EXPORT_BUILT: Dict[str, Tuple[bytes, bytes]] = {}
+
+
+def _export_key(python: BuildPython, glue: Path, bridge: Path) -> str:
+    """SHA-256 of what the export library's bytes depend on: every file of the source
+    and header folders ``_compile`` reads from, the forced glibc headers, the Python
+    headers' folder and version, and gcc's version."""
+    h = hashlib.sha256()
+    folders = (glue, bridge, FMI_HEADERS, *(p.parent for p in GLIBC_HEADERS))
+    for folder in sorted(set(folders)):
+        for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+            h.update(f"{path}\0{path.stat().st_size}\0".encode())
+            h.update(path.read_bytes())
+    gcc = subprocess.run([_tool("gcc"), "--version"], capture_output=True, text=True).stdout
+    h.update(f"{python.include}\0{python.version}\0{gcc}".encode())
+    return h.hexdigest()
 
 
 #: A symbol version of glibc as ``objdump -T`` prints it: ``(GLIBC_2.35)``.
