@@ -7,6 +7,7 @@ option) that spells a shared concept differently fails them without being listed
 """
 
 import argparse
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -216,5 +217,5 @@ def test_one_run_is_one_run_not_1_runs(tmp_path, capsys):
     assert "1/1 run done" in first.err
     assert cli.main(["run", str(study), "--out", out]) == 0
     assert "nothing to run: the 1 run of 'toy' is in" in capsys.readouterr().err
-    for text in (first.out, first.err):
-        assert "1 runs" not in text
+    for text in (first.out, first.err):  # a count of 1 (not a rate such as "0.61 runs/s")
+        assert not re.search(r"(?<![\d.])1 runs", text), text
