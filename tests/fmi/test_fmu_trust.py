@@ -56,7 +56,12 @@ def variables(root: ET.Element) -> dict:
 @pytest.fixture(scope="module")
 def rebuilt_fmus(build_module, tmp_path_factory):
     """Every FMU built again, without the cache the session's ``fmus`` come from: a
-    real rebuild, once for the tests below."""
+    real rebuild, once for the tests below. The export library is compiled afresh too
+    (not taken from what this process compiled for ``fmus``), so that gcc's output is
+    compared across two compilations."""
+    from taylor_npc.fmi import runtime
+
+    runtime._EXPORT_BUILT.clear()
     return {p.stem: p for p in build_module.build_all(tmp_path_factory.mktemp("again"))}
 
 
