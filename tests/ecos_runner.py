@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 
 import numpy as np
 from ecospy import EcosLib, EcosSimulation
@@ -55,6 +56,9 @@ def main(argv: list[str]) -> int:
     if argv[:1] == ["--parameter-set"]:
         parameter_set, argv = argv[1], argv[2:]
     ssp, step, stop, out, *names = argv
+    # The host unzips each FMU under $TMPDIR and removes it in destructors that
+    # os._exit below skips (190 MB left per run): unzip next to OUT, in the test's folder.
+    os.environ["TMPDIR"] = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(out)))
     np.savez(out, **run(ssp, float(step), float(stop), names, parameter_set))
     return 0
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 
 import numpy as np
 from libcosimpy.CosimEnums import CosimVariableType
@@ -65,6 +66,9 @@ def run(ssp: str, step: float, stop: float, names: list[str], step_from_ssd: boo
 def main(argv: list[str]) -> int:
     step_from_ssd = argv[:1] == ["--step-from-ssd"]
     ssp, step, stop, out, *names = argv[1:] if step_from_ssd else argv
+    # The host unzips each FMU under $TMPDIR and removes it in destructors that
+    # os._exit below skips (190 MB left per run): unzip next to OUT, in the test's folder.
+    os.environ["TMPDIR"] = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(out)))
     np.savez(out, **run(ssp, float(step), float(stop), names, step_from_ssd))
     return 0
 

@@ -38,6 +38,16 @@ LOOP_STEPS, DT = 300, 1e-3
 GUARD = 600  # s: a failure guard only; every wait below ends on an event
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _host_tmpdir(tmp_path_factory):
+    """The hosts' scripts call fmpy's ``extract(fmu)``, which unzips into a fresh
+    ``mkdtemp`` folder and never removes it (64 MB per FMU): give them a TMPDIR that
+    pytest's own temporary folders clean up."""
+    HOST_ENV["TMPDIR"] = str(tmp_path_factory.mktemp("host_tmp"))
+    yield
+    HOST_ENV.pop("TMPDIR", None)
+
+
 def child_pid(messages) -> int:
     """The child's pid from the instance's "running in a child process (pid N)" line."""
     found = [int(m) for m in re.findall(r"running in a child process \(pid (\d+)\)",
