@@ -34,8 +34,19 @@ KERNEL = Extension(
     optional=True,
 )
 
+#: The limits of a large study or system file counted by libyaml in C
+#: (taylor_npc.common.yaml_limits): a plain C library too, taking PyYAML's own libyaml
+#: functions at run time, so it needs only libyaml's header (yaml.h) to build. Optional:
+#: without it the YAML builder checks the limits alone, at Python's speed.
+YAML_LIMITS = Extension(
+    "taylor_npc.common._yaml_limits",
+    sources=["src/taylor_npc/common/yaml_limits.c"],
+    extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra"],
+    optional=True,
+)
+
 setup(
-    ext_modules=[KERNEL],
+    ext_modules=[KERNEL, YAML_LIMITS],
     packages=[*find_packages("src"), *ADAPTERS],
     package_dir={"": "src", **ADAPTERS},
     package_data={name: ["*.py", "**/*.py", "**/*.c", "**/*.h"] for name in ADAPTERS},

@@ -3,7 +3,9 @@
 A study whose design is a ``list`` of N cases (two parameters each, one line per case,
 as a script writes it) is read N = 10^3 ... 10^5. Printed per N, as medians over
 ``--repeat`` runs: the YAML loader with line marks (libyaml's events; the pure-Python
-parser up to ``--python-max``), PyYAML's ``CSafeLoader`` on the same text as the
+parser up to ``--python-max``), the same without the C count of the limits that files of
+256 kB or more get first (what that count costs on a file within the limits), PyYAML's
+``CSafeLoader`` on the same text as the
 baseline measured in the same run (no marks, no limits: the ratio is what the marks and
 limits cost), the whole validation of ``load_study`` (loader, system, schema, design
 checks: what ``taylor-npc run`` does before planning), and the planning of the runs
@@ -11,8 +13,10 @@ checks: what ``taylor-npc run`` does before planning), and the planning of the r
 column: microseconds per case and the slope of log(time) against log(N) over all N
 (1.0 is linear; the aim is <= 1.1 and 10^5 cases validated in under 2 s).
 
-Then the refusals: a one-line design over the value limit and a file over the size
-limit, each timed from the call to the one-line error.
+Then the refusals, each timed from the call to the one-line error: files over the value
+limit in three shapes (a one-line flow design of 11 MB, a block list of one case per
+line, nested flow lists), with the loader's C count and, as the baseline in the same
+run, the builder alone; and a file over the size limit.
 
     python benchmarks/yaml_load.py [--sizes 1000,3000,10000,30000,100000] [--repeat 3]
                                    [--python-max 10000]
@@ -32,7 +36,7 @@ from typing import Callable
 
 import yaml
 
-from taylor_npc.common import yaml_marks
+from taylor_npc.common import yaml_limits, yaml_marks
 from taylor_npc.studies.schema import StudyError, load_study
 
 HEADER = """\
@@ -89,8 +93,8 @@ def main(argv: list[str] | None = None) -> int:
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print("each cell: wall ms (us per case) / CPU ms of this process; ratio: the loader "
           "(libyaml) / CSafeLoader, wall")
-    cols = ["loader (libyaml)", "loader (Python)", "CSafeLoader (base)", "load_study",
-            "plan_runs"]
+    cols = ["loader (libyaml)", "loader, no count", "loader (Python)", "CSafeLoader (base)",
+            "load_study", "plan_runs"]
     times: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
     cpus: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
     print(f"{'N':>7} {'kB':>6} " + "".join(f"{c:>29}" for c in cols) + "  ratio")
@@ -102,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
             row = {
                 "loader (libyaml)": median_s(lambda: yaml_marks._load(text, "f", True),
                                              args.repeat),
+                "loader, no count": median_s(
+                    lambda: yaml_marks._load(text, "f", True, precount=False), args.repeat),
                 "CSafeLoader (base)": median_s(lambda: yaml.load(text, Loader=yaml.CSafeLoader),
                                                args.repeat),
                 "load_study": median_s(lambda: load_study(path), args.repeat),
@@ -124,19 +130,37 @@ def main(argv: list[str] | None = None) -> int:
                 f"{slope(*zip(*table[c])):29.2f}" if len(table[c]) > 1 else f"{'-':>29}"
                 for c in cols))
 
-        # Refusals: the time from the call to the one-line error.
-        over = "design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 500_000) + "]}\n"
-        big = Path(tmp) / "one-line.yaml"
-        big.write_text("study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n" + over)
-        t0, c0 = time.perf_counter(), time.process_time()
-        try:
-            load_study(big)
-            msg = "accepted (!)"
-        except StudyError as exc:
-            msg = exc.errors[0].split(": ", 1)[1]
-        print(f"one-line design over the value limit ({big.stat().st_size / 1e6:.1f} MB): "
-              f"refused in {time.perf_counter() - t0:.2f} s ({time.process_time() - c0:.2f} s "
-              f"CPU): {msg}")
+        # Refusals: the time from the call to the one-line error, with the loader's C
+        # count of large files (taylor_npc.common.yaml_limits) and, as the baseline in
+        # the same run, without it (the builder alone checks the limits).
+        print(f"refusals (C count of files >= {yaml_limits.PRECOUNT_BYTES // 1024} kB: "
+              f"{'built' if yaml_limits.available() else 'NOT BUILT'}):")
+        shapes = {
+            "one-line flow design": "study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n"
+                                    "design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 500_000)
+                                    + "]}\n",
+            "block list, one case per line": "study: s\ndesign:\n  list:\n"
+                                             + "    - {a: 1, b: 2}\n" * 250_000,
+            "nested flow lists": "x: [" + ", ".join(["[[1, 2], [3, [4]]]"] * 150_000) + "]\n",
+        }
+        for label, text in shapes.items():
+            path = Path(tmp) / "refused.yaml"
+            path.write_text(text)
+            t0, c0 = time.perf_counter(), time.process_time()
+            try:
+                load_study(path)
+                msg = "accepted (!)"
+            except StudyError as exc:
+                msg = exc.errors[0].split(": ", 1)[1]
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            t0 = time.perf_counter()
+            try:
+                yaml_marks._load(text, "f", True, precount=False)
+            except yaml_marks.YamlFileError:
+                pass
+            base = time.perf_counter() - t0
+            print(f"  {label} ({len(text) / 1e6:.1f} MB): refused in {wall:.2f} s "
+                  f"({cpu:.2f} s CPU; without the count {base:.2f} s: {base / wall:.1f}x): {msg}")
         huge = Path(tmp) / "huge.yaml"
         with open(huge, "wb") as f:
             f.truncate(yaml_marks.MAX_BYTES + 1)

@@ -68,3 +68,20 @@ def test_the_wheel_carries_the_compiled_master_loop(wheel_venv, tmp_path):
     assert out.returncode == 0, out.stderr
     ok, path = out.stdout.split()
     assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_kernel" in path
+
+
+def test_the_wheel_carries_the_yaml_limit_count(wheel_venv, tmp_path):
+    """setup.py builds common/yaml_limits.c into the wheel (libyaml's header is on this
+    machine: `make headers`); the installed loader counts a large file with it, bound to
+    the installed PyYAML's libyaml."""
+    if not Path("/usr/include/yaml.h").is_file():
+        pytest.skip("no libyaml header here (make headers installs it)")
+    out = _run(wheel_venv, tmp_path, "python", "-c",
+               "from taylor_npc.common import yaml_limits\n"
+               "print(yaml_limits.available(), yaml_limits._bound()[0]._name)\n"
+               "print(yaml_limits.count('a: [' + ', '.join(['1'] * 50) + ']', 10, 100))")
+    assert out.returncode == 0, out.stderr
+    first, second = out.stdout.splitlines()
+    ok, path = first.split()
+    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_yaml_limits" in path
+    assert second == "(1, 1)"

@@ -34,6 +34,7 @@ from yaml.parser import Parser as _PyParserBase
 from yaml.reader import Reader as _PyReader
 from yaml.scanner import Scanner as _PyScanner
 
+from . import yaml_limits
 from .files import FileTooLarge, NotARegularFile, read_regular
 
 __all__ = ["YamlFileError", "Marks", "load_yaml_with_marks", "read_yaml_text", "format_path",
@@ -313,6 +314,15 @@ def _yaml_error_line(exc: Exception, filename: str, text: str) -> str:
 
 # --- Building the document from the events ------------------------------------------------
 
+def _limit_message(what: str, max_nodes: int, max_depth: int) -> str:
+    """The message of a broken limit (reported with the path of the top level)."""
+    return {"values": f"more than {max_nodes} values, counting every use of an alias "
+                      "(the limit)",
+            "depth": f"nesting deeper than {max_depth} levels",
+            "alias depth": f"nesting deeper than {max_depth} levels after expanding "
+                           "aliases"}[what]
+
+
 _SEQ, _MAP = 0, 1
 _NO_KEY = object()  # a mapping waiting for its next key
 _MERGE = object()  # the key ``<<``
@@ -348,8 +358,9 @@ def _kind_name(v: Any) -> str:
     return "a scalar"
 
 
-def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, list[str]]:
-    """The document of one event stream, with its marks.
+def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
+           max_depth: int) -> tuple[Any, Marks, list[str]]:
+    """The document of one event stream, with its marks (limits as given).
 
     Raises :class:`YamlFileError` on the first problem other than a duplicate key (those
     are returned, one line each), and ``yaml.YAMLError`` from the parser.
@@ -389,8 +400,7 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
         raise YamlFileError([f"{filename}:{line}: {format_path(where)}: {message}"])
 
     def too_many(line: int) -> None:
-        fail(line, f"more than {MAX_NODES} values, counting every use of an alias "
-                   "(the limit)", ())
+        fail(line, _limit_message("values", max_nodes, max_depth), ())
 
     def register(name: str, value: Any, size: int, depth: int, line: int) -> None:
         if name in anchors or name in open_anchors:
@@ -473,7 +483,7 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
             if t is ScalarEvent:
                 line = ev.start_mark.line + 1
                 count += 1
-                if count > MAX_NODES:
+                if count > max_nodes:
                     too_many(line)
                 text = ev.value
                 tag = ev.tag
@@ -539,10 +549,10 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                 else:
                     slot = "<<" if top.key is _MERGE else top.key
                 count += 1
-                if count > MAX_NODES:
+                if count > max_nodes:
                     too_many(line)
-                if len(stack) >= MAX_DEPTH:
-                    fail(line, f"nesting deeper than {MAX_DEPTH} levels", ())
+                if len(stack) >= max_depth:
+                    fail(line, _limit_message("depth", max_nodes, max_depth), ())
                 tag = ev.tag
                 if tag is not None and tag != "!" and tag != TAG + ("map" if kind == _MAP else "seq"):
                     fail(line, _unknown_tag(tag))
@@ -579,11 +589,10 @@ def _build(next_event: Callable[[], Any], filename: str) -> tuple[Any, Marks, li
                     fail(line, f"undefined alias *{name}")
                 value, size, depth, _ = anchors[name]
                 count += size
-                if count > MAX_NODES:
+                if count > max_nodes:
                     too_many(line)
-                if len(stack) + depth > MAX_DEPTH:
-                    fail(line, f"nesting deeper than {MAX_DEPTH} levels after expanding "
-                               "aliases", ())
+                if len(stack) + depth > max_depth:
+                    fail(line, _limit_message("alias depth", max_nodes, max_depth), ())
                 if top is None:
                     root, root_line = value, line
                     continue
@@ -633,19 +642,31 @@ def load_yaml_with_marks(text: str, filename: str) -> tuple[Any, Marks, list[str
     return _load(text, filename, HAVE_LIBYAML)
 
 
-def _load(text: str, filename: str, use_c: bool) -> tuple[Any, Marks, list[str]]:
+def _load(text: str, filename: str, use_c: bool, max_nodes: int | None = None,
+          max_depth: int | None = None, precount: bool = True) -> tuple[Any, Marks, list[str]]:
+    # the limits are looked up here, not bound at definition, so a test may lower them
+    max_nodes = MAX_NODES if max_nodes is None else max_nodes
+    max_depth = MAX_DEPTH if max_depth is None else max_depth
     if len(text) > MAX_BYTES:
         raise YamlFileError([f"{filename}:1: (top level): text is {len(text)} characters, "
                              f"the limit is {MAX_BYTES}"])
+    if use_c and precount and len(text) >= yaml_limits.PRECOUNT_BYTES:
+        # A large file: counted by libyaml in C first, so that one over a limit is
+        # refused at C's speed, with the builder's message at the builder's line.
+        broken = yaml_limits.first_broken_limit(text, max_nodes, max_depth)
+        if broken is not None:
+            what, line = broken
+            raise YamlFileError([f"{filename}:{line}: (top level): "
+                                 f"{_limit_message(what, max_nodes, max_depth)}"])
     try:
         parser = _c_parser(text) if use_c else _PyParser(text)
     except yaml.YAMLError as exc:  # the pure-Python reader checks every character first
         raise YamlFileError([_yaml_error_line(exc, filename, text)]) from None
     try:
-        return _build(parser.get_event, filename)
+        return _build(parser.get_event, filename, max_nodes, max_depth)
     except yaml.YAMLError as exc:
         if use_c:  # the pure-Python parser's message and line, the same on every machine
-            return _load(text, filename, False)
+            return _load(text, filename, False, max_nodes, max_depth)
         raise YamlFileError([_yaml_error_line(exc, filename, text)]) from None
     finally:
         parser.dispose()
