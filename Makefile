@@ -46,8 +46,10 @@ headers:
 	@if [ -f $(YAML_H) ]; then :; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
 		echo "installing $(YAML_PKG) (libyaml's header, for the YAML limit count)"; \
-		$(APT_GET) update -qq && \
-		$(APT_GET) install -y -qq --no-install-recommends $(YAML_PKG) >/dev/null; \
+		{ $(APT_GET) update -qq && \
+		  $(APT_GET) install -y -qq --no-install-recommends $(YAML_PKG) >/dev/null; } || \
+		echo "make headers: apt-get install $(YAML_PKG) failed: large over-limit study" \
+			"files are refused at Python's speed"; \
 	else \
 		echo "make headers: $(YAML_H) not found and cannot apt-get install $(YAML_PKG)" \
 			"(not root or no apt-get): large over-limit study files are refused at Python's speed"; \

@@ -29,7 +29,7 @@ WITHIN, TOO_MANY, TOO_DEEP, TOO_DEEP_ALIAS, UNSURE = 0, 1, 2, 3, -1
 MESSAGE = {TOO_MANY: "values", TOO_DEEP: "depth", TOO_DEEP_ALIAS: "alias depth"}
 LIMITS = [(4, 2), (12, 3), (40, 6), (300, 100), (ym.MAX_NODES, ym.MAX_DEPTH)]
 
-pytestmark = pytest.mark.skipif(not yaml_limits.available(),
+needs_count = pytest.mark.skipif(not yaml_limits.available(),
                                 reason="the YAML limit count is not built here (no yaml.h "
                                        "when the package was installed, or no libyaml in PyYAML)")
 
@@ -133,6 +133,7 @@ class Doc:
         return "\n".join(lines) + "\n"
 
 
+@needs_count
 @pytest.mark.parametrize("seed", range(8))
 def test_the_count_agrees_with_the_builder_on_random_documents(seed):
     rng = random.Random(seed)
@@ -146,6 +147,7 @@ def test_the_count_agrees_with_the_builder_on_random_documents(seed):
     assert codes.count(UNSURE) < 0.8 * len(codes)
 
 
+@needs_count
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.relative_to(REPO).as_posix())
 def test_the_count_agrees_with_the_builder_on_every_shipped_file(path):
     text = path.read_text()
@@ -162,6 +164,7 @@ def _bomb(levels: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+@needs_count
 @pytest.mark.parametrize("text, limits, expected", [
     ("design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 50) + "]}\n", (100, 100), TOO_MANY),
     ("design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 50) + "]}\n", (200, 100), WITHIN),
@@ -178,6 +181,7 @@ def test_the_count_decides_these_shapes(text, limits, expected):
     assert check(text, *limits) == expected
 
 
+@needs_count
 @pytest.mark.parametrize("text, refusal", [
     ("a: !foo 1\nb: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":1: a: unknown tag !foo"),
     ("a: !!int x\nb: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":1: a: 'x' is not an integer"),
@@ -198,6 +202,7 @@ def test_where_the_builder_may_decide_otherwise_the_count_leaves_it_the_verdict(
 
 # --- the loader ---------------------------------------------------------------------------------
 
+@needs_count
 def test_a_large_file_over_the_limit_is_refused_by_the_count_without_building(monkeypatch):
     """Past PRECOUNT_BYTES the loader counts first: a file over the value limit is refused
     with the builder's message and line, and the builder never runs."""
@@ -217,6 +222,7 @@ def test_a_large_file_over_the_limit_is_refused_by_the_count_without_building(mo
     assert exc.value.errors == expected
 
 
+@needs_count
 def test_a_large_file_within_the_limits_loads_as_without_the_count():
     cases = "".join(f"  - {{controller.h: {0.01 + i * 1e-6}, controller.R_11: 1.0e-12}}\n"
                     for i in range(12_000))
@@ -227,3 +233,16 @@ def test_a_large_file_within_the_limits_loads_as_without_the_count():
     again, marks_again, errors_again = ym._load(text, "f.yaml", True, precount=False)
     assert data == again and errors == errors_again == []
     assert marks.line(("design", "list", 11_999, "controller.R_11")) == 12_003
+
+
+def test_without_the_count_the_builder_refuses_the_same_file_alone(monkeypatch):
+    """Where the count is not built (no yaml.h at install) or PyYAML has no libyaml, the
+    loader is the builder alone: the same refusal, at Python's speed."""
+    monkeypatch.setitem(yaml_limits._STATE, "bound", None)
+    assert not yaml_limits.available()
+    cases = ", ".join(["{controller.h: 0.01}"] * 400_000)
+    text = f"study: s\ndesign: {{list: [{cases}]}}\n"
+    with pytest.raises(ym.YamlFileError) as exc:
+        ym.load_yaml_with_marks(text, "f.yaml")
+    assert exc.value.errors == [f"f.yaml:2: (top level): more than {ym.MAX_NODES} values, "
+                                "counting every use of an alias (the limit)"]
