@@ -106,3 +106,19 @@ def test_grid_is_the_cartesian_product(axes):
     # A product of one-key grids is the same design.
     prod = params(expand_design({"product": [{"grid": {k: v}} for k, v in axes.items()]}, {}))
     assert prod == cases
+
+
+def test_the_study_runner_does_not_import_scipy_stats_until_a_design_samples():
+    """scipy.stats takes most of a second to import: the runner, the schema and the CLI
+    load without it; a Latin hypercube design imports it when it is expanded."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import taylor_npc.cli.run, taylor_npc.studies.runner, taylor_npc.studies.schema\n"
+            "print('scipy.stats' in sys.modules)\n"
+            "from taylor_npc.studies.designs import expand_design\n"
+            "expand_design({'lhs': {'n': 2, 'parameters': {'a': {'low': 0, 'high': 1}}}}, {})\n"
+            "print('scipy.stats' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"], out.stderr

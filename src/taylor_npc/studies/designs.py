@@ -37,7 +37,6 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 import numpy as np
-from scipy.stats import qmc
 
 from .backends import Group
 
@@ -138,7 +137,11 @@ def _combine(cases: Iterable[Case]) -> Case:
     return out
 
 
-def _qmc_engine(kind: str, d: int, seed: int, scramble: bool) -> qmc.QMCEngine:
+def _qmc_engine(kind: str, d: int, seed: int, scramble: bool) -> Any:
+    # imported here: scipy.stats takes most of a second to import, which every command
+    # (and every worker) would pay for the designs that do not sample
+    from scipy.stats import qmc
+
     cls = qmc.LatinHypercube if kind == "lhs" else qmc.Sobol
     # scipy 1.15 renamed `seed` to `rng`; both draw the same stream for an int.
     key = "rng" if "rng" in inspect.signature(cls).parameters else "seed"

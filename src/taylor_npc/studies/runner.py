@@ -348,24 +348,30 @@ def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[Ru
     system_att, system_prov = system_attachment(study.system)
     common.update(system_att)
     # Runs that load the same FMU files share one attachments mapping (the model
-    # descriptions are read once per file, not once per run).
-    by_files: dict[tuple, dict[str, tuple[str, bytes]]] = {}
+    # descriptions are read once per file, not once per run) and one provenance; what
+    # every run shares is made once (a 50,000-case study made them per run: 1.5 s).
+    by_files: dict[tuple, tuple[dict[str, tuple[str, bytes]], dict[str, str]]] = {}
+    base_dir = str(study.base_dir.resolve())
+    runs_folder = str(runs_dir)
+    system_file = None if system_prov is None else json.dumps(system_prov, sort_keys=True)
     tasks = []
     for r in todo:
         key = tuple(sorted((n, f.path, f.sha256) for n, f in r.fmus.items()))
-        if key not in by_files:
-            by_files[key] = {**common, **{
+        shared = by_files.get(key)
+        if shared is None:
+            attachments = {**common, **{
                 f"{n}/modelDescription.xml": ("application/xml",
                                               fmu_model_description(Path(f.path)))
                 for n, f in sorted(r.fmus.items())}}
-        prov = {"fmu_sha256": json.dumps(r.fmu_sha256, sort_keys=True),
-                "fmu_files": json.dumps({n: f.path for n, f in r.fmus.items()},
-                                        sort_keys=True)}
-        if system_prov is not None:
-            prov["system_file"] = json.dumps(system_prov, sort_keys=True)
-        tasks.append(RunTask(r, study.system_spec, str(study.base_dir.resolve()), study.metrics,
-                             str(runs_dir / f"{r.id}.mcap"), study_record, prov,
-                             by_files[key]))
+            prov = {"fmu_sha256": json.dumps(r.fmu_sha256, sort_keys=True),
+                    "fmu_files": json.dumps({n: f.path for n, f in r.fmus.items()},
+                                            sort_keys=True)}
+            if system_file is not None:
+                prov["system_file"] = system_file
+            shared = by_files[key] = (attachments, prov)
+        tasks.append(RunTask(r, study.system_spec, base_dir, study.metrics,
+                             f"{runs_folder}/{r.id}.mcap", study_record, dict(shared[1]),
+                             shared[0]))
     return tasks
 
 
