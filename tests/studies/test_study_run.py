@@ -64,6 +64,32 @@ def test_local_run_archives_every_run_with_correct_metrics(tmp_path):
     assert (out / "study.yaml").read_text() == s.text
 
 
+def test_a_large_study_file_is_named_in_each_run_file_not_attached_whole(tmp_path):
+    """A generated study over STUDY_ATTACH_BYTES (here padded by a comment) would be
+    stored once per run: each run file names it instead (size, sha256, the folder's
+    copy), and the copy in the study folder is that file."""
+    from taylor_npc.studies.runner import STUDY_ATTACH_BYTES
+
+    padding = "".join(f"# a generated study: line {i} of its padding\n" for i in range(2000))
+    s = study(tmp_path, padding + "design: {grid: {k: [1, 2]}}\n")
+    data = s.text.encode()
+    assert len(data) > STUDY_ATTACH_BYTES
+    out = tmp_path / "out"
+    res = run_study(s, out, workers=1, stream=None)
+    assert res.n_ok == 2
+    for r in res.runs:
+        back = read_run(out / r["file"])
+        assert "study.yaml" not in back.attachments
+        mime, raw = back.attachments["study/study.yaml.json"]
+        named = json.loads(raw)
+        assert mime == "application/json"
+        assert (named["file"], named["bytes"], named["copy"]) == ("study.yaml", len(data),
+                                                                   "study.yaml")
+        assert named["sha256"] == back.metadata["study"]["file_sha256"] == hashlib.sha256(
+            (out / named["copy"]).read_bytes()).hexdigest()
+        assert out.joinpath("runs", r["file"].split("/")[-1]).stat().st_size < len(data)
+
+
 def test_run_ids_depend_on_content_only(tmp_path):
     a = plan_runs(study(tmp_path, "design: {grid: {k: [1, 2]}}\n", name="a.yaml"))
     b = plan_runs(study(tmp_path, "design: {list: [{k: 2}, {k: 1}, {k: 1}]}\n", name="b.yaml"))
