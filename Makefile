@@ -8,13 +8,13 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# setup.py, kernel.c and yaml_limits.c: the editable install compiles the master loop and
-# the YAML limit count, so a change to any must reinstall (a library of another ABI is
-# refused at run time).
+# setup.py, kernel.c and common/libyaml_*.c: the editable install compiles the master
+# loop and the YAML helpers, so a change to any must reinstall (a library of another ABI
+# is refused at run time).
 # pip prints what it collects and installs (minutes on a fresh machine); the filter hides
 # setuptools' "Editable installation" notice, which every editable install of a package
 # that maps folders (setup.py: the adapters as package data) prints and which asks nothing.
-$(STAMP): pyproject.toml setup.py src/taylor_npc/cosim/kernel.c src/taylor_npc/common/yaml_limits.c | headers
+$(STAMP): pyproject.toml setup.py src/taylor_npc/cosim/kernel.c $(wildcard src/taylor_npc/common/libyaml_*) | headers
 	@echo "creating $(VENV) and installing the package with its dev tools (a few minutes the first time)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
@@ -37,22 +37,22 @@ demo: venv
 # tests/cosim/test_ssp_ecos.py). Each is installed with apt-get when missing (CI runs as
 # root on Debian) and left alone when present. Elsewhere it says what to install, and the
 # tests that need it skip with that reason.
-# libyaml's header, for the YAML limit count (src/taylor_npc/common/yaml_limits.c, an
-# optional extension: without the header the package installs without it and large
-# over-limit study files are refused at Python's speed). Installed like the toolchains.
+# libyaml's header, for the YAML helpers in C (src/taylor_npc/common/libyaml_*.c, an
+# optional extension: without the header the package installs without it, and study
+# files are read at the speed of PyYAML's CParser events). Installed like the toolchains.
 YAML_H := /usr/include/yaml.h
 YAML_PKG := libyaml-dev
 headers:
 	@if [ -f $(YAML_H) ]; then :; \
 	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
-		echo "installing $(YAML_PKG) (libyaml's header, for the YAML limit count)"; \
+		echo "installing $(YAML_PKG) (libyaml's header, for the YAML helpers in C)"; \
 		{ $(APT_GET) update -qq && \
 		  $(APT_GET) install -y -qq --no-install-recommends $(YAML_PKG) >/dev/null; } || \
-		echo "make headers: apt-get install $(YAML_PKG) failed: large over-limit study" \
-			"files are refused at Python's speed"; \
+		echo "make headers: apt-get install $(YAML_PKG) failed: study files are read" \
+			"without the YAML helpers in C (slower)"; \
 	else \
 		echo "make headers: $(YAML_H) not found and cannot apt-get install $(YAML_PKG)" \
-			"(not root or no apt-get): large over-limit study files are refused at Python's speed"; \
+			"(not root or no apt-get): study files are read without the YAML helpers in C (slower)"; \
 	fi
 
 MINGW_CC := x86_64-w64-mingw32-gcc

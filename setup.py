@@ -34,19 +34,22 @@ KERNEL = Extension(
     optional=True,
 )
 
-#: The limits of a large study or system file counted by libyaml in C
-#: (taylor_npc.common.yaml_limits): a plain C library too, taking PyYAML's own libyaml
-#: functions at run time, so it needs only libyaml's header (yaml.h) to build. Optional:
-#: without it the YAML builder checks the limits alone, at Python's speed.
-YAML_LIMITS = Extension(
-    "taylor_npc.common._yaml_limits",
-    sources=["src/taylor_npc/common/yaml_limits.c"],
+#: PyYAML's own libyaml, driven from C (taylor_npc.common.libyaml): the limits of a large
+#: study or system file counted with no Python object per event (libyaml_count.c), and
+#: the events handed to the YAML builder as plain tuples (libyaml_events.c). The
+#: libyaml functions are taken at run time from PyYAML's extension, so building needs
+#: only libyaml's header (yaml.h; `make headers`). Optional: without it the builder
+#: reads PyYAML's CParser events and checks the limits alone, at Python's speed.
+LIBYAML = Extension(
+    "taylor_npc.common._libyaml",
+    sources=["src/taylor_npc/common/libyaml_count.c", "src/taylor_npc/common/libyaml_events.c"],
+    depends=["src/taylor_npc/common/libyaml_bridge.h"],
     extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra"],
     optional=True,
 )
 
 setup(
-    ext_modules=[KERNEL, YAML_LIMITS],
+    ext_modules=[KERNEL, LIBYAML],
     packages=[*find_packages("src"), *ADAPTERS],
     package_dir={"": "src", **ADAPTERS},
     package_data={name: ["*.py", "**/*.py", "**/*.c", "**/*.h"] for name in ADAPTERS},

@@ -4,8 +4,9 @@ A study whose design is a ``list`` of N cases (two parameters each, one line per
 as a script writes it) is read N = 10^3 ... 10^5. Printed per N, as medians over
 ``--repeat`` runs: the YAML loader with line marks (libyaml's events; the pure-Python
 parser up to ``--python-max``), the same without the C count of the limits that files of
-256 kB or more get first (what that count costs on a file within the limits), PyYAML's
-``CSafeLoader`` on the same text as the
+256 kB or more get first (what that count costs on a file within the limits), the same
+reading PyYAML's ``CParser`` events instead of the C event reader (the loader before
+``common/libyaml_events.c``), PyYAML's ``CSafeLoader`` on the same text as the
 baseline measured in the same run (no marks, no limits: the ratio is what the marks and
 limits cost), the whole validation of ``load_study`` (loader, system, schema, design
 checks: what ``taylor-npc run`` does before planning), and the planning of the runs
@@ -36,7 +37,7 @@ from typing import Callable
 
 import yaml
 
-from taylor_npc.common import yaml_limits, yaml_marks
+from taylor_npc.common import libyaml, yaml_marks
 from taylor_npc.studies.schema import StudyError, load_study
 
 HEADER = """\
@@ -89,12 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [int(s) for s in args.sizes.split(",")]
     from taylor_npc.studies.runner import plan_runs
 
-    print(f"libyaml: {yaml_marks.HAVE_LIBYAML}; medians of {args.repeat}; "
+    print(f"libyaml: {yaml_marks.HAVE_LIBYAML}; C helpers (common/libyaml_*.c): "
+          f"{libyaml.available()}; medians of {args.repeat}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print("each cell: wall ms (us per case) / CPU ms of this process; ratio: the loader "
           "(libyaml) / CSafeLoader, wall")
-    cols = ["loader (libyaml)", "loader, no count", "loader (Python)", "CSafeLoader (base)",
-            "load_study", "plan_runs"]
+    cols = ["loader (libyaml)", "loader, no count", "loader, CParser", "loader (Python)",
+            "CSafeLoader (base)", "load_study", "plan_runs"]
     times: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
     cpus: dict[str, list[tuple[int, float]]] = {c: [] for c in cols}
     print(f"{'N':>7} {'kB':>6} " + "".join(f"{c:>29}" for c in cols) + "  ratio")
@@ -108,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
                                              args.repeat),
                 "loader, no count": median_s(
                     lambda: yaml_marks._load(text, "f", True, precount=False), args.repeat),
+                "loader, CParser": median_s(
+                    lambda: yaml_marks._load(text, "f", True, precount=False, helpers=False),
+                    args.repeat),
                 "CSafeLoader (base)": median_s(lambda: yaml.load(text, Loader=yaml.CSafeLoader),
                                                args.repeat),
                 "load_study": median_s(lambda: load_study(path), args.repeat),
@@ -131,10 +136,10 @@ def main(argv: list[str] | None = None) -> int:
                 for c in cols))
 
         # Refusals: the time from the call to the one-line error, with the loader's C
-        # count of large files (taylor_npc.common.yaml_limits) and, as the baseline in
+        # count of large files (taylor_npc.common.libyaml) and, as the baseline in
         # the same run, without it (the builder alone checks the limits).
-        print(f"refusals (C count of files >= {yaml_limits.PRECOUNT_BYTES // 1024} kB: "
-              f"{'built' if yaml_limits.available() else 'NOT BUILT'}):")
+        print(f"refusals (C count of files >= {libyaml.PRECOUNT_BYTES // 1024} kB: "
+              f"{'built' if libyaml.available() else 'NOT BUILT'}):")
         shapes = {
             "one-line flow design": "study: s\nsystem: {backend: core, preset: arm-nominal-tight}\n"
                                     "design: {list: [" + ", ".join(["{controller.h: 0.01}"] * 500_000)

@@ -70,18 +70,20 @@ def test_the_wheel_carries_the_compiled_master_loop(wheel_venv, tmp_path):
     assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_kernel" in path
 
 
-def test_the_wheel_carries_the_yaml_limit_count(wheel_venv, tmp_path):
-    """setup.py builds common/yaml_limits.c into the wheel (libyaml's header is on this
-    machine: `make headers`); the installed loader counts a large file with it, bound to
-    the installed PyYAML's libyaml."""
+def test_the_wheel_carries_the_yaml_helpers_in_c(wheel_venv, tmp_path):
+    """setup.py builds common/libyaml_*.c into the wheel (libyaml's header is on this
+    machine: `make headers`); the installed loader counts and reads a file with them,
+    bound to the installed PyYAML's libyaml."""
     if not Path("/usr/include/yaml.h").is_file():
         pytest.skip("no libyaml header here (make headers installs it)")
     out = _run(wheel_venv, tmp_path, "python", "-c",
-               "from taylor_npc.common import yaml_limits\n"
-               "print(yaml_limits.available(), yaml_limits._bound()[0]._name)\n"
-               "print(yaml_limits.count('a: [' + ', '.join(['1'] * 50) + ']', 10, 100))")
+               "from taylor_npc.common import libyaml\n"
+               "print(libyaml.available(), libyaml._bound()[0]._name)\n"
+               "print(libyaml.count('a: [' + ', '.join(['1'] * 50) + ']', 10, 100))\n"
+               "print([e[0] for e in libyaml.events('a: [1, b]')])")
     assert out.returncode == 0, out.stderr
-    first, second = out.stdout.splitlines()
+    first, second, third = out.stdout.splitlines()
     ok, path = first.split()
-    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_yaml_limits" in path
+    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_libyaml" in path
     assert second == "(1, 1)"
+    assert third == "[7, 2, 1, 3, 1, 1, 5, 4, 8]"

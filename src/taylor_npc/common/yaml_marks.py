@@ -4,13 +4,16 @@ Every key and value keeps its line, so that a message can say ``FILE:LINE: key.p
 what is wrong``; duplicate keys, which plain PyYAML silently overwrites, are reported.
 
 The document is built in one pass over the parser's events, in time linear in the size
-of the file: PyYAML's C parser (libyaml) where PyYAML was built with it, else PyYAML's
-pure-Python parser. Both give the same events with the same marks, and the builder here
-is the same for both, so both give the same data, marks and messages; a syntax error
-found by libyaml is read again by the pure-Python parser, whose message is the one
-reported. The limits of :data:`MAX_BYTES`, :data:`MAX_DEPTH` and :data:`MAX_NODES` are
-checked while the events come, so a file that breaks one is refused at the event that
-breaks it, before the rest of the file is parsed.
+of the file: libyaml's where PyYAML was built with it (read by the C event reader of
+:mod:`taylor_npc.common.libyaml` where that is built, else through PyYAML's CParser),
+else PyYAML's pure-Python parser's. All give the same events with the same lines, and
+the builder here is the same for all, so all give the same data, marks and messages; a
+syntax error found by libyaml is read again by the pure-Python parser, whose message is
+the one reported. The limits of :data:`MAX_BYTES`, :data:`MAX_DEPTH` and
+:data:`MAX_NODES` are checked while the events come, so a file that breaks one is
+refused at the event that breaks it, before the rest of the file is parsed; a file of
+:data:`taylor_npc.common.libyaml.PRECOUNT_BYTES` or more is first counted in C, so that
+one over a limit is refused at C's speed with the same message.
 
 Scalars are read by one resolver (:func:`resolve_scalar`) in every file and in every
 ``--set`` value: numbers by the YAML 1.2 core schema (``1e-12``, ``.5`` and ``-1.5E+3``
@@ -34,7 +37,9 @@ from yaml.parser import Parser as _PyParserBase
 from yaml.reader import Reader as _PyReader
 from yaml.scanner import Scanner as _PyScanner
 
-from . import yaml_limits
+from . import libyaml
+from .libyaml import (ALIAS, DOCUMENT_START, ERROR, MAPPING_END, MAPPING_START, SCALAR,
+                      SEQUENCE_END, SEQUENCE_START, STREAM_END)
 from .files import FileTooLarge, NotARegularFile, read_regular
 
 __all__ = ["YamlFileError", "Marks", "load_yaml_with_marks", "read_yaml_text", "format_path",
@@ -300,6 +305,31 @@ def _c_parser(text: str) -> Any:
     return yaml.cyaml.CParser(text)
 
 
+def _as_tuples(parser: Any) -> Iterator[tuple]:
+    """A PyYAML parser's events as the builder reads them (those of
+    :func:`taylor_npc.common.libyaml.events`): ``(kind, line, value, tag, anchor,
+    plain)``; a syntax error is raised by the parser."""
+    get = parser.get_event
+    kinds = {yaml.MappingStartEvent: MAPPING_START, yaml.SequenceStartEvent: SEQUENCE_START,
+             yaml.MappingEndEvent: MAPPING_END, yaml.SequenceEndEvent: SEQUENCE_END}
+    while True:
+        ev = get()
+        t = type(ev)
+        line = ev.start_mark.line + 1
+        if t is yaml.ScalarEvent:
+            yield (SCALAR, line, ev.value, ev.tag, ev.anchor, ev.implicit[0])
+        elif t in kinds:
+            yield (kinds[t], line, None, getattr(ev, "tag", None), getattr(ev, "anchor", None),
+                   False)
+        elif t is yaml.AliasEvent:
+            yield (ALIAS, line, None, None, ev.anchor, False)
+        elif t is yaml.DocumentStartEvent:
+            yield (DOCUMENT_START, line, None, None, None, False)
+        elif t is yaml.StreamEndEvent:
+            yield (STREAM_END, line, None, None, None, False)
+            return
+
+
 def _yaml_error_line(exc: Exception, filename: str, text: str) -> str:
     if isinstance(exc, yaml.reader.ReaderError):  # a character YAML does not allow
         line = text.count("\n", 0, max(exc.position, 0)) + 1
@@ -377,10 +407,6 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
     documents = 0
     root: Any = None
     root_line = 1
-    ScalarEvent, AliasEvent = yaml.ScalarEvent, yaml.AliasEvent
-    MappingStartEvent, SequenceStartEvent = yaml.MappingStartEvent, yaml.SequenceStartEvent
-    MappingEndEvent, SequenceEndEvent = yaml.MappingEndEvent, yaml.SequenceEndEvent
-    DocumentStartEvent, StreamEndEvent = yaml.DocumentStartEvent, yaml.StreamEndEvent
 
     def here() -> Path_:
         """Path of the node being read now (the mapping's, when that node is a key)."""
@@ -478,17 +504,13 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
     top: _Frame | None = None  # stack[-1]; the hot paths below are written out for speed
     with gc_paused():
         while True:
-            ev = next_event()
-            t = type(ev)
-            if t is ScalarEvent:
-                line = ev.start_mark.line + 1
+            kind, line, text, tag, anchor, plain = next_event()
+            if kind == SCALAR:
                 count += 1
                 if count > max_nodes:
                     too_many(line)
-                text = ev.value
-                tag = ev.tag
                 if tag is None:
-                    if ev.implicit[0]:
+                    if plain:
                         value = cache.get(text, _NO_KEY)
                         if value is _NO_KEY:
                             try:
@@ -509,8 +531,8 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                         nonfinite.add(text)
                     elif text == "<<":
                         text = None  # a tagged ``<<`` is a key like any other
-                if ev.anchor is not None:
-                    register(ev.anchor, value, 1, 0, line)
+                if anchor is not None:
+                    register(anchor, value, 1, 0, line)
                 if nonfinite and text in nonfinite and first_nonfinite is None \
                         and type(value) is float and not (top is not None and top.kind == _MAP
                                                           and top.key is _NO_KEY):
@@ -535,9 +557,8 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                         top.obj[key] = value
                         top.lines.append(top.key_line)
                         top.lines.append(line)
-            elif t is MappingStartEvent or t is SequenceStartEvent:
-                line = ev.start_mark.line + 1
-                kind = _MAP if t is MappingStartEvent else _SEQ
+            elif kind == MAPPING_START or kind == SEQUENCE_START:
+                kind = _MAP if kind == MAPPING_START else _SEQ
                 if top is None:
                     slot = None
                     root_line = line
@@ -553,10 +574,8 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                     too_many(line)
                 if len(stack) >= max_depth:
                     fail(line, _limit_message("depth", max_nodes, max_depth), ())
-                tag = ev.tag
                 if tag is not None and tag != "!" and tag != TAG + ("map" if kind == _MAP else "seq"):
                     fail(line, _unknown_tag(tag))
-                anchor = ev.anchor
                 if anchor is not None:
                     register(anchor, None, 0, 0, line)  # refuses a second &name
                     del anchors[anchor]
@@ -564,7 +583,7 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                 f = _Frame(kind, slot, line, anchor, count)
                 stack.append(f)
                 top = f
-            elif t is MappingEndEvent or t is SequenceEndEvent:
+            elif kind == MAPPING_END or kind == SEQUENCE_END:
                 f = stack.pop()
                 value = close(f)
                 depth = f.inner + 1
@@ -578,10 +597,9 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                 top = stack[-1]
                 if top.inner < depth:
                     top.inner = depth
-                put(top, value, f.start_line, ev.start_mark.line + 1)
-            elif t is AliasEvent:
-                line = ev.start_mark.line + 1
-                name = ev.anchor
+                put(top, value, f.start_line, line)
+            elif kind == ALIAS:
+                name = anchor
                 if name not in anchors:
                     if name in open_anchors:
                         fail(line, f"alias *{name} is inside the node it names "
@@ -604,13 +622,15 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                     start_key(top, value, line, False)
                 else:
                     put(top, value, line, line)
-            elif t is DocumentStartEvent:
+            elif kind == DOCUMENT_START:
                 documents += 1
                 if documents > 1:
-                    raise YamlFileError([f"{filename}:{ev.start_mark.line + 1}: not valid "
+                    raise YamlFileError([f"{filename}:{line}: not valid "
                                          "YAML: expected a single document, found another"])
-            elif t is StreamEndEvent:
+            elif kind == STREAM_END:
                 break
+            elif kind == ERROR:  # libyaml's syntax error: see _load
+                raise yaml.YAMLError(f"line {line}: {text}")
     marks = Marks(root, root_line, registry)
     marks.first_nonfinite = first_nonfinite
     return root, marks, errors
@@ -643,33 +663,44 @@ def load_yaml_with_marks(text: str, filename: str) -> tuple[Any, Marks, list[str
 
 
 def _load(text: str, filename: str, use_c: bool, max_nodes: int | None = None,
-          max_depth: int | None = None, precount: bool = True) -> tuple[Any, Marks, list[str]]:
+          max_depth: int | None = None, precount: bool = True,
+          helpers: bool = True) -> tuple[Any, Marks, list[str]]:
+    """The loader: ``use_c`` reads libyaml's events (through the C helpers of
+    :mod:`taylor_npc.common.libyaml` where they run and ``helpers``, else through
+    PyYAML's CParser), else the pure-Python parser's; ``precount`` lets the C count
+    refuse a large file over a limit first."""
     # the limits are looked up here, not bound at definition, so a test may lower them
     max_nodes = MAX_NODES if max_nodes is None else max_nodes
     max_depth = MAX_DEPTH if max_depth is None else max_depth
     if len(text) > MAX_BYTES:
         raise YamlFileError([f"{filename}:1: (top level): text is {len(text)} characters, "
                              f"the limit is {MAX_BYTES}"])
-    if use_c and precount and len(text) >= yaml_limits.PRECOUNT_BYTES:
+    if use_c and precount and len(text) >= libyaml.PRECOUNT_BYTES:
         # A large file: counted by libyaml in C first, so that one over a limit is
         # refused at C's speed, with the builder's message at the builder's line.
-        broken = yaml_limits.first_broken_limit(text, max_nodes, max_depth)
+        broken = libyaml.first_broken_limit(text, max_nodes, max_depth)
         if broken is not None:
             what, line = broken
             raise YamlFileError([f"{filename}:{line}: (top level): "
                                  f"{_limit_message(what, max_nodes, max_depth)}"])
+    parser = None
+    events = libyaml.events(text) if use_c and helpers else None
     try:
-        parser = _c_parser(text) if use_c else _PyParser(text)
+        if events is None:
+            parser = _c_parser(text) if use_c else _PyParser(text)
+            events = _as_tuples(parser)
     except yaml.YAMLError as exc:  # the pure-Python reader checks every character first
         raise YamlFileError([_yaml_error_line(exc, filename, text)]) from None
     try:
-        return _build(parser.get_event, filename, max_nodes, max_depth)
+        return _build(events.__next__, filename, max_nodes, max_depth)
     except yaml.YAMLError as exc:
         if use_c:  # the pure-Python parser's message and line, the same on every machine
             return _load(text, filename, False, max_nodes, max_depth)
         raise YamlFileError([_yaml_error_line(exc, filename, text)]) from None
     finally:
-        parser.dispose()
+        events.close()  # the C reader's parser is freed now, not when collected
+        if parser is not None:
+            parser.dispose()
 
 
 def parse_yaml_value(text: str) -> Any:

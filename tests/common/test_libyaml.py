@@ -1,6 +1,8 @@
-"""The YAML limit count in C (issue 25): it refuses exactly what the builder refuses for a
-broken limit, with the builder's message at the builder's line, and leaves everything else
-to the builder.
+"""PyYAML's libyaml driven from C (issue 25): the limit count refuses exactly what the
+builder refuses for a broken limit, with the builder's message at the builder's line, and
+leaves everything else to the builder; the event reader gives the builder the events of
+PyYAML's CParser, so that the loader's data, marks and messages are the same on every
+reader (the C helpers, CParser, the pure-Python parser).
 
 The property checked on every document below, for several limits: when the count says
 "within every limit", the builder reads the document without refusing it; when it says a
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from taylor_npc.common import yaml_limits
+from taylor_npc.common import libyaml
 from taylor_npc.common import yaml_marks as ym
 
 REPO = Path(__file__).resolve().parents[2]
@@ -29,7 +31,7 @@ WITHIN, TOO_MANY, TOO_DEEP, TOO_DEEP_ALIAS, UNSURE = 0, 1, 2, 3, -1
 MESSAGE = {TOO_MANY: "values", TOO_DEEP: "depth", TOO_DEEP_ALIAS: "alias depth"}
 LIMITS = [(4, 2), (12, 3), (40, 6), (300, 100), (ym.MAX_NODES, ym.MAX_DEPTH)]
 
-needs_count = pytest.mark.skipif(not yaml_limits.available(),
+needs_count = pytest.mark.skipif(not libyaml.available(),
                                 reason="the YAML limit count is not built here (no yaml.h "
                                        "when the package was installed, or no libyaml in PyYAML)")
 
@@ -44,7 +46,7 @@ def builder(text: str, max_nodes: int, max_depth: int) -> list[str] | None:
 
 
 def check(text: str, max_nodes: int, max_depth: int) -> int:
-    code, line = yaml_limits.count(text, max_nodes, max_depth)
+    code, line = libyaml.count(text, max_nodes, max_depth)
     refused = builder(text, max_nodes, max_depth)
     if code == WITHIN:
         assert refused is None, (text, refused)
@@ -200,6 +202,77 @@ def test_where_the_builder_may_decide_otherwise_the_count_leaves_it_the_verdict(
     assert builder(text, 8, 100)[0].startswith("f.yaml" + refusal)
 
 
+# --- the event reader -------------------------------------------------------------------------
+
+def outcome(text: str, **how) -> tuple:
+    try:
+        data, marks, errors = ym._load(text, "f.yaml", **how)
+    except ym.YamlFileError as exc:
+        return ("refused", exc.errors)
+    return (repr(data), marks.table(), marks.first_nonfinite, errors)
+
+
+READERS = {"helpers": dict(use_c=True), "CParser": dict(use_c=True, helpers=False),
+           "python": dict(use_c=False)}
+
+
+def cparser_events(text: str) -> list[tuple]:
+    """CParser's events as the builder reads them, and its syntax error's line."""
+    import yaml
+
+    out = []
+    parser = yaml.cyaml.CParser(text)
+    try:
+        for ev in ym._as_tuples(parser):
+            out.append(ev)
+    except yaml.YAMLError as exc:
+        out.append((libyaml.ERROR, exc.problem_mark.line + 1))
+    finally:
+        parser.dispose()
+    return out
+
+
+def c_events(text: str) -> list[tuple]:
+    return [ev if ev[0] != libyaml.ERROR else ev[:2] for ev in libyaml.events(text)]
+
+
+@needs_count
+@pytest.mark.parametrize("seed", range(4))
+def test_the_event_reader_gives_cparsers_events_and_every_reader_the_same_document(seed):
+    rng = random.Random(100 + seed)
+    for _ in range(200):
+        text = Doc(rng).text()
+        assert c_events(text) == cparser_events(text), text
+        first = outcome(text, **READERS["helpers"])
+        for name in ("CParser", "python"):
+            assert outcome(text, **READERS[name]) == first, (name, text)
+
+
+@needs_count
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.relative_to(REPO).as_posix())
+def test_every_reader_reads_every_shipped_file_alike(path):
+    text = path.read_text()
+    assert c_events(text) == cparser_events(text)
+    first = outcome(text, **READERS["helpers"])
+    assert first[0] != "refused", first
+    for name in ("CParser", "python"):
+        assert outcome(text, **READERS[name]) == first, name
+
+
+@needs_count
+def test_the_event_reader_hands_over_long_files_in_batches_and_frees_its_parser():
+    """More events than one batch, unicode on the way, and a reader dropped half-way
+    (as the builder does when it refuses) closes its parser once."""
+    text = "a: [" + ", ".join(f"'é{i}'" for i in range(3 * libyaml.BATCH)) + "]\n"
+    assert c_events(text) == cparser_events(text)
+    events = libyaml.events(text)
+    for _ in range(libyaml.BATCH + 5):
+        events.__next__()
+    events.close()
+    events.close()
+    assert events._handle == 0
+
+
 # --- the loader ---------------------------------------------------------------------------------
 
 @needs_count
@@ -208,7 +281,7 @@ def test_a_large_file_over_the_limit_is_refused_by_the_count_without_building(mo
     with the builder's message and line, and the builder never runs."""
     cases = ", ".join(["{controller.h: 0.01}"] * 400_000)
     text = f"study: s\ndesign: {{list: [{cases}]}}\n"
-    assert len(text) >= yaml_limits.PRECOUNT_BYTES
+    assert len(text) >= libyaml.PRECOUNT_BYTES
     expected = builder(text, ym.MAX_NODES, ym.MAX_DEPTH)
     assert expected == [f"f.yaml:2: (top level): more than {ym.MAX_NODES} values, counting "
                         "every use of an alias (the limit)"]
@@ -227,8 +300,8 @@ def test_a_large_file_within_the_limits_loads_as_without_the_count():
     cases = "".join(f"  - {{controller.h: {0.01 + i * 1e-6}, controller.R_11: 1.0e-12}}\n"
                     for i in range(12_000))
     text = f"study: s\ndesign:\n  list:\n{cases}"
-    assert len(text) >= yaml_limits.PRECOUNT_BYTES
-    assert yaml_limits.count(text, ym.MAX_NODES, ym.MAX_DEPTH)[0] == WITHIN
+    assert len(text) >= libyaml.PRECOUNT_BYTES
+    assert libyaml.count(text, ym.MAX_NODES, ym.MAX_DEPTH)[0] == WITHIN
     data, marks, errors = ym.load_yaml_with_marks(text, "f.yaml")
     again, marks_again, errors_again = ym._load(text, "f.yaml", True, precount=False)
     assert data == again and errors == errors_again == []
@@ -238,8 +311,8 @@ def test_a_large_file_within_the_limits_loads_as_without_the_count():
 def test_without_the_count_the_builder_refuses_the_same_file_alone(monkeypatch):
     """Where the count is not built (no yaml.h at install) or PyYAML has no libyaml, the
     loader is the builder alone: the same refusal, at Python's speed."""
-    monkeypatch.setitem(yaml_limits._STATE, "bound", None)
-    assert not yaml_limits.available()
+    monkeypatch.setitem(libyaml._STATE, "bound", None)
+    assert not libyaml.available()
     cases = ", ".join(["{controller.h: 0.01}"] * 400_000)
     text = f"study: s\ndesign: {{list: [{cases}]}}\n"
     with pytest.raises(ym.YamlFileError) as exc:

@@ -18,12 +18,10 @@
  * a limit reported here is the very message the builder would give, at the same line.
  *
  * libyaml is not linked: the caller passes the functions of the libyaml that PyYAML's
- * own C parser uses (its extension module exports them), so that both read the same
- * events. Types come from yaml.h; npc_yaml_limits_abi() and the caller's check of
- * yaml_get_version() guard against a header of another libyaml series.
+ * own C parser uses (libyaml_bridge.h), so that both read the same events.
  *
- * Built as the optional extension taylor_npc.common._yaml_limits (setup.py): a plain C
- * library with no Python API, loaded with ctypes by taylor_npc.common.yaml_limits.
+ * Part of the optional extension taylor_npc.common._libyaml (setup.py), loaded with
+ * ctypes by taylor_npc.common.libyaml; this half uses no Python API.
  */
 #define _POSIX_C_SOURCE 200809L /* strdup */
 #include <stddef.h>
@@ -31,9 +29,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include <yaml.h>
-
-#define NPC_YAML_LIMITS_ABI 1
+#include "libyaml_bridge.h"
 
 enum {
     NPC_WITHIN = 0,           /* the whole stream read, no limit crossed */
@@ -44,17 +40,7 @@ enum {
     NPC_NO_MEMORY = -2
 };
 
-/* The libyaml functions the caller hands over (those of PyYAML's C parser). */
-typedef struct {
-    int (*parser_initialize)(yaml_parser_t *);
-    void (*parser_delete)(yaml_parser_t *);
-    void (*set_input_string)(yaml_parser_t *, const unsigned char *, size_t);
-    void (*set_encoding)(yaml_parser_t *, yaml_encoding_t);
-    int (*parse)(yaml_parser_t *, yaml_event_t *);
-    void (*event_delete)(yaml_event_t *);
-} npc_libyaml;
-
-int npc_yaml_limits_abi(void) { return NPC_YAML_LIMITS_ABI; }
+int npc_libyaml_abi(void) { return NPC_LIBYAML_ABI; }
 
 /* --- anchors: name -> size and depth of the node (open while the node is read) --------- */
 
@@ -267,7 +253,7 @@ static void node_done(frame_t *top) {
 /* Reads `text` (UTF-8, `size` bytes) with libyaml and returns one of the NPC_* codes;
  * `line` receives the 1-based line of the event that crossed a limit (or of the event
  * at which it stopped). */
-int npc_yaml_limits(const npc_libyaml *y, const unsigned char *text, size_t size,
+int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
                     long long max_nodes, int max_depth, long long *line) {
     yaml_parser_t parser;
     yaml_event_t ev;
