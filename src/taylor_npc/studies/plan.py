@@ -201,11 +201,15 @@ def plan_runs(study: Study) -> list[PlannedRun]:
     files: dict[tuple, dict[str, PlannedFmu]] = {}
     ids: dict[tuple, Callable[..., str]] = {}  # per set of FMU files
     out, seen = [], set()
+    # A system that loads the same FMUs in every run (no fmus_for) is resolved once.
+    per_run = getattr(study.system, "fmus_for", None) is not None
+    fmus = planned_fmus(study.system, base, files)
     for case in expand_design(study.design, study.groups, study.seed):
         set_values = {**study.parameters, **case.parameters}
         full = {**base, **case.parameters}
         seed = case.seed if case.seed is not None else study.seed
-        fmus = planned_fmus(study.system, full, files)
+        if per_run:
+            fmus = planned_fmus(study.system, full, files)
         key = tuple(sorted((n, f.sha256) for n, f in fmus.items()))
         if key not in ids:
             ids[key] = _run_ids(identity, dict(key), base)
