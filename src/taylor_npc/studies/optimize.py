@@ -194,30 +194,45 @@ class Optimization:
 
 
 def _replayable_sampler(opt: Optimization) -> Any:
-    """The study's sampler: every draw made by a fresh sampler seeded from (seed, trial
-    number, what is drawn), so that a suggestion is the same in any process."""
+    """The study's sampler: every draw made as by a fresh sampler seeded from (seed, trial
+    number, what is drawn), so that a suggestion is the same in any process.
+
+    One sampler of the study's kind is kept and its random states are seeded before each
+    draw with the seed a fresh one would get: the draws are those of a fresh sampler per
+    draw (all a sampler keeps besides its random states is derived from the trials: the
+    intersection search space, NSGA-II's generations, CMA-ES's state in the trials'
+    attributes), for a fraction of the cost (making a TPE sampler and its two random
+    states took 0.5 ms, about four of them per trial).
+    """
     from optuna.samplers import BaseSampler
 
     class Replayable(BaseSampler):
         def __init__(self) -> None:
-            self._relative: dict[int, Any] = {}
+            self._kept = opt.make_sampler(opt.seed)
+            self._states = _random_states(self._kept)
+            self._seeded: tuple[int, str] | None = None
+            self._joint: Any = self._kept
 
         def _fresh(self, number: int, what: str) -> Any:
             state = np.random.SeedSequence([opt.seed, number, zlib.crc32(what.encode())])
-            return opt.make_sampler(int(state.generate_state(1)[0]))
-
-        def _joint(self, number: int) -> Any:
-            # One instance for the search space and the joint sample of a trial: some
-            # samplers keep what the first computed for the second.
-            if number not in self._relative:
-                self._relative[number] = self._fresh(number, "relative")
-            return self._relative[number]
+            seed = int(state.generate_state(1)[0])
+            self._seeded = (number, what)
+            if self._states is None:  # a sampler with random states of another kind
+                return opt.make_sampler(seed)
+            for rng in self._states:
+                rng.seed(seed)  # = np.random.RandomState(seed), as a fresh sampler's
+            return self._kept
 
         def infer_relative_search_space(self, study, trial):
-            return self._joint(trial.number).infer_relative_search_space(study, trial)
+            self._joint = self._fresh(trial.number, "relative")
+            return self._joint.infer_relative_search_space(study, trial)
 
         def sample_relative(self, study, trial, search_space):
-            return self._joint(trial.number).sample_relative(study, trial, search_space)
+            # The search space and the joint sample of a trial come from one sampler (some
+            # samplers keep what the first computed for the second), seeded once.
+            if self._seeded != (trial.number, "relative"):
+                self._joint = self._fresh(trial.number, "relative")
+            return self._joint.sample_relative(study, trial, search_space)
 
         def sample_independent(self, study, trial, param_name, param_distribution):
             return self._fresh(trial.number, f"param:{param_name}").sample_independent(
@@ -227,7 +242,6 @@ def _replayable_sampler(opt: Optimization) -> Any:
             self._fresh(trial.number, "before").before_trial(study, trial)
 
         def after_trial(self, study, trial, state, values):
-            self._relative.pop(trial.number, None)
             with warnings.catch_warnings():
                 # CMA-ES says it does not use constraints; the docs say so once.
                 warnings.filterwarnings("ignore", message="Constraints have been set")
@@ -237,6 +251,32 @@ def _replayable_sampler(opt: Optimization) -> Any:
             pass  # every draw is seeded from the trial number already
 
     return Replayable()
+
+
+def _random_states(sampler: Any) -> list[np.random.RandomState] | None:
+    """The random states of an Optuna sampler and of the samplers it holds (TPE's and
+    CMA-ES's random sampler for the start-up trials, NSGA-II's crossover's), each once;
+    None when it holds a generator this module cannot seed (then every draw makes a
+    fresh sampler)."""
+    from optuna.samplers._lazy_random_state import LazyRandomState
+
+    found: dict[int, np.random.RandomState] = {}
+    seen: set[int] = set()
+
+    def walk(obj: Any) -> bool:
+        if id(obj) in seen:
+            return True
+        seen.add(id(obj))
+        if isinstance(obj, LazyRandomState):
+            found.setdefault(id(obj.rng), obj.rng)
+            return True
+        if isinstance(obj, (np.random.RandomState, np.random.Generator, np.random.BitGenerator)):
+            return False
+        if not type(obj).__module__.startswith("optuna.") or not hasattr(obj, "__dict__"):
+            return True
+        return all(walk(v) for _, v in sorted(vars(obj).items()))
+
+    return list(found.values()) if walk(sampler) and found else None
 
 
 # --- the journal --------------------------------------------------------------------------
