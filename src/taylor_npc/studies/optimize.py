@@ -301,27 +301,66 @@ def _repair_journal(path: Path) -> None:
 
 
 def _journal_backend(path: Path) -> Any:
-    """Optuna's journal file, appended without an ``fsync`` per entry.
+    """Optuna's journal file, kept in memory and appended in bursts.
 
-    Optuna flushes each entry to the disk (about 3 ms here, ten entries per trial: half
-    the optimiser's cost per trial). A killed runner loses nothing either way, since a
-    written entry is in the kernel's page cache; only a crash of the machine can lose
-    the last entries, as it can the last run files (``archive.write_run`` does not fsync
-    either), and a rerun then repeats those trials with the same values.
+    Optuna's file backend takes its lock file, opens, writes and ``fsync``s the file for
+    every entry (about ten per trial), and reads the file again after each one; this one
+    reads the file once, keeps every entry as written, and appends the new ones by
+    :meth:`flush` in one write under Optuna's lock (the runner flushes once a batch is
+    asked, once it is told, and when it stops). Entries are written in the order Optuna
+    made them, so the file is always a prefix of what an uninterrupted runner writes: a
+    kill loses at most the entries since the last flush, which a rerun makes again with
+    the same values (a trial whose run file was written is completed from it). Without
+    an ``fsync`` only a crash of the machine loses more, as it can the last run files
+    (``archive.write_run`` does not fsync either).
     """
-    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal import BaseJournalBackend, JournalFileSymlinkLock
     from optuna.storages.journal._file import get_lock_file
 
-    class Backend(JournalFileBackend):
+    class Journal(BaseJournalBackend):
+        def __init__(self) -> None:
+            self._path = str(path)
+            self._lock = JournalFileSymlinkLock(self._path)
+            data = path.read_bytes() if path.exists() else b""
+            # every entry, as written (_repair_journal left whole lines)
+            self._lines: list[bytes] = data.split(b"\n")[:-1]
+            self._written = len(self._lines)
+            if not path.exists():
+                path.touch()
+
+        def read_logs(self, log_number_from: int) -> list[dict[str, Any]]:
+            # As Optuna's file backend: an invalid last line is skipped (a write cut
+            # short), an invalid line before another is an error. Each entry is decoded
+            # from its text, so Optuna sees what a reader of the file sees.
+            out = []
+            lines = self._lines[log_number_from:]
+            for i, line in enumerate(lines):
+                try:
+                    out.append(json.loads(line))
+                except json.JSONDecodeError:
+                    if i + 1 < len(lines):
+                        raise
+            return out
+
         def append_logs(self, logs: list[dict[str, Any]]) -> None:
-            text = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
-            with get_lock_file(self._lock), open(self._file_path, "ab") as f:
-                f.write(text.encode("utf-8"))
+            self._lines.extend(json.dumps(log, separators=(",", ":")).encode("utf-8")
+                               for log in logs)
 
-    return Backend(str(path))
+        def flush(self) -> None:
+            """Append the entries made since the last flush to the file."""
+            if self._written == len(self._lines):
+                return
+            text = b"\n".join(self._lines[self._written:]) + b"\n"
+            with get_lock_file(self._lock), open(self._path, "ab") as f:
+                f.write(text)
+            self._written = len(self._lines)
+
+    return Journal()
 
 
-def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, Any, str]:
+def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, Any, Any, str]:
+    """Optuna's study of this optimisation, made when new; (study, storage, journal
+    backend, study name)."""
     import optuna
     from optuna.storages import JournalStorage
 
@@ -330,7 +369,8 @@ def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, An
     _repair_journal(journal)
     name = opt.study_name(study)
     try:
-        storage = JournalStorage(_journal_backend(journal))
+        backend = _journal_backend(journal)
+        storage = JournalStorage(backend)
         ost = optuna.create_study(storage=storage, study_name=name, directions=opt.directions,
                                   sampler=_replayable_sampler(opt), load_if_exists=True)
     except (ValueError, KeyError, TypeError) as exc:
@@ -349,7 +389,8 @@ def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, An
                 ost.enqueue_trial(values, user_attrs={"baseline": bname})
         ost.set_user_attr("taylor_npc", {"study": study.name, "file": study.path.name,
                                          **jsonable(opt.settings())})
-    return ost, storage, name
+    backend.flush()
+    return ost, storage, backend, name
 
 
 # --- the driver ---------------------------------------------------------------------------
@@ -394,7 +435,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     study_copy = out_dir / "study.yaml"
     if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
         atomic_write_text(study_copy, study.text)
-    ost, storage, name = _open_study(out_dir, opt, study)
+    ost, storage, journal, name = _open_study(out_dir, opt, study)
     study_id = storage.get_study_id_from_name(name)
     if stream is not None:
         others = [s.study_name for s in storage.get_all_studies() if s.study_name != name]
@@ -448,9 +489,12 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     n_done0 = sum(t.state.is_finished() for t in ost.get_trials(deepcopy=False))
     progress = Progress(max(opt.trials, n_done0), min(n_done0, opt.trials), stream)
     executed = 0
-    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0,
+    # The driver's cost: ``overhead_s`` is its wall time with no run of the batch in
+    # flight (the executor waits for it: asking, the last tells, the index), ``cpu_s``
+    # its CPU time, including what it does while runs are in flight (the earlier tells).
+    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0, "cpu_s": 0.0,
               "startup_s": time.perf_counter() - t_open}
-    t_driver = time.perf_counter()
+    t_driver, cpu_driver = time.perf_counter(), time.process_time()
     clean = False
     try:
         while True:
@@ -462,6 +506,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             lo = (min(running) if running else n_done) // opt.batch * opt.batch
             numbers = [n for n in range(lo, lo + opt.batch) if n < opt.trials or n in running]
             objs = _ask_batch(ost, opt, numbers, storage, study_id, Trial)
+            journal.flush()  # the trials are in the journal before their runs start
             batch = {t.number: t for t in ost.get_trials(deepcopy=False) if t.number in numbers}
             runs = {n: planned(n, t.params) for n, t in batch.items()
                     if t.state == TrialState.RUNNING}
@@ -481,37 +526,53 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             tasks = make_tasks(todo)
             for task in tasks:
                 task.study_record = {**task.study_record, "optimization": canonical_json(record)}
-            t_exec = time.perf_counter()
+            # Told in trial order, each as soon as its run and those of the trials before
+            # it are done, while the batch's other runs go on (every trial of the batch
+            # is asked already, so the draws do not depend on when a tell comes).
+            order = sorted(runs)
+            told = [0]
+
+            def tell_ready() -> None:
+                while told[0] < len(order) and runs[order[told[0]]].id in outcomes:
+                    n = order[told[0]]
+                    out = outcomes[runs[n].id]
+                    trial = objs.get(n) or Trial(
+                        ost, storage.get_trial_id_from_study_id_trial_number(study_id, n))
+                    entries[n] = entry(runs[n], out["status"], out["error"], out["metrics"],
+                                       out["timings"])
+                    _tell(ost, opt, trial, runs[n], out, TrialState)
+                    told[0] += 1
+
+            t_exec = t_last = time.perf_counter()
             if tasks:
                 last = time.monotonic()
                 for out in execute(tasks):
                     if out is not None:
+                        t_last = time.perf_counter()
                         outcomes[out["id"]] = out
                         for n, pr in runs.items():
                             if pr.id == out["id"]:
                                 entries[n] = entry(pr, out["status"], out["error"],
                                                    out["metrics"], out["timings"])
                                 progress.update(out["status"] == "ok")
+                        tell_ready()
                     if time.monotonic() - last > 1.0:
                         write_index(study, out_dir, [entries[k] for k in sorted(entries)],
                                     list(plans.values()))
                         last = time.monotonic()
                 executed += len(tasks)
-            driver["execute_s"] += time.perf_counter() - t_exec
+            driver["execute_s"] += t_last - t_exec
             known.update(outcomes)
-            for n in sorted(runs):
-                out = outcomes[runs[n].id]
-                trial = objs.get(n) or Trial(ost, storage.get_trial_id_from_study_id_trial_number(
-                    study_id, n))
-                entries[n] = entry(runs[n], out["status"], out["error"], out["metrics"],
-                                   out["timings"])
-                _tell(ost, opt, trial, runs[n], out, TrialState)
+            tell_ready()
+            journal.flush()
             driver["trials"] += len(runs)
             index()
         clean = True
     finally:
         driver["overhead_s"] = time.perf_counter() - t_driver - driver["execute_s"]
+        driver["cpu_s"] = time.process_time() - cpu_driver
         try:
+            journal.flush()  # what was asked and told before a fault or an interrupt
             index(final=clean)
         except OSError:
             if clean:
