@@ -59,13 +59,15 @@ a hash of those inputs; its trials reuse the archived runs whose ids they hit. R
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import os
+import threading
 import time
 import warnings
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterator, Mapping, Sequence
 
@@ -452,15 +454,17 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     fmu_cache: dict[tuple, dict[str, Any]] = {}
     plans: dict[int, PlannedRun] = {}  # by trial number
 
-    def planned(number: int, values: Mapping[str, Any]) -> PlannedRun:
+    def planned(number: int, values: Mapping[str, Any], keep: bool = True) -> PlannedRun:
         case = trial_case(opt.parameters, values, study.groups)
         set_values = {**study.parameters, **case.parameters}
         full = {**defaults, **set_values}
         fmus = planned_fmus(study.system, full, fmu_cache)  # the files this run loads
         rid = run_id(identity, {n: f.sha256 for n, f in fmus.items()}, full, study.seed)
-        plans[number] = PlannedRun(rid, full, set_values, {"trial": number, **case.labels},
-                                   study.seed, fmus)
-        return plans[number]
+        pr = PlannedRun(rid, full, set_values, {"trial": number, **case.labels}, study.seed,
+                        fmus)
+        if keep:
+            plans[number] = pr
+        return pr
 
     known: dict[str, Outcome] = {}  # outcomes of the runs seen by this process, by id
     entries: dict[int, dict[str, Any]] = {}
@@ -490,14 +494,90 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     progress = Progress(max(opt.trials, n_done0), min(n_done0, opt.trials), stream)
     executed = 0
     # The driver's cost: ``overhead_s`` is its wall time with no run of the batch in
-    # flight (the executor waits for it: asking, the last tells, the index), ``cpu_s``
-    # its CPU time, including what it does while runs are in flight (the earlier tells).
+    # flight (the executor waits for it: the first draws of a batch, the last tells, the
+    # index), ``cpu_s`` its CPU time, including what it does while runs are in flight.
     driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0, "cpu_s": 0.0,
               "startup_s": time.perf_counter() - t_open}
+    # The runs the executor makes at once (the runner's executor says so); 0: unknown.
+    width = int(getattr(execute, "n", 0) or 0)
+    drawing: _Draws | None = None
+
+    def prepare(nums: Sequence[int]) -> tuple[dict[int, PlannedRun], dict[str, Outcome],
+                                              list[RunTask]]:
+        """The planned runs of the trials ``nums`` (asked), by number, the outcomes known
+        of them, and the tasks of the others. Changes nothing of the driver's (it may run
+        beside the executor, in the background)."""
+        new = {t.number: planned(t.number, t.params, keep=False)
+               for t in ost.get_trials(deepcopy=False)
+               if t.number in nums and t.state == TrialState.RUNNING}
+        found: dict[str, Outcome] = {}
+        for pr in new.values():
+            if pr.id in known:  # another trial with the same values
+                found[pr.id] = known[pr.id]
+            elif pr.id in finished:  # finished before a kill, or an earlier study's
+                found[pr.id] = _outcome_of(finished[pr.id], pr, study, runs_dir,
+                                           metrics_from_file)
+        tasks = make_tasks(list({pr.id: pr for pr in new.values() if pr.id not in found}.values()))
+        for task in tasks:
+            task.study_record = {**task.study_record, "optimization": canonical_json(record)}
+        return new, found, tasks
+
+    def register(b: _Batch, prepared: tuple[dict[int, PlannedRun], dict[str, Outcome],
+                                            list[RunTask]]) -> list[RunTask]:
+        """Add prepared trials to the batch; the tasks still to execute."""
+        new, found, tasks = prepared
+        b.outcomes.update(found)
+        for n, pr in new.items():
+            plans[n] = pr
+            entries[n] = entry(pr)
+            if pr.id in b.outcomes:
+                progress.update(b.outcomes[pr.id]["status"] == "ok")
+        b.runs.update(new)
+        # without the runs that trials before them in the batch made already
+        return [t for t in tasks if t.run.id not in b.outcomes]
+
+    def tell_ready(b: _Batch) -> None:
+        # In trial order, each trial as soon as its run and those of the trials before it
+        # are done, once every trial of the batch is asked (no draw depends on when a
+        # tell comes).
+        order = sorted(b.runs)
+        while b.may_tell and b.told < len(order) and b.runs[order[b.told]].id in b.outcomes:
+            n = order[b.told]
+            out = b.outcomes[b.runs[n].id]
+            trial = b.objs.get(n) or Trial(
+                ost, storage.get_trial_id_from_study_id_trial_number(study_id, n))
+            entries[n] = entry(b.runs[n], out["status"], out["error"], out["metrics"],
+                               out["timings"])
+            _tell(ost, opt, trial, b.runs[n], out, TrialState)
+            b.told += 1
+
+    def run(b: _Batch, tasks: list[RunTask]) -> int:
+        """Execute the tasks; the number executed."""
+        t_exec = t_last = time.perf_counter()
+        last, arrived = time.monotonic(), 0
+        for out in execute(tasks) if tasks else ():
+            if out is not None:
+                t_last, arrived = time.perf_counter(), arrived + 1
+                b.outcomes[out["id"]] = out
+                for n, pr in b.runs.items():
+                    if pr.id == out["id"]:
+                        entries[n] = entry(pr, out["status"], out["error"], out["metrics"],
+                                           out["timings"])
+                        progress.update(out["status"] == "ok")
+                tell_ready(b)
+                if b.may_tell and arrived < len(tasks):
+                    index()  # while the batch's other runs go on
+            if time.monotonic() - last > 1.0:
+                write_index(study, out_dir, [entries[k] for k in sorted(entries)],
+                            list(plans.values()))
+                last = time.monotonic()
+        driver["execute_s"] += t_last - t_exec
+        return len(tasks)
+
     t_driver, cpu_driver = time.perf_counter(), time.process_time()
     clean = False
     try:
-        while True:
+        for n_batch in itertools.count():
             trials = ost.get_trials(deepcopy=False)
             running = {t.number for t in trials if t.state == TrialState.RUNNING}
             n_done = sum(t.state.is_finished() for t in trials)
@@ -505,70 +585,41 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                 break
             lo = (min(running) if running else n_done) // opt.batch * opt.batch
             numbers = [n for n in range(lo, lo + opt.batch) if n < opt.trials or n in running]
-            objs = _ask_batch(ost, opt, numbers, storage, study_id, Trial)
+            # The first trials of a batch, one per worker, are drawn and started; the
+            # others are drawn while those run. Not in the first batch (the executor's
+            # worker processes start then, and are forked only without other threads),
+            # nor in one resumed after a kill (serially, as it was being drawn).
+            k = min(width, len(numbers)) if n_batch and width and not running else len(numbers)
+            head, rest = numbers[:k], numbers[k:]
+            b = _Batch(_ask_batch(ost, opt, head, storage, study_id, Trial), may_tell=not rest)
             journal.flush()  # the trials are in the journal before their runs start
-            batch = {t.number: t for t in ost.get_trials(deepcopy=False) if t.number in numbers}
-            runs = {n: planned(n, t.params) for n, t in batch.items()
-                    if t.state == TrialState.RUNNING}
-            outcomes: dict[str, Outcome] = {}
-            for n, pr in runs.items():
-                if pr.id in known:  # another trial with the same values
-                    outcomes[pr.id] = known[pr.id]
-                elif pr.id in finished:  # finished before a kill, or an earlier study's
-                    outcomes[pr.id] = _outcome_of(finished[pr.id], pr, study, runs_dir,
-                                                  metrics_from_file)
-            todo = list({pr.id: pr for pr in runs.values() if pr.id not in outcomes}.values())
-            for n, pr in runs.items():
-                if pr.id in outcomes:
-                    progress.update(outcomes[pr.id]["status"] == "ok")
-            for n, pr in runs.items():
-                entries[n] = entry(pr)
-            tasks = make_tasks(todo)
-            for task in tasks:
-                task.study_record = {**task.study_record, "optimization": canonical_json(record)}
-            # Told in trial order, each as soon as its run and those of the trials before
-            # it are done, while the batch's other runs go on (every trial of the batch
-            # is asked already, so the draws do not depend on when a tell comes).
-            order = sorted(runs)
-            told = [0]
+            tasks = register(b, prepare(head))
+            if rest:
+                def draw(rest: list[int] = rest) -> tuple:
+                    objs = _ask_batch(ost, opt, rest, storage, study_id, Trial)
+                    return objs, prepare(rest)
 
-            def tell_ready() -> None:
-                while told[0] < len(order) and runs[order[told[0]]].id in outcomes:
-                    n = order[told[0]]
-                    out = outcomes[runs[n].id]
-                    trial = objs.get(n) or Trial(
-                        ost, storage.get_trial_id_from_study_id_trial_number(study_id, n))
-                    entries[n] = entry(runs[n], out["status"], out["error"], out["metrics"],
-                                       out["timings"])
-                    _tell(ost, opt, trial, runs[n], out, TrialState)
-                    told[0] += 1
-
-            t_exec = t_last = time.perf_counter()
-            if tasks:
-                last = time.monotonic()
-                for out in execute(tasks):
-                    if out is not None:
-                        t_last = time.perf_counter()
-                        outcomes[out["id"]] = out
-                        for n, pr in runs.items():
-                            if pr.id == out["id"]:
-                                entries[n] = entry(pr, out["status"], out["error"],
-                                                   out["metrics"], out["timings"])
-                                progress.update(out["status"] == "ok")
-                        tell_ready()
-                    if time.monotonic() - last > 1.0:
-                        write_index(study, out_dir, [entries[k] for k in sorted(entries)],
-                                    list(plans.values()))
-                        last = time.monotonic()
-                executed += len(tasks)
-            driver["execute_s"] += t_last - t_exec
-            known.update(outcomes)
-            tell_ready()
+                drawing = _Draws(draw)
+                try:
+                    executed += run(b, tasks)
+                finally:
+                    objs, prepared = drawing.join()
+                drawing = None
+                journal.flush()
+                b.objs.update(objs)
+                b.may_tell = True
+                tasks = register(b, prepared)
+            executed += run(b, tasks)
+            known.update(b.outcomes)
+            tell_ready(b)
+            assert b.told == len(b.runs)
             journal.flush()
-            driver["trials"] += len(runs)
+            driver["trials"] += len(b.runs)
             index()
         clean = True
     finally:
+        if drawing is not None:  # an interrupt or a fault while the draws went on
+            drawing.join(raise_error=False)
         driver["overhead_s"] = time.perf_counter() - t_driver - driver["execute_s"]
         driver["cpu_s"] = time.process_time() - cpu_driver
         try:
@@ -584,6 +635,50 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                      f"{out_dir} (raise optimize.trials to continue the optimisation)\n")
     return StudyOutcome([entries[n] for n in sorted(entries)], executed,
                         time.monotonic() - t_start, out_dir)
+
+
+@dataclass
+class _Batch:
+    """A batch of trials on its way: the Trial objects asked here, the planned runs by
+    trial number, the outcomes by run id, how many are told, and whether they may be."""
+
+    objs: dict[int, Any]
+    may_tell: bool
+    runs: dict[int, PlannedRun] = field(default_factory=dict)
+    outcomes: dict[str, Outcome] = field(default_factory=dict)
+    told: int = 0
+
+
+#: How long the background draws let the driver hand the batch's first runs over.
+_HAND_OFF_S = 0.002
+
+
+class _Draws(threading.Thread):
+    """The draws of a batch's later trials (and their tasks), made in the background
+    while its first runs go on; the driver touches nothing of Optuna's until
+    :meth:`join` returned."""
+
+    def __init__(self, draw: Callable[[], Any]) -> None:
+        super().__init__(name="taylor-npc-draws", daemon=True)
+        self._draw, self._error, self._result = draw, None, None
+        self.start()
+
+    def run(self) -> None:
+        # The batch's first runs are handed to the workers first: the interpreter passes
+        # its lock to a waiting thread only every sys.getswitchinterval() (5 ms), so
+        # draws begun at once would hold the hand-off back by up to that much.
+        time.sleep(_HAND_OFF_S)
+        try:
+            self._result = self._draw()
+        except BaseException as exc:  # noqa: BLE001 - raised again by join
+            self._error = exc
+
+    def join(self, timeout: float | None = None, raise_error: bool = True) -> Any:
+        """Wait for the draws; what the draw returned (its error raised again)."""
+        super().join(timeout)
+        if raise_error and self._error is not None:
+            raise self._error
+        return self._result
 
 
 def _ask_batch(ost: Any, opt: Optimization, numbers: Sequence[int], storage: Any,
