@@ -344,3 +344,89 @@ def test_dask_and_the_local_pool_give_the_same_trials(tmp_path):
         np.testing.assert_array_equal(fa.signals["plant.x"], fb.signals["plant.x"])
         parents.add(fb.metadata["run"]["parent_pid"])
     assert parents <= worker_pids  # run by the cluster's workers, not by local processes
+
+
+# --- the driver's own cost ------------------------------------------------------------
+
+
+DRAWN = """\
+    parameters:
+      k: {{low: 0.5, high: 8, scale: log}}
+      x0: {{low: -1, high: 0.5}}
+      gains: {{choices: [low, high]}}
+    {objectives}
+    constraints: ["u_max <= 6"]
+    {how}
+    trials: 9
+    batch: 3
+    seed: 3
+    baselines:
+      start: {{k: 1, x0: 0, gains: low}}"""
+
+
+@pytest.mark.parametrize("sampler", sorted(SAMPLERS))
+def test_the_kept_sampler_draws_what_a_fresh_sampler_per_draw_draws(tmp_path, monkeypatch, sampler):
+    # One sampler is kept and its random states are seeded before each draw; with
+    # _random_states giving None, every draw makes a fresh sampler seeded the same way
+    # (how it was done before): the trials must be the same.
+    from taylor_npc.studies import optimize as opt_mod
+
+    how, objectives = SAMPLERS[sampler]
+    s = load_study(write_study(tmp_path, optimize(DRAWN.format(how=how, objectives=objectives))))
+    made = []
+    make = opt_mod.Optimization.make_sampler
+    monkeypatch.setattr(opt_mod.Optimization, "make_sampler",
+                        lambda self, seed: made.append(seed) or make(self, seed))
+    run_study(s, tmp_path / "kept", workers=1, stream=None)
+    assert len(made) == 1  # for the whole optimisation
+    monkeypatch.setattr(opt_mod, "_random_states", lambda sampler: None)
+    run_study(s, tmp_path / "fresh", workers=1, stream=None)
+    assert len(made) > 1 + 9  # at least one per trial besides the kept one
+    kept, fresh = trials_of(tmp_path / "kept"), trials_of(tmp_path / "fresh")
+    assert [t[1] for t in kept] == ["COMPLETE"] * 9
+    assert kept == fresh
+
+
+def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, monkeypatch):
+    # 1 worker, batch 3: after the first batch (drawn whole, before the worker starts),
+    # each batch's first trial is drawn and handed over, its other two are drawn by a
+    # background thread meanwhile and run next. The trials are those of the same
+    # optimisation drawn batch by batch before any of its runs (_Draws made synchronous).
+    import threading
+
+    from taylor_npc.studies import optimize as opt_mod
+    from taylor_npc.studies import runner as runner_mod
+
+    how, objectives = SAMPLERS["tpe"]
+    s = load_study(write_study(tmp_path, optimize(DRAWN.format(how=how, objectives=objectives))))
+    events = []
+    ask = opt_mod._ask_batch
+    monkeypatch.setattr(opt_mod, "_ask_batch", lambda ost, o, numbers, *a: events.append(
+        ("ask", list(numbers), threading.current_thread() is threading.main_thread()))
+        or ask(ost, o, numbers, *a))
+    call = runner_mod._Batches.__call__
+    monkeypatch.setattr(runner_mod._Batches, "__call__", lambda self, tasks: events.append(
+        ("run", [t.run.labels["trial"] for t in tasks])) or call(self, tasks))
+    outcome = run_study(s, tmp_path / "overlap", workers=1, stream=None)
+    asks = [(e[1], e[2]) for e in events if e[0] == "ask"]
+    assert asks == [([0, 1, 2], True), ([3], True), ([4, 5], False), ([6], True), ([7, 8], False)]
+    assert [e[1] for e in events if e[0] == "run"] == [[0, 1, 2], [3], [4, 5], [6], [7, 8]]
+    rec = json.loads((tmp_path / "overlap" / "optimization.json").read_text())
+    drv = rec["driver"]
+    assert drv["trials"] == 9 and drv["overhead_s"] > 0 and drv["cpu_s"] > 0
+    # One worker: the runs follow each other, all inside the time some run was in flight.
+    assert drv["execute_s"] >= sum(r["timings"]["total_s"] for r in outcome.runs)
+
+    class Now(threading.Thread):  # the background draws made at once, in this thread
+        def __init__(self, draw):
+            super().__init__()
+            self._result = draw()
+
+        def join(self, timeout=None, raise_error=True):
+            return self._result
+
+    monkeypatch.setattr(opt_mod, "_Draws", Now)
+    events.clear()
+    run_study(s, tmp_path / "serial", workers=1, stream=None)
+    assert all(e[2] for e in events if e[0] == "ask")
+    assert trials_of(tmp_path / "overlap") == trials_of(tmp_path / "serial")
