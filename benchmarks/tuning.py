@@ -4,18 +4,23 @@ trial, and the same tuning on the Python FMUs and on the native twins.
 On the co-simulated arm (``studies/systems/arm.yaml``, the paper's mismatch, 3 s per
 run), one TPE optimisation of N trials (default 48, batch 4: R and h, minimise the RMS
 error under a torque limit) and a Latin-hypercube sweep of the same N runs over the same
-box (R_11 and h: a sampler cannot tie R_22 to R_11, and the runs cost the same), each with 1 and 2 local workers, into fresh folders, on the native twins
-(``fmus: native``). Printed: wall time, trials (runs) per second, their ratio to the
-sweep's, and the optimiser's overhead per trial: the runner's time outside the
-executor (asking, telling, the journal, the index; ``optimization.json`` ``driver``)
-divided by the trials, against the median run time of a native-twin run. Then the
-same optimisation on the Python FMUs: its best trial must have the native one's gains
-to the digits printed (4 significant), else the benchmark fails (exit 1).
+box (R_11 and h: a sampler cannot tie R_22 to R_11, and the runs cost the same), each
+with 1 and 2 local workers, into fresh folders, on the native twins (``fmus: native``),
+``--repeat`` times (default 3; the figures are the medians over the repeats). Printed:
+wall time, trials (runs) per second and their ratio to the sweep's; then the
+optimiser's overhead per trial, from ``optimization.json`` ``driver``: its wall time
+with no run in flight (the executor waiting for it: the first draws of each batch, the
+last tells, the index), divided by the trials, against the median wall time of the
+study's own runs (the aim: under 5 %); the driver's CPU time per trial (including what
+it does while runs are in flight: the later draws of each batch, the earlier tells);
+and the tuning's extra wall time over the sweep's, per trial. Then the same
+optimisation on the Python FMUs: its best trial must have the native one's gains to the
+digits printed (4 significant), else the benchmark fails (exit 1).
 
-    python benchmarks/tuning.py [--trials 48] [--t-final 3.0] [--skip-python]
+    python benchmarks/tuning.py [--trials 48] [--t-final 3.0] [--repeat 3] [--skip-python]
 
-Builds the FMUs and the native twins first when they are missing. Medians are over
-the trials of one run of each; the machine is shared, so the load is printed too.
+Builds the FMUs and the native twins first when they are missing. The machine is
+shared, so the load is printed too.
 """
 
 from __future__ import annotations
@@ -109,47 +114,66 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=48)
     ap.add_argument("--t-final", type=float, default=3.0)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each study (medians)")
     ap.add_argument("--skip-python", action="store_true",
                     help="do not repeat the optimisation on the Python FMUs")
     args = ap.parse_args()
     _ensure_fmus()
-    n, tf = args.trials, args.t_final
+    n, tf, reps = args.trials, args.t_final, max(1, args.repeat)
     load = os.getloadavg()[0]
     print(f"tuning benchmark: {n} trials of {tf:g} s on the co-simulated arm (mismatch), "
-          f"batch 4, load average {load:.1f}, {os.cpu_count()} CPUs")
+          f"batch 4, {reps} repeat(s), load average {load:.1f}, {os.cpu_count()} CPUs")
     fill = dict(arm=ARM, t_final=tf, R=BOX["R"], h=BOX["controller.h"], n=n,
                 startup=min(10, max(4, n // 4)))
+    med = statistics.median
     with tempfile.TemporaryDirectory(prefix="bench-tuning-") as d:
         tmp = Path(d)
         tune = _study(tmp, TUNE.format(fmus="native", **fill), "tune")
         sweep = _study(tmp, SWEEP.format(fmus="native", **fill), "sweep")
-        rows = {}
+        rows: dict[tuple[str, int], list[tuple[float, float, dict]]] = {}
+        bests = set()
+        for rep in range(reps):
+            for workers in (1, 2):
+                for label, s in (("sweep", sweep), ("tuning", tune)):
+                    out = tmp / f"{label}-{workers}-{rep}"
+                    wall, per_run = _run(s, out, workers)
+                    drv = {}
+                    if label == "tuning":
+                        drv = json.loads((out / "optimization.json").read_text())["driver"]
+                        bests.add(_digits(_best(out)[0]))
+                    rows.setdefault((label, workers), []).append((wall, med(per_run), drv))
+                    print(f"  {label:7s} {workers} worker(s), repeat {rep + 1}: {wall:7.2f} s, "
+                          f"{n / wall:6.2f} {'trials' if label == 'tuning' else 'runs'}/s",
+                          flush=True)
+        wall_of = {k: med(r[0] for r in v) for k, v in rows.items()}
+        print(f"\n  medians of {reps} repeat(s)")
+        print("  workers  sweep runs/s  tuning trials/s  tuning / sweep")
         for workers in (1, 2):
-            for label, s in (("sweep", sweep), ("tuning", tune)):
-                out = tmp / f"{label}-{workers}"
-                wall, per_run = _run(s, out, workers)
-                rows[label, workers] = (wall, per_run, out)
-                print(f"  {label:7s} {workers} worker(s): {wall:7.2f} s, "
-                      f"{n / wall:6.2f} {'trials' if label == 'tuning' else 'runs'}/s", flush=True)
-        print("\n  workers  sweep runs/s  tuning trials/s  tuning / sweep")
-        for workers in (1, 2):
-            ws, wt = rows["sweep", workers][0], rows["tuning", workers][0]
+            ws, wt = wall_of["sweep", workers], wall_of["tuning", workers]
             print(f"  {workers:7d}  {n / ws:12.2f}  {n / wt:15.2f}  {ws / wt:14.2f}")
+        print("\n  workers  median run  overhead/trial  of the run  driver CPU/trial  "
+              "extra wall/trial vs sweep")
+        met = []
         for workers in (1, 2):
-            wall, per_run, out = rows["tuning", workers]
-            rec = json.loads((out / "optimization.json").read_text())
-            drv = rec["driver"]
-            per_trial = drv["overhead_s"] / max(1, drv["trials"])
-            run_s = statistics.median(per_run)
-            print(f"  optimiser overhead, {workers} worker(s): {per_trial * 1e3:6.1f} ms per trial "
-                  f"(asking, telling, journal, index, outside the executor: "
-                  f"{drv['overhead_s']:.2f} s for {drv['trials']} trials; before them, "
-                  f"opening the study and hashing the FMUs: {drv['startup_s']:.2f} s), "
-                  f"{per_trial / run_s * 100:5.1f} % of the median native-twin run of "
-                  f"{tf:g} s simulated ({run_s * 1e3:.0f} ms), {per_trial / tf * 100:5.2f} % "
-                  f"of {tf:g} s", flush=True)
-        native_best, native_value = _best(rows["tuning", 2][2])
-        print(f"\n  best on the native twins: {_digits(native_best)}, e_rms = {native_value:.4g}")
+            tr = rows["tuning", workers]
+            per_trial = med(r[2]["overhead_s"] / r[2]["trials"] for r in tr)
+            cpu = med(r[2]["cpu_s"] / r[2]["trials"] for r in tr)
+            run_s = med(r[1] for r in tr)
+            extra = (wall_of["tuning", workers] - wall_of["sweep", workers]) / n
+            met.append(per_trial / run_s < 0.05)
+            print(f"  {workers:7d}  {run_s * 1e3:7.1f} ms  {per_trial * 1e3:11.2f} ms  "
+                  f"{per_trial / run_s * 100:8.1f} %  {cpu * 1e3:12.2f} ms  "
+                  f"{extra * 1e3:14.2f} ms ({extra / run_s * 100:.1f} % of the run)")
+        print(f"  overhead under 5 % of the median run: "
+              f"{', '.join(f'{w} worker(s) ' + ('yes' if m else 'NO') for w, m in zip((1, 2), met))}"
+              f" (opening the study and hashing the FMUs, once: "
+              f"{med(r[2]['startup_s'] for r in rows['tuning', 1]) * 1e3:.0f} ms)")
+        if len(bests) != 1:
+            print(f"  the repeats found different best trials: {sorted(bests)}")
+            return 1
+        native_best, native_value = _best(tmp / f"tuning-2-{reps - 1}")
+        print(f"\n  best on the native twins: {_digits(native_best)}, e_rms = {native_value:.4g}"
+              f" (the same in every repeat and with 1 and 2 workers)")
         if args.skip_python:
             return 0
         py = _study(tmp, TUNE.format(fmus="python", **fill), "tune-python")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import zipfile
 from pathlib import Path
 
@@ -88,7 +89,17 @@ def fmu_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+_MODEL_DESCRIPTIONS: dict[tuple[str, int, int], bytes] = {}
+
+
 def fmu_model_description(path: Path) -> bytes:
     """The ``modelDescription.xml`` inside an FMU."""
-    with zipfile.ZipFile(path) as z:
-        return z.read("modelDescription.xml")
+    # Read once per process while the file keeps its size and modification time: an
+    # optimisation attaches it to the tasks of every batch (reading the zip's directory
+    # took 0.3 ms per FMU, each time).
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    if key not in _MODEL_DESCRIPTIONS:
+        with zipfile.ZipFile(path) as z:
+            _MODEL_DESCRIPTIONS[key] = z.read("modelDescription.xml")
+    return _MODEL_DESCRIPTIONS[key]
