@@ -151,18 +151,19 @@ def main() -> int:
         for workers in (1, 2):
             ws, wt = wall_of["sweep", workers], wall_of["tuning", workers]
             print(f"  {workers:7d}  {n / ws:12.2f}  {n / wt:15.2f}  {ws / wt:14.2f}")
-        print("\n  workers  median run  overhead/trial  of the run  driver CPU/trial  "
+        print("\n  workers  median run  overhead/trial  of the run  its CPU  driver CPU/trial  "
               "extra wall/trial vs sweep")
         met = []
         for workers in (1, 2):
             tr = rows["tuning", workers]
             per_trial = med(r[2]["overhead_s"] / r[2]["trials"] for r in tr)
             cpu = med(r[2]["cpu_s"] / r[2]["trials"] for r in tr)
+            main_cpu = med(r[2]["overhead_cpu_s"] / r[2]["trials"] for r in tr)
             run_s = med(r[1] for r in tr)
             extra = (wall_of["tuning", workers] - wall_of["sweep", workers]) / n
             met.append(per_trial / run_s < 0.05)
             print(f"  {workers:7d}  {run_s * 1e3:7.1f} ms  {per_trial * 1e3:11.2f} ms  "
-                  f"{per_trial / run_s * 100:8.1f} %  {cpu * 1e3:12.2f} ms  "
+                  f"{per_trial / run_s * 100:8.1f} %  {main_cpu * 1e3:4.2f} ms  {cpu * 1e3:12.2f} ms  "
                   f"{extra * 1e3:14.2f} ms ({extra / run_s * 100:.1f} % of the run)")
         print(f"  overhead under 5 % of the median run: "
               f"{', '.join(f'{w} worker(s) ' + ('yes' if m else 'NO') for w, m in zip((1, 2), met))}"

@@ -23,7 +23,8 @@ parameter values (a trial with the values of an archived run reuses that run's f
 it executes on the same executors (local pool, Dask), is archived in ``runs/<id>.mcap``
 (its ``run`` record labels it with the trial number, its ``study`` record carries the
 optimisation) and is a row of ``summary.csv``. The optimiser's state is Optuna's
-journal ``DIR/optuna.journal`` (``optuna-dashboard DIR/optuna.journal`` shows it);
+journal ``DIR/optuna.journal`` (``optuna-dashboard DIR/optuna.journal`` shows it; the
+runner keeps it in memory and appends it once a batch is asked and once it is told);
 ``DIR/optimization.json`` is the derived index the report reads (trials, feasibility,
 the best trial or the Pareto front, parameter importances).
 
@@ -34,9 +35,13 @@ would not continue the random stream of the one that was killed. Here every draw
 reproducible from the journal instead:
 
 * trials are asked ``batch`` at a time, run (in parallel), then told in trial-number
-  order; the next batch is asked only when the whole batch is told;
-* each draw uses a sampler made afresh with a seed derived from (seed, trial number,
-  what it draws: the joint sample, or one parameter), so a suggestion depends only on
+  order; the next batch is asked only when the whole batch is told, and no trial of a
+  batch is told before all of them are asked (the later trials of a batch are drawn
+  in a background thread while its first runs go on, one per worker: the draws are
+  those of the whole batch asked before any run);
+* each draw is made as by a sampler made afresh with a seed derived from (seed, trial
+  number, what it draws: the joint sample, or one parameter): one sampler is kept and
+  its random states are seeded so before each draw. A suggestion then depends only on
   the seed, its trial number and the trials told (and asked) before it; never on
   timing, the number of workers, the executor or the process that asks;
 * on a restart, a trial left ``RUNNING`` is completed from its run file when the run
@@ -414,7 +419,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     out_dir, runs_dir : Path
     execute : callable
         ``execute(tasks)`` runs the tasks on the runner's executor and yields their
-        outcomes (and None while waiting).
+        outcomes (and None while waiting). Its attribute ``n``, when it has one, is the
+        number of runs it makes at once: the first ``n`` trials of a batch are drawn
+        and started, the batch's others drawn while those run (without it, every
+        batch is drawn whole before its runs).
     make_tasks : callable
         The runner's tasks of planned runs (attachments, provenance).
     metrics_from_file : callable
@@ -450,7 +458,8 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     defaults = {k: float(v) for k, v in study.system.parameters().items()}
     identity = study.system.identity()
     finished = scan_finished(runs_dir)
-    record = {"name": name, "storage": JOURNAL, **opt.settings()}
+    # the optimisation, as every trial's run file records it
+    record = canonical_json({"name": name, "storage": JOURNAL, **opt.settings()})
     fmu_cache: dict[tuple, dict[str, Any]] = {}
     plans: dict[int, PlannedRun] = {}  # by trial number
 
@@ -495,9 +504,11 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     executed = 0
     # The driver's cost: ``overhead_s`` is its wall time with no run of the batch in
     # flight (the executor waits for it: the first draws of a batch, the last tells, the
-    # index), ``cpu_s`` its CPU time, including what it does while runs are in flight.
-    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0, "cpu_s": 0.0,
-              "startup_s": time.perf_counter() - t_open}
+    # index), ``overhead_cpu_s`` the CPU time of its main thread then (what a loaded
+    # machine does not inflate), ``cpu_s`` the CPU time of all it does, including while
+    # runs are in flight (the later draws of a batch, the earlier tells).
+    driver = {"trials": 0, "overhead_s": 0.0, "overhead_cpu_s": 0.0, "execute_s": 0.0,
+              "execute_cpu_s": 0.0, "cpu_s": 0.0, "startup_s": time.perf_counter() - t_open}
     # The runs the executor makes at once (the runner's executor says so); 0: unknown.
     width = int(getattr(execute, "n", 0) or 0)
     drawing: _Draws | None = None
@@ -519,7 +530,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                                            metrics_from_file)
         tasks = make_tasks(list({pr.id: pr for pr in new.values() if pr.id not in found}.values()))
         for task in tasks:
-            task.study_record = {**task.study_record, "optimization": canonical_json(record)}
+            task.study_record = {**task.study_record, "optimization": record}
         return new, found, tasks
 
     def register(b: _Batch, prepared: tuple[dict[int, PlannedRun], dict[str, Outcome],
@@ -554,10 +565,11 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     def run(b: _Batch, tasks: list[RunTask]) -> int:
         """Execute the tasks; the number executed."""
         t_exec = t_last = time.perf_counter()
+        c_exec = c_last = time.thread_time()
         last, arrived = time.monotonic(), 0
         for out in execute(tasks) if tasks else ():
             if out is not None:
-                t_last, arrived = time.perf_counter(), arrived + 1
+                t_last, c_last, arrived = time.perf_counter(), time.thread_time(), arrived + 1
                 b.outcomes[out["id"]] = out
                 for n, pr in b.runs.items():
                     if pr.id == out["id"]:
@@ -572,9 +584,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                             list(plans.values()))
                 last = time.monotonic()
         driver["execute_s"] += t_last - t_exec
+        driver["execute_cpu_s"] += c_last - c_exec
         return len(tasks)
 
-    t_driver, cpu_driver = time.perf_counter(), time.process_time()
+    t_driver, cpu_driver, main_driver = time.perf_counter(), time.process_time(), time.thread_time()
     clean = False
     try:
         for n_batch in itertools.count():
@@ -621,6 +634,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         if drawing is not None:  # an interrupt or a fault while the draws went on
             drawing.join(raise_error=False)
         driver["overhead_s"] = time.perf_counter() - t_driver - driver["execute_s"]
+        driver["overhead_cpu_s"] = time.thread_time() - main_driver - driver["execute_cpu_s"]
         driver["cpu_s"] = time.process_time() - cpu_driver
         try:
             journal.flush()  # what was asked and told before a fault or an interrupt
