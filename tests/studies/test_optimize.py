@@ -430,3 +430,40 @@ def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, 
     run_study(s, tmp_path / "serial", workers=1, stream=None)
     assert all(e[2] for e in events if e[0] == "ask")
     assert trials_of(tmp_path / "overlap") == trials_of(tmp_path / "serial")
+
+
+def test_a_fault_in_the_background_draws_stops_the_study_and_a_rerun_resumes_it(tmp_path, monkeypatch):
+    import threading
+
+    from taylor_npc.studies import optimize as opt_mod
+
+    how, objectives = SAMPLERS["tpe"]
+    s = load_study(write_study(tmp_path, optimize(DRAWN.format(how=how, objectives=objectives))))
+    run_study(s, tmp_path / "whole", workers=1, stream=None)
+    ask, calls = opt_mod._ask_batch, []
+
+    def failing(ost, o, numbers, *a):
+        if threading.current_thread() is not threading.main_thread():
+            calls.append(list(numbers))
+            if len(calls) == 2:  # the draws of trials 7 and 8
+                raise RuntimeError("a fault in the background draws")
+        return ask(ost, o, numbers, *a)
+
+    monkeypatch.setattr(opt_mod, "_ask_batch", failing)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="a fault in the background draws"):
+        run_study(s, out, workers=1, stream=None)
+    assert calls == [[4, 5], [7, 8]]
+    # Trials 0-5 told, 6 asked and run; the journal is whole and Optuna reads it.
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    (st,) = optuna.get_all_study_summaries(JournalStorage(JournalFileBackend(str(out / "optuna.journal"))))
+    assert st.n_trials == 7
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.mcap")}
+    assert len(kept) == 7
+    monkeypatch.setattr(opt_mod, "_ask_batch", ask)
+    assert run_study(s, out, workers=1, stream=None).executed == 2  # trials 7 and 8
+    assert trials_of(out) == trials_of(tmp_path / "whole")
+    assert {k: (out / "runs" / k).stat().st_mtime_ns for k in kept} == kept

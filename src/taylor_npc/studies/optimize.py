@@ -64,7 +64,6 @@ a hash of those inputs; its trials reuse the archived runs whose ids they hit. R
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
 import os
@@ -512,6 +511,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     # The runs the executor makes at once (the runner's executor says so); 0: unknown.
     width = int(getattr(execute, "n", 0) or 0)
     drawing: _Draws | None = None
+    started = False  # whether the executor has run tasks
 
     def prepare(nums: Sequence[int]) -> tuple[dict[int, PlannedRun], dict[str, Outcome],
                                               list[RunTask]]:
@@ -564,6 +564,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
 
     def run(b: _Batch, tasks: list[RunTask]) -> int:
         """Execute the tasks; the number executed."""
+        nonlocal started
         t_exec = t_last = time.perf_counter()
         c_exec = c_last = time.thread_time()
         last, arrived = time.monotonic(), 0
@@ -585,12 +586,13 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                 last = time.monotonic()
         driver["execute_s"] += t_last - t_exec
         driver["execute_cpu_s"] += c_last - c_exec
+        started = started or bool(tasks)
         return len(tasks)
 
     t_driver, cpu_driver, main_driver = time.perf_counter(), time.process_time(), time.thread_time()
     clean = False
     try:
-        for n_batch in itertools.count():
+        while True:
             trials = ost.get_trials(deepcopy=False)
             running = {t.number for t in trials if t.state == TrialState.RUNNING}
             n_done = sum(t.state.is_finished() for t in trials)
@@ -599,10 +601,11 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             lo = (min(running) if running else n_done) // opt.batch * opt.batch
             numbers = [n for n in range(lo, lo + opt.batch) if n < opt.trials or n in running]
             # The first trials of a batch, one per worker, are drawn and started; the
-            # others are drawn while those run. Not in the first batch (the executor's
-            # worker processes start then, and are forked only without other threads),
-            # nor in one resumed after a kill (serially, as it was being drawn).
-            k = min(width, len(numbers)) if n_batch and width and not running else len(numbers)
+            # others are drawn while those run. Not before the executor has run a batch
+            # (its worker processes start then, and are forked only when the runner has
+            # no other thread; one that replaces a crashed worker runs nothing of
+            # Optuna's), nor in a batch resumed after a kill (serially, as it was).
+            k = min(width, len(numbers)) if started and width and not running else len(numbers)
             head, rest = numbers[:k], numbers[k:]
             b = _Batch(_ask_batch(ost, opt, head, storage, study_id, Trial), may_tell=not rest)
             journal.flush()  # the trials are in the journal before their runs start
@@ -613,10 +616,8 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                     return objs, prepare(rest)
 
                 drawing = _Draws(draw)
-                try:
-                    executed += run(b, tasks)
-                finally:
-                    objs, prepared = drawing.join()
+                executed += run(b, tasks)
+                objs, prepared = drawing.join()  # (joined below on an interrupt or a fault)
                 drawing = None
                 journal.flush()
                 b.objs.update(objs)
