@@ -492,6 +492,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         if not final and time.monotonic() - written["at"] < written["every"]:
             return
         t0 = time.monotonic()
+        journal.flush()  # the index does not run ahead of the journal
         write_index(study, out_dir, [entries[n] for n in sorted(entries)], list(plans.values()))
         atomic_write_text(out_dir / RECORD, json.dumps(
             jsonable(_record(ost, opt, study, entries, driver, final)), indent=1) + "\n")
@@ -613,13 +614,13 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             if rest:
                 def draw(rest: list[int] = rest) -> tuple:
                     objs = _ask_batch(ost, opt, rest, storage, study_id, Trial)
+                    journal.flush()
                     return objs, prepare(rest)
 
                 drawing = _Draws(draw)
                 executed += run(b, tasks)
                 objs, prepared = drawing.join()  # (joined below on an interrupt or a fault)
                 drawing = None
-                journal.flush()
                 b.objs.update(objs)
                 b.may_tell = True
                 tasks = register(b, prepared)
@@ -627,7 +628,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             known.update(b.outcomes)
             tell_ready(b)
             assert b.told == len(b.runs)
-            journal.flush()
+            # (the tells go to the file with the next batch's first asks, or the index)
             driver["trials"] += len(b.runs)
             index()
         clean = True
