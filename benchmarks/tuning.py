@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -96,11 +97,19 @@ def _study(tmp: Path, text: str, name: str):
     return load_study(p)
 
 
-def _run(study, out: Path, workers: int) -> tuple[float, list[float]]:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _run(study, out: Path, workers: int) -> tuple[float, list[float], float]:
+    """Wall time, each run's wall time (``total_s``) and the CPU time of the worker
+    processes per run (they end with the study: their start-up is in it)."""
+    t0, c0 = time.perf_counter(), _children_cpu()
     outcome = run_study(study, out, workers=workers, stream=None)
     wall = time.perf_counter() - t0
-    return wall, [r["timings"].get("total_s", float("nan")) for r in outcome.runs]
+    per_run_cpu = (_children_cpu() - c0) / max(1, len(outcome.runs))
+    return wall, [r["timings"].get("total_s", float("nan")) for r in outcome.runs], per_run_cpu
 
 
 def _best(out: Path) -> tuple[dict, float]:
@@ -136,12 +145,12 @@ def main() -> int:
             for workers in (1, 2):
                 for label, s in (("sweep", sweep), ("tuning", tune)):
                     out = tmp / f"{label}-{workers}-{rep}"
-                    wall, per_run = _run(s, out, workers)
+                    wall, per_run, run_cpu = _run(s, out, workers)
                     drv = {}
                     if label == "tuning":
                         drv = json.loads((out / "optimization.json").read_text())["driver"]
                         bests.add(_digits(_best(out)[0]))
-                    rows.setdefault((label, workers), []).append((wall, med(per_run), drv))
+                    rows.setdefault((label, workers), []).append((wall, med(per_run), drv, run_cpu))
                     print(f"  {label:7s} {workers} worker(s), repeat {rep + 1}: {wall:7.2f} s, "
                           f"{n / wall:6.2f} {'trials' if label == 'tuning' else 'runs'}/s",
                           flush=True)
@@ -151,24 +160,27 @@ def main() -> int:
         for workers in (1, 2):
             ws, wt = wall_of["sweep", workers], wall_of["tuning", workers]
             print(f"  {workers:7d}  {n / ws:12.2f}  {n / wt:15.2f}  {ws / wt:14.2f}")
-        print("\n  workers  median run  overhead/trial  of the run  its CPU  driver CPU/trial  "
-              "extra wall/trial vs sweep")
+        print("\n  per trial    wall: median run  overhead  share   CPU: run  overhead  share"
+              "  driver  extra wall vs sweep")
         met = []
         for workers in (1, 2):
             tr = rows["tuning", workers]
             per_trial = med(r[2]["overhead_s"] / r[2]["trials"] for r in tr)
-            cpu = med(r[2]["cpu_s"] / r[2]["trials"] for r in tr)
             main_cpu = med(r[2]["overhead_cpu_s"] / r[2]["trials"] for r in tr)
-            run_s = med(r[1] for r in tr)
+            cpu = med(r[2]["cpu_s"] / r[2]["trials"] for r in tr)
+            run_s, run_cpu = med(r[1] for r in tr), med(r[3] for r in tr)
             extra = (wall_of["tuning", workers] - wall_of["sweep", workers]) / n
-            met.append(per_trial / run_s < 0.05)
-            print(f"  {workers:7d}  {run_s * 1e3:7.1f} ms  {per_trial * 1e3:11.2f} ms  "
-                  f"{per_trial / run_s * 100:8.1f} %  {main_cpu * 1e3:4.2f} ms  {cpu * 1e3:12.2f} ms  "
-                  f"{extra * 1e3:14.2f} ms ({extra / run_s * 100:.1f} % of the run)")
-        print(f"  overhead under 5 % of the median run: "
-              f"{', '.join(f'{w} worker(s) ' + ('yes' if m else 'NO') for w, m in zip((1, 2), met))}"
-              f" (opening the study and hashing the FMUs, once: "
-              f"{med(r[2]['startup_s'] for r in rows['tuning', 1]) * 1e3:.0f} ms)")
+            met.append((per_trial / run_s < 0.05, main_cpu / run_cpu < 0.05))
+            print(f"  {workers} worker(s)   {run_s * 1e3:12.1f} ms {per_trial * 1e3:6.2f} ms "
+                  f"{per_trial / run_s * 100:5.1f} %  {run_cpu * 1e3:6.1f} ms {main_cpu * 1e3:6.2f} ms "
+                  f"{main_cpu / run_cpu * 100:5.1f} %  {cpu * 1e3:4.2f} ms {extra * 1e3:8.2f} ms")
+        print("  (overhead: the driver's time with no run in flight, its main thread's CPU time "
+              "then; driver: all its CPU time; run CPU: the worker processes' per run)")
+        print("  overhead under 5 % of a run (wall, CPU): " + ", ".join(
+            f"{w} worker(s) {'yes' if m[0] else 'NO'}, {'yes' if m[1] else 'NO'}"
+            for w, m in zip((1, 2), met))
+            + f"; opening the study and hashing the FMUs, once: "
+              f"{med(r[2]['startup_s'] for r in rows['tuning', 1]) * 1e3:.0f} ms")
         if len(bests) != 1:
             print(f"  the repeats found different best trials: {sorted(bests)}")
             return 1
@@ -178,7 +190,7 @@ def main() -> int:
         if args.skip_python:
             return 0
         py = _study(tmp, TUNE.format(fmus="python", **fill), "tune-python")
-        wall, per_run = _run(py, tmp / "python", 2)
+        wall, per_run, _ = _run(py, tmp / "python", 2)
         py_best, py_value = _best(tmp / "python")
         print(f"  best on the Python FMUs: {_digits(py_best)}, e_rms = {py_value:.4g} "
               f"({wall:.1f} s with 2 workers, median run {statistics.median(per_run):.3f} s)")
