@@ -4,18 +4,21 @@ trial, and the same tuning on the Python FMUs and on the native twins.
 On the co-simulated arm (``studies/systems/arm.yaml``, the paper's mismatch, 3 s per
 run), one TPE optimisation of N trials (default 48, batch 4: R and h, minimise the RMS
 error under a torque limit) and a Latin-hypercube sweep of the same N runs over the same
-box (R_11 and h: a sampler cannot tie R_22 to R_11, and the runs cost the same), each
-with 1 and 2 local workers, into fresh folders, on the native twins (``fmus: native``),
-``--repeat`` times (default 3; the figures are the medians over the repeats). Printed:
-wall time, trials (runs) per second and their ratio to the sweep's; then the
-optimiser's overhead per trial, from ``optimization.json`` ``driver``: its wall time
-with no run in flight (the executor waiting for it: the first draws of each batch, the
-last tells, the index), divided by the trials, against the median wall time of the
-study's own runs (the aim: under 5 %); the driver's CPU time per trial (including what
-it does while runs are in flight: the later draws of each batch, the earlier tells);
-and the tuning's extra wall time over the sweep's, per trial. Then the same
-optimisation on the Python FMUs: its best trial must have the native one's gains to the
-digits printed (4 significant), else the benchmark fails (exit 1).
+box (R_11 and h: a sampler cannot tie R_22 to R_11), each with 1 and 2 local workers,
+into fresh folders, on the native twins (``fmus: native``), ``--repeat`` times (default
+3; the figures are medians over the repeats). Printed: wall time, trials (runs) per
+second and their ratio to the sweep's (the runs differ: TPE goes to small h, whose runs
+take longer); then, per trial, from ``optimization.json`` ``driver``: the optimiser's
+overhead, its wall time with no run in flight (the executor waiting for it: the first
+draws of each batch, the last tells, the index) against the median wall time of the
+study's own runs, and the CPU time of its main thread then against the worker
+processes' CPU time per run (``getrusage``; a loaded machine inflates wall times more
+than CPU times); the aim is under 5 %. Also the driver's whole CPU time (with what it
+does while runs are in flight: the later draws of a batch, the earlier tells), and
+the workers' time without a run beyond the sweep's (start-up and waiting for the
+runner, an end-to-end check of the overhead). Then the same optimisation on the Python
+FMUs: its best trial must have the native one's gains to the digits printed
+(4 significant), else the benchmark fails (exit 1).
 
     python benchmarks/tuning.py [--trials 48] [--t-final 3.0] [--repeat 3] [--skip-python]
 
@@ -150,7 +153,10 @@ def main() -> int:
                     if label == "tuning":
                         drv = json.loads((out / "optimization.json").read_text())["driver"]
                         bests.add(_digits(_best(out)[0]))
-                    rows.setdefault((label, workers), []).append((wall, med(per_run), drv, run_cpu))
+                    # the workers' time without a run (start-up, waiting for the runner)
+                    idle = (wall * workers - sum(per_run)) / n
+                    rows.setdefault((label, workers), []).append(
+                        (wall, med(per_run), drv, run_cpu, idle))
                     print(f"  {label:7s} {workers} worker(s), repeat {rep + 1}: {wall:7.2f} s, "
                           f"{n / wall:6.2f} {'trials' if label == 'tuning' else 'runs'}/s",
                           flush=True)
@@ -161,7 +167,7 @@ def main() -> int:
             ws, wt = wall_of["sweep", workers], wall_of["tuning", workers]
             print(f"  {workers:7d}  {n / ws:12.2f}  {n / wt:15.2f}  {ws / wt:14.2f}")
         print("\n  per trial    wall: median run  overhead  share   CPU: run  overhead  share"
-              "  driver  extra wall vs sweep")
+              "  driver  idle vs sweep")
         met = []
         for workers in (1, 2):
             tr = rows["tuning", workers]
@@ -169,13 +175,17 @@ def main() -> int:
             main_cpu = med(r[2]["overhead_cpu_s"] / r[2]["trials"] for r in tr)
             cpu = med(r[2]["cpu_s"] / r[2]["trials"] for r in tr)
             run_s, run_cpu = med(r[1] for r in tr), med(r[3] for r in tr)
-            extra = (wall_of["tuning", workers] - wall_of["sweep", workers]) / n
+            # a worker's time without a run, per trial, beyond the sweep's per run (TPE
+            # goes to small h, whose runs take longer: the wall times compare other runs)
+            extra = med(r[4] for r in tr) - med(r[4] for r in rows["sweep", workers])
             met.append((per_trial / run_s < 0.05, main_cpu / run_cpu < 0.05))
             print(f"  {workers} worker(s)   {run_s * 1e3:12.1f} ms {per_trial * 1e3:6.2f} ms "
                   f"{per_trial / run_s * 100:5.1f} %  {run_cpu * 1e3:6.1f} ms {main_cpu * 1e3:6.2f} ms "
                   f"{main_cpu / run_cpu * 100:5.1f} %  {cpu * 1e3:4.2f} ms {extra * 1e3:8.2f} ms")
         print("  (overhead: the driver's time with no run in flight, its main thread's CPU time "
-              "then; driver: all its CPU time; run CPU: the worker processes' per run)")
+              "then; driver: all its CPU time; run CPU: the worker processes' per run;\n"
+              "   idle vs sweep: the workers' time without a run per trial, beyond the sweep's "
+              "per run)")
         print("  overhead under 5 % of a run (wall, CPU): " + ", ".join(
             f"{w} worker(s) {'yes' if m[0] else 'NO'}, {'yes' if m[1] else 'NO'}"
             for w, m in zip((1, 2), met))

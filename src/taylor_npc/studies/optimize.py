@@ -485,17 +485,24 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
 
     written = {"at": -math.inf, "every": 1.0}
 
-    def index(final: bool = False) -> None:
+    def view() -> tuple[dict[int, dict[str, Any]], list[PlannedRun], dict[str, float]]:
+        """What the index is made of, as it is now."""
+        return dict(entries), list(plans.values()), dict(driver)
+
+    def index(final: bool = False, of: tuple | None = None) -> None:
         # The index can always be rebuilt from the journal and the run files: between
         # batches it is rewritten at most every second, or every 20 times its own
-        # write time (a long optimisation's index takes a while), and at the end.
+        # write time (a long optimisation's index takes a while), and at the end; in a
+        # batch whose later trials are drawn in the background, by the background
+        # thread after them, from the ``view`` of the moment its first runs started.
         if not final and time.monotonic() - written["at"] < written["every"]:
             return
         t0 = time.monotonic()
+        now, runs, drv = of or view()
         journal.flush()  # the index does not run ahead of the journal
-        write_index(study, out_dir, [entries[n] for n in sorted(entries)], list(plans.values()))
+        write_index(study, out_dir, [now[n] for n in sorted(now)], runs)
         atomic_write_text(out_dir / RECORD, json.dumps(
-            jsonable(_record(ost, opt, study, entries, driver, final)), indent=1) + "\n")
+            jsonable(_record(ost, opt, study, now, drv, final)), indent=1) + "\n")
         written["at"] = time.monotonic()
         written["every"] = max(1.0, 20.0 * (written["at"] - t0))
 
@@ -568,10 +575,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         nonlocal started
         t_exec = t_last = time.perf_counter()
         c_exec = c_last = time.thread_time()
-        last, arrived = time.monotonic(), 0
+        last = time.monotonic()
         for out in execute(tasks) if tasks else ():
             if out is not None:
-                t_last, c_last, arrived = time.perf_counter(), time.thread_time(), arrived + 1
+                t_last, c_last = time.perf_counter(), time.thread_time()
                 b.outcomes[out["id"]] = out
                 for n, pr in b.runs.items():
                     if pr.id == out["id"]:
@@ -579,9 +586,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                                            out["timings"])
                         progress.update(out["status"] == "ok")
                 tell_ready(b)
-                if b.may_tell and arrived < len(tasks):
-                    index()  # while the batch's other runs go on
-            if time.monotonic() - last > 1.0:
+            if time.monotonic() - last > 1.0 and (drawing is None or not drawing.is_alive()):
                 write_index(study, out_dir, [entries[k] for k in sorted(entries)],
                             list(plans.values()))
                 last = time.monotonic()
@@ -612,10 +617,12 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             journal.flush()  # the trials are in the journal before their runs start
             tasks = register(b, prepare(head))
             if rest:
-                def draw(rest: list[int] = rest) -> tuple:
+                def draw(rest: list[int] = rest, of: tuple = view()) -> tuple:
                     objs = _ask_batch(ost, opt, rest, storage, study_id, Trial)
                     journal.flush()
-                    return objs, prepare(rest)
+                    prepared = prepare(rest)
+                    index(of=of)
+                    return objs, prepared
 
                 drawing = _Draws(draw)
                 executed += run(b, tasks)
