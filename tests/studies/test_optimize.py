@@ -467,3 +467,17 @@ def test_a_fault_in_the_background_draws_stops_the_study_and_a_rerun_resumes_it(
     assert run_study(s, out, workers=1, stream=None).executed == 2  # trials 7 and 8
     assert trials_of(out) == trials_of(tmp_path / "whole")
     assert {k: (out / "runs" / k).stat().st_mtime_ns for k in kept} == kept
+
+
+def test_a_journal_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
+    p = write_study(tmp_path, optimize(f"{K}\nobjectives: {{e_rms: minimize}}\ntrials: 2"))
+    out = tmp_path / "out"
+    out.mkdir()
+    os.mkfifo(out / "optuna.journal")
+    proc = subprocess.run(cli("run", str(p), "--out", str(out)), env=cli_env(),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr  # as for a journal Optuna cannot read
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"taylor-npc run: {out / 'optuna.journal'}: the optimiser's journal is a FIFO "
+        "(named pipe), not a regular file; move it away to start afresh")
+    assert "Traceback" not in proc.stderr

@@ -77,6 +77,7 @@ from typing import IO, Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ..common.files import file_kind, open_regular
 from ..common.records import canonical_json, jsonable
 from .designs import OPTIMIZE, Constraint, parse_constraint, trial_case
 from .errors import StudyDirError
@@ -300,6 +301,10 @@ def _repair_journal(path: Path) -> None:
     if os.path.lexists(lock):
         os.unlink(lock)
     if path.exists():
+        kind = file_kind(os.stat(path).st_mode)
+        if kind is not None:  # reading a FIFO would wait for ever
+            raise StudyDirError(f"{path}: the optimiser's journal is {kind}, not a regular "
+                                "file; move it away to start afresh")
         with open(path, "r+b") as f:
             data = f.read()
             if data and not data.endswith(b"\n"):
@@ -327,7 +332,11 @@ def _journal_backend(path: Path) -> Any:
         def __init__(self) -> None:
             self._path = str(path)
             self._lock = JournalFileSymlinkLock(self._path)
-            data = path.read_bytes() if path.exists() else b""
+            if path.exists():
+                with open_regular(path) as f:
+                    data = f.read()
+            else:
+                data = b""
             # every entry, as written (_repair_journal left whole lines)
             self._lines: list[bytes] = data.split(b"\n")[:-1]
             self._written = len(self._lines)
