@@ -12,8 +12,9 @@ take longer); then, per trial, from ``optimization.json`` ``driver``: the optimi
 overhead, its wall time with no run in flight (the executor waiting for it: the first
 draws of each batch, the last tells, the index) against the median wall time of the
 study's own runs, and the CPU time of its main thread then against the worker
-processes' CPU time per run (``getrusage``; a loaded machine inflates wall times more
-than CPU times); the aim is under 5 %. Also the driver's whole CPU time (with what it
+processes' CPU time per run (``getrusage``, without their start-up: a study of one
+run measures it; a loaded machine inflates wall times more than CPU times); the aim is
+under 5 %. Also the driver's whole CPU time (with what it
 does while runs are in flight: the later draws of a batch, the earlier tells), and
 the workers' time without a run beyond the sweep's (start-up and waiting for the
 runner, an end-to-end check of the overhead). Then the same optimisation on the Python
@@ -107,12 +108,12 @@ def _children_cpu() -> float:
 
 def _run(study, out: Path, workers: int) -> tuple[float, list[float], float]:
     """Wall time, each run's wall time (``total_s``) and the CPU time of the worker
-    processes per run (they end with the study: their start-up is in it)."""
+    processes (they end with the study: their start-up is in it)."""
     t0, c0 = time.perf_counter(), _children_cpu()
     outcome = run_study(study, out, workers=workers, stream=None)
     wall = time.perf_counter() - t0
-    per_run_cpu = (_children_cpu() - c0) / max(1, len(outcome.runs))
-    return wall, [r["timings"].get("total_s", float("nan")) for r in outcome.runs], per_run_cpu
+    return wall, [r["timings"].get("total_s", float("nan")) for r in outcome.runs], \
+        _children_cpu() - c0
 
 
 def _best(out: Path) -> tuple[dict, float]:
@@ -142,13 +143,16 @@ def main() -> int:
         tmp = Path(d)
         tune = _study(tmp, TUNE.format(fmus="native", **fill), "tune")
         sweep = _study(tmp, SWEEP.format(fmus="native", **fill), "sweep")
-        rows: dict[tuple[str, int], list[tuple[float, float, dict]]] = {}
+        one = _study(tmp, SWEEP.format(fmus="native", **{**fill, "n": 1}), "one")
+        rows: dict[tuple[str, int], list[tuple]] = {}
         bests = set()
+        start_cpu = []  # a worker's start-up CPU time (its first run costs it), per repeat
         for rep in range(reps):
+            c_one = _run(one, tmp / f"one-{rep}", 1)[2]
             for workers in (1, 2):
                 for label, s in (("sweep", sweep), ("tuning", tune)):
                     out = tmp / f"{label}-{workers}-{rep}"
-                    wall, per_run, run_cpu = _run(s, out, workers)
+                    wall, per_run, cpu_all = _run(s, out, workers)
                     drv = {}
                     if label == "tuning":
                         drv = json.loads((out / "optimization.json").read_text())["driver"]
@@ -156,7 +160,9 @@ def main() -> int:
                     # the workers' time without a run (start-up, waiting for the runner)
                     idle = (wall * workers - sum(per_run)) / n
                     rows.setdefault((label, workers), []).append(
-                        (wall, med(per_run), drv, run_cpu, idle))
+                        (wall, med(per_run), drv, cpu_all, idle, rep))
+                    if (label, workers) == ("sweep", 1):  # one worker's: S + n r, S + r
+                        start_cpu.append(c_one - (cpu_all - c_one) / (n - 1))
                     print(f"  {label:7s} {workers} worker(s), repeat {rep + 1}: {wall:7.2f} s, "
                           f"{n / wall:6.2f} {'trials' if label == 'tuning' else 'runs'}/s",
                           flush=True)
@@ -174,7 +180,9 @@ def main() -> int:
             per_trial = med(r[2]["overhead_s"] / r[2]["trials"] for r in tr)
             main_cpu = med(r[2]["overhead_cpu_s"] / r[2]["trials"] for r in tr)
             cpu = med(r[2]["cpu_s"] / r[2]["trials"] for r in tr)
-            run_s, run_cpu = med(r[1] for r in tr), med(r[3] for r in tr)
+            run_s = med(r[1] for r in tr)
+            # the workers' CPU time per run, without their start-up
+            run_cpu = med((r[3] - workers * start_cpu[r[5]]) / n for r in tr)
             # a worker's time without a run, per trial, beyond the sweep's per run (TPE
             # goes to small h, whose runs take longer: the wall times compare other runs)
             extra = med(r[4] for r in tr) - med(r[4] for r in rows["sweep", workers])
@@ -183,7 +191,8 @@ def main() -> int:
                   f"{per_trial / run_s * 100:5.1f} %  {run_cpu * 1e3:6.1f} ms {main_cpu * 1e3:6.2f} ms "
                   f"{main_cpu / run_cpu * 100:5.1f} %  {cpu * 1e3:4.2f} ms {extra * 1e3:8.2f} ms")
         print("  (overhead: the driver's time with no run in flight, its main thread's CPU time "
-              "then; driver: all its CPU time; run CPU: the worker processes' per run;\n"
+              "then; driver: all its CPU time; run CPU: the worker processes' per run, "
+              f"without their start-up ({med(start_cpu) * 1e3:.0f} ms each);\n"
               "   idle vs sweep: the workers' time without a run per trial, beyond the sweep's "
               "per run)")
         print("  overhead under 5 % of a run (wall, CPU): " + ", ".join(
