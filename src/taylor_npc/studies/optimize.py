@@ -23,7 +23,8 @@ parameter values (a trial with the values of an archived run reuses that run's f
 it executes on the same executors (local pool, Dask), is archived in ``runs/<id>.mcap``
 (its ``run`` record labels it with the trial number, its ``study`` record carries the
 optimisation) and is a row of ``summary.csv``. The optimiser's state is Optuna's
-journal ``DIR/optuna.journal`` (``optuna-dashboard DIR/optuna.journal`` shows it);
+journal ``DIR/optuna.journal`` (``optuna-dashboard DIR/optuna.journal`` shows it; the
+runner keeps it in memory and appends it once a batch is asked and once it is told);
 ``DIR/optimization.json`` is the derived index the report reads (trials, feasibility,
 the best trial or the Pareto front, parameter importances).
 
@@ -34,9 +35,13 @@ would not continue the random stream of the one that was killed. Here every draw
 reproducible from the journal instead:
 
 * trials are asked ``batch`` at a time, run (in parallel), then told in trial-number
-  order; the next batch is asked only when the whole batch is told;
-* each draw uses a sampler made afresh with a seed derived from (seed, trial number,
-  what it draws: the joint sample, or one parameter), so a suggestion depends only on
+  order; the next batch is asked only when the whole batch is told, and no trial of a
+  batch is told before all of them are asked (the later trials of a batch are drawn
+  in a background thread while its first runs go on, one per worker: the draws are
+  those of the whole batch asked before any run);
+* each draw is made as by a sampler made afresh with a seed derived from (seed, trial
+  number, what it draws: the joint sample, or one parameter): one sampler is kept and
+  its random states are seeded so before each draw. A suggestion then depends only on
   the seed, its trial number and the trials told (and asked) before it; never on
   timing, the number of workers, the executor or the process that asks;
 * on a restart, a trial left ``RUNNING`` is completed from its run file when the run
@@ -62,15 +67,17 @@ import hashlib
 import json
 import math
 import os
+import threading
 import time
 import warnings
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ..common.files import file_kind, open_regular
 from ..common.records import canonical_json, jsonable
 from .designs import OPTIMIZE, Constraint, parse_constraint, trial_case
 from .errors import StudyDirError
@@ -194,30 +201,45 @@ class Optimization:
 
 
 def _replayable_sampler(opt: Optimization) -> Any:
-    """The study's sampler: every draw made by a fresh sampler seeded from (seed, trial
-    number, what is drawn), so that a suggestion is the same in any process."""
+    """The study's sampler: every draw made as by a fresh sampler seeded from (seed, trial
+    number, what is drawn), so that a suggestion is the same in any process.
+
+    One sampler of the study's kind is kept and its random states are seeded before each
+    draw with the seed a fresh one would get: the draws are those of a fresh sampler per
+    draw (all a sampler keeps besides its random states is derived from the trials: the
+    intersection search space, NSGA-II's generations, CMA-ES's state in the trials'
+    attributes), for a fraction of the cost (making a TPE sampler and its two random
+    states took 0.5 ms, about four of them per trial).
+    """
     from optuna.samplers import BaseSampler
 
     class Replayable(BaseSampler):
         def __init__(self) -> None:
-            self._relative: dict[int, Any] = {}
+            self._kept = opt.make_sampler(opt.seed)
+            self._states = _random_states(self._kept)
+            self._seeded: tuple[int, str] | None = None
+            self._joint: Any = self._kept
 
         def _fresh(self, number: int, what: str) -> Any:
             state = np.random.SeedSequence([opt.seed, number, zlib.crc32(what.encode())])
-            return opt.make_sampler(int(state.generate_state(1)[0]))
-
-        def _joint(self, number: int) -> Any:
-            # One instance for the search space and the joint sample of a trial: some
-            # samplers keep what the first computed for the second.
-            if number not in self._relative:
-                self._relative[number] = self._fresh(number, "relative")
-            return self._relative[number]
+            seed = int(state.generate_state(1)[0])
+            self._seeded = (number, what)
+            if self._states is None:  # a sampler with random states of another kind
+                return opt.make_sampler(seed)
+            for rng in self._states:
+                rng.seed(seed)  # = np.random.RandomState(seed), as a fresh sampler's
+            return self._kept
 
         def infer_relative_search_space(self, study, trial):
-            return self._joint(trial.number).infer_relative_search_space(study, trial)
+            self._joint = self._fresh(trial.number, "relative")
+            return self._joint.infer_relative_search_space(study, trial)
 
         def sample_relative(self, study, trial, search_space):
-            return self._joint(trial.number).sample_relative(study, trial, search_space)
+            # The search space and the joint sample of a trial come from one sampler (some
+            # samplers keep what the first computed for the second), seeded once.
+            if self._seeded != (trial.number, "relative"):
+                self._joint = self._fresh(trial.number, "relative")
+            return self._joint.sample_relative(study, trial, search_space)
 
         def sample_independent(self, study, trial, param_name, param_distribution):
             return self._fresh(trial.number, f"param:{param_name}").sample_independent(
@@ -227,7 +249,6 @@ def _replayable_sampler(opt: Optimization) -> Any:
             self._fresh(trial.number, "before").before_trial(study, trial)
 
         def after_trial(self, study, trial, state, values):
-            self._relative.pop(trial.number, None)
             with warnings.catch_warnings():
                 # CMA-ES says it does not use constraints; the docs say so once.
                 warnings.filterwarnings("ignore", message="Constraints have been set")
@@ -237,6 +258,32 @@ def _replayable_sampler(opt: Optimization) -> Any:
             pass  # every draw is seeded from the trial number already
 
     return Replayable()
+
+
+def _random_states(sampler: Any) -> list[np.random.RandomState] | None:
+    """The random states of an Optuna sampler and of the samplers it holds (TPE's and
+    CMA-ES's random sampler for the start-up trials, NSGA-II's crossover's), each once;
+    None when it holds a generator this module cannot seed (then every draw makes a
+    fresh sampler)."""
+    from optuna.samplers._lazy_random_state import LazyRandomState
+
+    found: dict[int, np.random.RandomState] = {}
+    seen: set[int] = set()
+
+    def walk(obj: Any) -> bool:
+        if id(obj) in seen:
+            return True
+        seen.add(id(obj))
+        if isinstance(obj, LazyRandomState):
+            found.setdefault(id(obj.rng), obj.rng)
+            return True
+        if isinstance(obj, (np.random.RandomState, np.random.Generator, np.random.BitGenerator)):
+            return False
+        if not type(obj).__module__.startswith("optuna.") or not hasattr(obj, "__dict__"):
+            return True
+        return all(walk(v) for _, v in sorted(vars(obj).items()))
+
+    return list(found.values()) if walk(sampler) and found else None
 
 
 # --- the journal --------------------------------------------------------------------------
@@ -254,6 +301,10 @@ def _repair_journal(path: Path) -> None:
     if os.path.lexists(lock):
         os.unlink(lock)
     if path.exists():
+        kind = file_kind(os.stat(path).st_mode)
+        if kind is not None:  # reading a FIFO would wait for ever
+            raise StudyDirError(f"{path}: the optimiser's journal is {kind}, not a regular "
+                                "file; move it away to start afresh")
         with open(path, "r+b") as f:
             data = f.read()
             if data and not data.endswith(b"\n"):
@@ -261,27 +312,70 @@ def _repair_journal(path: Path) -> None:
 
 
 def _journal_backend(path: Path) -> Any:
-    """Optuna's journal file, appended without an ``fsync`` per entry.
+    """Optuna's journal file, kept in memory and appended in bursts.
 
-    Optuna flushes each entry to the disk (about 3 ms here, ten entries per trial: half
-    the optimiser's cost per trial). A killed runner loses nothing either way, since a
-    written entry is in the kernel's page cache; only a crash of the machine can lose
-    the last entries, as it can the last run files (``archive.write_run`` does not fsync
-    either), and a rerun then repeats those trials with the same values.
+    Optuna's file backend takes its lock file, opens, writes and ``fsync``s the file for
+    every entry (about ten per trial), and reads the file again after each one; this one
+    reads the file once, keeps every entry as written, and appends the new ones by
+    :meth:`flush` in one write under Optuna's lock (the runner flushes once a batch is
+    asked, once it is told, and when it stops). Entries are written in the order Optuna
+    made them, so the file is always a prefix of what an uninterrupted runner writes: a
+    kill loses at most the entries since the last flush, which a rerun makes again with
+    the same values (a trial whose run file was written is completed from it). Without
+    an ``fsync`` only a crash of the machine loses more, as it can the last run files
+    (``archive.write_run`` does not fsync either).
     """
-    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal import BaseJournalBackend, JournalFileSymlinkLock
     from optuna.storages.journal._file import get_lock_file
 
-    class Backend(JournalFileBackend):
+    class Journal(BaseJournalBackend):
+        def __init__(self) -> None:
+            self._path = str(path)
+            self._lock = JournalFileSymlinkLock(self._path)
+            if path.exists():
+                with open_regular(path) as f:
+                    data = f.read()
+            else:
+                data = b""
+            # every entry, as written (_repair_journal left whole lines)
+            self._lines: list[bytes] = data.split(b"\n")[:-1]
+            self._written = len(self._lines)
+            if not path.exists():
+                path.touch()
+
+        def read_logs(self, log_number_from: int) -> list[dict[str, Any]]:
+            # As Optuna's file backend: an invalid last line is skipped (a write cut
+            # short), an invalid line before another is an error. Each entry is decoded
+            # from its text, so Optuna sees what a reader of the file sees.
+            out = []
+            lines = self._lines[log_number_from:]
+            for i, line in enumerate(lines):
+                try:
+                    out.append(json.loads(line))
+                except json.JSONDecodeError:
+                    if i + 1 < len(lines):
+                        raise
+            return out
+
         def append_logs(self, logs: list[dict[str, Any]]) -> None:
-            text = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
-            with get_lock_file(self._lock), open(self._file_path, "ab") as f:
-                f.write(text.encode("utf-8"))
+            self._lines.extend(json.dumps(log, separators=(",", ":")).encode("utf-8")
+                               for log in logs)
 
-    return Backend(str(path))
+        def flush(self) -> None:
+            """Append the entries made since the last flush to the file."""
+            if self._written == len(self._lines):
+                return
+            text = b"\n".join(self._lines[self._written:]) + b"\n"
+            with get_lock_file(self._lock), open(self._path, "ab") as f:
+                f.write(text)
+            self._written = len(self._lines)
+
+    return Journal()
 
 
-def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, Any, str]:
+def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, Any, Any, str]:
+    """Optuna's study of this optimisation, made when new; (study, storage, journal
+    backend, study name)."""
     import optuna
     from optuna.storages import JournalStorage
 
@@ -290,7 +384,8 @@ def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, An
     _repair_journal(journal)
     name = opt.study_name(study)
     try:
-        storage = JournalStorage(_journal_backend(journal))
+        backend = _journal_backend(journal)
+        storage = JournalStorage(backend)
         ost = optuna.create_study(storage=storage, study_name=name, directions=opt.directions,
                                   sampler=_replayable_sampler(opt), load_if_exists=True)
     except (ValueError, KeyError, TypeError) as exc:
@@ -309,7 +404,8 @@ def _open_study(out_dir: Path, opt: Optimization, study: Study) -> tuple[Any, An
                 ost.enqueue_trial(values, user_attrs={"baseline": bname})
         ost.set_user_attr("taylor_npc", {"study": study.name, "file": study.path.name,
                                          **jsonable(opt.settings())})
-    return ost, storage, name
+    backend.flush()
+    return ost, storage, backend, name
 
 
 # --- the driver ---------------------------------------------------------------------------
@@ -331,7 +427,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     out_dir, runs_dir : Path
     execute : callable
         ``execute(tasks)`` runs the tasks on the runner's executor and yields their
-        outcomes (and None while waiting).
+        outcomes (and None while waiting). Its attribute ``n``, when it has one, is the
+        number of runs it makes at once: the first ``n`` trials of a batch are drawn
+        and started, the batch's others drawn while those run (without it, every
+        batch is drawn whole before its runs).
     make_tasks : callable
         The runner's tasks of planned runs (attachments, provenance).
     metrics_from_file : callable
@@ -354,7 +453,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     study_copy = out_dir / "study.yaml"
     if not study_copy.exists() or study_copy.read_text(encoding="utf-8") != study.text:
         atomic_write_text(study_copy, study.text)
-    ost, storage, name = _open_study(out_dir, opt, study)
+    ost, storage, journal, name = _open_study(out_dir, opt, study)
     study_id = storage.get_study_id_from_name(name)
     if stream is not None:
         others = [s.study_name for s in storage.get_all_studies() if s.study_name != name]
@@ -367,19 +466,22 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     defaults = {k: float(v) for k, v in study.system.parameters().items()}
     identity = study.system.identity()
     finished = scan_finished(runs_dir)
-    record = {"name": name, "storage": JOURNAL, **opt.settings()}
+    # the optimisation, as every trial's run file records it
+    record = canonical_json({"name": name, "storage": JOURNAL, **opt.settings()})
     fmu_cache: dict[tuple, dict[str, Any]] = {}
     plans: dict[int, PlannedRun] = {}  # by trial number
 
-    def planned(number: int, values: Mapping[str, Any]) -> PlannedRun:
+    def planned(number: int, values: Mapping[str, Any], keep: bool = True) -> PlannedRun:
         case = trial_case(opt.parameters, values, study.groups)
         set_values = {**study.parameters, **case.parameters}
         full = {**defaults, **set_values}
         fmus = planned_fmus(study.system, full, fmu_cache)  # the files this run loads
         rid = run_id(identity, {n: f.sha256 for n, f in fmus.items()}, full, study.seed)
-        plans[number] = PlannedRun(rid, full, set_values, {"trial": number, **case.labels},
-                                   study.seed, fmus)
-        return plans[number]
+        pr = PlannedRun(rid, full, set_values, {"trial": number, **case.labels}, study.seed,
+                        fmus)
+        if keep:
+            plans[number] = pr
+        return pr
 
     known: dict[str, Outcome] = {}  # outcomes of the runs seen by this process, by id
     entries: dict[int, dict[str, Any]] = {}
@@ -392,25 +494,117 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
 
     written = {"at": -math.inf, "every": 1.0}
 
-    def index(final: bool = False) -> None:
+    def view() -> tuple[dict[int, dict[str, Any]], list[PlannedRun], dict[str, float]]:
+        """What the index is made of, as it is now."""
+        return dict(entries), list(plans.values()), dict(driver)
+
+    def index(final: bool = False, of: tuple | None = None) -> None:
         # The index can always be rebuilt from the journal and the run files: between
         # batches it is rewritten at most every second, or every 20 times its own
-        # write time (a long optimisation's index takes a while), and at the end.
+        # write time (a long optimisation's index takes a while), and at the end; in a
+        # batch whose later trials are drawn in the background, by the background
+        # thread after them, from the ``view`` of the moment its first runs started.
         if not final and time.monotonic() - written["at"] < written["every"]:
             return
         t0 = time.monotonic()
-        write_index(study, out_dir, [entries[n] for n in sorted(entries)], list(plans.values()))
+        now, runs, drv = of or view()
+        journal.flush()  # the index does not run ahead of the journal
+        write_index(study, out_dir, [now[n] for n in sorted(now)], runs)
         atomic_write_text(out_dir / RECORD, json.dumps(
-            jsonable(_record(ost, opt, study, entries, driver, final)), indent=1) + "\n")
+            jsonable(_record(ost, opt, study, now, drv, final)), indent=1) + "\n")
         written["at"] = time.monotonic()
         written["every"] = max(1.0, 20.0 * (written["at"] - t0))
 
     n_done0 = sum(t.state.is_finished() for t in ost.get_trials(deepcopy=False))
     progress = Progress(max(opt.trials, n_done0), min(n_done0, opt.trials), stream)
     executed = 0
-    driver = {"trials": 0, "overhead_s": 0.0, "execute_s": 0.0,
-              "startup_s": time.perf_counter() - t_open}
-    t_driver = time.perf_counter()
+    # The driver's cost: ``overhead_s`` is its wall time with no run of the batch in
+    # flight (the executor waits for it: the first draws of a batch, the last tells, the
+    # index), ``overhead_cpu_s`` the CPU time of its main thread then (what a loaded
+    # machine does not inflate), ``cpu_s`` the CPU time of all it does, including while
+    # runs are in flight (the later draws of a batch, the earlier tells).
+    driver = {"trials": 0, "overhead_s": 0.0, "overhead_cpu_s": 0.0, "execute_s": 0.0,
+              "execute_cpu_s": 0.0, "cpu_s": 0.0, "startup_s": time.perf_counter() - t_open}
+    # The runs the executor makes at once (the runner's executor says so); 0: unknown.
+    width = int(getattr(execute, "n", 0) or 0)
+    drawing: _Draws | None = None
+    started = False  # whether the executor has run tasks
+
+    def prepare(nums: Sequence[int]) -> tuple[dict[int, PlannedRun], dict[str, Outcome],
+                                              list[RunTask]]:
+        """The planned runs of the trials ``nums`` (asked), by number, the outcomes known
+        of them, and the tasks of the others. Changes nothing of the driver's (it may run
+        beside the executor, in the background)."""
+        new = {t.number: planned(t.number, t.params, keep=False)
+               for t in ost.get_trials(deepcopy=False)
+               if t.number in nums and t.state == TrialState.RUNNING}
+        found: dict[str, Outcome] = {}
+        for pr in new.values():
+            if pr.id in known:  # another trial with the same values
+                found[pr.id] = known[pr.id]
+            elif pr.id in finished:  # finished before a kill, or an earlier study's
+                found[pr.id] = _outcome_of(finished[pr.id], pr, study, runs_dir,
+                                           metrics_from_file)
+        tasks = make_tasks(list({pr.id: pr for pr in new.values() if pr.id not in found}.values()))
+        for task in tasks:
+            task.study_record = {**task.study_record, "optimization": record}
+        return new, found, tasks
+
+    def register(b: _Batch, prepared: tuple[dict[int, PlannedRun], dict[str, Outcome],
+                                            list[RunTask]]) -> list[RunTask]:
+        """Add prepared trials to the batch; the tasks still to execute."""
+        new, found, tasks = prepared
+        b.outcomes.update(found)
+        for n, pr in new.items():
+            plans[n] = pr
+            entries[n] = entry(pr)
+            if pr.id in b.outcomes:
+                progress.update(b.outcomes[pr.id]["status"] == "ok")
+        b.runs.update(new)
+        # without the runs that trials before them in the batch made already
+        return [t for t in tasks if t.run.id not in b.outcomes]
+
+    def tell_ready(b: _Batch) -> None:
+        # In trial order, each trial as soon as its run and those of the trials before it
+        # are done, once every trial of the batch is asked (no draw depends on when a
+        # tell comes).
+        order = sorted(b.runs)
+        while b.may_tell and b.told < len(order) and b.runs[order[b.told]].id in b.outcomes:
+            n = order[b.told]
+            out = b.outcomes[b.runs[n].id]
+            trial = b.objs.get(n) or Trial(
+                ost, storage.get_trial_id_from_study_id_trial_number(study_id, n))
+            entries[n] = entry(b.runs[n], out["status"], out["error"], out["metrics"],
+                               out["timings"])
+            _tell(ost, opt, trial, b.runs[n], out, TrialState)
+            b.told += 1
+
+    def run(b: _Batch, tasks: list[RunTask]) -> int:
+        """Execute the tasks; the number executed."""
+        nonlocal started
+        t_exec = t_last = time.perf_counter()
+        c_exec = c_last = time.thread_time()
+        last = time.monotonic()
+        for out in execute(tasks) if tasks else ():
+            if out is not None:
+                t_last, c_last = time.perf_counter(), time.thread_time()
+                b.outcomes[out["id"]] = out
+                for n, pr in b.runs.items():
+                    if pr.id == out["id"]:
+                        entries[n] = entry(pr, out["status"], out["error"], out["metrics"],
+                                           out["timings"])
+                        progress.update(out["status"] == "ok")
+                tell_ready(b)
+            if time.monotonic() - last > 1.0 and (drawing is None or not drawing.is_alive()):
+                write_index(study, out_dir, [entries[k] for k in sorted(entries)],
+                            list(plans.values()))
+                last = time.monotonic()
+        driver["execute_s"] += t_last - t_exec
+        driver["execute_cpu_s"] += c_last - c_exec
+        started = started or bool(tasks)
+        return len(tasks)
+
+    t_driver, cpu_driver, main_driver = time.perf_counter(), time.process_time(), time.thread_time()
     clean = False
     try:
         while True:
@@ -421,57 +615,47 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                 break
             lo = (min(running) if running else n_done) // opt.batch * opt.batch
             numbers = [n for n in range(lo, lo + opt.batch) if n < opt.trials or n in running]
-            objs = _ask_batch(ost, opt, numbers, storage, study_id, Trial)
-            batch = {t.number: t for t in ost.get_trials(deepcopy=False) if t.number in numbers}
-            runs = {n: planned(n, t.params) for n, t in batch.items()
-                    if t.state == TrialState.RUNNING}
-            outcomes: dict[str, Outcome] = {}
-            for n, pr in runs.items():
-                if pr.id in known:  # another trial with the same values
-                    outcomes[pr.id] = known[pr.id]
-                elif pr.id in finished:  # finished before a kill, or an earlier study's
-                    outcomes[pr.id] = _outcome_of(finished[pr.id], pr, study, runs_dir,
-                                                  metrics_from_file)
-            todo = list({pr.id: pr for pr in runs.values() if pr.id not in outcomes}.values())
-            for n, pr in runs.items():
-                if pr.id in outcomes:
-                    progress.update(outcomes[pr.id]["status"] == "ok")
-            for n, pr in runs.items():
-                entries[n] = entry(pr)
-            tasks = make_tasks(todo)
-            for task in tasks:
-                task.study_record = {**task.study_record, "optimization": canonical_json(record)}
-            t_exec = time.perf_counter()
-            if tasks:
-                last = time.monotonic()
-                for out in execute(tasks):
-                    if out is not None:
-                        outcomes[out["id"]] = out
-                        for n, pr in runs.items():
-                            if pr.id == out["id"]:
-                                entries[n] = entry(pr, out["status"], out["error"],
-                                                   out["metrics"], out["timings"])
-                                progress.update(out["status"] == "ok")
-                    if time.monotonic() - last > 1.0:
-                        write_index(study, out_dir, [entries[k] for k in sorted(entries)],
-                                    list(plans.values()))
-                        last = time.monotonic()
-                executed += len(tasks)
-            driver["execute_s"] += time.perf_counter() - t_exec
-            known.update(outcomes)
-            for n in sorted(runs):
-                out = outcomes[runs[n].id]
-                trial = objs.get(n) or Trial(ost, storage.get_trial_id_from_study_id_trial_number(
-                    study_id, n))
-                entries[n] = entry(runs[n], out["status"], out["error"], out["metrics"],
-                                   out["timings"])
-                _tell(ost, opt, trial, runs[n], out, TrialState)
-            driver["trials"] += len(runs)
+            # The first trials of a batch, one per worker, are drawn and started; the
+            # others are drawn while those run. Not before the executor has run a batch
+            # (its worker processes start then, and are forked only when the runner has
+            # no other thread; one that replaces a crashed worker runs nothing of
+            # Optuna's), nor in a batch resumed after a kill (serially, as it was).
+            k = min(width, len(numbers)) if started and width and not running else len(numbers)
+            head, rest = numbers[:k], numbers[k:]
+            b = _Batch(_ask_batch(ost, opt, head, storage, study_id, Trial), may_tell=not rest)
+            journal.flush()  # the trials are in the journal before their runs start
+            tasks = register(b, prepare(head))
+            if rest:
+                def draw(rest: list[int] = rest, of: tuple = view()) -> tuple:
+                    objs = _ask_batch(ost, opt, rest, storage, study_id, Trial)
+                    journal.flush()
+                    prepared = prepare(rest)
+                    index(of=of)
+                    return objs, prepared
+
+                drawing = _Draws(draw)
+                executed += run(b, tasks)
+                objs, prepared = drawing.join()  # (joined below on an interrupt or a fault)
+                drawing = None
+                b.objs.update(objs)
+                b.may_tell = True
+                tasks = register(b, prepared)
+            executed += run(b, tasks)
+            known.update(b.outcomes)
+            tell_ready(b)
+            assert b.told == len(b.runs)
+            # (the tells go to the file with the next batch's first asks, or the index)
+            driver["trials"] += len(b.runs)
             index()
         clean = True
     finally:
+        if drawing is not None:  # an interrupt or a fault while the draws went on
+            drawing.join(raise_error=False)
         driver["overhead_s"] = time.perf_counter() - t_driver - driver["execute_s"]
+        driver["overhead_cpu_s"] = time.thread_time() - main_driver - driver["execute_cpu_s"]
+        driver["cpu_s"] = time.process_time() - cpu_driver
         try:
+            journal.flush()  # what was asked and told before a fault or an interrupt
             index(final=clean)
         except OSError:
             if clean:
@@ -483,6 +667,50 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                      f"{out_dir} (raise optimize.trials to continue the optimisation)\n")
     return StudyOutcome([entries[n] for n in sorted(entries)], executed,
                         time.monotonic() - t_start, out_dir)
+
+
+@dataclass
+class _Batch:
+    """A batch of trials on its way: the Trial objects asked here, the planned runs by
+    trial number, the outcomes by run id, how many are told, and whether they may be."""
+
+    objs: dict[int, Any]
+    may_tell: bool
+    runs: dict[int, PlannedRun] = field(default_factory=dict)
+    outcomes: dict[str, Outcome] = field(default_factory=dict)
+    told: int = 0
+
+
+#: How long the background draws let the driver hand the batch's first runs over.
+_HAND_OFF_S = 0.002
+
+
+class _Draws(threading.Thread):
+    """The draws of a batch's later trials (and their tasks), made in the background
+    while its first runs go on; the driver touches nothing of Optuna's until
+    :meth:`join` returned."""
+
+    def __init__(self, draw: Callable[[], Any]) -> None:
+        super().__init__(name="taylor-npc-draws", daemon=True)
+        self._draw, self._error, self._result = draw, None, None
+        self.start()
+
+    def run(self) -> None:
+        # The batch's first runs are handed to the workers first: the interpreter passes
+        # its lock to a waiting thread only every sys.getswitchinterval() (5 ms), so
+        # draws begun at once would hold the hand-off back by up to that much.
+        time.sleep(_HAND_OFF_S)
+        try:
+            self._result = self._draw()
+        except BaseException as exc:  # noqa: BLE001 - raised again by join
+            self._error = exc
+
+    def join(self, timeout: float | None = None, raise_error: bool = True) -> Any:
+        """Wait for the draws; what the draw returned (its error raised again)."""
+        super().join(timeout)
+        if raise_error and self._error is not None:
+            raise self._error
+        return self._result
 
 
 def _ask_batch(ost: Any, opt: Optimization, numbers: Sequence[int], storage: Any,
