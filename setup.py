@@ -10,7 +10,9 @@ The master's compiled stepping loop, ``src/taylor_npc/cosim/kernel.c``, is built
 extension ``taylor_npc.cosim._kernel``: a plain C library (no Python API) that
 ``taylor_npc.cosim.kernel`` loads with ctypes. It is optional: without a C compiler the
 package installs and the master runs its Python loop, saying so once
-(docs/performance.md, "Master engines"). Everything else is in pyproject.toml.
+(docs/performance.md, "Master engines"). The same holds for
+``src/taylor_npc/archive/messages.c``, ``taylor_npc.archive._messages``: a run file's
+records assembled in C, else in Python. Everything else is in pyproject.toml.
 """
 from pathlib import Path
 
@@ -34,8 +36,18 @@ KERNEL = Extension(
     optional=True,
 )
 
+#: The run file's message records assembled in C (``src/taylor_npc/archive/messages.c``,
+#: loaded with ctypes by ``taylor_npc.archive.messages``); optional like the kernel:
+#: without it the same bytes are assembled in Python, more slowly.
+MESSAGES = Extension(
+    "taylor_npc.archive._messages",
+    sources=["src/taylor_npc/archive/messages.c"],
+    extra_compile_args=["-std=c99", "-O2", "-Wall", "-Wextra"],
+    optional=True,
+)
+
 setup(
-    ext_modules=[KERNEL],
+    ext_modules=[KERNEL, MESSAGES],
     packages=[*find_packages("src"), *ADAPTERS],
     package_dir={"": "src", **ADAPTERS},
     package_data={name: ["*.py", "**/*.py", "**/*.c", "**/*.h"] for name in ADAPTERS},

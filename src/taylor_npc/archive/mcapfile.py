@@ -22,13 +22,14 @@ import struct
 import zlib
 from itertools import chain
 from operator import itemgetter
+from dataclasses import dataclass
 from typing import BinaryIO, Mapping, Sequence
 
 import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema,
+from mcap.records import (Channel, ChunkIndex, Footer, Header, Schema,
                           Statistics, SummaryOffset)
 
 __all__ = ["write_mcap"]
@@ -56,16 +57,6 @@ def _map(d: Mapping[str, str]) -> bytes:
     return struct.pack("<I", len(body)) + body
 
 
-class _Packed:
-    """A record already serialised, written as is (its index entry needs the offset)."""
-
-    def __init__(self, data: bytes) -> None:
-        self.data = data
-
-    def write(self, out: RecordBuilder) -> None:
-        out.write(self.data)
-
-
 _ATTACHMENTS: dict[tuple[str, str, bytes], bytes] = {}
 
 
@@ -89,8 +80,95 @@ def _message_index(channel_id: int, log_times: np.ndarray, offsets: np.ndarray) 
             + body)
 
 
+@dataclass
+class MessageRecords:
+    """Message records serialised back to back: ``blob`` holds each record (its header
+    and data), record ``i`` ending at ``ends[i]``; made by :func:`message_records` or
+    by :func:`taylor_npc.archive.messages.json_messages`."""
+
+    blob: bytes | bytearray
+    ends: np.ndarray
+
+
+def message_records(log_times: np.ndarray, data: Sequence[bytes], channel: int = 1
+                    ) -> MessageRecords:
+    """The Message records of ``data`` on ``channel``: log and publish time
+    ``log_times``, sequence the index. The headers are one numpy array, interleaved
+    with the data by C-level iterators."""
+    n = len(data)
+    lengths = np.fromiter(map(len, data), dtype=np.uint64, count=n)
+    heads = np.empty(n, _MESSAGE)
+    heads["opcode"] = Opcode.MESSAGE
+    heads["length"] = lengths + 22
+    heads["channel"] = channel
+    heads["sequence"] = np.arange(n, dtype=np.uint32)
+    heads["log_time"] = heads["publish_time"] = np.asarray(log_times, dtype=np.uint64)
+    head_bytes = map(itemgetter(0), struct.iter_unpack("31s", heads.tobytes()))
+    return MessageRecords(b"".join(chain.from_iterable(zip(head_bytes, data))),
+                          np.cumsum(lengths + 31))
+
+
+class _Fixed:
+    """What every file of one channel layout starts with, and its summary's schema and
+    channel groups: the same bytes for every run of a study, serialised once."""
+
+    def __init__(self, schema: tuple[str, str, bytes] | None, topic: str, encoding: str,
+                 library: str) -> None:
+        head = RecordBuilder()
+        head.write(MAGIC)
+        Header(profile="", library=library).write(head)
+        self.head = head.end()
+        self.first = self.schemas = self.channels = b""
+        if schema is not None:
+            sch = Schema(id=1, name=schema[0], encoding=schema[1], data=schema[2])
+            chan = Channel(id=1, schema_id=1, topic=topic, message_encoding=encoding,
+                           metadata={})
+            parts = []
+            for record in (sch, chan):
+                out = RecordBuilder()
+                record.write(out)
+                parts.append(out.end())
+            self.schemas, self.channels = parts
+            self.first = self.schemas + self.channels  # at the start of the first chunk
+
+
+_FIXED: dict[tuple, _Fixed] = {}
+_METADATA: dict[tuple, bytes] = {}
+
+
+def _fixed(schema: tuple[str, str, bytes] | None, topic: str, encoding: str,
+           library: str) -> _Fixed:
+    key = (schema, topic, encoding, library)
+    found = _FIXED.get(key)
+    if found is None:
+        if len(_FIXED) > 64:
+            _FIXED.clear()
+        found = _FIXED[key] = _Fixed(schema, topic, encoding, library)
+    return found
+
+
+def _metadata(name: str, rec: Mapping[str, str]) -> bytes:
+    """A Metadata record; cached per process by content (a study's record and its
+    provenance are the same for each of its runs, only the ``run`` record is new)."""
+    key = (name, tuple(rec.items()))
+    found = _METADATA.get(key)
+    if found is None:
+        if len(_METADATA) > 256:
+            _METADATA.clear()
+        found = _METADATA[key] = _record(Opcode.METADATA, _string(name) + _map(rec))
+    return found
+
+
+#: the DataEnd record; its data section CRC 0 (not computed), as mcap's Writer writes it
+_DATA_END = _record(Opcode.DATA_END, struct.pack("<I", 0))
+
+
+def _u64(*values: int) -> bytes:
+    return struct.pack(f"<{len(values)}Q", *values)
+
+
 def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, encoding: str,
-               log_times: np.ndarray, data: Sequence[bytes],
+               log_times: np.ndarray, data: Sequence[bytes] | MessageRecords,
                metadata: Mapping[str, Mapping[str, str]],
                attachments: Mapping[str, tuple[str, bytes]], library: str) -> None:
     """Write a complete MCAP file of one channel to ``f``.
@@ -105,39 +183,28 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
         The channel (id 1) and its message encoding.
     log_times : ndarray of uint64
         Each message's log time, also its publish time; its sequence is its index.
-    data : sequence of bytes
-        The messages, in order.
+    data : sequence of bytes, or MessageRecords
+        The messages, in order, or their records already serialised (channel 1, the
+        times ``log_times``, see :func:`message_records`).
     metadata : mapping of name to mapping of str to str
     attachments : mapping of name to (media type, bytes)
     library : str
         The header's library field.
     """
-    out = RecordBuilder()
-    out.write(MAGIC)
-    Header(profile="", library=library).write(out)
+    fixed = _fixed(schema, topic, encoding, library)
+    parts: list = [fixed.head]
+    pos = len(fixed.head)
     chunk_indexes: list[ChunkIndex] = []
-    n = len(data) if schema is not None else 0
-    channels = []
-    if schema is not None:
-        sch = Schema(id=1, name=schema[0], encoding=schema[1], data=schema[2])
-        chan = Channel(id=1, schema_id=1, topic=topic, message_encoding=encoding, metadata={})
-        channels = [(sch, chan)]
     log_times = np.asarray(log_times, dtype=np.uint64)
+    if schema is None:
+        n = 0
+    else:
+        n = len(data.ends) if isinstance(data, MessageRecords) else len(data)
     if n:
-        lengths = np.fromiter(map(len, data), dtype=np.uint64, count=n)
-        heads = np.empty(n, _MESSAGE)
-        heads["opcode"] = Opcode.MESSAGE
-        heads["length"] = lengths + 22
-        heads["channel"] = 1
-        heads["sequence"] = np.arange(n, dtype=np.uint32)
-        heads["log_time"] = heads["publish_time"] = log_times
-        sizes = lengths + 31
-        ends = np.cumsum(sizes)
+        recs = data if isinstance(data, MessageRecords) else message_records(log_times, data)
+        ends, blob = recs.ends, memoryview(recs.blob)
         # chunk boundaries: a chunk closes once it holds more than CHUNK_SIZE bytes
-        prefix = RecordBuilder()
-        for record in channels[0]:
-            record.write(prefix)
-        first = prefix.end()
+        first = fixed.first
         bounds, start = [], 0
         while start < n:
             base = int(ends[start - 1]) if start else 0
@@ -148,61 +215,70 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
         compressor = zstandard.ZstdCompressor(level=1)  # JSON numbers: 3x faster than level 3, no larger
         for i, (a, b) in enumerate(bounds):
             lead = first if i == 0 else b""
-            head_bytes = map(itemgetter(0), struct.iter_unpack("31s", heads[a:b].tobytes()))
-            records = lead + b"".join(chain.from_iterable(zip(head_bytes, data[a:b])))
             base = int(ends[a - 1]) if a else 0
+            records = lead + blob[base:int(ends[b - 1])]
             offsets = len(lead) + np.concatenate(([0], ends[a:b - 1] - base)).astype(np.uint64)
             compressed = compressor.compress(records)
-            chunk = Chunk(compression="zstd", data=compressed,
-                          message_start_time=int(log_times[a:b].min()),
-                          message_end_time=int(log_times[a:b].max()),
-                          uncompressed_crc=zlib.crc32(records), uncompressed_size=len(records))
-            chunk_start = out.count
-            chunk.write(out)
-            chunk_length = out.count - chunk_start
-            index_start = out.count
-            out.write(_message_index(1, log_times[a:b], offsets))
+            t_start, t_end = int(log_times[a:b].min()), int(log_times[a:b].max())
+            # a Chunk record as mcap's Chunk.write lays it out
+            chunk = (_u64(t_start, t_end, len(records))
+                     + struct.pack("<I", zlib.crc32(records)) + _string("zstd")
+                     + _u64(len(compressed)))
+            chunk_start = pos
+            parts += [struct.pack("<BQ", Opcode.CHUNK, len(chunk) + len(compressed)), chunk,
+                      compressed]
+            pos += 9 + len(chunk) + len(compressed)
+            index = _message_index(1, log_times[a:b], offsets)
+            parts.append(index)
             chunk_indexes.append(ChunkIndex(
-                message_start_time=chunk.message_start_time,
-                message_end_time=chunk.message_end_time, chunk_start_offset=chunk_start,
-                chunk_length=chunk_length, message_index_offsets={1: index_start},
-                message_index_length=out.count - index_start, compression="zstd",
-                compressed_size=len(compressed), uncompressed_size=len(records)))
+                message_start_time=t_start, message_end_time=t_end,
+                chunk_start_offset=chunk_start, chunk_length=pos - chunk_start,
+                message_index_offsets={1: pos}, message_index_length=len(index),
+                compression="zstd", compressed_size=len(compressed),
+                uncompressed_size=len(records)))
+            pos += len(index)
     metadata_indexes = []
     for name, rec in metadata.items():
-        start = out.count
-        out.write(_record(Opcode.METADATA, _string(name) + _map(rec)))
-        metadata_indexes.append(_Packed(_record(
-            Opcode.METADATA_INDEX, struct.pack("<QQ", start, out.count - start) + _string(name))))
+        record = _metadata(name, rec)
+        parts.append(record)
+        metadata_indexes.append(_record(Opcode.METADATA_INDEX,
+                                        _u64(pos, len(record)) + _string(name)))
+        pos += len(record)
     attachment_indexes = []
-    for name, (media_type, blob) in attachments.items():
-        start = out.count
-        out.write(_attachment(name, media_type, bytes(blob)))
-        attachment_indexes.append(_Packed(_record(
-            Opcode.ATTACHMENT_INDEX, struct.pack("<QQQQQ", start, out.count - start, 0, 0, len(blob))
-            + _string(name) + _string(media_type))))
-    DataEnd(data_section_crc=0).write(out)
+    for name, (media_type, blob_) in attachments.items():
+        record = _attachment(name, media_type, bytes(blob_))
+        parts.append(record)
+        attachment_indexes.append(_record(
+            Opcode.ATTACHMENT_INDEX, _u64(pos, len(record), 0, 0, len(blob_))
+            + _string(name) + _string(media_type)))
+        pos += len(record)
+    parts.append(_DATA_END)
+    pos += len(_DATA_END)
 
-    summary_start = out.count
+    summary_start = pos
     summary = RecordBuilder()
     groups = []
 
     def group(opcode: Opcode, records: list) -> None:
         start = summary.count
         for r in records:
-            r.write(summary)
+            if isinstance(r, bytes):
+                summary.write(r)
+            else:
+                r.write(summary)
         groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
                                     group_length=summary.count - start))
 
     stats = Statistics(
-        message_count=n, schema_count=len(channels), channel_count=len(channels),
+        message_count=n, schema_count=int(schema is not None),
+        channel_count=int(schema is not None),
         attachment_count=len(attachments), metadata_count=len(metadata),
         chunk_count=len(chunk_indexes),
         message_start_time=int(log_times.min()) if n else 0,
         message_end_time=int(log_times.max()) if n else 0,
         channel_message_counts={1: n} if n else {})
-    group(Opcode.SCHEMA, [c[0] for c in channels])
-    group(Opcode.CHANNEL, [c[1] for c in channels])
+    group(Opcode.SCHEMA, [fixed.schemas] if fixed.schemas else [])
+    group(Opcode.CHANNEL, [fixed.channels] if fixed.channels else [])
     group(Opcode.STATISTICS, [stats])
     group(Opcode.CHUNK_INDEX, chunk_indexes)
     group(Opcode.ATTACHMENT_INDEX, attachment_indexes)
@@ -214,8 +290,9 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
     crc = zlib.crc32(summary_data)
     crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, offsets_start),
                      crc)
-    out.write(summary_data)
+    tail = RecordBuilder()
     Footer(summary_start=summary_start, summary_offset_start=offsets_start,
-           summary_crc=crc).write(out)
-    out.write(MAGIC)
-    f.write(out.end())
+           summary_crc=crc).write(tail)
+    tail.write(MAGIC)
+    parts += [summary_data, tail.end()]
+    f.write(b"".join(parts))

@@ -46,7 +46,8 @@ from mcap.reader import make_reader
 
 from ..common.files import open_regular, read_regular
 from ..common.records import RunResult, unjson_float
-from .mcapfile import write_mcap
+from .mcapfile import MessageRecords, write_mcap
+from .messages import json_messages
 
 __all__ = [
     "ArchivedRun",
@@ -227,13 +228,13 @@ def write_run(
     return time.perf_counter() - t_start
 
 
-def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, list[bytes]]:
-    """The schema, log times and JSON messages of a run's samples.
+def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, MessageRecords]:
+    """The schema, log times and Message records of a run's samples.
 
     Every value is formatted by orjson in one call over the matrix of all signals
     (shortest round-trip repr of each double, so exact; ``null`` for NaN and +-inf),
-    and every message by one ``%`` of the template repeated once per sample, with a
-    newline (which JSON text never holds unescaped) to split them apart again.
+    and the messages are that text with the JSON between the values (the fragments of
+    the signals' layout) put in, by :func:`taylor_npc.archive.messages.json_messages`.
     """
     ns = np.round(result.t * 1e9).astype(np.int64)
     if (ns < 0).any():
@@ -247,38 +248,43 @@ def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, lis
         if len(_TEMPLATES) > 64:
             _TEMPLATES.clear()
         cached = _TEMPLATES[shape] = _template(blocks)
-    schema, template = cached
+    schema, fragments = cached
     columns = [result.t.reshape(n, 1)]
     for fields in blocks.values():
         columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
     flat = np.ascontiguousarray(np.hstack(columns), dtype=np.float64).ravel()  # row by row
-    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
-    messages = ((template * n) % tuple(values)).split(b"\n")[:n]
-    return schema, ns.astype(np.uint64), messages
+    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)
+    times = ns.astype(np.uint64)
+    return schema, times, json_messages(values, n, fragments, times)
 
 
-#: (schema record, message template) by the layout of the signals (names and widths):
+#: (schema record, message fragments) by the layout of the signals (names and widths):
 #: every run of a study has the same
-_TEMPLATES: dict[tuple, tuple[tuple[str, str, bytes], bytes]] = {}
+_TEMPLATES: dict[tuple, tuple[tuple[str, str, bytes], list[bytes]]] = {}
+
+
+#: where a value goes in a message's text: json.dumps writes a NUL in a name as \u0000
+_VALUE = "\0"
 
 
 def _template(blocks: Mapping[str | None, Mapping[str, np.ndarray]]
-              ) -> tuple[tuple[str, str, bytes], bytes]:
-    """The schema record and the ``%`` template of one message (see :func:`_signals`)."""
+              ) -> tuple[tuple[str, str, bytes], list[bytes]]:
+    """The schema record and the fragments of one message: the JSON before each value
+    and, last, after the last one (see :func:`_signals`)."""
     schema = _signals_schema(blocks)
 
-    def key(name: str) -> bytes:  # a '%' in a name must not read as a format
-        return json.dumps(name).encode().replace(b"%", b"%%") + b":"
+    def key(name: str) -> str:
+        return json.dumps(name) + ":"
 
-    def slot(a: np.ndarray) -> bytes:
-        return b"%b" if a.ndim == 1 else b"[" + b",".join([b"%b"] * a.shape[1]) + b"]"
+    def slot(a: np.ndarray) -> str:
+        return _VALUE if a.ndim == 1 else "[" + ",".join([_VALUE] * a.shape[1]) + "]"
 
-    parts = [b'"t":%b']
+    parts = ['"t":' + _VALUE]
     for block, fields in blocks.items():
         inner = [key(f) + slot(a) for f, a in fields.items()]
-        parts += inner if block is None else [key(block) + b"{" + b",".join(inner) + b"}"]
-    return ((schema["title"], "jsonschema", json.dumps(schema).encode()),
-            b"{" + b",".join(parts) + b"}\n")
+        parts += inner if block is None else [key(block) + "{" + ",".join(inner) + "}"]
+    fragments = [x.encode() for x in ("{" + ",".join(parts) + "}").split(_VALUE)]
+    return (schema["title"], "jsonschema", json.dumps(schema).encode()), fragments
 
 
 @dataclass
