@@ -32,7 +32,7 @@ from .plan import PlannedRun
 from .schema import Study
 
 __all__ = ["RUNS_SUBDIR", "MANIFEST", "SUMMARY", "StudyOutcome", "atomic_write_text",
-           "summary_columns", "write_index", "entry", "scan_finished", "previous_timings",
+           "summary_columns", "RunIndex", "write_index", "entry", "scan_finished", "previous_timings",
            "wall_s"]
 
 RUNS_SUBDIR = "runs"
@@ -83,42 +83,124 @@ def summary_columns(study: Study, runs: list[dict[str, Any]]) -> tuple[list[str]
     return keys, list(study.metrics)
 
 
+class RunIndex:
+    """``manifest.json`` and ``summary.csv`` of one study, written again and again as its
+    runs finish, each time from the text of the entries that did not change since.
+
+    A runner rewrites the index while the runs go on, on a core its workers need: the
+    manifest of a 1000-run study took 130 ms to write with the json module's indented
+    encoder (pure Python), every run's entry encoded again each time. Here each entry
+    is one line of the ``runs`` list, encoded by the C encoder (the same numbers and
+    escapes), and again only after :meth:`update` changed it; the parts of the manifest
+    that hold for the whole study (its hash, the system's identity, the FMU files) are
+    made once.
+
+    Parameters
+    ----------
+    study : Study
+    out_dir : Path
+    plan : list of PlannedRun
+        Gives the FMU files the runs load (the manifest's ``fmus``).
+    """
+
+    def __init__(self, study: Study, out_dir: Path, plan: list[PlannedRun]) -> None:
+        self.study, self.out_dir = study, out_dir
+        files = {f.path: f.sha256 for r in plan for f in r.fmus.values()}
+        self._head = {
+            "study": study.name,
+            "description": study.description,
+            "study_file": str(study.path),
+            "study_sha256": hashlib.sha256(study.text.encode()).hexdigest(),
+            "system": study.system.identity(),
+            "fmus": dict(sorted(files.items())),
+            "metrics": study.metrics,
+        }
+        self._lines: dict[str, str] = {}  # run id -> its line of the manifest
+        self._rows: dict[str, str] = {}  # run id -> its row of summary.csv
+        self._columns: tuple | None = None  # the columns the rows were made for
+        self._synced = False  # the manifest on disk is this index's (written or found so)
+        self._stale = True  # an entry changed since
+
+    def update(self, entry: dict[str, Any], **fields: Any) -> None:
+        """Change a run's entry (``status``, ``metrics``, ...): only through here, so that
+        its line and row are made again."""
+        entry.update(fields)
+        self._stale = True
+        self._lines.pop(entry["id"], None)
+        self._rows.pop(entry["id"], None)
+
+    def write(self, runs: list[dict[str, Any]]) -> None:
+        """Write both files for the entries ``runs`` (in design order).
+
+        A manifest that would differ from the one on disk only in its time stamp
+        ``updated`` is not rewritten, so ``updated`` is when the index last changed and
+        a rerun with nothing to do leaves both files byte-identical. The first write
+        compares the two as read back from their JSON (a rerun's entries hold the same
+        values, their keys perhaps in another order); the next ones write when an
+        entry changed.
+        """
+        if self._synced and not self._stale:
+            return
+        head = {**self._head,
+                "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "counts": {s: sum(r["status"] == s for r in runs)
+                           for s in ("ok", "failed", "pending")}}
+        text = json.dumps(jsonable(head), indent=1, allow_nan=False)
+        lines = [self._line(r) for r in runs]
+        text = (text[:-2] + ',\n "runs": '
+                + ("[\n  " + ",\n  ".join(lines) + "\n ]" if lines else "[]") + "\n}\n")
+        path = self.out_dir / MANIFEST
+        if self._synced or _changed(path, text):
+            atomic_write_text(path, text)
+        self._synced, self._stale = True, False
+        summary = self._summary(runs)
+        if _read(self.out_dir / SUMMARY) != summary:
+            atomic_write_text(self.out_dir / SUMMARY, summary)
+
+    def _line(self, r: dict[str, Any]) -> str:
+        line = self._lines.get(r["id"])
+        if line is None:
+            try:  # most entries hold only what JSON holds as it is
+                line = json.dumps(r, allow_nan=False)
+            except (ValueError, TypeError):  # a NaN metric, a numpy integer: as jsonable says
+                line = json.dumps(jsonable(r), allow_nan=False)
+            self._lines[r["id"]] = line
+        return line
+
+    def _summary(self, runs: list[dict[str, Any]]) -> str:
+        keys, metric_names = summary_columns(self.study, runs)
+        if self._columns != (tuple(keys), tuple(metric_names)):
+            self._columns, self._rows = (tuple(keys), tuple(metric_names)), {}
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["run_id", "status"] + keys + ["seed"] + metric_names
+                   + ["wall_s", "error", "file"])
+        rows = [buf.getvalue()]
+        for r in runs:
+            row = self._rows.get(r["id"])
+            if row is None:
+                buf.seek(0)
+                buf.truncate()
+                vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
+                mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
+                w.writerow([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]]
+                           + mets + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
+                row = self._rows[r["id"]] = buf.getvalue()
+            rows.append(row)
+        return "".join(rows)
+
+
 def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]],
                 plan: list[PlannedRun]) -> None:
-    """Write ``manifest.json`` and ``summary.csv`` for the given run entries.
+    """Write ``manifest.json`` and ``summary.csv`` for the given run entries, once
+    (:class:`RunIndex` for an index written again as the runs finish).
 
     ``plan`` gives the FMU files the runs load (the manifest's ``fmus``). A manifest
     that would differ from the one on disk only in its time stamp ``updated`` is not
     rewritten, so ``updated`` is when the index last changed and a rerun with nothing to
     do leaves both files byte-identical.
     """
-    files = {f.path: f.sha256 for r in plan for f in r.fmus.values()}
-    manifest = {
-        "study": study.name,
-        "description": study.description,
-        "study_file": str(study.path),
-        "study_sha256": hashlib.sha256(study.text.encode()).hexdigest(),
-        "system": study.system.identity(),
-        "fmus": dict(sorted(files.items())),
-        "metrics": study.metrics,
-        "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "counts": {s: sum(r["status"] == s for r in runs) for s in ("ok", "failed", "pending")},
-        "runs": runs,
-    }
-    text = json.dumps(jsonable(manifest), indent=1, allow_nan=False) + "\n"
-    if _changed(out_dir / MANIFEST, text):
-        atomic_write_text(out_dir / MANIFEST, text)
-    keys, metric_names = summary_columns(study, runs)
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["run_id", "status"] + keys + ["seed"] + metric_names + ["wall_s", "error", "file"])
-    for r in runs:
-        vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
-        mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
-        w.writerow([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]] + mets
-                   + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
-    if _read(out_dir / SUMMARY) != buf.getvalue():
-        atomic_write_text(out_dir / SUMMARY, buf.getvalue())
+    RunIndex(study, out_dir, plan).write(runs)
 
 
 def wall_s(timings: Mapping[str, float]) -> Any:
@@ -136,11 +218,8 @@ def _read(path: Path) -> str | None:
 
 
 def _changed(path: Path, text: str) -> bool:
-    """False when ``path`` holds the manifest of ``text`` but for its time stamp.
-
-    Both are compared as read back from their JSON (the text about to be written is
-    decoded again rather than the manifest made JSON-able a second time: a large
-    study's index is rewritten while it runs, on a core its workers need)."""
+    """False when ``path`` holds the manifest of ``text`` but for its time stamp (both
+    as read back from their JSON)."""
     old = _read(path)
     if old is None:
         return True

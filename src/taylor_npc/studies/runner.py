@@ -36,8 +36,8 @@ from ..fmi.description import fmu_model_description
 from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
 from .execute import RunTask, execute_run, failed_metrics
-from .index import (RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, previous_timings,
-                    scan_finished, write_index)
+from .index import (RUNS_SUBDIR, RunIndex, StudyOutcome, atomic_write_text, entry,
+                    previous_timings, scan_finished)
 from .local_executor import LocalPool, run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
@@ -230,7 +230,8 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                                    metrics, _kept_timings(rec.get("timings") or {},
                                                           before.get(r.id, {})))
     ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
-    write_index(study, out_dir, ordered(), plan)
+    index = RunIndex(study, out_dir, plan)
+    index.write(ordered())
 
     tasks = _make_tasks(study, todo, runs_dir)
     progress = Progress(len(plan), len(plan) - len(todo), stream)
@@ -244,13 +245,12 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
         try:
             for out in it:
                 if out is not None:
-                    e = entries[out["id"]]
-                    e.update(status=out["status"], error=out["error"], metrics=out["metrics"],
-                             timings=out["timings"])
+                    index.update(entries[out["id"]], status=out["status"], error=out["error"],
+                                 metrics=out["metrics"], timings=out["timings"])
                     progress.update(out["status"] == "ok")
                 if time.monotonic() - last_index > index_every:  # heartbeats come every 2 s
                     t_write = time.monotonic()
-                    write_index(study, out_dir, ordered(), plan)
+                    index.write(ordered())
                     last_index = time.monotonic()
                     # The index of a large study takes a while to write, on a core the
                     # workers need: at most 5 % of the runner's time goes to it.
@@ -259,7 +259,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
         finally:
             try:
                 reached("index")
-                write_index(study, out_dir, ordered(), plan)
+                index.write(ordered())
             except OSError:
                 if clean:
                     raise  # otherwise the error on its way out says what happened

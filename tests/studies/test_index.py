@@ -1,0 +1,110 @@
+"""The study index written again as runs finish (studies/index.py RunIndex).
+
+Each write must hold exactly what the entries say at that moment (the manifest read
+back as JSON equals the manifest built from scratch; the summary equals the one
+write_index makes afresh), only the entries changed since are encoded again, and a write
+with nothing changed leaves both files alone.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+from study_helpers import write_study
+from taylor_npc.archive.runs import read_index
+from taylor_npc.studies.index import MANIFEST, SUMMARY, RunIndex, entry, write_index
+from taylor_npc.studies.plan import plan_runs
+from taylor_npc.studies.schema import load_study
+
+DESIGN = """\
+design: {grid: {k: [1, 2, 4], r: [1, 2]}}
+metrics:
+  e_rms: {type: rms_error, signals: [plant.x], references: [reference.r]}
+"""
+
+
+def files(out):
+    return {n: (out / n).read_bytes() for n in (MANIFEST, SUMMARY)}
+
+
+def stamps(out):
+    return {n: ((out / n).stat().st_ino, (out / n).stat().st_mtime_ns) for n in (MANIFEST, SUMMARY)}
+
+
+def without_updated(manifest: dict) -> dict:
+    return {k: v for k, v in manifest.items() if k != "updated"}
+
+
+def test_each_write_holds_what_the_entries_say_and_only_changed_lines_change(tmp_path):
+    study = load_study(write_study(tmp_path, DESIGN))
+    plan = plan_runs(study)
+    entries = [entry(r) for r in plan]
+    out, fresh = tmp_path / "out", tmp_path / "fresh"
+    out.mkdir()
+    fresh.mkdir()
+    index = RunIndex(study, out, plan)
+    index.write(entries)
+    man = json.loads((out / MANIFEST).read_text())
+    assert man["counts"] == {"ok": 0, "failed": 0, "pending": 6}
+    assert [r["id"] for r in man["runs"]] == [r.id for r in plan]
+    lines_before = (out / MANIFEST).read_text().splitlines()
+
+    index.update(entries[1], status="ok", metrics={"e_rms": 0.25}, timings={"run_s": 0.5})
+    index.update(entries[4], status="failed", error="diverged", metrics={"e_rms": math.nan})
+    index.write(entries)
+    lines_after = (out / MANIFEST).read_text().splitlines()
+    changed = [i for i, (a, b) in enumerate(zip(lines_before, lines_after)) if a != b]
+    runs_start = lines_after.index(' "runs": [') + 1
+    # the time stamp, the counts, and the two runs' lines
+    assert [i for i in changed if i >= runs_start] == [runs_start + 1, runs_start + 4]
+    back = read_index(out)
+    assert back["counts"] == {"ok": 1, "failed": 1, "pending": 4}
+    assert back["runs"][1]["metrics"] == {"e_rms": 0.25} and back["runs"][1]["status"] == "ok"
+    assert math.isnan(back["runs"][4]["metrics"]["e_rms"])
+    assert back["runs"][4]["error"] == "diverged"
+
+    # the same as an index written from scratch for these entries
+    write_index(study, fresh, entries, plan)
+    assert without_updated(json.loads((out / MANIFEST).read_text())) == \
+        without_updated(json.loads((fresh / MANIFEST).read_text()))
+    assert (out / SUMMARY).read_bytes() == (fresh / SUMMARY).read_bytes()
+    assert "nan" in (out / SUMMARY).read_text().splitlines()[5]
+
+
+def test_a_write_with_nothing_changed_leaves_the_files_alone(tmp_path):
+    study = load_study(write_study(tmp_path, DESIGN))
+    plan = plan_runs(study)
+    entries = [entry(r) for r in plan]
+    out = tmp_path / "out"
+    out.mkdir()
+    index = RunIndex(study, out, plan)
+    index.write(entries)
+    before, when = files(out), stamps(out)
+    index.write(entries)
+    assert files(out) == before and stamps(out) == when
+    # a new index (a rerun) finds the same manifest on disk and leaves it too
+    RunIndex(study, out, plan).write(entries)
+    assert files(out) == before and stamps(out) == when
+    index.update(entries[0], status="ok", metrics={"e_rms": 1.0})
+    index.write(entries)
+    assert files(out) != before
+
+
+def test_summary_rows_follow_new_columns(tmp_path):
+    study = load_study(write_study(tmp_path, DESIGN))
+    plan = plan_runs(study)
+    entries = [entry(r) for r in plan]
+    out = tmp_path / "out"
+    out.mkdir()
+    index = RunIndex(study, out, plan)
+    index.write(entries)
+    header = (out / SUMMARY).read_text().splitlines()[0].split(",")
+    # a label that appears later (an optimiser's trial) adds a column to every row
+    index.update(entries[2], labels={**entries[2]["labels"], "trial": 7})
+    index.write(entries)
+    rows = (out / SUMMARY).read_text().splitlines()
+    new_header = rows[0].split(",")
+    assert "trial" in new_header and "trial" not in header
+    assert all(len(r.split(",")) == len(new_header) for r in rows[1:])
+    assert rows[3].split(",")[new_header.index("trial")] == "7"
