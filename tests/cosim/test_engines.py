@@ -202,6 +202,29 @@ def test_reused_instances_record_what_fresh_ones_do(system, twins):
                               fresh_b.signals["plant." + ("q1" if "arm" in system else "x")])
 
 
+@pytest.mark.parametrize("engine", ["kernel", "reference"])
+def test_runs_of_the_same_instances_reuse_their_ports_and_loop_and_record_alike(engine):
+    """The ports and kernel loop a cache keeps for its instances (InstanceCache.prepared)
+    serve runs of other lengths and parameters, and record what fresh instances do."""
+    first = load_system(SYSTEMS / "arm.yaml", FIRST_RUN["arm.yaml"], fmus="native")
+    second = load_system(SYSTEMS / "arm.yaml", fmus="native")
+    runs = [(first, STOP), (second, STOP / 2), (first, STOP + 0.0005), (second, STOP)]
+    cache = InstanceCache()
+    try:
+        reused = [run_system(spec, stop=stop, engine=engine, instances=cache)
+                  for spec, stop in runs]
+        assert cache.created == 3 and cache.resets == 9
+        (prepared,) = cache._prepared.values()  # one set of instances, one entry
+        assert prepared.ports is not None
+        assert (prepared.loop is not None) == (engine == "kernel")
+    finally:
+        cache.close()
+    for (spec, stop), got in zip(runs, reused):
+        assert got.error is None
+        assert_same_record(got, run_system(spec, stop=stop, engine=engine))
+    assert len(reused[1].t) == round(STOP / 2 / 0.001) + 1 and len(reused[2].t) == len(reused[3].t) + 1
+
+
 def test_a_failed_run_frees_its_instances_instead_of_reusing_them(fault_dir):
     path = fault_system(fault_dir, "nan", {"fmu": "NanSource.fmu",
                                            "parameters": {"t_nan": 0.005}})

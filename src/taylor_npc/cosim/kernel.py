@@ -181,6 +181,19 @@ class Loop:
             seconds=_address(self.seconds) if timing else None, due=_address(self._due),
             k=0, rows=0)
 
+    def rebind(self, times, cache, record) -> None:
+        """Make the loop run again from the start, over other arrays of the same shapes
+        (a run of the same instances, :class:`~taylor_npc.cosim.master.InstanceCache`):
+        the FMUs, ports and exchange orders stay as they were built."""
+        times = np.ascontiguousarray(times, dtype=np.float64)
+        assert record.flags.c_contiguous and record.shape == (len(times), len(cache))
+        assert len(cache) == self.c.n_columns and self.seconds is None
+        self.times, self.cache, self.record = times, cache, record
+        c = self.c
+        c.n_times, c.times = len(times), _address(times)
+        c.cache, c.record = _address(cache), _address(record)
+        c.k = c.rows = c.fmu = c.function = c.status = c.port = c.index = 0
+
     def run(self, k_end: int) -> int:
         """Take the points up to ``k_end`` (exclusive); the event (TICK, END, STATUS, NONFINITE)."""
         return self.lib.npc_run(ctypes.byref(self.c), int(k_end))

@@ -213,6 +213,7 @@ class InstanceCache:
     def __init__(self) -> None:
         self._pid = os.getpid()
         self._idle: dict[tuple, list[Instance]] = {}
+        self._prepared: dict[tuple, _Prepared] = {}
         self.resets = 0
         self.created = 0
         self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
@@ -226,7 +227,7 @@ class InstanceCache:
     def _mine(self) -> None:
         if os.getpid() != self._pid:  # a forked child: the parent's instances are not ours
             self._finalizer.detach()
-            self._pid, self._idle = os.getpid(), {}
+            self._pid, self._idle, self._prepared = os.getpid(), {}, {}
             self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
 
     def take(self, name: str, desc: FmuDescription) -> Instance:
@@ -253,6 +254,26 @@ class InstanceCache:
         self._mine()
         self._idle.setdefault(self._key(inst.name, inst.desc), []).append(inst)
 
+    def prepared(self, ex: "_Exchange", insts: list[Instance]) -> "_Prepared":
+        """The ports and kernel loop of a run of these instances in this exchange, made
+        by the first such run and kept for the next ones.
+
+        A study's runs take the same instances back run after run; their ports (value
+        references, buffers, the raw FMI functions) and the kernel's tables (function
+        addresses, port lists, exchange orders) are the same each time. The entry holds
+        the instances it was made for, so no other instance can take their identity
+        while it exists; an instance freed since is never handed out again, so its
+        entries are never found (and go when the table is cleared).
+        """
+        self._mine()
+        key = (id(ex), tuple(insts))
+        found = self._prepared.get(key)
+        if found is None:
+            if len(self._prepared) > 16:
+                self._prepared.clear()
+            found = self._prepared[key] = _Prepared(ex, insts)
+        return found
+
     @staticmethod
     def _free_all(idle: dict) -> None:
         for insts in idle.values():
@@ -267,6 +288,17 @@ class InstanceCache:
         """Free every cached instance."""
         self._mine()
         InstanceCache._free_all(self._idle)
+
+
+class _Prepared:
+    """What :meth:`InstanceCache.prepared` keeps for one set of instances: the ports of
+    the exchange and the kernel loop (rebound to each run's arrays)."""
+
+    def __init__(self, ex: "_Exchange", insts: list[Instance]) -> None:
+        self.ex, self.insts = ex, insts  # held: their ids are part of the key
+        self.ports: list[RealPort] | None = None
+        self.loop: Any = None
+        self.loop_key: tuple | None = None
 
 
 class RealPort:
@@ -563,10 +595,17 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
             inst.slave.setupExperiment(startTime=start, stopTime=stop)
             inst.set_values(spec.components[name].parameters)
             inst.slave.enterInitializationMode()
-        index = {name: i for i, name in enumerate(names)}
-        ports = [RealPort(instances_[c], pnames, "fmi2SetReal" if kind == SET else "fmi2GetReal",
-                          index[c], kind, cols)
-                 for c, pnames, kind, cols in ex.ports]
+        prepared = (instances.prepared(ex, [instances_[n] for n in names])
+                    if instances is not None else None)
+        if prepared is not None and prepared.ports is not None:
+            ports = prepared.ports
+        else:
+            index = {name: i for i, name in enumerate(names)}
+            ports = [RealPort(instances_[c], pnames,
+                              "fmi2SetReal" if kind == SET else "fmi2GetReal", index[c], kind, cols)
+                     for c, pnames, kind, cols in ex.ports]
+            if prepared is not None:
+                prepared.ports = ports
         _exchange_ports(ports, ex.gauss_seidel, [True] * len(names), cache, where, None)
         for name, inst in instances_.items():
             where["current"] = name
@@ -575,7 +614,7 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
         steps = [spec.components[n].step for n in names]
         loop = _kernel_loop if engine == "kernel" else _reference_loop
         rows = loop(instances_, names, steps, ports, ex, jacobi, times, cache, data,
-                    seconds if timing else None, where)
+                    seconds if timing else None, where, prepared)
         info["steps"] = len(times) - 1
     except FMICallException as exc:
         current = where["current"]
@@ -646,7 +685,7 @@ def _exchange_ports(ports: list[RealPort], order: list[int], due: list[bool], ca
 def _reference_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
                     ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
                     cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
-                    where: dict) -> int:
+                    where: dict, prepared: "_Prepared | None" = None) -> int:
     """Steps 2-3 of the module docstring in Python; the rows recorded."""
     last = len(times) - 1
     insts = [instances[n] for n in names]
@@ -673,16 +712,27 @@ def _reference_loop(instances: dict[str, Instance], names: list[str], steps: lis
 def _kernel_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
                  ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
                  cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
-                 where: dict) -> int:
-    """Steps 2-3 of the module docstring in the compiled kernel; the rows recorded."""
+                 where: dict, prepared: "_Prepared | None" = None) -> int:
+    """Steps 2-3 of the module docstring in the compiled kernel; the rows recorded.
+
+    With ``prepared`` (the same instances as an earlier run) the loop built then is
+    rebound to this run's arrays; a loop that measures times is built afresh."""
     from . import kernel
 
     insts = [instances[n] for n in names]
-    loop = kernel.Loop(
-        [(inst.slave.component, inst.function("fmi2DoStep"), inst.function("fmi2GetReal"),
-          inst.function("fmi2SetReal"), m) for inst, m in zip(insts, steps)],
-        [(p.fmu, p.kind, p.vrs, p.columns, p.buf) for p in ports],
-        ex.gauss_seidel, ex.jacobi, jacobi, times, cache, data, timing=seconds is not None)
+    key = (tuple(steps), jacobi)
+    if (prepared is not None and seconds is None and prepared.loop is not None
+            and prepared.loop_key == key):
+        loop = prepared.loop
+        loop.rebind(times, cache, data)
+    else:
+        loop = kernel.Loop(
+            [(inst.slave.component, inst.function("fmi2DoStep"), inst.function("fmi2GetReal"),
+              inst.function("fmi2SetReal"), m) for inst, m in zip(insts, steps)],
+            [(p.fmu, p.kind, p.vrs, p.columns, p.buf) for p in ports],
+            ex.gauss_seidel, ex.jacobi, jacobi, times, cache, data, timing=seconds is not None)
+        if prepared is not None and seconds is None:
+            prepared.loop, prepared.loop_key = loop, key
     try:
         while True:
             event = loop.run(loop.c.k + TICK_STEPS)

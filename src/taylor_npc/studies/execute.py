@@ -136,6 +136,45 @@ def _first_nonfinite(result: RunResult) -> str | None:
     return None
 
 
+def _plain(d: Mapping[str, Any]) -> bool:
+    """True for a flat mapping of str to str, int or finite float: JSON holds it as it
+    is, and :func:`~taylor_npc.common.records.jsonable` would change nothing."""
+    for k, v in d.items():
+        t = type(v)
+        if type(k) is not str or not (t is str or t is int or (t is float and math.isfinite(v))):
+            return False
+    return True
+
+
+def _canonical(d: Mapping[str, Any]) -> str:
+    """:func:`~taylor_npc.common.records.canonical_json` of a mapping, the same text: a
+    flat one of plain values (a run's parameters, metrics and timings) by the C encoder
+    alone, without first copying it through ``jsonable`` (sixty parameters a run)."""
+    if _plain(d):
+        return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return canonical_json(d)
+
+
+#: (the study's metric definitions, their canonical JSON): one object for all the runs
+#: of a study in a worker (its shared part, :func:`~.local_executor.split_task`)
+_SPECS: tuple[Any, str] | None = None
+
+
+def _metric_specs(specs: Mapping[str, Any]) -> str:
+    global _SPECS
+    last = _SPECS
+    if last is None or last[0] is not specs:
+        last = _SPECS = (specs, canonical_json(specs))
+    return last[1]
+
+
+def _info(info: Mapping[str, Any]) -> str:
+    """The ``info`` record of a run: JSON with sorted keys, anything else as text."""
+    if _plain(info):
+        return json.dumps(info, sort_keys=True)
+    return json.dumps(jsonable(info), sort_keys=True, default=str)
+
+
 def failed_metrics(specs: Mapping[str, Any]) -> dict[str, float]:
     """Metrics of a failed run: NaN, and 0 for every met_limits flag.
 
@@ -206,13 +245,12 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "status": status,
         "error": error,
         "seed": str(run.seed),
-        "parameters": canonical_json(run.parameters),
-        "labels": canonical_json(run.labels),
-        "metrics": canonical_json(metrics),
-        "metric_specs": canonical_json(task.metrics),
-        "timings": canonical_json(timings),
-        "info": json.dumps(jsonable(result.info if result is not None else {}),
-                           sort_keys=True, default=str),
+        "parameters": _canonical(run.parameters),
+        "labels": _canonical(run.labels),
+        "metrics": _canonical(metrics),
+        "metric_specs": _metric_specs(task.metrics),
+        "timings": _canonical(timings),
+        "info": _info(result.info if result is not None else {}),
         "host": os.uname().nodename,
         "pid": str(os.getpid()),
         # The process that started this one: the runner for a local worker, the Dask
