@@ -7,11 +7,11 @@ and the record of a run whose worker died.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from multiprocessing import get_context
 from typing import Any, Iterator
 
 from .execute import Outcome, RunTask, execute_run, record_died
+from .plan import PlannedRun
 from .workers import WorkerPool
 
 __all__ = ["run_local", "LocalPool", "one_blas_thread", "split_task", "join_task"]
@@ -30,21 +30,28 @@ def run_local(tasks: list[RunTask], workers: int, timeout: float,
     yield from pool.run(tasks)
 
 
-_SHARED = ("system_spec", "metrics", "study_record", "attachments")
+_SHARED = ("system_spec", "metrics", "study_record", "attachments", "provenance")
 
 
-def split_task(task: RunTask) -> tuple[tuple, RunTask]:
+def split_task(task: RunTask) -> tuple[tuple, tuple]:
     """The parts of a task that the study's other tasks share (the same objects, made
-    once by the runner: the system, the metrics, the study record, the attachments),
-    and the task without them. The pool sends each part to a worker once instead of
-    with every run (46 KB of attachments per short run, pickled on both sides)."""
-    return (tuple(getattr(task, k) for k in _SHARED),
-            replace(task, **{k: None for k in _SHARED}))
+    once by the runner: the system, the metrics, the study record, the attachments, the
+    provenance and the FMU files of the runs that load the same FMUs), and the rest, as
+    a tuple of plain values. The pool sends each part to a worker once instead of with
+    every run (46 KB of attachments per short run, pickled on both sides), and the rest
+    pickles without the dataclasses' reconstruction (half the bytes and time)."""
+    run = task.run
+    return ((*(getattr(task, k) for k in _SHARED), run.fmus),
+            (run.id, run.parameters, run.study_set, run.labels, run.seed, task.base_dir,
+             task.out_path))
 
 
-def join_task(rest: RunTask, parts: tuple) -> RunTask:
+def join_task(rest: tuple, parts: tuple) -> RunTask:
     """:func:`split_task` undone, in the worker."""
-    return replace(rest, **dict(zip(_SHARED, parts)))
+    run_id, parameters, study_set, labels, seed, base_dir, out_path = rest
+    system_spec, metrics, study_record, attachments, provenance, fmus = parts
+    return RunTask(PlannedRun(run_id, parameters, study_set, labels, seed, fmus), system_spec,
+                   base_dir, metrics, out_path, study_record, provenance, attachments)
 
 
 class LocalPool:

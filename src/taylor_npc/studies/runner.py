@@ -347,25 +347,30 @@ def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[Ru
     common = {study.path.name: ("application/yaml", study.text.encode("utf-8"))}
     system_att, system_prov = system_attachment(study.system)
     common.update(system_att)
+    base_dir = str(study.base_dir.resolve())
+    runs = str(runs_dir)
     # Runs that load the same FMU files share one attachments mapping (the model
-    # descriptions are read once per file, not once per run).
-    by_files: dict[tuple, dict[str, tuple[str, bytes]]] = {}
+    # descriptions are read once per file, not once per run) and one provenance record
+    # (the pool sends each to a worker once, by identity: workers.WorkerPool).
+    by_files: dict[tuple, tuple[dict[str, tuple[str, bytes]], dict[str, str]]] = {}
     tasks = []
     for r in todo:
         key = tuple(sorted((n, f.path, f.sha256) for n, f in r.fmus.items()))
         if key not in by_files:
-            by_files[key] = {**common, **{
+            attachments = {**common, **{
                 f"{n}/modelDescription.xml": ("application/xml",
                                               fmu_model_description(Path(f.path)))
                 for n, f in sorted(r.fmus.items())}}
-        prov = {"fmu_sha256": json.dumps(r.fmu_sha256, sort_keys=True),
-                "fmu_files": json.dumps({n: f.path for n, f in r.fmus.items()},
-                                        sort_keys=True)}
-        if system_prov is not None:
-            prov["system_file"] = json.dumps(system_prov, sort_keys=True)
-        tasks.append(RunTask(r, study.system_spec, str(study.base_dir.resolve()), study.metrics,
-                             str(runs_dir / f"{r.id}.mcap"), study_record, prov,
-                             by_files[key]))
+            prov = {"fmu_sha256": json.dumps(r.fmu_sha256, sort_keys=True),
+                    "fmu_files": json.dumps({n: f.path for n, f in r.fmus.items()},
+                                            sort_keys=True)}
+            if system_prov is not None:
+                prov["system_file"] = json.dumps(system_prov, sort_keys=True)
+            by_files[key] = (attachments, prov)
+        attachments, prov = by_files[key]
+        tasks.append(RunTask(r, study.system_spec, base_dir, study.metrics,
+                             os.path.join(runs, f"{r.id}.mcap"), study_record, prov,
+                             attachments))
     return tasks
 
 

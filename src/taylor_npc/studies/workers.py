@@ -26,11 +26,12 @@ worker died. Here each worker is a process with a pipe of its own:
 from __future__ import annotations
 
 import ctypes
+import math
 import os
+import select
 import signal
 import time
 from collections import deque
-from multiprocessing.connection import wait as wait_ready
 from typing import Any, Callable, Iterator
 
 __all__ = ["StorageFault", "WorkerPool", "set_parent_death_signal"]
@@ -245,6 +246,30 @@ class WorkerPool:
                     keep_alive.append(obj)
             w.give(task, rest, parts, tokens, self._generation)
 
+        # One poll object for the whole call, each worker's pipe and process sentinel
+        # registered once: multiprocessing's wait() builds a selector and registers
+        # every descriptor again on each call, once per answer of a short run.
+        poller = select.poll()
+        where: dict[int, int] = {}  # descriptor -> index of its worker in ``pool``
+        watched: dict[int, tuple[int, int]] = {}  # index -> its two descriptors
+
+        def watch(i: int) -> None:
+            watched[i] = (pool[i].conn.fileno(), pool[i].proc.sentinel)
+            for fd in watched[i]:
+                poller.register(fd, select.POLLIN)
+                where[fd] = i
+
+        def replace(i: int) -> None:
+            """A new worker in place of worker ``i`` (killed here if alive)."""
+            for fd in watched.pop(i):  # before its descriptors close and are reused
+                poller.unregister(fd)
+                del where[fd]
+            pool[i].kill()
+            pool[i] = self._new()
+            watch(i)
+
+        for i in range(len(pool)):
+            watch(i)
         ended = False
         try:
             while pending or any(w.tasks for w in pool):
@@ -262,38 +287,45 @@ class WorkerPool:
                 wait_s = heartbeat_s
                 if self.timeout > 0:
                     wait_s = min(wait_s, max(0.0, min(w.since + self.timeout for w in busy) - now))
-                ready = set(wait_ready([w.conn for w in busy] + [w.proc.sentinel for w in busy],
-                                       wait_s))
+                ready = {where[fd] for fd, _ in poller.poll(math.ceil(wait_s * 1000))}
                 progressed = False
-                for i, w in enumerate(pool):
+                for i in range(len(pool)):
+                    w = pool[i]
                     if w.task is None:
                         continue
-                    task = w.task
-                    if w.conn in ready or w.proc.sentinel in ready:
-                        try:
-                            msg = w.conn.recv() if w.conn.poll() else None
-                        except (EOFError, OSError):
-                            msg = None
-                        if msg is None:  # the run killed its worker
-                            w.kill()
-                            code = w.proc.exitcode
-                            how = (f"signal {signal.Signals(-code).name}" if code and code < 0
-                                   else f"exit code {code}")
-                            pool[i] = self._new()
-                            pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
-                            yield self.on_died(task, "worker process died while running this "
-                                                     f"case ({how})")
-                        else:
+                    if i in ready:
+                        # every answer waiting in the pipe (a worker holds two tasks)
+                        while w.tasks:
+                            task = w.task
+                            if w.conn.poll():
+                                try:
+                                    msg = w.conn.recv()
+                                except (EOFError, OSError):
+                                    msg = None
+                            elif w.proc.is_alive():
+                                break  # nothing more from it yet
+                            else:
+                                msg = None
+                            progressed = True
+                            if msg is None:  # the run killed its worker
+                                w.kill()
+                                code = w.proc.exitcode
+                                how = (f"signal {signal.Signals(-code).name}" if code and code < 0
+                                       else f"exit code {code}")
+                                pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
+                                replace(i)
+                                yield self.on_died(task, "worker process died while running "
+                                                         f"this case ({how})")
+                                break
                             w.answered()
                             kind, body = msg
                             if kind == "storage":
                                 raise StorageFault(body)
                             yield body if kind == "ok" else self.on_died(task, f"runner error: {body}")
-                        progressed = True
                     elif self.timeout > 0 and time.monotonic() - w.since >= self.timeout:
-                        w.kill()
-                        pool[i] = self._new()
+                        task = w.task
                         pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
+                        replace(i)
                         yield self.on_died(task, f"timed out after {self.timeout:g} s "
                                                  "(executor.run_timeout, --run-timeout)")
                         progressed = True
