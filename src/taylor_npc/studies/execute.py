@@ -28,7 +28,7 @@ from .metrics import compute_metrics
 from .plan import PlannedRun, run_fmus
 
 __all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics", "check_fmus",
-           "machine_provenance"]
+           "machine_provenance", "seed_system"]
 
 Outcome = dict[str, Any]
 
@@ -58,6 +58,19 @@ _SYSTEM_CACHE: dict[str, Any] = {}
 #: once and every task refers to that same object, so the canonical JSON of the spec
 #: (the cache's key) is not written again per run
 _LAST_SYSTEM: tuple[Any, str, Any] | None = None
+
+
+def seed_system(spec: Any, base_dir: str, system: Any) -> None:
+    """Make ``system`` the one :func:`execute_run` uses for tasks of ``spec`` and
+    ``base_dir`` in this process and in the worker processes it forks from now on.
+
+    The runner resolved the study's system when it loaded the study (its FMU files are
+    the ones the runs were planned with); a forked worker finds that object in its
+    copy of the runner's memory instead of reading the system file and every model
+    description again (about 40-80 ms per worker, a fifth of a short study's worker
+    start). A spawned worker, or one on Dask, resolves the system itself as before.
+    """
+    _SYSTEM_CACHE[canonical_json({"spec": spec, "base": base_dir})] = system
 
 
 def _system_for(spec: Any, base_dir: str) -> Any:

@@ -35,7 +35,7 @@ from ..common.wording import plural
 from ..fmi.description import fmu_model_description
 from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
-from .execute import RunTask, execute_run, failed_metrics
+from .execute import RunTask, execute_run, failed_metrics, seed_system
 from .index import (RUNS_SUBDIR, RunIndex, StudyOutcome, atomic_write_text, entry,
                     previous_timings, scan_finished)
 from .local_executor import LocalPool, run_local
@@ -238,6 +238,8 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
     workers = workers or study.executor.get("workers") or os.cpu_count() or 1
     if tasks:
         reached("pool")
+        if client is None:
+            seed_system(study.system_spec, tasks[0].base_dir, study.system)
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
         last_index, index_every = time.monotonic(), 1.0
