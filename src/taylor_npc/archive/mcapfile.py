@@ -29,8 +29,7 @@ import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, Footer, Header, Schema,
-                          Statistics, SummaryOffset)
+from mcap.records import Channel, Header, Schema
 
 __all__ = ["write_mcap"]
 
@@ -194,7 +193,7 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
     fixed = _fixed(schema, topic, encoding, library)
     parts: list = [fixed.head]
     pos = len(fixed.head)
-    chunk_indexes: list[ChunkIndex] = []
+    chunk_indexes: list[bytes] = []
     log_times = np.asarray(log_times, dtype=np.uint64)
     if schema is None:
         n = 0
@@ -230,12 +229,11 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
             pos += 9 + len(chunk) + len(compressed)
             index = _message_index(1, log_times[a:b], offsets)
             parts.append(index)
-            chunk_indexes.append(ChunkIndex(
-                message_start_time=t_start, message_end_time=t_end,
-                chunk_start_offset=chunk_start, chunk_length=pos - chunk_start,
-                message_index_offsets={1: pos}, message_index_length=len(index),
-                compression="zstd", compressed_size=len(compressed),
-                uncompressed_size=len(records)))
+            # a ChunkIndex record as mcap's ChunkIndex.write lays it out
+            chunk_indexes.append(_record(Opcode.CHUNK_INDEX, (
+                struct.pack("<QQQQIHQQ", t_start, t_end, chunk_start, pos - chunk_start, 10, 1,
+                            pos, len(index))
+                + _string("zstd") + _u64(len(compressed), len(records)))))
             pos += len(index)
     metadata_indexes = []
     for name, rec in metadata.items():
@@ -255,44 +253,27 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
     parts.append(_DATA_END)
     pos += len(_DATA_END)
 
+    # the summary: each group of records, then the offset of each group (six groups,
+    # empty ones too, as mcap's Writer writes them), then the footer
     summary_start = pos
-    summary = RecordBuilder()
-    groups = []
-
-    def group(opcode: Opcode, records: list) -> None:
-        start = summary.count
-        for r in records:
-            if isinstance(r, bytes):
-                summary.write(r)
-            else:
-                r.write(summary)
-        groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                    group_length=summary.count - start))
-
-    stats = Statistics(
-        message_count=n, schema_count=int(schema is not None),
-        channel_count=int(schema is not None),
-        attachment_count=len(attachments), metadata_count=len(metadata),
-        chunk_count=len(chunk_indexes),
-        message_start_time=int(log_times.min()) if n else 0,
-        message_end_time=int(log_times.max()) if n else 0,
-        channel_message_counts={1: n} if n else {})
-    group(Opcode.SCHEMA, [fixed.schemas] if fixed.schemas else [])
-    group(Opcode.CHANNEL, [fixed.channels] if fixed.channels else [])
-    group(Opcode.STATISTICS, [stats])
-    group(Opcode.CHUNK_INDEX, chunk_indexes)
-    group(Opcode.ATTACHMENT_INDEX, attachment_indexes)
-    group(Opcode.METADATA_INDEX, metadata_indexes)
-    offsets_start = summary_start + summary.count
-    for g in groups:
-        g.write(summary)
-    summary_data = summary.end()
+    counts = struct.pack("<HQ", 1, n) if n else b""  # the channel's message count
+    stats = _record(Opcode.STATISTICS, struct.pack(
+        "<QHIIIIQQI", n, int(schema is not None), int(schema is not None), len(attachments),
+        len(metadata), len(chunk_indexes), int(log_times.min()) if n else 0,
+        int(log_times.max()) if n else 0, len(counts)) + counts)
+    groups = [(Opcode.SCHEMA, fixed.schemas), (Opcode.CHANNEL, fixed.channels),
+              (Opcode.STATISTICS, stats), (Opcode.CHUNK_INDEX, b"".join(chunk_indexes)),
+              (Opcode.ATTACHMENT_INDEX, b"".join(attachment_indexes)),
+              (Opcode.METADATA_INDEX, b"".join(metadata_indexes))]
+    offsets, at = [], summary_start
+    for opcode, data in groups:
+        offsets.append(_record(Opcode.SUMMARY_OFFSET, struct.pack("<BQQ", opcode, at, len(data))))
+        at += len(data)
+    offsets_start = at
+    summary_data = b"".join([data for _, data in groups] + offsets)
     crc = zlib.crc32(summary_data)
     crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, offsets_start),
                      crc)
-    tail = RecordBuilder()
-    Footer(summary_start=summary_start, summary_offset_start=offsets_start,
-           summary_crc=crc).write(tail)
-    tail.write(MAGIC)
-    parts += [summary_data, tail.end()]
+    footer = _record(Opcode.FOOTER, struct.pack("<QQI", summary_start, offsets_start, crc))
+    parts += [summary_data, footer, MAGIC]
     f.write(b"".join(parts))

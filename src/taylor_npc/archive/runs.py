@@ -29,12 +29,12 @@ file under its final name is always complete.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
 import platform
 import sys
-import tempfile
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -167,6 +167,24 @@ def _signals_schema(blocks: Mapping[str | None, Mapping[str, np.ndarray]]) -> di
     }
 
 
+_TEMPORARIES = itertools.count()
+
+
+def _temporary(path: Path) -> tuple[int, str]:
+    """A new file beside ``path`` under a temporary name (:data:`TMP_PREFIX`), open for
+    writing, private until written: ``.tmp-<name>.<pid>-<n>``, made with ``O_EXCL`` like
+    ``tempfile.mkstemp`` (a name left by a killed process with this pid is skipped),
+    without its random names (a tenth of a short run's write)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    while True:
+        tmp = os.path.join(os.path.dirname(path) or ".",
+                           f"{TMP_PREFIX}{path.name}.{os.getpid()}-{next(_TEMPORARIES)}")
+        try:
+            return os.open(tmp, flags, 0o600), tmp
+        except FileExistsError:
+            continue
+
+
 def write_run(
     path: str | Path,
     result: RunResult | None,
@@ -206,7 +224,7 @@ def write_run(
 
     t_start = time.perf_counter()
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    fd, tmp = _temporary(path)
     try:
         with os.fdopen(fd, "wb") as f:
             schema, log_times, messages = (_signals(result) if result is not None
@@ -215,7 +233,7 @@ def write_run(
                        {name: {k: str(v) for k, v in rec.items()} for name, rec in metadata.items()},
                        attachments or {}, library="taylor-npc")
             f.flush()
-            os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
+            os.fchmod(f.fileno(), 0o644)  # as any file the user writes, whatever the umask
             if fsync:
                 os.fsync(f.fileno())
         os.replace(tmp, path)

@@ -58,10 +58,14 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
     calloc,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
     free,
 )
 
@@ -125,6 +129,7 @@ class Instance:
         self.name = name
         self.desc = desc
         self.messages: list[str] = []
+        self._setters: dict[tuple, list] = {}  # names -> what set_values calls
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -159,22 +164,34 @@ class Instance:
         return [self.desc.variables[n].vr for n in names]
 
     def set_values(self, values: dict[str, Any]) -> None:
-        """Set variables of any FMI type by name."""
-        by_type: dict[str, tuple[list[int], list[Any]]] = {}
-        for n, v in values.items():
-            var = self.desc.variables[n]
-            vrs, vals = by_type.setdefault(var.type, ([], []))
-            vrs.append(var.vr)
-            vals.append(v)
-        for t, (vrs, vals) in by_type.items():
+        """Set variables of any FMI type by name: one call per type, in the order the
+        types first occur, the value references of each set of names looked up once."""
+        plan = self._setters.get(tuple(values))
+        if plan is None:
+            by_type: dict[str, tuple[list[int], list[int]]] = {}
+            for i, n in enumerate(values):
+                var = self.desc.variables[n]
+                vrs, where = by_type.setdefault(var.type, ([], []))
+                vrs.append(var.vr)
+                where.append(i)
+            plan = self._setters[tuple(values)] = [
+                (t, (fmi2ValueReference * len(vrs))(*vrs), where)
+                for t, (vrs, where) in by_type.items()]
+        vals = list(values.values())
+        slave = self.slave
+        for t, vrs, where in plan:
+            n = len(where)
             if t == "Real":
-                self.slave.setReal(vrs, [float(v) for v in vals])
+                slave.fmi2SetReal(slave.component, vrs, n,
+                                  (fmi2Real * n)(*[float(vals[i]) for i in where]))
             elif t in ("Integer", "Enumeration"):
-                self.slave.setInteger(vrs, [int(v) for v in vals])
+                slave.fmi2SetInteger(slave.component, vrs, n,
+                                     (fmi2Integer * n)(*[int(vals[i]) for i in where]))
             elif t == "Boolean":
-                self.slave.setBoolean(vrs, [bool(v) for v in vals])
+                slave.fmi2SetBoolean(slave.component, vrs, n,
+                                     (fmi2Boolean * n)(*[bool(vals[i]) for i in where]))
             else:
-                self.slave.setString(vrs, [str(v) for v in vals])
+                slave.setString([vrs[k] for k in range(n)], [str(vals[i]) for i in where])
 
     def function(self, name: str) -> int:
         """Address of the FMI function ``name`` in the FMU's library (for the kernel)."""

@@ -157,7 +157,7 @@ def _os_error_line(exc: OSError, fallback: Path) -> str:
     return f"{exc.filename or fallback}: {exc.strerror or exc}"
 
 
-#: Bytes of the longest name written under DIR/runs/: ``.tmp-<id>.mcap.XXXXXXXX`` while a
+#: Bytes of the longest name written under DIR/runs/: ``.tmp-<id>.mcap.<pid>-<n>`` while a
 #: run file is written, ``<id>.mcap.unreadable`` (ids are 20 hex digits), with room.
 DEEPEST_RUN_FILE = 64
 
