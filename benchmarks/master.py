@@ -3,7 +3,8 @@
 Usage::
 
     python benchmarks/master.py [--t-final 10] [--repeat 5] [--runs 1000] [--run-stop 0.2]
-                                [--baseline REV] [--baseline-runs 200] [--light] [--json OUT]
+                                [--study-repeat 3] [--baseline REV] [--baseline-runs 200]
+                                [--studies-only] [--light] [--json OUT]
 
 Everything is built first, into a temporary directory, by the real builds: the native
 twins, the pythonfmu FMUs of the arm loop (``--light``: without the bundled Python, faster
@@ -22,9 +23,14 @@ to build, the same code in this process) and the trivial native FMU
 4. **Where the time goes**: the kernel with ``timing=True``: the share of the wall time
    inside the FMUs' ``fmi2DoStep``/``fmi2GetReal``/``fmi2SetReal``.
 5. **Studies**: ``--runs`` runs of ``--run-stop`` s on the native twins (Latin hypercube
-   over payload and observer gain) with 1 and 2 local workers, runs per second; and the
-   same study of ``--baseline-runs`` runs with the runner of ``--baseline`` (default: main
-   before issue 22), extracted with ``git archive`` and run in a subprocess, "today".
+   over payload and observer gain) with 1 and 2 local workers, alternated
+   ``--study-repeat`` times (medians), runs per second, with the same study of
+   ``--baseline-runs`` runs with the runner of ``--baseline`` (default: main before
+   issue 22), extracted with ``git archive`` and run in a subprocess, "today". Each study also reports the CPU time per run of its runner and its workers,
+   which other load on the machine moves far less than the wall time: two workers on
+   two free cores can reach at most 2 x (one worker's CPU per run) / (the CPU per run of
+   a worker among two, plus the runner's), printed as "by CPU per run" beside the
+   measured ratio. ``--studies-only`` skips 1-4 (and the pythonfmu builds).
 
 Aims (issue 22), printed with the measured figure: the native arm loop on the kernel
 >= 3x faster than libcosim and within 5x of the C floor; the pythonfmu arm loop's wall
@@ -63,17 +69,19 @@ def _verdict(met: bool) -> str:
 
 
 # --------------------------------------------------------------------------- builds
-def build(tmp: Path, light: bool) -> dict:
+def build(tmp: Path, light: bool, studies_only: bool = False) -> dict:
     """pythonfmu arm FMUs in ``tmp/fmus``, their native twins in ``tmp/fmus/native``,
-    Floor.fmu in ``tmp/floor``."""
+    Floor.fmu in ``tmp/floor`` (only the twins for ``studies_only``)."""
     from floor_fmu import build_floor
 
     from taylor_npc.fmi.build import build_all
     from taylor_npc.fmi.native import build_native
 
     fmus = tmp / "fmus"
-    build_all(fmus, names=list(ARM_FMUS), light=light)
     build_native(dest=fmus / "native", platforms=("linux64",))
+    if studies_only:
+        return {"fmu_dir": fmus}
+    build_all(fmus, names=list(ARM_FMUS), light=light)
     return {"fmu_dir": fmus, "floor": build_floor(tmp / "floor")}
 
 
@@ -220,7 +228,7 @@ def native_system(tmp: Path, built: dict) -> Path:
 def study_rate(tmp: Path, system: Path, n: int, stop: float, workers: int, tag: str,
                pythonpath: str | None = None) -> dict:
     folder = tmp / f"study-{tag}"
-    folder.mkdir(exist_ok=True)
+    folder.mkdir()
     study = folder / "study.yaml"
     study.write_text(STUDY.format(n=n, system=f'"{system}"', stop=stop))
     env = dict(os.environ)
@@ -259,14 +267,131 @@ def baseline_tree(tmp: Path, rev: str) -> Path | None:
 
 
 # ----------------------------------------------------------------------------- main
+def parts_1_to_4(args, tmp: Path, built: dict, fig: dict) -> None:
+    """Sections 1-4: the loops, libcosim, the C floor, where the time goes."""
+    systems = specs(built, tmp)
+    lp = fig["loops"] = loops(systems, args.t_final, args.repeat)
+    print(f"1. loops, {args.t_final:g} s at 1 ms, median of {args.repeat} alternated runs")
+    for key in systems:
+        k, r = lp[f"{key} / kernel"], lp[f"{key} / reference"]
+        print(f"   {key:11s} kernel {k['step_us']:8.2f} us/step ({k['rt']:7.1f}x real time)   "
+              f"reference {r['step_us']:8.2f} us/step ({r['rt']:6.1f}x)   "
+              f"reference / kernel {r['step_us'] / k['step_us']:6.2f}x", flush=True)
+
+    from native import libcosim
+
+    lc = fig["libcosim"] = libcosim({"arm": {"spec": systems["arm native"]},
+                                     "floor": {"spec": systems["floor"]}},
+                                    tmp, args.t_final, args.repeat)
+    kernel_arm = lp["arm native / kernel"]["step_us"]
+    if lc is None:
+        print("2. libcosim: not measured (libcosimpy missing or its run failed)")
+    else:
+        ratio = lc["arm"]["step_us"] / kernel_arm
+        fig["libcosim_over_kernel"] = ratio
+        print(f"2. libcosim (exported SSP), median of {args.repeat}: native arm loop "
+              f"{lc['arm']['step_us']:.2f} us/step, floor loop {lc['floor']['step_us']:.2f} "
+              f"us/step")
+        print(f"   libcosim / kernel, native arm loop {ratio:6.2f}x   "
+              f"{_verdict(ratio >= AIMS['libcosim_over_kernel'])} "
+              f"(>= {AIMS['libcosim_over_kernel']:g}x); floor loop "
+              f"{lc['floor']['step_us'] / lp['floor / kernel']['step_us']:.2f}x", flush=True)
+
+    cf = fig["c_floor"] = c_floor(systems, tmp)
+    ratio = kernel_arm / cf["arm native"]["step_us"]
+    fig["kernel_over_c_floor"] = ratio
+    print(f"3. the loops driven from C (loop_timing.c), median of 11 passes of 2000 steps: "
+          f"native arm loop {cf['arm native']['step_us']:.2f} us/step, floor loop "
+          f"{cf['floor']['step_us']:.3f} us/step")
+    best = (min(lp["arm native / kernel"]["walls"]) / round(args.t_final / 0.001) * 1e6
+            / min(cf["arm native"]["passes"]) * 1e3)
+    fig["kernel_over_c_floor_best"] = best
+    print(f"   kernel / C floor, native arm loop {ratio:6.2f}x (best runs of each {best:.2f}x)   "
+          f"{_verdict(ratio <= AIMS['kernel_over_c_floor'])} (<= "
+          f"{AIMS['kernel_over_c_floor']:g}x); floor loop "
+          f"{lp['floor / kernel']['step_us'] / cf['floor']['step_us']:.2f}x", flush=True)
+
+    sh = fig["shares"] = shares(systems, args.t_final, max(3, args.repeat // 2))
+    print("4. the kernel with timing=True: wall time over the FMUs' own doStep/get/set time")
+    for key, s in sh.items():
+        aim = (f"   {_verdict(s['wall_over_fmus'] <= AIMS['python_wall_over_fmus'])} "
+               f"(<= {AIMS['python_wall_over_fmus']:g}x)" if key == "arm python" else "")
+        print(f"   {key:11s} {s['wall_over_fmus']:6.3f}x, master's own share "
+              f"{s['master_share']:6.1%} (doSteps {s['do_step_share']:.1%}){aim}", flush=True)
+
+
+def _study_line(label: str, st: dict) -> str:
+    ms = st["per_run_ms"]
+    return (f"   {label}: {st['wall_s']:7.2f} s, {st['runs_per_s']:7.1f} runs/s; per run (median, "
+            f"in the worker): simulate {ms['simulate_s']:.2f} ms, write {ms['write_s']:.2f} ms, "
+            f"total {ms['total_s']:.2f} ms (fastest {st['fastest_run_ms']:.2f} ms); CPU per "
+            f"run: runner {st['runner_cpu_ms']:.2f} ms, workers {st['workers_cpu_ms']:.2f} ms")
+
+
+def studies(args, tmp: Path, built: dict, fig: dict) -> None:
+    """Section 5: the short-run study on 1 and 2 workers, alternated, and the baseline."""
+    from study_throughput import machine_ceiling
+
+    system = native_system(tmp, built)
+    src = baseline_tree(tmp, args.baseline) if args.baseline else None
+    rows: dict = {1: [], 2: [], "baseline": []}
+    print(f"5. study of {args.runs} native runs of {args.run_stop:g} s: 1 worker, 2 workers"
+          + (f" and the baseline {args.baseline}" if src is not None else "")
+          + f" alternated, {args.study_repeat} times", flush=True)
+    for rep in range(args.study_repeat):
+        for workers in (1, 2):
+            st = study_rate(tmp, system, args.runs, args.run_stop, workers, f"w{workers}-{rep}")
+            rows[workers].append(st)
+            print(_study_line(f"{workers} worker(s), #{rep + 1}", st), flush=True)
+        if src is not None:
+            base = study_rate(tmp, system, args.baseline_runs, args.run_stop, 1,
+                              f"baseline-{rep}", pythonpath=str(src))
+            rows["baseline"].append(base)
+            print(_study_line(f"baseline {args.baseline}, {args.baseline_runs} runs, 1 worker",
+                              base), flush=True)
+    med = {k: {key: statistics.median(r[key] for r in v)
+               for key in ("runs_per_s", "runner_cpu_ms", "workers_cpu_ms", "fastest_run_ms")}
+           for k, v in rows.items() if v}
+    fig["study"] = {"rows": rows, "medians": med}
+    speedup = med[2]["runs_per_s"] / med[1]["runs_per_s"]
+    fig["two_workers"] = speedup
+    # what two free cores would give: the workers' CPU per run when two run at once, plus
+    # the runner's, shared by two cores, against one worker's CPU per run
+    by_cpu = 2 * med[1]["workers_cpu_ms"] / (med[2]["workers_cpu_ms"] + med[2]["runner_cpu_ms"])
+    fig["two_workers_by_cpu"] = by_cpu
+    ceiling = fig["machine_ceiling"] = machine_ceiling(2)
+    print(f"   medians: 1 worker {med[1]['runs_per_s']:.1f} runs/s, 2 workers "
+          f"{med[2]['runs_per_s']:.1f} runs/s; CPU per run: 1 worker {med[1]['workers_cpu_ms']:.2f}"
+          f" ms (runner {med[1]['runner_cpu_ms']:.2f}), 2 workers {med[2]['workers_cpu_ms']:.2f} ms "
+          f"(runner {med[2]['runner_cpu_ms']:.2f})")
+    print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
+          f"(>= {AIMS['two_workers']:g}x); by CPU per run {by_cpu:.2f}x; two processes of plain "
+          f"Python get {ceiling:.2f}x on this machine right now")
+    if "baseline" in med:
+        base = med["baseline"]
+        ratio = med[1]["runs_per_s"] / base["runs_per_s"]
+        fig["study_over_baseline"] = ratio
+        fastest = base["fastest_run_ms"] / med[1]["fastest_run_ms"]
+        fig["study_fastest_over_baseline"] = fastest
+        cpu = base["workers_cpu_ms"] / med[1]["workers_cpu_ms"]
+        fig["study_cpu_over_baseline"] = cpu
+        print(f"   now / today, runs per second on 1 worker: {ratio:.1f}x   "
+              f"{_verdict(ratio >= AIMS['study_over_baseline'])} "
+              f"(>= {AIMS['study_over_baseline']:g}x); by the fastest run: {fastest:.1f}x; by "
+              f"the workers' CPU per run: {cpu:.1f}x")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-final", type=float, default=10.0, help="simulated s of the loops")
     ap.add_argument("--repeat", type=int, default=5, help="runs per loop and engine (median)")
     ap.add_argument("--runs", type=int, default=1000, help="runs of the short-run study")
     ap.add_argument("--run-stop", type=float, default=0.2, help="simulated s per study run")
+    ap.add_argument("--study-repeat", type=int, default=3,
+                    help="times the study runs on 1 and on 2 workers, alternated (median)")
     ap.add_argument("--baseline", default=BASELINE, help="git revision of 'today' ('' skips)")
     ap.add_argument("--baseline-runs", type=int, default=200, help="runs of the baseline study")
+    ap.add_argument("--studies-only", action="store_true", help="only section 5")
     ap.add_argument("--light", action="store_true", help="light pythonfmu builds (faster)")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args(argv)
@@ -276,99 +401,11 @@ def main(argv=None) -> int:
     fig: dict = {"load_start": load, "args": {k: str(v) for k, v in vars(args).items()}}
     with tempfile.TemporaryDirectory(prefix="npc_master_bench_") as tmp:
         tmp = Path(tmp)
-        built = build(tmp, args.light)
-        systems = specs(built, tmp)
-
-        lp = fig["loops"] = loops(systems, args.t_final, args.repeat)
-        print(f"1. loops, {args.t_final:g} s at 1 ms, median of {args.repeat} alternated runs")
-        for key in systems:
-            k, r = lp[f"{key} / kernel"], lp[f"{key} / reference"]
-            print(f"   {key:11s} kernel {k['step_us']:8.2f} us/step ({k['rt']:7.1f}x real time)   "
-                  f"reference {r['step_us']:8.2f} us/step ({r['rt']:6.1f}x)   "
-                  f"reference / kernel {r['step_us'] / k['step_us']:6.2f}x", flush=True)
-
-        from native import libcosim
-
-        lc = fig["libcosim"] = libcosim({"arm": {"spec": systems["arm native"]},
-                                         "floor": {"spec": systems["floor"]}},
-                                        tmp, args.t_final, args.repeat)
-        kernel_arm = lp["arm native / kernel"]["step_us"]
-        if lc is None:
-            print("2. libcosim: not measured (libcosimpy missing or its run failed)")
-        else:
-            ratio = lc["arm"]["step_us"] / kernel_arm
-            fig["libcosim_over_kernel"] = ratio
-            print(f"2. libcosim (exported SSP), median of {args.repeat}: native arm loop "
-                  f"{lc['arm']['step_us']:.2f} us/step, floor loop {lc['floor']['step_us']:.2f} "
-                  f"us/step")
-            print(f"   libcosim / kernel, native arm loop {ratio:6.2f}x   "
-                  f"{_verdict(ratio >= AIMS['libcosim_over_kernel'])} "
-                  f"(>= {AIMS['libcosim_over_kernel']:g}x); floor loop "
-                  f"{lc['floor']['step_us'] / lp['floor / kernel']['step_us']:.2f}x", flush=True)
-
-        cf = fig["c_floor"] = c_floor(systems, tmp)
-        ratio = kernel_arm / cf["arm native"]["step_us"]
-        fig["kernel_over_c_floor"] = ratio
-        print(f"3. the loops driven from C (loop_timing.c), median of 11 passes of 2000 steps: "
-              f"native arm loop {cf['arm native']['step_us']:.2f} us/step, floor loop "
-              f"{cf['floor']['step_us']:.3f} us/step")
-        best = (min(lp["arm native / kernel"]["walls"]) / round(args.t_final / 0.001) * 1e6
-                / min(cf["arm native"]["passes"]) * 1e3)
-        fig["kernel_over_c_floor_best"] = best
-        print(f"   kernel / C floor, native arm loop {ratio:6.2f}x (best runs of each {best:.2f}x)   "
-              f"{_verdict(ratio <= AIMS['kernel_over_c_floor'])} (<= "
-              f"{AIMS['kernel_over_c_floor']:g}x); floor loop "
-              f"{lp['floor / kernel']['step_us'] / cf['floor']['step_us']:.2f}x", flush=True)
-
-        sh = fig["shares"] = shares(systems, args.t_final, max(3, args.repeat // 2))
-        print("4. the kernel with timing=True: wall time over the FMUs' own doStep/get/set time")
-        for key, s in sh.items():
-            aim = (f"   {_verdict(s['wall_over_fmus'] <= AIMS['python_wall_over_fmus'])} "
-                   f"(<= {AIMS['python_wall_over_fmus']:g}x)" if key == "arm python" else "")
-            print(f"   {key:11s} {s['wall_over_fmus']:6.3f}x, master's own share "
-                  f"{s['master_share']:6.1%} (doSteps {s['do_step_share']:.1%}){aim}", flush=True)
-
-        if args.runs > 0:
-            system = native_system(tmp, built)
-            st = fig["study"] = {}
-            for workers in (1, 2):
-                st[workers] = study_rate(tmp, system, args.runs, args.run_stop, workers,
-                                         f"w{workers}")
-            speedup = st[2]["runs_per_s"] / st[1]["runs_per_s"]
-            fig["two_workers"] = speedup
-            from study_throughput import machine_ceiling
-
-            ceiling = fig["machine_ceiling"] = machine_ceiling(2)
-            print(f"5. study of {args.runs} native runs of {args.run_stop:g} s")
-            for workers in (1, 2):
-                ms = st[workers]["per_run_ms"]
-                print(f"   {workers} worker(s): {st[workers]['wall_s']:7.2f} s, "
-                      f"{st[workers]['runs_per_s']:7.1f} runs/s; per run (median, in the worker): "
-                      f"simulate {ms['simulate_s']:.2f} ms, write {ms['write_s']:.2f} ms, "
-                      f"total {ms['total_s']:.2f} ms (fastest {st[workers]['fastest_run_ms']:.2f} ms); "
-                      f"CPU per run: runner {st[workers]['runner_cpu_ms']:.2f} ms, workers "
-                      f"{st[workers]['workers_cpu_ms']:.2f} ms", flush=True)
-            print(f"   2 workers / 1: {speedup:.2f}x   {_verdict(speedup >= AIMS['two_workers'])} "
-                  f"(>= {AIMS['two_workers']:g}x); two processes of plain Python get "
-                  f"{ceiling:.2f}x on this machine right now")
-            src = baseline_tree(tmp, args.baseline) if args.baseline else None
-            if src is not None:
-                base = study_rate(tmp, system, args.baseline_runs, args.run_stop, 1, "baseline",
-                                  pythonpath=str(src))
-                st["baseline"] = base
-                ratio = st[1]["runs_per_s"] / base["runs_per_s"]
-                fig["study_over_baseline"] = ratio
-                fastest = base["fastest_run_ms"] / st[1]["fastest_run_ms"]
-                fig["study_fastest_over_baseline"] = fastest
-                print(f"   baseline {args.baseline} (today), {args.baseline_runs} runs, 1 worker: "
-                      f"{base['wall_s']:.2f} s, {base['runs_per_s']:.1f} runs/s (per run: simulate "
-                      f"{base['per_run_ms']['simulate_s']:.2f} ms, write "
-                      f"{base['per_run_ms']['write_s']:.2f} ms, total "
-                      f"{base['per_run_ms']['total_s']:.2f} ms, fastest "
-                      f"{base['fastest_run_ms']:.2f} ms)")
-                print(f"   now / today, runs per second on 1 worker: {ratio:.1f}x   "
-                      f"{_verdict(ratio >= AIMS['study_over_baseline'])} "
-                      f"(>= {AIMS['study_over_baseline']:g}x); by the fastest run: {fastest:.1f}x")
+        built = build(tmp, args.light, args.studies_only)
+        if not args.studies_only:
+            parts_1_to_4(args, tmp, built, fig)
+        if args.runs > 0 and args.study_repeat > 0:
+            studies(args, tmp, built, fig)
     fig["load_end"] = os.getloadavg()[0]
     print(f"load at the end {fig['load_end']:.2f}")
     if args.json:

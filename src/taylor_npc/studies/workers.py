@@ -126,6 +126,14 @@ class _Worker:
         self.since = 0.0  # when the first started (as far as the runner can tell)
         self.sent: set[int] = set()  # tokens of the shared objects this worker holds
         self.generation = -1  # of the pool's tokens when ``sent`` was filled
+        # Connection.poll() builds a selector per call (multiprocessing's wait()): a
+        # poll object of its own, made once, tells whether the pipe has more to read
+        self._pipe = select.poll()
+        self._pipe.register(self.conn.fileno(), select.POLLIN)
+
+    def readable(self) -> bool:
+        """An answer (or the end of the pipe) is waiting to be read."""
+        return bool(self._pipe.poll(0))
 
     @property
     def task(self) -> Any:
@@ -297,7 +305,7 @@ class WorkerPool:
                         # every answer waiting in the pipe (a worker holds two tasks)
                         while w.tasks:
                             task = w.task
-                            if w.conn.poll():
+                            if w.readable():
                                 try:
                                     msg = w.conn.recv()
                                 except (EOFError, OSError):
