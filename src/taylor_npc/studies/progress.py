@@ -13,6 +13,10 @@ from .schema import Study
 
 __all__ = ["Progress", "format_table", "summary_table"]
 
+#: Seconds between two redraws of the bar on a terminal, and between two lines elsewhere.
+TTY_EVERY_S = 0.1
+LINE_EVERY_S = 2.0
+
 
 class Progress:
     """A one-line progress bar on a terminal, periodic lines otherwise."""
@@ -34,7 +38,11 @@ class Progress:
         now = time.monotonic()
         todo = self.total - self.already
         finished = self.already + self.done
-        if not self.tty and not final and now - self._last_line < 2.0 and self.done < todo:
+        # a line every 2 s, or on a terminal a redraw at most every 0.1 s: hundreds of
+        # short runs a second would otherwise redraw the bar hundreds of times, on a
+        # core the workers need
+        every = TTY_EVERY_S if self.tty else LINE_EVERY_S
+        if not final and now - self._last_line < every and self.done < todo:
             return
         self._last_line = now
         elapsed = now - self.t0
