@@ -174,7 +174,7 @@ def _temporary(path: Path) -> tuple[int, str]:
     """A new file beside ``path`` under a temporary name (:data:`TMP_PREFIX`), open for
     writing, private until written: ``.tmp-<name>.<pid>-<n>``, made with ``O_EXCL`` like
     ``tempfile.mkstemp`` (a name left by a killed process with this pid is skipped),
-    without its random names (a tenth of a short run's write)."""
+    without its random names (about 35 µs of a short run's write)."""
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
     while True:
         tmp = os.path.join(os.path.dirname(path) or ".",
