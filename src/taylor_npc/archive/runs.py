@@ -170,15 +170,15 @@ def _signals_schema(blocks: Mapping[str | None, Mapping[str, np.ndarray]]) -> di
 _TEMPORARIES = itertools.count()
 
 
-def _temporary(path: Path) -> tuple[int, str]:
+def _temporary(path: str) -> tuple[int, str]:
     """A new file beside ``path`` under a temporary name (:data:`TMP_PREFIX`), open for
     writing, private until written: ``.tmp-<name>.<pid>-<n>``, made with ``O_EXCL`` like
     ``tempfile.mkstemp`` (a name left by a killed process with this pid is skipped),
     without its random names (about 35 µs of a short run's write)."""
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
     while True:
-        tmp = os.path.join(os.path.dirname(path) or ".",
-                           f"{TMP_PREFIX}{path.name}.{os.getpid()}-{next(_TEMPORARIES)}")
+        folder, name = os.path.split(path)
+        tmp = os.path.join(folder or ".", f"{TMP_PREFIX}{name}.{os.getpid()}-{next(_TEMPORARIES)}")
         try:
             return os.open(tmp, flags, 0o600), tmp
         except FileExistsError:
@@ -223,7 +223,7 @@ def write_run(
     import time
 
     t_start = time.perf_counter()
-    path = Path(path)
+    path = os.fspath(path)
     fd, tmp = _temporary(path)
     try:
         with os.fdopen(fd, "wb") as f:

@@ -63,9 +63,12 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2False,
     fmi2Integer,
     fmi2Real,
+    fmi2True,
     fmi2ValueReference,
+    fmi2Warning,
     free,
 )
 
@@ -85,6 +88,21 @@ ENGINES = ("auto", "kernel", "reference")
 #: signals (Ctrl-C), so a long run stays interruptible; a call costs about a
 #: microsecond, so the tick costs nothing measurable.
 TICK_STEPS = 4096
+
+
+def _fmi(slave: FMU2Slave, name: str, *args: Any) -> int:
+    """``slave.<name>(*args)``, fmpy's call of the FMI function ``name``, without its
+    Python layers where nothing logs the calls (``fmiCallLogger`` unset): the same
+    ctypes function with the same arguments, and the same
+    :class:`~fmpy.fmi1.FMICallException` for a status above ``fmi2Warning``."""
+    functions = getattr(slave, "_functions", None)
+    if getattr(slave, "fmiCallLogger", None) is not None or functions is None \
+            or name not in functions:
+        return getattr(slave, name)(*args)
+    status = functions[name](*args)
+    if status > fmi2Warning:
+        raise FMICallException(function=name, status=status)
+    return status
 
 
 class AlgebraicLoopError(ValueError):
@@ -182,13 +200,13 @@ class Instance:
         for t, vrs, where in plan:
             n = len(where)
             if t == "Real":
-                slave.fmi2SetReal(slave.component, vrs, n,
+                _fmi(slave, "fmi2SetReal", slave.component, vrs, n,
                                   (fmi2Real * n)(*[float(vals[i]) for i in where]))
             elif t in ("Integer", "Enumeration"):
-                slave.fmi2SetInteger(slave.component, vrs, n,
+                _fmi(slave, "fmi2SetInteger", slave.component, vrs, n,
                                      (fmi2Integer * n)(*[int(vals[i]) for i in where]))
             elif t == "Boolean":
-                slave.fmi2SetBoolean(slave.component, vrs, n,
+                _fmi(slave, "fmi2SetBoolean", slave.component, vrs, n,
                                      (fmi2Boolean * n)(*[bool(vals[i]) for i in where]))
             else:
                 slave.setString([vrs[k] for k in range(n)], [str(vals[i]) for i in where])
@@ -255,7 +273,7 @@ class InstanceCache:
             inst = idle.pop()
             inst.messages.clear()
             try:
-                inst.slave.reset()
+                _fmi(inst.slave, "fmi2Reset", inst.slave.component)
             except FMICallException:
                 inst.free()
                 continue
@@ -441,6 +459,14 @@ class _Exchange:
     gauss_seidel: list[int]
     jacobi: list[int]
 
+    @property
+    def names(self) -> list[str]:
+        """``"component.variable"`` of each column."""
+        names = self.__dict__.get("_names")
+        if names is None:
+            names = self.__dict__["_names"] = [f"{c}.{v}" for c, v in self.columns]
+        return names
+
 
 def _exchange(spec: SystemSpec, pl: Plan) -> _Exchange:
     from .kernel import GET_OTHER, GET_OUTPUT, SET
@@ -507,6 +533,24 @@ def _times(start: float, stop: float, dt: float) -> list[float]:
     if stop - times[-1] > 1e-9 * dt:
         times.append(stop)
     return times
+
+
+_TIME_POINTS: dict[tuple[float, float, float], tuple[tuple[float, ...], np.ndarray]] = {}
+
+
+def _time_points(start: float, stop: float, dt: float) -> tuple[tuple[float, ...], np.ndarray]:
+    """:func:`_times` as a tuple and as an array, made once per process for each
+    (start, stop, step): every run of a study has the same (read-only, both)."""
+    key = (start, stop, dt)
+    found = _TIME_POINTS.get(key)
+    if found is None:
+        if len(_TIME_POINTS) > 64:
+            _TIME_POINTS.clear()
+        times = tuple(_times(start, stop, dt))
+        array = np.array(times, dtype=np.float64)
+        array.flags.writeable = False
+        found = _TIME_POINTS[key] = (times, array)
+    return found
 
 
 _NOTED: list[str] = []
@@ -587,7 +631,7 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
     stop = spec.stop if stop is None else float(stop)
     descs = {name: describe(c.fmu) for name, c in spec.components.items()}
     _, ex = _layout(spec, descs)
-    times = _times(start, stop, dt)
+    times, times_array = _time_points(start, stop, dt)
     data = np.full((len(times), len(ex.columns)), np.nan)
     cache = np.full(len(ex.columns), np.nan)
     names = list(spec.components)
@@ -609,9 +653,11 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
         where["phase"] = "initialisation"
         for name, inst in instances_.items():
             where["current"] = name
-            inst.slave.setupExperiment(startTime=start, stopTime=stop)
+            # fmpy's setupExperiment(startTime=start, stopTime=stop): no tolerance
+            _fmi(inst.slave, "fmi2SetupExperiment", inst.slave.component, fmi2False, 0.0,
+                 start, fmi2True, stop)
             inst.set_values(spec.components[name].parameters)
-            inst.slave.enterInitializationMode()
+            _fmi(inst.slave, "fmi2EnterInitializationMode", inst.slave.component)
         prepared = (instances.prepared(ex, [instances_[n] for n in names])
                     if instances is not None else None)
         if prepared is not None and prepared.ports is not None:
@@ -626,12 +672,12 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
         _exchange_ports(ports, ex.gauss_seidel, [True] * len(names), cache, where, None)
         for name, inst in instances_.items():
             where["current"] = name
-            inst.slave.exitInitializationMode()
+            _fmi(inst.slave, "fmi2ExitInitializationMode", inst.slave.component)
         where["phase"] = "step"
         steps = [spec.components[n].step for n in names]
         loop = _kernel_loop if engine == "kernel" else _reference_loop
         rows = loop(instances_, names, steps, ports, ex, jacobi, times, cache, data,
-                    seconds if timing else None, where, prepared)
+                    seconds if timing else None, where, prepared, times_array)
         info["steps"] = len(times) - 1
     except FMICallException as exc:
         current = where["current"]
@@ -651,7 +697,7 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
             clean = False
             try:
                 if error is None and inst.instantiated:
-                    inst.slave.terminate()
+                    _fmi(inst.slave, "fmi2Terminate", inst.slave.component)
                     clean = True
             except FMICallException:
                 pass
@@ -662,8 +708,10 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
     if error is not None:
         rows = where.get("rows", rows)
         info["steps"] = where.get("steps", 0)
-    t_arr = np.array(times[:rows])
-    signals = {f"{c}.{v}": data[:rows, i].copy() for i, (c, v) in enumerate(ex.columns)}
+    t_arr = times_array[:rows].copy()
+    # one copy of the record, column by column; each signal is one contiguous row of it
+    by_column = np.ascontiguousarray(data[:rows].T)
+    signals = dict(zip(ex.names, by_column))
     wall = time.perf_counter() - t_wall0
     info["wall_s"] = wall
     if timing:
@@ -702,7 +750,8 @@ def _exchange_ports(ports: list[RealPort], order: list[int], due: list[bool], ca
 def _reference_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
                     ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
                     cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
-                    where: dict, prepared: "_Prepared | None" = None) -> int:
+                    where: dict, prepared: "_Prepared | None" = None,
+                    times_array: np.ndarray | None = None) -> int:
     """Steps 2-3 of the module docstring in Python; the rows recorded."""
     last = len(times) - 1
     insts = [instances[n] for n in names]
@@ -729,7 +778,8 @@ def _reference_loop(instances: dict[str, Instance], names: list[str], steps: lis
 def _kernel_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
                  ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
                  cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
-                 where: dict, prepared: "_Prepared | None" = None) -> int:
+                 where: dict, prepared: "_Prepared | None" = None,
+                 times_array: np.ndarray | None = None) -> int:
     """Steps 2-3 of the module docstring in the compiled kernel; the rows recorded.
 
     With ``prepared`` (the same instances as an earlier run) the loop built then is
@@ -738,16 +788,17 @@ def _kernel_loop(instances: dict[str, Instance], names: list[str], steps: list[i
 
     insts = [instances[n] for n in names]
     key = (tuple(steps), jacobi)
+    points = times if times_array is None else times_array  # the kernel reads, never writes
     if (prepared is not None and seconds is None and prepared.loop is not None
             and prepared.loop_key == key):
         loop = prepared.loop
-        loop.rebind(times, cache, data)
+        loop.rebind(points, cache, data)
     else:
         loop = kernel.Loop(
             [(inst.slave.component, inst.function("fmi2DoStep"), inst.function("fmi2GetReal"),
               inst.function("fmi2SetReal"), m) for inst, m in zip(insts, steps)],
             [(p.fmu, p.kind, p.vrs, p.columns, p.buf) for p in ports],
-            ex.gauss_seidel, ex.jacobi, jacobi, times, cache, data, timing=seconds is not None)
+            ex.gauss_seidel, ex.jacobi, jacobi, points, cache, data, timing=seconds is not None)
         if prepared is not None and seconds is None:
             prepared.loop, prepared.loop_key = loop, key
     try:

@@ -149,14 +149,21 @@ def _first_nonfinite(result: RunResult) -> str | None:
     return None
 
 
+_PLAIN = frozenset((str, int, float))
+
+
 def _plain(d: Mapping[str, Any]) -> bool:
     """True for a flat mapping of str to str, int or finite float: JSON holds it as it
-    is, and :func:`~taylor_npc.common.records.jsonable` would change nothing."""
-    for k, v in d.items():
-        t = type(v)
-        if type(k) is not str or not (t is str or t is int or (t is float and math.isfinite(v))):
-            return False
-    return True
+    is, and :func:`~taylor_npc.common.records.jsonable` would change nothing. (The
+    types are collected by C-level maps: a run's sixty parameters are all floats.)"""
+    kinds = set(map(type, d.values()))
+    if not kinds <= _PLAIN or not set(map(type, d)) <= {str}:
+        return False
+    if float not in kinds:
+        return True
+    if len(kinds) == 1:
+        return all(map(math.isfinite, d.values()))
+    return all(math.isfinite(v) for v in d.values() if type(v) is float)
 
 
 def _canonical(d: Mapping[str, Any]) -> str:
@@ -280,7 +287,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     timings["write_s"] = write_s
     timings["total_s"] = time.perf_counter() - t0
     return {"id": run.id, "status": status, "error": error, "metrics": metrics,
-            "timings": timings, "file": Path(task.out_path).name}
+            "timings": timings, "file": os.path.basename(task.out_path)}
 
 
 def record_died(task: RunTask, reason: str) -> Outcome:
