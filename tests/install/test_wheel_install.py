@@ -59,23 +59,19 @@ def test_no_setuptools_deprecation_warning_when_building(wheel_build):
     assert "BuildBackendWarning" not in printed  # e.g. license as a TOML table
 
 
-def test_the_wheel_carries_the_compiled_message_assembler(wheel_venv, tmp_path):
-    """setup.py builds archive/messages.c into the wheel; the installed archive loads it."""
+@pytest.mark.parametrize("module, load, abi, library", [
+    ("cosim.kernel", "kernel.load()", "npc_kernel_abi", "_kernel"),
+    ("archive.messages", "messages.library()", "npc_messages_abi", "_messages"),
+])
+def test_the_wheel_carries_the_compiled_libraries(wheel_venv, tmp_path, module, load, abi,
+                                                  library):
+    """setup.py builds cosim/kernel.c (the master loop) and archive/messages.c (the run
+    files' records) into the wheel; the installed package loads them."""
+    package, name = module.split(".")
     out = _run(wheel_venv, tmp_path, "python", "-c",
-               "from taylor_npc.archive import messages\n"
-               "lib = messages.library()\n"
-               "print(lib is not None and lib.npc_messages_abi() == messages.ABI, lib._name)")
+               f"from taylor_npc.{package} import {name}\n"
+               f"lib = {load}\n"
+               f"print(lib.{abi}() == {name}.ABI, lib._name)")
     assert out.returncode == 0, out.stderr
     ok, path = out.stdout.split()
-    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_messages" in path
-
-
-def test_the_wheel_carries_the_compiled_master_loop(wheel_venv, tmp_path):
-    """setup.py builds cosim/kernel.c into the wheel; the installed master loads it."""
-    out = _run(wheel_venv, tmp_path, "python", "-c",
-               "from taylor_npc.cosim import kernel\n"
-               "lib = kernel.load()\n"
-               "print(lib.npc_kernel_abi() == kernel.ABI, lib._name)")
-    assert out.returncode == 0, out.stderr
-    ok, path = out.stdout.split()
-    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and "_kernel" in path
+    assert ok == "True" and path.startswith(str(wheel_venv.parent)) and library in path

@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
+
 from study_helpers import write_study
 from taylor_npc.archive.runs import read_index
 from taylor_npc.studies.index import MANIFEST, SUMMARY, RunIndex, entry, write_index
@@ -22,6 +24,19 @@ design: {grid: {k: [1, 2, 4], r: [1, 2]}}
 metrics:
   e_rms: {type: rms_error, signals: [plant.x], references: [reference.r]}
 """
+
+
+@pytest.fixture
+def toy(tmp_path):
+    """A study of six runs, its plan, pending entries, and an index written once."""
+    study = load_study(write_study(tmp_path, DESIGN))
+    plan = plan_runs(study)
+    entries = [entry(r) for r in plan]
+    out = tmp_path / "out"
+    out.mkdir()
+    index = RunIndex(study, out, plan)
+    index.write(entries)
+    return study, plan, entries, out, index
 
 
 def files(out):
@@ -36,15 +51,10 @@ def without_updated(manifest: dict) -> dict:
     return {k: v for k, v in manifest.items() if k != "updated"}
 
 
-def test_each_write_holds_what_the_entries_say_and_only_changed_lines_change(tmp_path):
-    study = load_study(write_study(tmp_path, DESIGN))
-    plan = plan_runs(study)
-    entries = [entry(r) for r in plan]
-    out, fresh = tmp_path / "out", tmp_path / "fresh"
-    out.mkdir()
+def test_each_write_holds_what_the_entries_say_and_only_changed_lines_change(toy, tmp_path):
+    study, plan, entries, out, index = toy
+    fresh = tmp_path / "fresh"
     fresh.mkdir()
-    index = RunIndex(study, out, plan)
-    index.write(entries)
     man = json.loads((out / MANIFEST).read_text())
     assert man["counts"] == {"ok": 0, "failed": 0, "pending": 6}
     assert [r["id"] for r in man["runs"]] == [r.id for r in plan]
@@ -72,14 +82,8 @@ def test_each_write_holds_what_the_entries_say_and_only_changed_lines_change(tmp
     assert "nan" in (out / SUMMARY).read_text().splitlines()[5]
 
 
-def test_a_write_with_nothing_changed_leaves_the_files_alone(tmp_path):
-    study = load_study(write_study(tmp_path, DESIGN))
-    plan = plan_runs(study)
-    entries = [entry(r) for r in plan]
-    out = tmp_path / "out"
-    out.mkdir()
-    index = RunIndex(study, out, plan)
-    index.write(entries)
+def test_a_write_with_nothing_changed_leaves_the_files_alone(toy):
+    study, plan, entries, out, index = toy
     before, when = files(out), stamps(out)
     index.write(entries)
     assert files(out) == before and stamps(out) == when
@@ -91,14 +95,8 @@ def test_a_write_with_nothing_changed_leaves_the_files_alone(tmp_path):
     assert files(out) != before
 
 
-def test_summary_rows_follow_new_columns(tmp_path):
-    study = load_study(write_study(tmp_path, DESIGN))
-    plan = plan_runs(study)
-    entries = [entry(r) for r in plan]
-    out = tmp_path / "out"
-    out.mkdir()
-    index = RunIndex(study, out, plan)
-    index.write(entries)
+def test_summary_rows_follow_new_columns(toy):
+    _study, _plan, entries, out, index = toy
     header = (out / SUMMARY).read_text().splitlines()[0].split(",")
     # a label that appears later (an optimiser's trial) adds a column to every row
     index.update(entries[2], labels={**entries[2]["labels"], "trial": 7})
