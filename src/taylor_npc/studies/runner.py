@@ -157,6 +157,9 @@ def _os_error_line(exc: OSError, fallback: Path) -> str:
     return f"{exc.filename or fallback}: {exc.strerror or exc}"
 
 
+#: Seconds between two writes of the index while the runs go on, at least.
+INDEX_EVERY_S = 2.0
+
 #: Bytes of the longest name written under DIR/runs/: ``.tmp-<id>.mcap.<pid>-<n>`` while a
 #: run file is written, ``<id>.mcap.unreadable`` (ids are 20 hex digits), with room.
 DEEPEST_RUN_FILE = 64
@@ -242,7 +245,11 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
             seed_system(study.system_spec, tasks[0].base_dir, study.system)
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
-        last_index, index_every = time.monotonic(), 1.0
+        # While the runs go on the index is at most INDEX_EVERY_S old (as often as the
+        # pool's heartbeat and a progress line), and takes at most 5 % of the runner's
+        # time: it is written on a core the workers need, and the final write is the
+        # one that counts.
+        last_index, index_every = time.monotonic(), INDEX_EVERY_S
         clean = False
         try:
             for out in it:
@@ -254,9 +261,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                     t_write = time.monotonic()
                     index.write(ordered())
                     last_index = time.monotonic()
-                    # The index of a large study takes a while to write, on a core the
-                    # workers need: at most 5 % of the runner's time goes to it.
-                    index_every = max(1.0, 20.0 * (last_index - t_write))
+                    index_every = max(INDEX_EVERY_S, 20.0 * (last_index - t_write))
             clean = True
         finally:
             try:

@@ -295,7 +295,9 @@ class WorkerPool:
                 wait_s = heartbeat_s
                 if self.timeout > 0:
                     wait_s = min(wait_s, max(0.0, min(w.since + self.timeout for w in busy) - now))
-                ready = {where[fd] for fd, _ in poller.poll(math.ceil(wait_s * 1000))}
+                events = poller.poll(math.ceil(wait_s * 1000))
+                ready = {where[fd] for fd, _ in events}
+                ended_fds = {fd for fd, _ in events if fd == watched[where[fd]][1]}
                 progressed = False
                 for i in range(len(pool)):
                     w = pool[i]
@@ -310,8 +312,8 @@ class WorkerPool:
                                     msg = w.conn.recv()
                                 except (EOFError, OSError):
                                     msg = None
-                            elif w.proc.is_alive():
-                                break  # nothing more from it yet
+                            elif watched[i][1] not in ended_fds:
+                                break  # nothing more from it yet (its process lives)
                             else:
                                 msg = None
                             progressed = True
