@@ -28,6 +28,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import pickle
 import select
 import signal
 import time
@@ -40,6 +41,16 @@ _PR_SET_PDEATHSIG = 1
 
 #: Tasks a worker holds at once: the one it runs and the next.
 DEPTH = 2
+
+
+def _dumps(obj: Any) -> bytes:
+    """A message as the pipe carries it. Plain pickle: Connection.send's ForkingPickler
+    (a new pickler and buffer per message, for the reducers of sockets and connections,
+    which no task or answer holds) cost more than the message itself."""
+    return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+_loads = pickle.loads
 
 
 class StorageFault(Exception):
@@ -97,7 +108,7 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
     shared: dict[int, Any] = {}
     while True:
         try:
-            task = _read_task(conn.recv(), shared, join)
+            task = _read_task(_loads(conn.recv_bytes()), shared, join)
         except (EOFError, OSError):
             os._exit(0)
         if task is None:
@@ -109,7 +120,7 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
         except BaseException as exc:  # noqa: BLE001 - reported to the runner as this run's
             msg = ("error", f"{type(exc).__name__}: {exc}")
         try:
-            conn.send(msg)
+            conn.send_bytes(_dumps(msg))
         except (OSError, EOFError):
             os._exit(0)
 
@@ -154,7 +165,7 @@ class _Worker:
             if token not in self.sent:
                 new[token] = obj
                 self.sent.add(token)
-        self.conn.send((reset, new, tuple(mine), rest))
+        self.conn.send_bytes(_dumps((reset, new, tuple(mine), rest)))
         if not self.tasks:
             self.since = time.monotonic()
         self.tasks.append(task)
@@ -309,7 +320,7 @@ class WorkerPool:
                             task = w.task
                             if w.readable():
                                 try:
-                                    msg = w.conn.recv()
+                                    msg = _loads(w.conn.recv_bytes())
                                 except (EOFError, OSError):
                                     msg = None
                             elif watched[i][1] not in ended_fds:
