@@ -141,6 +141,11 @@ def machine_provenance() -> dict[str, str]:
 
 
 def _first_nonfinite(result: RunResult) -> str | None:
+    if not result.signals:
+        return None
+    # one test over every value first: a finite run (nearly all) needs no signal by signal
+    if np.isfinite(np.concatenate([a.ravel() for a in result.signals.values()])).all():
+        return None
     for name, a in result.signals.items():
         bad = ~np.isfinite(a)
         if bad.any():
