@@ -93,14 +93,28 @@ def python_json_messages(values: bytes, n_rows: int, fragments: Sequence[bytes],
     return message_records(log_times, data, channel)
 
 
+#: (fragments, their bytes back to back, the end of each): the last layout's, the one
+#: every run of a study has
+_JOINED: tuple[tuple[bytes, ...], bytes, np.ndarray] | None = None
+
+
+def _joined(fragments: Sequence[bytes]) -> tuple[bytes, np.ndarray]:
+    global _JOINED
+    key = tuple(fragments)
+    last = _JOINED
+    if last is None or last[0] != key:
+        ends = np.cumsum([len(f) for f in key], dtype=np.int64)
+        last = _JOINED = (key, b"".join(key), ends)
+    return last[1], last[2]
+
+
 def c_json_messages(lib: ctypes.CDLL, values: bytes, n_rows: int, fragments: Sequence[bytes],
                     log_times: np.ndarray, channel: int = 1) -> MessageRecords:
     """The records of :func:`json_messages` by the compiled assembler ``lib``."""
     _check(values, n_rows, fragments)
     n_cols = len(fragments) - 1
     n_values = n_rows * n_cols
-    frags = b"".join(fragments)
-    frag_ends = np.cumsum([len(f) for f in fragments], dtype=np.int64)
+    frags, frag_ends = _joined(fragments)
     times = np.ascontiguousarray(log_times, dtype=np.uint64)
     if times.shape != (n_rows,):
         raise ValueError(f"{times.size} log times for {n_rows} rows")

@@ -52,6 +52,7 @@ class CosimSystem:
 
         self.path = Path(path)
         self._instances = None  # the process's InstanceCache, made by the first run
+        self._conversions: dict[tuple, list] = {}  # parameter names -> _converters
         self.spec = load_system(self.path)
         self._specs = {self.spec.fmus: self.spec}
         self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
@@ -130,15 +131,8 @@ class CosimSystem:
     def run(self, parameters: Mapping[str, float], seed: int) -> RunResult:
         from ..cosim.master import run_system
 
-        overrides: dict[str, Any] = {}
         spec = self._spec_for(parameters)
-        for key, value in parameters.items():
-            if key in ("experiment.stop", TWINS_KEY):
-                continue
-            kind = self._types.get(key)
-            if kind is None:
-                raise RunFailure(f"system {self.spec.name!r} has no parameter {key!r}")
-            overrides[key] = bool(value) if kind == "Boolean" else int(value) if kind == "Integer" else float(value)
+        overrides = {key: convert(parameters[key]) for key, convert in self._converters(parameters)}
         stop = parameters.get("experiment.stop", self.spec.stop)
         if self._instances is None:
             from ..cosim.master import InstanceCache
@@ -149,6 +143,31 @@ class CosimSystem:
         if res.error is not None:
             raise RunFailure(res.error, partial=result)
         return result
+
+    def _converters(self, parameters: Mapping[str, float]) -> list[tuple[str, Any]]:
+        """(name, bool, int or float) of each FMU parameter a run sets, by its FMI type;
+        made once per set of names (every run of a study sets the same).
+
+        Raises
+        ------
+        RunFailure
+            For a name that is no parameter of the system.
+        """
+        names = tuple(parameters)
+        found = self._conversions.get(names)
+        if found is None:
+            found = []
+            for key in names:
+                if key in ("experiment.stop", TWINS_KEY):
+                    continue
+                kind = self._types.get(key)
+                if kind is None:
+                    raise RunFailure(f"system {self.spec.name!r} has no parameter {key!r}")
+                found.append((key, {"Boolean": bool, "Integer": int}.get(kind, float)))
+            if len(self._conversions) > 64:
+                self._conversions.clear()
+            self._conversions[names] = found
+        return found
 
     def _spec_for(self, parameters: Mapping[str, float]):
         """The system spec a run with these parameters loads (one function for what runs
