@@ -64,6 +64,24 @@ def test_unknown_fmu_parameter_is_a_study_error(tmp_path):
         load_study(p)
 
 
+def test_a_run_converts_each_parameter_to_its_fmi_type_and_refuses_unknown_ones():
+    from taylor_npc.common.records import RunFailure
+
+    system = resolve_system(str(ARM), ROOT)
+    params = {**system.parameters(), "experiment.stop": 0.01}
+    convert = dict(system._converters(params))
+    assert "experiment.stop" not in convert
+    assert convert["controller.observer"] is bool and convert["controller.theta"] is float
+    ints = [k for k, kind in system.parameter_types().items() if kind == "Integer"]
+    assert all(convert[k] is int for k in ints)
+    assert system._converters(params) is system._converters(dict(params))  # planned once
+    res = system.run(params, 0)
+    direct = run_system(load_system(ARM), stop=0.01)
+    np.testing.assert_array_equal(res.signals["plant.q1"], direct.signals["plant.q1"])
+    with pytest.raises(RunFailure, match="has no parameter 'controller.thetaa'"):
+        system.run({**params, "controller.thetaa": 1.0}, 0)
+
+
 def test_study_runs_equal_direct_cosimulation(tmp_path, fmus):
     p = study_file(tmp_path, {"product": [{"grid": {"payload": ["nominal", "paper"]}},
                                           {"grid": {"controller.integral": [0, 1]}}]},
