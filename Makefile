@@ -8,13 +8,13 @@ STAMP  := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# setup.py, kernel.c and common/libyaml_*.c: the editable install compiles the master
-# loop and the YAML helpers, so a change to any must reinstall (a library of another ABI
-# is refused at run time).
+# setup.py and the C of the package (the master loop, the run files' records, the YAML
+# helpers): the editable install compiles them, so a change to any must reinstall (a
+# library of another ABI is refused at run time).
 # pip prints what it collects and installs (minutes on a fresh machine); the filter hides
 # setuptools' "Editable installation" notice, which every editable install of a package
 # that maps folders (setup.py: the adapters as package data) prints and which asks nothing.
-$(STAMP): pyproject.toml setup.py src/taylor_npc/cosim/kernel.c $(wildcard src/taylor_npc/common/libyaml_*) | headers
+$(STAMP): pyproject.toml setup.py src/taylor_npc/cosim/kernel.c src/taylor_npc/archive/messages.c $(wildcard src/taylor_npc/common/libyaml_*) | headers
 	@echo "creating $(VENV) and installing the package with its dev tools (a few minutes the first time)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip

@@ -29,12 +29,12 @@ file under its final name is always complete.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
 import platform
 import sys
-import tempfile
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -46,7 +46,8 @@ from mcap.reader import make_reader
 
 from ..common.files import open_regular, read_regular
 from ..common.records import RunResult, unjson_float
-from .mcapfile import write_mcap
+from .mcapfile import MessageRecords, write_mcap
+from .messages import json_messages
 
 __all__ = [
     "ArchivedRun",
@@ -166,6 +167,24 @@ def _signals_schema(blocks: Mapping[str | None, Mapping[str, np.ndarray]]) -> di
     }
 
 
+_TEMPORARIES = itertools.count()
+
+
+def _temporary(path: str) -> tuple[int, str]:
+    """A new file beside ``path`` under a temporary name (:data:`TMP_PREFIX`), open for
+    writing, private until written: ``.tmp-<name>.<pid>-<n>``, made with ``O_EXCL`` like
+    ``tempfile.mkstemp`` (a name left by a killed process with this pid is skipped),
+    without its random names (about 35 µs of a short run's write)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    while True:
+        folder, name = os.path.split(path)
+        tmp = os.path.join(folder or ".", f"{TMP_PREFIX}{name}.{os.getpid()}-{next(_TEMPORARIES)}")
+        try:
+            return os.open(tmp, flags, 0o600), tmp
+        except FileExistsError:
+            continue
+
+
 def write_run(
     path: str | Path,
     result: RunResult | None,
@@ -204,8 +223,8 @@ def write_run(
     import time
 
     t_start = time.perf_counter()
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    path = os.fspath(path)
+    fd, tmp = _temporary(path)
     try:
         with os.fdopen(fd, "wb") as f:
             schema, log_times, messages = (_signals(result) if result is not None
@@ -214,7 +233,7 @@ def write_run(
                        {name: {k: str(v) for k, v in rec.items()} for name, rec in metadata.items()},
                        attachments or {}, library="taylor-npc")
             f.flush()
-            os.fchmod(f.fileno(), 0o644)  # mkstemp makes it private
+            os.fchmod(f.fileno(), 0o644)  # as any file the user writes, whatever the umask
             if fsync:
                 os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -227,13 +246,13 @@ def write_run(
     return time.perf_counter() - t_start
 
 
-def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, list[bytes]]:
-    """The schema, log times and JSON messages of a run's samples.
+def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, MessageRecords]:
+    """The schema, log times and Message records of a run's samples.
 
     Every value is formatted by orjson in one call over the matrix of all signals
     (shortest round-trip repr of each double, so exact; ``null`` for NaN and +-inf),
-    and every message by one ``%`` of the template repeated once per sample, with a
-    newline (which JSON text never holds unescaped) to split them apart again.
+    and the messages are that text with the JSON between the values (the fragments of
+    the signals' layout) put in, by :func:`taylor_npc.archive.messages.json_messages`.
     """
     ns = np.round(result.t * 1e9).astype(np.int64)
     if (ns < 0).any():
@@ -247,38 +266,43 @@ def _signals(result: RunResult) -> tuple[tuple[str, str, bytes], np.ndarray, lis
         if len(_TEMPLATES) > 64:
             _TEMPLATES.clear()
         cached = _TEMPLATES[shape] = _template(blocks)
-    schema, template = cached
+    schema, fragments = cached
     columns = [result.t.reshape(n, 1)]
     for fields in blocks.values():
         columns += [np.asarray(a, dtype=np.float64).reshape(n, -1) for a in fields.values()]
     flat = np.ascontiguousarray(np.hstack(columns), dtype=np.float64).ravel()  # row by row
-    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
-    messages = ((template * n) % tuple(values)).split(b"\n")[:n]
-    return schema, ns.astype(np.uint64), messages
+    values = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)
+    times = ns.astype(np.uint64)
+    return schema, times, json_messages(values, n, fragments, times)
 
 
-#: (schema record, message template) by the layout of the signals (names and widths):
+#: (schema record, message fragments) by the layout of the signals (names and widths):
 #: every run of a study has the same
-_TEMPLATES: dict[tuple, tuple[tuple[str, str, bytes], bytes]] = {}
+_TEMPLATES: dict[tuple, tuple[tuple[str, str, bytes], list[bytes]]] = {}
+
+
+#: where a value goes in a message's text: json.dumps writes a NUL in a name as \u0000
+_VALUE = "\0"
 
 
 def _template(blocks: Mapping[str | None, Mapping[str, np.ndarray]]
-              ) -> tuple[tuple[str, str, bytes], bytes]:
-    """The schema record and the ``%`` template of one message (see :func:`_signals`)."""
+              ) -> tuple[tuple[str, str, bytes], list[bytes]]:
+    """The schema record and the fragments of one message: the JSON before each value
+    and, last, after the last one (see :func:`_signals`)."""
     schema = _signals_schema(blocks)
 
-    def key(name: str) -> bytes:  # a '%' in a name must not read as a format
-        return json.dumps(name).encode().replace(b"%", b"%%") + b":"
+    def key(name: str) -> str:
+        return json.dumps(name) + ":"
 
-    def slot(a: np.ndarray) -> bytes:
-        return b"%b" if a.ndim == 1 else b"[" + b",".join([b"%b"] * a.shape[1]) + b"]"
+    def slot(a: np.ndarray) -> str:
+        return _VALUE if a.ndim == 1 else "[" + ",".join([_VALUE] * a.shape[1]) + "]"
 
-    parts = [b'"t":%b']
+    parts = ['"t":' + _VALUE]
     for block, fields in blocks.items():
         inner = [key(f) + slot(a) for f, a in fields.items()]
-        parts += inner if block is None else [key(block) + b"{" + b",".join(inner) + b"}"]
-    return ((schema["title"], "jsonschema", json.dumps(schema).encode()),
-            b"{" + b",".join(parts) + b"}\n")
+        parts += inner if block is None else [key(block) + "{" + ",".join(inner) + "}"]
+    fragments = [x.encode() for x in ("{" + ",".join(parts) + "}").split(_VALUE)]
+    return (schema["title"], "jsonschema", json.dumps(schema).encode()), fragments
 
 
 @dataclass

@@ -58,10 +58,17 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
     calloc,
+    fmi2Boolean,
     fmi2CallbackAllocateMemoryTYPE,
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    fmi2False,
+    fmi2Integer,
+    fmi2Real,
+    fmi2True,
+    fmi2ValueReference,
+    fmi2Warning,
     free,
 )
 
@@ -81,6 +88,21 @@ ENGINES = ("auto", "kernel", "reference")
 #: signals (Ctrl-C), so a long run stays interruptible; a call costs about a
 #: microsecond, so the tick costs nothing measurable.
 TICK_STEPS = 4096
+
+
+def _fmi(slave: FMU2Slave, name: str, *args: Any) -> int:
+    """``slave.<name>(*args)``, fmpy's call of the FMI function ``name``, without its
+    Python layers where nothing logs the calls (``fmiCallLogger`` unset): the same
+    ctypes function with the same arguments, and the same
+    :class:`~fmpy.fmi1.FMICallException` for a status above ``fmi2Warning``."""
+    functions = getattr(slave, "_functions", None)
+    if getattr(slave, "fmiCallLogger", None) is not None or functions is None \
+            or name not in functions:
+        return getattr(slave, name)(*args)
+    status = functions[name](*args)
+    if status > fmi2Warning:
+        raise FMICallException(function=name, status=status)
+    return status
 
 
 class AlgebraicLoopError(ValueError):
@@ -125,6 +147,7 @@ class Instance:
         self.name = name
         self.desc = desc
         self.messages: list[str] = []
+        self._setters: dict[tuple, list] = {}  # names -> what set_values calls
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -159,22 +182,34 @@ class Instance:
         return [self.desc.variables[n].vr for n in names]
 
     def set_values(self, values: dict[str, Any]) -> None:
-        """Set variables of any FMI type by name."""
-        by_type: dict[str, tuple[list[int], list[Any]]] = {}
-        for n, v in values.items():
-            var = self.desc.variables[n]
-            vrs, vals = by_type.setdefault(var.type, ([], []))
-            vrs.append(var.vr)
-            vals.append(v)
-        for t, (vrs, vals) in by_type.items():
+        """Set variables of any FMI type by name: one call per type, in the order the
+        types first occur, the value references of each set of names looked up once."""
+        plan = self._setters.get(tuple(values))
+        if plan is None:
+            by_type: dict[str, tuple[list[int], list[int]]] = {}
+            for i, n in enumerate(values):
+                var = self.desc.variables[n]
+                vrs, where = by_type.setdefault(var.type, ([], []))
+                vrs.append(var.vr)
+                where.append(i)
+            plan = self._setters[tuple(values)] = [
+                (t, (fmi2ValueReference * len(vrs))(*vrs), where)
+                for t, (vrs, where) in by_type.items()]
+        vals = list(values.values())
+        slave = self.slave
+        for t, vrs, where in plan:
+            n = len(where)
             if t == "Real":
-                self.slave.setReal(vrs, [float(v) for v in vals])
+                _fmi(slave, "fmi2SetReal", slave.component, vrs, n,
+                                  (fmi2Real * n)(*[float(vals[i]) for i in where]))
             elif t in ("Integer", "Enumeration"):
-                self.slave.setInteger(vrs, [int(v) for v in vals])
+                _fmi(slave, "fmi2SetInteger", slave.component, vrs, n,
+                                     (fmi2Integer * n)(*[int(vals[i]) for i in where]))
             elif t == "Boolean":
-                self.slave.setBoolean(vrs, [bool(v) for v in vals])
+                _fmi(slave, "fmi2SetBoolean", slave.component, vrs, n,
+                                     (fmi2Boolean * n)(*[bool(vals[i]) for i in where]))
             else:
-                self.slave.setString(vrs, [str(v) for v in vals])
+                slave.setString([vrs[k] for k in range(n)], [str(vals[i]) for i in where])
 
     def function(self, name: str) -> int:
         """Address of the FMI function ``name`` in the FMU's library (for the kernel)."""
@@ -213,6 +248,7 @@ class InstanceCache:
     def __init__(self) -> None:
         self._pid = os.getpid()
         self._idle: dict[tuple, list[Instance]] = {}
+        self._prepared: dict[tuple, _Prepared] = {}
         self.resets = 0
         self.created = 0
         self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
@@ -226,7 +262,7 @@ class InstanceCache:
     def _mine(self) -> None:
         if os.getpid() != self._pid:  # a forked child: the parent's instances are not ours
             self._finalizer.detach()
-            self._pid, self._idle = os.getpid(), {}
+            self._pid, self._idle, self._prepared = os.getpid(), {}, {}
             self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
 
     def take(self, name: str, desc: FmuDescription) -> Instance:
@@ -237,7 +273,7 @@ class InstanceCache:
             inst = idle.pop()
             inst.messages.clear()
             try:
-                inst.slave.reset()
+                _fmi(inst.slave, "fmi2Reset", inst.slave.component)
             except FMICallException:
                 inst.free()
                 continue
@@ -253,6 +289,26 @@ class InstanceCache:
         self._mine()
         self._idle.setdefault(self._key(inst.name, inst.desc), []).append(inst)
 
+    def prepared(self, ex: "_Exchange", insts: list[Instance]) -> "_Prepared":
+        """The ports and kernel loop of a run of these instances in this exchange, made
+        by the first such run and kept for the next ones.
+
+        A study's runs take the same instances back run after run; their ports (value
+        references, buffers, the raw FMI functions) and the kernel's tables (function
+        addresses, port lists, exchange orders) are the same each time. The entry holds
+        the instances it was made for, so no other instance can take their identity
+        while it exists; an instance freed since is never handed out again, so its
+        entries are never found (and go when the table is cleared).
+        """
+        self._mine()
+        key = (id(ex), tuple(insts))
+        found = self._prepared.get(key)
+        if found is None:
+            if len(self._prepared) > 16:
+                self._prepared.clear()
+            found = self._prepared[key] = _Prepared(ex, insts)
+        return found
+
     @staticmethod
     def _free_all(idle: dict) -> None:
         for insts in idle.values():
@@ -267,6 +323,17 @@ class InstanceCache:
         """Free every cached instance."""
         self._mine()
         InstanceCache._free_all(self._idle)
+
+
+class _Prepared:
+    """What :meth:`InstanceCache.prepared` keeps for one set of instances: the ports of
+    the exchange and the kernel loop (rebound to each run's arrays)."""
+
+    def __init__(self, ex: "_Exchange", insts: list[Instance]) -> None:
+        self.ex, self.insts = ex, insts  # held: their ids are part of the key
+        self.ports: list[RealPort] | None = None
+        self.loop: Any = None
+        self.loop_key: tuple | None = None
 
 
 class RealPort:
@@ -392,6 +459,14 @@ class _Exchange:
     gauss_seidel: list[int]
     jacobi: list[int]
 
+    @property
+    def names(self) -> list[str]:
+        """``"component.variable"`` of each column."""
+        names = self.__dict__.get("_names")
+        if names is None:
+            names = self.__dict__["_names"] = [f"{c}.{v}" for c, v in self.columns]
+        return names
+
 
 def _exchange(spec: SystemSpec, pl: Plan) -> _Exchange:
     from .kernel import GET_OTHER, GET_OUTPUT, SET
@@ -458,6 +533,24 @@ def _times(start: float, stop: float, dt: float) -> list[float]:
     if stop - times[-1] > 1e-9 * dt:
         times.append(stop)
     return times
+
+
+_TIME_POINTS: dict[tuple[float, float, float], tuple[tuple[float, ...], np.ndarray]] = {}
+
+
+def _time_points(start: float, stop: float, dt: float) -> tuple[tuple[float, ...], np.ndarray]:
+    """:func:`_times` as a tuple and as an array, made once per process for each
+    (start, stop, step): every run of a study has the same (read-only, both)."""
+    key = (start, stop, dt)
+    found = _TIME_POINTS.get(key)
+    if found is None:
+        if len(_TIME_POINTS) > 64:
+            _TIME_POINTS.clear()
+        times = tuple(_times(start, stop, dt))
+        array = np.array(times, dtype=np.float64)
+        array.flags.writeable = False
+        found = _TIME_POINTS[key] = (times, array)
+    return found
 
 
 _NOTED: list[str] = []
@@ -538,7 +631,7 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
     stop = spec.stop if stop is None else float(stop)
     descs = {name: describe(c.fmu) for name, c in spec.components.items()}
     _, ex = _layout(spec, descs)
-    times = _times(start, stop, dt)
+    times, times_array = _time_points(start, stop, dt)
     data = np.full((len(times), len(ex.columns)), np.nan)
     cache = np.full(len(ex.columns), np.nan)
     names = list(spec.components)
@@ -560,22 +653,31 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
         where["phase"] = "initialisation"
         for name, inst in instances_.items():
             where["current"] = name
-            inst.slave.setupExperiment(startTime=start, stopTime=stop)
+            # fmpy's setupExperiment(startTime=start, stopTime=stop): no tolerance
+            _fmi(inst.slave, "fmi2SetupExperiment", inst.slave.component, fmi2False, 0.0,
+                 start, fmi2True, stop)
             inst.set_values(spec.components[name].parameters)
-            inst.slave.enterInitializationMode()
-        index = {name: i for i, name in enumerate(names)}
-        ports = [RealPort(instances_[c], pnames, "fmi2SetReal" if kind == SET else "fmi2GetReal",
-                          index[c], kind, cols)
-                 for c, pnames, kind, cols in ex.ports]
+            _fmi(inst.slave, "fmi2EnterInitializationMode", inst.slave.component)
+        prepared = (instances.prepared(ex, [instances_[n] for n in names])
+                    if instances is not None else None)
+        if prepared is not None and prepared.ports is not None:
+            ports = prepared.ports
+        else:
+            index = {name: i for i, name in enumerate(names)}
+            ports = [RealPort(instances_[c], pnames,
+                              "fmi2SetReal" if kind == SET else "fmi2GetReal", index[c], kind, cols)
+                     for c, pnames, kind, cols in ex.ports]
+            if prepared is not None:
+                prepared.ports = ports
         _exchange_ports(ports, ex.gauss_seidel, [True] * len(names), cache, where, None)
         for name, inst in instances_.items():
             where["current"] = name
-            inst.slave.exitInitializationMode()
+            _fmi(inst.slave, "fmi2ExitInitializationMode", inst.slave.component)
         where["phase"] = "step"
         steps = [spec.components[n].step for n in names]
         loop = _kernel_loop if engine == "kernel" else _reference_loop
         rows = loop(instances_, names, steps, ports, ex, jacobi, times, cache, data,
-                    seconds if timing else None, where)
+                    seconds if timing else None, where, prepared, times_array)
         info["steps"] = len(times) - 1
     except FMICallException as exc:
         current = where["current"]
@@ -595,7 +697,7 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
             clean = False
             try:
                 if error is None and inst.instantiated:
-                    inst.slave.terminate()
+                    _fmi(inst.slave, "fmi2Terminate", inst.slave.component)
                     clean = True
             except FMICallException:
                 pass
@@ -606,8 +708,10 @@ def run_system(spec: SystemSpec, stop: float | None = None, exchange: str = "gau
     if error is not None:
         rows = where.get("rows", rows)
         info["steps"] = where.get("steps", 0)
-    t_arr = np.array(times[:rows])
-    signals = {f"{c}.{v}": data[:rows, i].copy() for i, (c, v) in enumerate(ex.columns)}
+    t_arr = times_array[:rows].copy()
+    # one copy of the record, column by column; each signal is one contiguous row of it
+    by_column = np.ascontiguousarray(data[:rows].T)
+    signals = dict(zip(ex.names, by_column))
     wall = time.perf_counter() - t_wall0
     info["wall_s"] = wall
     if timing:
@@ -646,7 +750,8 @@ def _exchange_ports(ports: list[RealPort], order: list[int], due: list[bool], ca
 def _reference_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
                     ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
                     cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
-                    where: dict) -> int:
+                    where: dict, prepared: "_Prepared | None" = None,
+                    times_array: np.ndarray | None = None) -> int:
     """Steps 2-3 of the module docstring in Python; the rows recorded."""
     last = len(times) - 1
     insts = [instances[n] for n in names]
@@ -673,16 +778,29 @@ def _reference_loop(instances: dict[str, Instance], names: list[str], steps: lis
 def _kernel_loop(instances: dict[str, Instance], names: list[str], steps: list[int],
                  ports: list[RealPort], ex: _Exchange, jacobi: bool, times: list[float],
                  cache: np.ndarray, data: np.ndarray, seconds: np.ndarray | None,
-                 where: dict) -> int:
-    """Steps 2-3 of the module docstring in the compiled kernel; the rows recorded."""
+                 where: dict, prepared: "_Prepared | None" = None,
+                 times_array: np.ndarray | None = None) -> int:
+    """Steps 2-3 of the module docstring in the compiled kernel; the rows recorded.
+
+    With ``prepared`` (the same instances as an earlier run) the loop built then is
+    rebound to this run's arrays; a loop that measures times is built afresh."""
     from . import kernel
 
     insts = [instances[n] for n in names]
-    loop = kernel.Loop(
-        [(inst.slave.component, inst.function("fmi2DoStep"), inst.function("fmi2GetReal"),
-          inst.function("fmi2SetReal"), m) for inst, m in zip(insts, steps)],
-        [(p.fmu, p.kind, p.vrs, p.columns, p.buf) for p in ports],
-        ex.gauss_seidel, ex.jacobi, jacobi, times, cache, data, timing=seconds is not None)
+    key = (tuple(steps), jacobi)
+    points = times if times_array is None else times_array  # the kernel reads, never writes
+    if (prepared is not None and seconds is None and prepared.loop is not None
+            and prepared.loop_key == key):
+        loop = prepared.loop
+        loop.rebind(points, cache, data)
+    else:
+        loop = kernel.Loop(
+            [(inst.slave.component, inst.function("fmi2DoStep"), inst.function("fmi2GetReal"),
+              inst.function("fmi2SetReal"), m) for inst, m in zip(insts, steps)],
+            [(p.fmu, p.kind, p.vrs, p.columns, p.buf) for p in ports],
+            ex.gauss_seidel, ex.jacobi, jacobi, points, cache, data, timing=seconds is not None)
+        if prepared is not None and seconds is None:
+            prepared.loop, prepared.loop_key = loop, key
     try:
         while True:
             event = loop.run(loop.c.k + TICK_STEPS)

@@ -28,7 +28,7 @@ from .metrics import compute_metrics
 from .plan import PlannedRun, run_fmus
 
 __all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics", "check_fmus",
-           "machine_provenance"]
+           "machine_provenance", "seed_system"]
 
 Outcome = dict[str, Any]
 
@@ -58,6 +58,19 @@ _SYSTEM_CACHE: dict[str, Any] = {}
 #: once and every task refers to that same object, so the canonical JSON of the spec
 #: (the cache's key) is not written again per run
 _LAST_SYSTEM: tuple[Any, str, Any] | None = None
+
+
+def seed_system(spec: Any, base_dir: str, system: Any) -> None:
+    """Make ``system`` the one :func:`execute_run` uses for tasks of ``spec`` and
+    ``base_dir`` in this process and in the worker processes it forks from now on.
+
+    The runner resolved the study's system when it loaded the study (its FMU files are
+    the ones the runs were planned with); a forked worker finds that object in its
+    copy of the runner's memory instead of reading the system file and every model
+    description again (about 40-80 ms per worker, a fifth of a short study's worker
+    start). A spawned worker, or one on Dask, resolves the system itself as before.
+    """
+    _SYSTEM_CACHE[canonical_json({"spec": spec, "base": base_dir})] = system
 
 
 def _system_for(spec: Any, base_dir: str) -> Any:
@@ -128,12 +141,63 @@ def machine_provenance() -> dict[str, str]:
 
 
 def _first_nonfinite(result: RunResult) -> str | None:
+    if not result.signals:
+        return None
+    # one test over every value first: a finite run (nearly all) needs no signal by signal
+    if np.isfinite(np.concatenate([a.ravel() for a in result.signals.values()])).all():
+        return None
     for name, a in result.signals.items():
         bad = ~np.isfinite(a)
         if bad.any():
             i = int(np.argmax(bad.reshape(a.shape[0], -1).any(axis=1)))
             return f"diverged: {name} is {a.reshape(a.shape[0], -1)[i].tolist()} at t = {result.t[i]:g} s"
     return None
+
+
+_PLAIN = frozenset((str, int, float))
+
+
+def _plain(d: Mapping[str, Any]) -> bool:
+    """True for a flat mapping of str to str, int or finite float: JSON holds it as it
+    is, and :func:`~taylor_npc.common.records.jsonable` would change nothing. (The
+    types are collected by C-level maps: a run's sixty parameters are all floats.)"""
+    kinds = set(map(type, d.values()))
+    if not kinds <= _PLAIN or not set(map(type, d)) <= {str}:
+        return False
+    if float not in kinds:
+        return True
+    if len(kinds) == 1:
+        return all(map(math.isfinite, d.values()))
+    return all(math.isfinite(v) for v in d.values() if type(v) is float)
+
+
+def _canonical(d: Mapping[str, Any]) -> str:
+    """:func:`~taylor_npc.common.records.canonical_json` of a mapping, the same text: a
+    flat one of plain values (a run's parameters, metrics and timings) by the C encoder
+    alone, without first copying it through ``jsonable`` (sixty parameters a run)."""
+    if _plain(d):
+        return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return canonical_json(d)
+
+
+#: (the study's metric definitions, their canonical JSON): one object for all the runs
+#: of a study in a worker (its shared part, :func:`~.local_executor.split_task`)
+_SPECS: tuple[Any, str] | None = None
+
+
+def _metric_specs(specs: Mapping[str, Any]) -> str:
+    global _SPECS
+    last = _SPECS
+    if last is None or last[0] is not specs:
+        last = _SPECS = (specs, canonical_json(specs))
+    return last[1]
+
+
+def _info(info: Mapping[str, Any]) -> str:
+    """The ``info`` record of a run: JSON with sorted keys, anything else as text."""
+    if _plain(info):
+        return json.dumps(info, sort_keys=True)
+    return json.dumps(jsonable(info), sort_keys=True, default=str)
 
 
 def failed_metrics(specs: Mapping[str, Any]) -> dict[str, float]:
@@ -206,13 +270,12 @@ def execute_run(task: RunTask) -> dict[str, Any]:
         "status": status,
         "error": error,
         "seed": str(run.seed),
-        "parameters": canonical_json(run.parameters),
-        "labels": canonical_json(run.labels),
-        "metrics": canonical_json(metrics),
-        "metric_specs": canonical_json(task.metrics),
-        "timings": canonical_json(timings),
-        "info": json.dumps(jsonable(result.info if result is not None else {}),
-                           sort_keys=True, default=str),
+        "parameters": _canonical(run.parameters),
+        "labels": _canonical(run.labels),
+        "metrics": _canonical(metrics),
+        "metric_specs": _metric_specs(task.metrics),
+        "timings": _canonical(timings),
+        "info": _info(result.info if result is not None else {}),
         "host": os.uname().nodename,
         "pid": str(os.getpid()),
         # The process that started this one: the runner for a local worker, the Dask
@@ -229,7 +292,7 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     timings["write_s"] = write_s
     timings["total_s"] = time.perf_counter() - t0
     return {"id": run.id, "status": status, "error": error, "metrics": metrics,
-            "timings": timings, "file": Path(task.out_path).name}
+            "timings": timings, "file": os.path.basename(task.out_path)}
 
 
 def record_died(task: RunTask, reason: str) -> Outcome:

@@ -35,9 +35,9 @@ from ..common.wording import plural
 from ..fmi.description import fmu_model_description
 from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
-from .execute import RunTask, execute_run, failed_metrics
-from .index import (RUNS_SUBDIR, StudyOutcome, atomic_write_text, entry, previous_timings,
-                    scan_finished, write_index)
+from .execute import RunTask, execute_run, failed_metrics, seed_system
+from .index import (RUNS_SUBDIR, RunIndex, StudyOutcome, atomic_write_text, entry,
+                    previous_timings, scan_finished)
 from .local_executor import LocalPool, run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
@@ -157,7 +157,10 @@ def _os_error_line(exc: OSError, fallback: Path) -> str:
     return f"{exc.filename or fallback}: {exc.strerror or exc}"
 
 
-#: Bytes of the longest name written under DIR/runs/: ``.tmp-<id>.mcap.XXXXXXXX`` while a
+#: Seconds between two writes of the index while the runs go on, at least.
+INDEX_EVERY_S = 2.0
+
+#: Bytes of the longest name written under DIR/runs/: ``.tmp-<id>.mcap.<pid>-<n>`` while a
 #: run file is written, ``<id>.mcap.unreadable`` (ids are 20 hex digits), with room.
 DEEPEST_RUN_FILE = 64
 
@@ -230,36 +233,40 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                                    metrics, _kept_timings(rec.get("timings") or {},
                                                           before.get(r.id, {})))
     ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
-    write_index(study, out_dir, ordered(), plan)
+    index = RunIndex(study, out_dir, plan)
+    index.write(ordered())
 
     tasks = _make_tasks(study, todo, runs_dir)
     progress = Progress(len(plan), len(plan) - len(todo), stream)
     workers = workers or study.executor.get("workers") or os.cpu_count() or 1
     if tasks:
         reached("pool")
+        if client is None:
+            seed_system(study.system_spec, tasks[0].base_dir, study.system)
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
-        last_index, index_every = time.monotonic(), 1.0
+        # While the runs go on the index is at most INDEX_EVERY_S old (as often as the
+        # pool's heartbeat and a progress line), and takes at most 5 % of the runner's
+        # time: it is written on a core the workers need, and the final write is the
+        # one that counts.
+        last_index, index_every = time.monotonic(), INDEX_EVERY_S
         clean = False
         try:
             for out in it:
                 if out is not None:
-                    e = entries[out["id"]]
-                    e.update(status=out["status"], error=out["error"], metrics=out["metrics"],
-                             timings=out["timings"])
+                    index.update(entries[out["id"]], status=out["status"], error=out["error"],
+                                 metrics=out["metrics"], timings=out["timings"])
                     progress.update(out["status"] == "ok")
                 if time.monotonic() - last_index > index_every:  # heartbeats come every 2 s
                     t_write = time.monotonic()
-                    write_index(study, out_dir, ordered(), plan)
+                    index.write(ordered())
                     last_index = time.monotonic()
-                    # The index of a large study takes a while to write, on a core the
-                    # workers need: at most 5 % of the runner's time goes to it.
-                    index_every = max(1.0, 20.0 * (last_index - t_write))
+                    index_every = max(INDEX_EVERY_S, 20.0 * (last_index - t_write))
             clean = True
         finally:
             try:
                 reached("index")
-                write_index(study, out_dir, ordered(), plan)
+                index.write(ordered())
             except OSError:
                 if clean:
                     raise  # otherwise the error on its way out says what happened
@@ -347,18 +354,16 @@ def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[Ru
     common = study_attachment(study, study_record["file_sha256"])
     system_att, system_prov = system_attachment(study.system)
     common.update(system_att)
-    # Runs that load the same FMU files share one attachments mapping (the model
-    # descriptions are read once per file, not once per run) and one provenance; what
-    # every run shares is made once (a 50,000-case study made them per run: 1.5 s).
-    by_files: dict[tuple, tuple[dict[str, tuple[str, bytes]], dict[str, str]]] = {}
     base_dir = str(study.base_dir.resolve())
-    runs_folder = str(runs_dir)
-    system_file = None if system_prov is None else json.dumps(system_prov, sort_keys=True)
+    runs = str(runs_dir)
+    # Runs that load the same FMU files share one attachments mapping (the model
+    # descriptions are read once per file, not once per run) and one provenance record
+    # (the pool sends each to a worker once, by identity: workers.WorkerPool).
+    by_files: dict[tuple, tuple[dict[str, tuple[str, bytes]], dict[str, str]]] = {}
     tasks = []
     for r in todo:
         key = tuple(sorted((n, f.path, f.sha256) for n, f in r.fmus.items()))
-        shared = by_files.get(key)
-        if shared is None:
+        if key not in by_files:
             attachments = {**common, **{
                 f"{n}/modelDescription.xml": ("application/xml",
                                               fmu_model_description(Path(f.path)))
@@ -366,12 +371,13 @@ def _make_tasks(study: Study, todo: list[PlannedRun], runs_dir: Path) -> list[Ru
             prov = {"fmu_sha256": json.dumps(r.fmu_sha256, sort_keys=True),
                     "fmu_files": json.dumps({n: f.path for n, f in r.fmus.items()},
                                             sort_keys=True)}
-            if system_file is not None:
-                prov["system_file"] = system_file
-            shared = by_files[key] = (attachments, prov)
+            if system_prov is not None:
+                prov["system_file"] = json.dumps(system_prov, sort_keys=True)
+            by_files[key] = (attachments, prov)
+        attachments, prov = by_files[key]
         tasks.append(RunTask(r, study.system_spec, base_dir, study.metrics,
-                             f"{runs_folder}/{r.id}.mcap", study_record, dict(shared[1]),
-                             shared[0]))
+                             os.path.join(runs, f"{r.id}.mcap"), study_record, prov,
+                             attachments))
     return tasks
 
 

@@ -26,11 +26,13 @@ worker died. Here each worker is a process with a pipe of its own:
 from __future__ import annotations
 
 import ctypes
+import math
 import os
+import pickle
+import select
 import signal
 import time
 from collections import deque
-from multiprocessing.connection import wait as wait_ready
 from typing import Any, Callable, Iterator
 
 __all__ = ["StorageFault", "WorkerPool", "set_parent_death_signal"]
@@ -39,6 +41,16 @@ _PR_SET_PDEATHSIG = 1
 
 #: Tasks a worker holds at once: the one it runs and the next.
 DEPTH = 2
+
+
+def _dumps(obj: Any) -> bytes:
+    """A message as the pipe carries it. Plain pickle: Connection.send's ForkingPickler
+    (a new pickler and buffer per message, for the reducers of sockets and connections,
+    which no task or answer holds) cost more than the message itself."""
+    return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+_loads = pickle.loads
 
 
 class StorageFault(Exception):
@@ -96,7 +108,7 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
     shared: dict[int, Any] = {}
     while True:
         try:
-            task = _read_task(conn.recv(), shared, join)
+            task = _read_task(_loads(conn.recv_bytes()), shared, join)
         except (EOFError, OSError):
             os._exit(0)
         if task is None:
@@ -108,7 +120,7 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
         except BaseException as exc:  # noqa: BLE001 - reported to the runner as this run's
             msg = ("error", f"{type(exc).__name__}: {exc}")
         try:
-            conn.send(msg)
+            conn.send_bytes(_dumps(msg))
         except (OSError, EOFError):
             os._exit(0)
 
@@ -125,6 +137,14 @@ class _Worker:
         self.since = 0.0  # when the first started (as far as the runner can tell)
         self.sent: set[int] = set()  # tokens of the shared objects this worker holds
         self.generation = -1  # of the pool's tokens when ``sent`` was filled
+        # Connection.poll() builds a selector per call (multiprocessing's wait()): a
+        # poll object of its own, made once, tells whether the pipe has more to read
+        self._pipe = select.poll()
+        self._pipe.register(self.conn.fileno(), select.POLLIN)
+
+    def readable(self) -> bool:
+        """An answer (or the end of the pipe) is waiting to be read."""
+        return bool(self._pipe.poll(0))
 
     @property
     def task(self) -> Any:
@@ -145,7 +165,7 @@ class _Worker:
             if token not in self.sent:
                 new[token] = obj
                 self.sent.add(token)
-        self.conn.send((reset, new, tuple(mine), rest))
+        self.conn.send_bytes(_dumps((reset, new, tuple(mine), rest)))
         if not self.tasks:
             self.since = time.monotonic()
         self.tasks.append(task)
@@ -245,6 +265,30 @@ class WorkerPool:
                     keep_alive.append(obj)
             w.give(task, rest, parts, tokens, self._generation)
 
+        # One poll object for the whole call, each worker's pipe and process sentinel
+        # registered once: multiprocessing's wait() builds a selector and registers
+        # every descriptor again on each call, once per answer of a short run.
+        poller = select.poll()
+        where: dict[int, int] = {}  # descriptor -> index of its worker in ``pool``
+        watched: dict[int, tuple[int, int]] = {}  # index -> its two descriptors
+
+        def watch(i: int) -> None:
+            watched[i] = (pool[i].conn.fileno(), pool[i].proc.sentinel)
+            for fd in watched[i]:
+                poller.register(fd, select.POLLIN)
+                where[fd] = i
+
+        def replace(i: int) -> None:
+            """A new worker in place of worker ``i`` (killed here if alive)."""
+            for fd in watched.pop(i):  # before its descriptors close and are reused
+                poller.unregister(fd)
+                del where[fd]
+            pool[i].kill()
+            pool[i] = self._new()
+            watch(i)
+
+        for i in range(len(pool)):
+            watch(i)
         ended = False
         try:
             while pending or any(w.tasks for w in pool):
@@ -262,38 +306,47 @@ class WorkerPool:
                 wait_s = heartbeat_s
                 if self.timeout > 0:
                     wait_s = min(wait_s, max(0.0, min(w.since + self.timeout for w in busy) - now))
-                ready = set(wait_ready([w.conn for w in busy] + [w.proc.sentinel for w in busy],
-                                       wait_s))
+                events = poller.poll(math.ceil(wait_s * 1000))
+                ready = {where[fd] for fd, _ in events}
+                ended_fds = {fd for fd, _ in events if fd == watched[where[fd]][1]}
                 progressed = False
-                for i, w in enumerate(pool):
+                for i in range(len(pool)):
+                    w = pool[i]
                     if w.task is None:
                         continue
-                    task = w.task
-                    if w.conn in ready or w.proc.sentinel in ready:
-                        try:
-                            msg = w.conn.recv() if w.conn.poll() else None
-                        except (EOFError, OSError):
-                            msg = None
-                        if msg is None:  # the run killed its worker
-                            w.kill()
-                            code = w.proc.exitcode
-                            how = (f"signal {signal.Signals(-code).name}" if code and code < 0
-                                   else f"exit code {code}")
-                            pool[i] = self._new()
-                            pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
-                            yield self.on_died(task, "worker process died while running this "
-                                                     f"case ({how})")
-                        else:
+                    if i in ready:
+                        # every answer waiting in the pipe (a worker holds two tasks)
+                        while w.tasks:
+                            task = w.task
+                            if w.readable():
+                                try:
+                                    msg = _loads(w.conn.recv_bytes())
+                                except (EOFError, OSError):
+                                    msg = None
+                            elif watched[i][1] not in ended_fds:
+                                break  # nothing more from it yet (its process lives)
+                            else:
+                                msg = None
+                            progressed = True
+                            if msg is None:  # the run killed its worker
+                                w.kill()
+                                code = w.proc.exitcode
+                                how = (f"signal {signal.Signals(-code).name}" if code and code < 0
+                                       else f"exit code {code}")
+                                pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
+                                replace(i)
+                                yield self.on_died(task, "worker process died while running "
+                                                         f"this case ({how})")
+                                break
                             w.answered()
                             kind, body = msg
                             if kind == "storage":
                                 raise StorageFault(body)
                             yield body if kind == "ok" else self.on_died(task, f"runner error: {body}")
-                        progressed = True
                     elif self.timeout > 0 and time.monotonic() - w.since >= self.timeout:
-                        w.kill()
-                        pool[i] = self._new()
+                        task = w.task
                         pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
+                        replace(i)
                         yield self.on_died(task, f"timed out after {self.timeout:g} s "
                                                  "(executor.run_timeout, --run-timeout)")
                         progressed = True
