@@ -178,6 +178,11 @@ def _bomb(levels: int) -> str:
     (_bomb(4), (10**6, 100), WITHIN),
     ("a: &s 5\nb: [*s, *s, *s, *s]\n", (6, 100), TOO_MANY),
     ("a: !!int 12\nb: !!float .5\nc: !!str x\nd: [!!bool on, !!null ~]\n", (10**6, 100), WITHIN),
+    # merges of what the builder merges: a mapping, an alias of one, a list of them
+    ("base: &b {x: 1}\ncases:\n" + "".join(f"  - {{<<: *b, k: {i}}}\n" for i in range(30)),
+     (100, 100), TOO_MANY),
+    ("a: &m {x: 1}\nb: &l [*m, {y: 2}]\nc: {<<: *l, z: 3}\nd: {<<: [*m, {w: 1}]}\n"
+     "e: {<<: {v: 1}}\nf: [<<, '<<']\n", (10**6, 100), WITHIN),
 ])
 def test_the_count_decides_these_shapes(text, limits, expected):
     assert check(text, *limits) == expected
@@ -192,12 +197,13 @@ def test_the_count_decides_these_shapes(text, limits, expected):
     ("a: &x 1\nb: &x 2\nc: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":2: b: anchor &x is already defined"),
     ("a: [1, 2\nb: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":2: not valid YAML"),
     ("a: 1\n---\nb: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":2: not valid YAML: expected a single document"),
-    # read, but the merge is the builder's to count: it refuses at the limit itself
-    ("a: {<<: {b: 1}}\nb: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":2: (top level): more than 8 values"),
+    ("a: {<<: 5}\nb: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":1: a: expected a mapping or list of "
+                                                  "mappings for merging"),
+    ("a: &l []\nb: {<<: *l}\nc: [1, 2, 3, 4, 5, 6, 7, 8]\n", ":2: b: expected a mapping"),
 ])
 def test_where_the_builder_may_decide_otherwise_the_count_leaves_it_the_verdict(text, refusal):
     """Each document breaks the value limit (8) on line 2 or 3, after a line the builder
-    refuses, or reads in a way the count does not follow (a merge)."""
+    refuses."""
     assert check(text, 8, 100) == UNSURE
     assert builder(text, 8, 100)[0].startswith("f.yaml" + refusal)
 

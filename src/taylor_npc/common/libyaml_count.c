@@ -13,7 +13,8 @@
  * event at which the builder could stop for another reason or count differently: a
  * syntax error, a second document, an anchor defined twice, an alias undefined or inside
  * its own node, a mapping or list (or an alias of one) as a key, a tag the builder does
- * not read or a tagged value it refuses, a plain "<<" (a merge), a plain scalar long
+ * not read or a tagged value it refuses, a merge ("<<") of anything but a mapping or a
+ * non-empty list of mappings, a plain scalar long
  * enough to be an integer past Python's int() limit. Up to that event the two agree, so
  * a limit reported here is the very message the builder would give, at the same line.
  *
@@ -50,6 +51,7 @@ typedef struct {
     int depth;        /* collections nested in it, itself included (0 for a scalar) */
     int open;         /* the node has not ended yet */
     int collection;   /* the node is a mapping or a list */
+    int kind;         /* NODE_* of the node, for a merge of it */
 } anchor_t;
 
 /* The anchors in the order defined (indices stay valid as it grows), and an open-
@@ -208,8 +210,6 @@ static int scalar_is_plain_sailing(const yaml_event_t *ev) {
     if (strlen(text) != length)
         return 0;  /* a NUL inside a tagged scalar: leave it to the builder */
     if (tag == NULL) {
-        if (strcmp(text, "<<") == 0)
-            return 0;  /* a merge key, or a "<<" the builder reports */
         if (length > LONG_DIGITS && strchr("-+" DIGITS, text[0]) != NULL)
             return 0;
         return 1;
@@ -241,13 +241,35 @@ typedef struct {
     int inner;              /* depth of the deepest collection inside it */
     int is_mapping;
     int want_key;           /* a mapping: the next node is a key */
+    int merge_next;         /* a mapping: the next node is the value of a "<<" key */
+    long items;             /* a list: its items so far */
+    int all_mappings;       /* a list: every item so far a mapping */
     long anchor;            /* index of its anchor, or -1 */
 } frame_t;
 
-/* Once a node is complete inside `top`: a mapping alternates between keys and values. */
-static void node_done(frame_t *top) {
-    if (top != NULL && top->is_mapping)
-        top->want_key = !top->want_key;
+/* What a finished node is, for a merge (yaml_marks._build's merge(): a mapping, or a
+ * non-empty list of mappings). */
+enum { NODE_SCALAR, NODE_MAPPING, NODE_MERGEABLE_LIST, NODE_LIST };
+
+/* Once a node of that kind is complete inside `top`: a mapping alternates between keys
+ * and values, a list counts its items. 0 when the builder refuses the node (a merge of
+ * something else). */
+static int node_done(frame_t *top, int kind) {
+    if (top == NULL)
+        return 1;
+    if (!top->is_mapping) {
+        top->items++;
+        if (kind != NODE_MAPPING)
+            top->all_mappings = 0;
+        return 1;
+    }
+    if (!top->want_key && top->merge_next) {
+        top->merge_next = 0;
+        if (kind != NODE_MAPPING && kind != NODE_MERGEABLE_LIST)
+            return 0;
+    }
+    top->want_key = !top->want_key;
+    return 1;
 }
 
 /* Reads `text` (UTF-8, `size` bytes) with libyaml and returns one of the NPC_* codes;
@@ -313,8 +335,14 @@ int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
                     break;
                 }
                 anchors.entries[k].size = 1;
+                anchors.entries[k].kind = NODE_SCALAR;
             }
-            node_done(top);
+            if (top != NULL && top->is_mapping && top->want_key && ev.data.scalar.tag == NULL
+                && ev.data.scalar.plain_implicit
+                && strcmp((const char *)ev.data.scalar.value, "<<") == 0)
+                top->merge_next = 1;  /* a merge key: what its value may be is checked */
+            if (!node_done(top, NODE_SCALAR))
+                stop = 1;
             break;
         }
         case YAML_SEQUENCE_START_EVENT:
@@ -362,6 +390,9 @@ int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
             f->inner = 0;
             f->is_mapping = is_mapping;
             f->want_key = is_mapping;
+            f->merge_next = 0;
+            f->items = 0;
+            f->all_mappings = 1;
             f->anchor = k;
             break;
         }
@@ -369,16 +400,20 @@ int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
         case YAML_MAPPING_END_EVENT: {
             frame_t *f = &stack[--sp];
             int depth = f->inner + 1;
+            int kind = f->is_mapping ? NODE_MAPPING
+                       : f->items > 0 && f->all_mappings ? NODE_MERGEABLE_LIST : NODE_LIST;
             if (f->anchor >= 0) {
                 anchor_t *a = &anchors.entries[f->anchor];
                 a->open = 0;
                 a->size = count - f->start_count + 1;
                 a->depth = depth;
+                a->kind = kind;
             }
             top = sp > 0 ? &stack[sp - 1] : NULL;
             if (top != NULL && top->inner < depth)
                 top->inner = depth;
-            node_done(top);
+            if (!node_done(top, kind))
+                stop = 1;
             break;
         }
         case YAML_ALIAS_EVENT: {
@@ -405,7 +440,8 @@ int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
             }
             if (top != NULL && top->inner < a->depth)
                 top->inner = a->depth;
-            node_done(top);
+            if (!node_done(top, a->kind))
+                stop = 1;
             break;
         }
         default:
