@@ -14,13 +14,13 @@ two. Nothing is printed: the files are the same either way, only slower to write
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import os
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from ..common.extensions import built_extension
 from .mcapfile import MessageRecords, message_records
 
 __all__ = ["LIBRARY_ENV", "json_messages", "c_json_messages", "python_json_messages",
@@ -40,8 +40,8 @@ def _open() -> ctypes.CDLL | None:
     if env is not None:
         candidates = [Path(env)]
     else:
-        here = Path(__file__).resolve().parent
-        candidates = [here / f"_messages{s}" for s in importlib.machinery.EXTENSION_SUFFIXES]
+        found = built_extension(__file__, "_messages")
+        candidates = [found] if found is not None else []
     for path in candidates:
         if not path.is_file():
             continue

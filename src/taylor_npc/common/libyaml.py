@@ -28,10 +28,10 @@ the header they were built with, :func:`available` is False and the loader reads
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import itertools
-from pathlib import Path
 from typing import Iterator
+
+from .extensions import built_extension
 
 __all__ = ["PRECOUNT_BYTES", "available", "count", "first_broken_limit", "events",
            "SCALAR", "MAPPING_START", "SEQUENCE_START", "MAPPING_END", "SEQUENCE_END",
@@ -73,12 +73,8 @@ def _bind() -> tuple[ctypes.PyDLL, _LibYaml] | None:
         import yaml._yaml as cyaml
     except ImportError:
         return None
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        path = here / f"_libyaml{suffix}"
-        if path.is_file():
-            break
-    else:
+    path = built_extension(__file__, "_libyaml")
+    if path is None:
         return None
     try:
         # PyDLL: the event reader makes Python objects, so its calls hold the GIL (the

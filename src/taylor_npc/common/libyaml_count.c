@@ -50,8 +50,7 @@ typedef struct {
     long long size;   /* values of the node, aliases in it expanded */
     int depth;        /* collections nested in it, itself included (0 for a scalar) */
     int open;         /* the node has not ended yet */
-    int collection;   /* the node is a mapping or a list */
-    int kind;         /* NODE_* of the node, for a merge of it */
+    int kind;         /* NODE_* of the node (a collection: not NODE_SCALAR) */
 } anchor_t;
 
 /* The anchors in the order defined (indices stay valid as it grows), and an open-
@@ -383,7 +382,7 @@ int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
                     break;
                 }
                 anchors.entries[k].open = 1;
-                anchors.entries[k].collection = 1;
+                anchors.entries[k].kind = is_mapping ? NODE_MAPPING : NODE_LIST;
             }
             frame_t *f = &stack[sp++];
             f->start_count = count;
@@ -434,7 +433,7 @@ int npc_yaml_count(const npc_libyaml *y, const unsigned char *text, size_t size,
                 stop = 1;
                 break;
             }
-            if (top != NULL && top->want_key && a->collection) {
+            if (top != NULL && top->want_key && a->kind != NODE_SCALAR) {
                 stop = 1;  /* a mapping or list as a key */
                 break;
             }

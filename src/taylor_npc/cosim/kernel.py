@@ -15,11 +15,12 @@ needed at run time.
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
 import os
 from pathlib import Path
 
 import numpy as np
+
+from ..common.extensions import built_extension
 
 __all__ = ["KernelUnavailable", "load", "Loop", "ABI"]
 
@@ -74,11 +75,10 @@ def _library_path() -> Path:
     env = os.environ.get(LIBRARY_ENV)
     if env is not None:
         return Path(env)
+    found = built_extension(__file__, "_kernel")
+    if found is not None:
+        return found
     here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        candidate = here / f"_kernel{suffix}"
-        if candidate.is_file():
-            return candidate
     raise KernelUnavailable(
         f"the compiled master loop (taylor_npc/cosim/_kernel*.so) is not built in {here}: "
         "install the package with a C compiler present (pip install ., or make venv)")
