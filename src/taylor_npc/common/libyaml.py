@@ -133,8 +133,8 @@ def first_broken_limit(text: str, max_nodes: int, max_depth: int) -> tuple[str, 
     -------
     (str, int) or None
         ``("values" | "depth" | "alias depth", line)``; None when no limit is broken,
-        when the count stopped where the builder must decide (a syntax error, a tag,
-        a merge, ...) or when it cannot run here.
+        when the count stopped where the builder must decide (a syntax error, a tag it
+        refuses, a merge of a scalar, ...) or when it cannot run here.
     """
     code, line = count(text, max_nodes, max_depth)
     broken = _BROKEN.get(code)

@@ -558,7 +558,7 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                         top.lines.append(top.key_line)
                         top.lines.append(line)
             elif kind == MAPPING_START or kind == SEQUENCE_START:
-                kind = _MAP if kind == MAPPING_START else _SEQ
+                shape = _MAP if kind == MAPPING_START else _SEQ  # the frame's kind
                 if top is None:
                     slot = None
                     root_line = line
@@ -566,7 +566,7 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                     slot = len(top.obj)
                 elif top.key is _NO_KEY:
                     fail(line, "a key must be a name, not "
-                               + ("a mapping" if kind == _MAP else "a list"))
+                               + ("a mapping" if shape == _MAP else "a list"))
                 else:
                     slot = "<<" if top.key is _MERGE else top.key
                 count += 1
@@ -574,13 +574,13 @@ def _build(next_event: Callable[[], Any], filename: str, max_nodes: int,
                     too_many(line)
                 if len(stack) >= max_depth:
                     fail(line, _limit_message("depth", max_nodes, max_depth), ())
-                if tag is not None and tag != "!" and tag != TAG + ("map" if kind == _MAP else "seq"):
+                if tag is not None and tag != "!" and tag != TAG + ("map" if shape == _MAP else "seq"):
                     fail(line, _unknown_tag(tag))
                 if anchor is not None:
                     register(anchor, None, 0, 0, line)  # refuses a second &name
                     del anchors[anchor]
                     open_anchors[anchor] = line
-                f = _Frame(kind, slot, line, anchor, count)
+                f = _Frame(shape, slot, line, anchor, count)
                 stack.append(f)
                 top = f
             elif kind == MAPPING_END or kind == SEQUENCE_END:
