@@ -11,6 +11,11 @@ The fault tests hold runs in flight without depending on wall time: with the
 environment variable ``TOY_GATE`` set to a path, every run first writes
 ``TOY_GATE.started.<pid>`` and then waits until the file ``TOY_GATE`` exists. The
 variable is not a parameter, so a gated run has the same id as an ungated one.
+
+With ``TOY_WRITE_FAULT`` set to ``TRIAL:raise`` or ``TRIAL:exit``, the process that runs
+the toy writes the run file of optimisation trial TRIAL by raising, or by exiting
+(after the run's outcome was announced early); the runner's own writes are unchanged.
+Read where the run executes, so forked and spawned workers both see it.
 """
 
 from __future__ import annotations
@@ -49,6 +54,8 @@ class ToySystem:
 
     def run(self, parameters, seed):
         p = {**self.parameters(), **parameters}
+        if os.environ.get("TOY_WRITE_FAULT"):
+            _fail_writing(*os.environ["TOY_WRITE_FAULT"].split(":"))
         gate = os.environ.get("TOY_GATE")
         if gate:
             Path(f"{gate}.started.{os.getpid()}").write_text("")
@@ -77,6 +84,27 @@ class ToySystem:
             raise RunFailure("toy failure on purpose",
                              RunResult(t[:n], {k: v[:n] for k, v in sig.items()}))
         return RunResult(t, sig, {"toy": True})
+
+
+def _fail_writing(trial: str, how: str) -> None:
+    """archive.write_run of this process failing for ``trial``'s run file."""
+    import json
+
+    from taylor_npc.archive import runs as archive
+
+    write = archive.write_run
+    if getattr(write, "toy_fault", False):
+        return
+
+    def writing(path, result, records, attachments):
+        if json.loads(records["run"]["labels"]).get("trial") == int(trial):
+            if how == "exit":
+                os._exit(3)
+            raise RuntimeError("the writer failed on purpose")
+        return write(path, result, records, attachments)
+
+    writing.toy_fault = True
+    archive.write_run = writing
 
 
 def make(t_final: float = 1.0, with_fmu: str | None = None) -> ToySystem:

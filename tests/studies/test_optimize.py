@@ -418,7 +418,7 @@ def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, 
     assert drv["execute_s"] >= sum(r["timings"]["total_s"] for r in outcome.runs)
 
     class Now(threading.Thread):  # the background draws made at once, in this thread
-        def __init__(self, draw):
+        def __init__(self, draw, start=True):
             super().__init__()
             self._result = draw()
 
@@ -481,3 +481,119 @@ def test_a_journal_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
         f"taylor-npc run: {out / 'optuna.journal'}: the optimiser's journal is a FIFO "
         "(named pipe), not a regular file; move it away to start afresh")
     assert "Traceback" not in proc.stderr
+
+
+def _logged(monkeypatch, events):
+    """Log the driver's asks (with the journal's completed trials at that moment) and
+    the outcomes the local pool yields, early and final, by trial, as they come."""
+    from taylor_npc.studies import optimize as opt_mod
+    from taylor_npc.studies import runner as runner_mod
+
+    import threading
+
+    ask = opt_mod._ask_batch
+
+    def asking(ost, o, numbers, *a):
+        backend = ost._storage._backend
+        if threading.current_thread() is threading.main_thread():
+            backend.flush()  # as any flush would: what the journal holds back stays out
+        done = set()
+        for line in open(backend._path):
+            d = json.loads(line)
+            if d.get("op_code") == 6 and d.get("state") == 1:  # SET_TRIAL_STATE_VALUES, COMPLETE
+                done.add(d["trial_id"])
+        events.append(("ask", list(numbers), sorted(done)))
+        return ask(ost, o, numbers, *a)
+
+    monkeypatch.setattr(opt_mod, "_ask_batch", asking)
+    call = runner_mod._Batches.__call__
+
+    def calling(self, tasks):
+        trial = {t.run.id: t.run.labels["trial"] for t in tasks}
+
+        def gen():
+            for out in call(self, tasks):
+                if out is not None:
+                    trial.update({t.run.id: t.run.labels["trial"] for t in tasks})
+                    events.append(("early" if out.get("early") else "final", trial[out["id"]]))
+                yield out
+        return gen()
+
+    monkeypatch.setattr(runner_mod._Batches, "__call__", calling)
+
+
+def test_the_next_batch_is_drawn_while_the_last_file_is_written(tmp_path, monkeypatch):
+    # 1 worker, batch 3. A run's outcome comes early (metrics known, file not written)
+    # and then final. Once a batch's last trial is told from its early outcome, the next
+    # batch's first trial is asked at once, before the final outcome, and the journal
+    # holds that tell back meanwhile (the file must not say a trial is complete before
+    # its run file is). The trials are those of the same optimisation without early
+    # outcomes.
+    from taylor_npc.studies import runner as runner_mod
+
+    how, objectives = SAMPLERS["tpe"]
+    s = load_study(write_study(tmp_path, optimize(DRAWN.format(how=how, objectives=objectives))))
+    events: list[tuple] = []
+    _logged(monkeypatch, events)
+    run_study(s, tmp_path / "ahead", workers=1, stream=None)
+    kinds = [e for e in events if e[0] != "ask" or e[1] in ([3], [6])]
+    for first, last in ((3, 2), (6, 5)):
+        ask = next(i for i, e in enumerate(kinds) if e[0] == "ask" and e[1] == [first])
+        assert kinds[ask - 1] == ("early", last) and kinds[ask + 1] == ("final", last)
+        # (trial ids are trial numbers here: one study in the journal) the trials before
+        # are in the file as complete, not the one whose file is being written
+        assert kinds[ask][2] == list(range(last))
+        # once it is written, the next batch's other trials are drawn with it in the file
+        (rest,) = [e for e in events if e[0] == "ask" and e[1] == [first + 1, first + 2]]
+        assert rest[2] == list(range(first))
+    rec = json.loads((tmp_path / "ahead" / "optimization.json").read_text())
+    assert rec["driver"]["drawn_ahead"] == 2
+    monkeypatch.setattr(runner_mod._Batches, "feeds", property(lambda self: False))
+    events.clear()
+    run_study(s, tmp_path / "plain", workers=1, stream=None)
+    # early outcomes ignored: trial 3 is asked once trial 2's file is written
+    kinds = [e for e in events if e[0] != "ask" or e[1] == [3]]
+    ask = next(i for i, e in enumerate(kinds) if e[0] == "ask")
+    assert kinds[ask - 1] == ("final", 2)
+    assert json.loads((tmp_path / "plain" / "optimization.json").read_text()
+                      )["driver"]["drawn_ahead"] == 0
+    assert trials_of(tmp_path / "ahead") == trials_of(tmp_path / "plain")
+
+
+@pytest.mark.parametrize("how", ["raise", "exit"])
+def test_a_file_that_fails_after_its_early_outcome_rewinds_the_tells(tmp_path, monkeypatch, how):
+    # Trial 5, the last of its batch, is told early and trial 6 drawn ahead; then its
+    # file fails (the writer raises, or its worker dies): the held tells and the draw
+    # ahead are forgotten, trial 5 is told FAIL as its file says, and trial 6 is drawn
+    # again from that. The trials equal those of the same fault without early outcomes,
+    # and the journal read afresh equals the record.
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    from taylor_npc.studies import runner as runner_mod
+
+    how_s, objectives = SAMPLERS["tpe"]
+    s = load_study(write_study(tmp_path, optimize(DRAWN.format(how=how_s, objectives=objectives))))
+    monkeypatch.setenv("TOY_WRITE_FAULT", f"5:{how}")  # (tests/toy_system.py)
+    events: list[tuple] = []
+    _logged(monkeypatch, events)
+    out = tmp_path / "ahead"
+    outcome = run_study(s, out, workers=1, stream=None)
+    asks6 = [i for i, e in enumerate(events) if e[0] == "ask" and e[1] == [6]]
+    assert len(asks6) == 2 and events[asks6[0] - 1] == ("early", 5)  # drawn ahead, then again
+    trials = trials_of(out)
+    assert [t[1] for t in trials] == ["COMPLETE"] * 5 + ["FAIL"] + ["COMPLETE"] * 3
+    (failed,) = [r for r in outcome.runs if r["status"] == "failed"]
+    assert failed["labels"]["trial"] == 5
+    assert ("runner error: RuntimeError: the writer failed on purpose" if how == "raise"
+            else "worker process died") in failed["error"]
+    assert read_run(out / failed["file"]).metadata["run"]["status"] == "failed"
+    fresh = optuna.load_study(
+        study_name=json.loads((out / "optimization.json").read_text())["optuna_study"],
+        storage=JournalStorage(JournalFileBackend(str(out / "optuna.journal"))))
+    assert [(t.number, t.state.name, t.params, t.values) for t in fresh.trials] == [
+        (n, state, params, values) for n, state, params, values in trials]
+    monkeypatch.setattr(runner_mod._Batches, "feeds", property(lambda self: False))
+    run_study(s, tmp_path / "plain", workers=1, stream=None)
+    assert trials_of(tmp_path / "plain") == trials

@@ -16,7 +16,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -209,12 +209,19 @@ def failed_metrics(specs: Mapping[str, Any]) -> dict[str, float]:
     return {k: (0.0 if s["type"] == "met_limits" else math.nan) for k, s in specs.items()}
 
 
-def execute_run(task: RunTask) -> dict[str, Any]:
+def execute_run(task: RunTask, notify: Callable[[Outcome], None] | None = None
+                ) -> dict[str, Any]:
     """Run one case and archive it: the function every executor calls.
 
     Parameters
     ----------
     task : RunTask
+    notify : callable, optional
+        Called with the outcome as it stands once the result and its metrics are known,
+        before the file is written (without ``write_s``, ``total_s``): an optimiser can
+        tell the trial and draw the next while the file is written (writing a 3 s run's
+        file is half of its time). What the file then holds is the same outcome; if the
+        write fails the call returned or raised says so.
 
     Returns
     -------
@@ -265,6 +272,9 @@ def execute_run(task: RunTask) -> dict[str, Any]:
     # The run's wall time to its result, kept in its file: the time spent writing the
     # file cannot be recorded in it (write_s and total_s go to the index only).
     timings["run_s"] = time.perf_counter() - t0
+    if notify is not None:
+        notify({"id": run.id, "status": status, "error": error, "metrics": dict(metrics),
+                "timings": dict(timings), "file": os.path.basename(task.out_path)})
     record = {
         "id": run.id,
         "status": status,

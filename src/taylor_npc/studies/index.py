@@ -33,6 +33,7 @@ from .schema import Study
 
 __all__ = ["RUNS_SUBDIR", "MANIFEST", "SUMMARY", "StudyOutcome", "atomic_write_text",
            "summary_columns", "RunIndex", "write_index", "entry", "scan_finished", "previous_timings",
+           "kept_timings",
            "wall_s"]
 
 RUNS_SUBDIR = "runs"
@@ -246,6 +247,15 @@ def previous_timings(out_dir: Path) -> dict[str, dict[str, float]]:
                 if isinstance(r, dict) and isinstance(r.get("timings"), dict)}
     except (ValueError, KeyError, TypeError):
         return {}
+
+
+def kept_timings(in_file: dict[str, float], indexed: dict[str, float]) -> dict[str, float]:
+    """A finished run's timings: those its file holds, and the ones measured after it
+    was written (``write_s``, ``total_s``) from the previous index, when that index
+    describes this same file (its other timings agree)."""
+    same = bool(in_file) and all(indexed.get(k) == v for k, v in in_file.items())
+    return {**in_file, **({k: indexed[k] for k in ("write_s", "total_s") if k in indexed}
+                          if same else {})}
 
 
 def _fmt_csv(v: Any) -> Any:

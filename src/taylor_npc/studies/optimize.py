@@ -71,6 +71,7 @@ import threading
 import time
 import warnings
 import zlib
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterator, Mapping, Sequence
@@ -82,7 +83,8 @@ from ..common.records import canonical_json, jsonable
 from .designs import OPTIMIZE, Constraint, parse_constraint, trial_case
 from .errors import StudyDirError
 from .execute import Outcome, RunTask
-from .index import StudyOutcome, atomic_write_text, entry, scan_finished, write_index
+from .index import (StudyOutcome, atomic_write_text, entry, kept_timings, previous_timings,
+                    scan_finished, write_index)
 from .plan import PlannedRun, fmu_hashes, planned_fmus, run_id
 from .progress import Progress
 from .schema import DEFAULT_BATCH, Study
@@ -92,6 +94,8 @@ __all__ = ["JOURNAL", "RECORD", "Optimization", "is_optimization", "run_optimiza
 
 #: Optuna's journal (the optimiser's state) in the output folder.
 JOURNAL = "optuna.journal"
+#: Timings measured after a run's file is written: in the index, not in the journal.
+AFTER_WRITE = ("write_s", "total_s")
 #: The optimisation's index, rebuilt from the journal after every batch.
 RECORD = "optimization.json"
 
@@ -317,21 +321,26 @@ def _journal_backend(path: Path) -> Any:
     Optuna's file backend takes its lock file, opens, writes and ``fsync``s the file for
     every entry (about ten per trial), and reads the file again after each one; this one
     reads the file once, keeps every entry as written, and appends the new ones by
-    :meth:`flush` in one write under Optuna's lock (the runner flushes once a batch is
-    asked, once it is told, and when it stops). Entries are written in the order Optuna
-    made them, so the file is always a prefix of what an uninterrupted runner writes: a
-    kill loses at most the entries since the last flush, which a rerun makes again with
-    the same values (a trial whose run file was written is completed from it). Without
-    an ``fsync`` only a crash of the machine loses more, as it can the last run files
-    (``archive.write_run`` does not fsync either).
+    :meth:`flush` in one write (the runner flushes once a batch is asked, once it is
+    told, and when it stops). Without Optuna's lock file: the output folder's lock makes
+    this runner the journal's only writer, and its readers (Optuna's file backend,
+    optuna-dashboard) take no lock (a lock and unlock cost four times the write).
+    Entries are written in the order Optuna made them, so the file is always a prefix of
+    what an uninterrupted runner writes: a kill loses at most the entries since the last
+    flush, which a rerun makes again with the same values (a trial whose run file was
+    written is completed from it). Without an ``fsync`` only a crash of the machine loses
+    more, as it can the last run files (``archive.write_run`` does not fsync either).
+
+    :meth:`hold` keeps the entries made from then on out of the file (the tells of
+    trials whose run files are still being written, and what is drawn after them) until
+    :meth:`release`; :meth:`rollback` forgets them, so that the file never says a trial
+    is complete before its run file is.
     """
-    from optuna.storages.journal import BaseJournalBackend, JournalFileSymlinkLock
-    from optuna.storages.journal._file import get_lock_file
+    from optuna.storages.journal import BaseJournalBackend
 
     class Journal(BaseJournalBackend):
         def __init__(self) -> None:
             self._path = str(path)
-            self._lock = JournalFileSymlinkLock(self._path)
             if path.exists():
                 with open_regular(path) as f:
                     data = f.read()
@@ -340,8 +349,22 @@ def _journal_backend(path: Path) -> Any:
             # every entry, as written (_repair_journal left whole lines)
             self._lines: list[bytes] = data.split(b"\n")[:-1]
             self._written = len(self._lines)
+            self._held: int | None = None  # entries from this one on are held back
             if not path.exists():
                 path.touch()
+
+        def hold(self) -> None:
+            if self._held is None:
+                self._held = len(self._lines)
+
+        def release(self) -> None:
+            self._held = None
+
+        def rollback(self) -> None:
+            """Forget the entries held back (none of them is in the file)."""
+            if self._held is not None:
+                del self._lines[self._held:]
+                self._held = None
 
         def read_logs(self, log_number_from: int) -> list[dict[str, Any]]:
             # As Optuna's file backend: an invalid last line is skipped (a write cut
@@ -362,13 +385,14 @@ def _journal_backend(path: Path) -> Any:
                                for log in logs)
 
         def flush(self) -> None:
-            """Append the entries made since the last flush to the file."""
-            if self._written == len(self._lines):
+            """Append the entries made since the last flush, and not held, to the file."""
+            upto = len(self._lines) if self._held is None else self._held
+            if self._written >= upto:
                 return
-            text = b"\n".join(self._lines[self._written:]) + b"\n"
-            with get_lock_file(self._lock), open(self._path, "ab") as f:
+            text = b"\n".join(self._lines[self._written:upto]) + b"\n"
+            with open(self._path, "ab") as f:
                 f.write(text)
-            self._written = len(self._lines)
+            self._written = upto
 
     return Journal()
 
@@ -430,7 +454,11 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         outcomes (and None while waiting). Its attribute ``n``, when it has one, is the
         number of runs it makes at once: the first ``n`` trials of a batch are drawn
         and started, the batch's others drawn while those run (without it, every
-        batch is drawn whole before its runs).
+        batch is drawn whole before its runs). Its attribute ``feeds``, when true, says
+        that it takes a deque of tasks it runs while the deque grows, yields None once
+        the first are handed over, and yields each outcome early (``"early": True``)
+        before the run's file is written: then the next batch's first trials are drawn
+        while the last files of a batch are written (see ``run``).
     make_tasks : callable
         The runner's tasks of planned runs (attachments, provenance).
     metrics_from_file : callable
@@ -485,12 +513,14 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
 
     known: dict[str, Outcome] = {}  # outcomes of the runs seen by this process, by id
     entries: dict[int, dict[str, Any]] = {}
+    before = previous_timings(out_dir)  # write_s, total_s: in neither journal nor run file
     for t in ost.get_trials(deepcopy=False):
         if t.state.is_finished() and set(t.params) == set(opt.parameters):
             a = t.user_attrs.get("run", {})
-            entries[t.number] = entry(planned(t.number, t.params), a.get("status", "failed"),
-                                      a.get("error", ""), _decode(a.get("metrics", {})),
-                                      a.get("timings", {}))
+            pr = planned(t.number, t.params)
+            entries[t.number] = entry(pr, a.get("status", "failed"), a.get("error", ""),
+                                      _decode(a.get("metrics", {})),
+                                      kept_timings(a.get("timings", {}), before.get(pr.id, {})))
 
     written = {"at": -math.inf, "every": 1.0}
 
@@ -524,10 +554,16 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     # machine does not inflate), ``cpu_s`` the CPU time of all it does, including while
     # runs are in flight (the later draws of a batch, the earlier tells).
     driver = {"trials": 0, "overhead_s": 0.0, "overhead_cpu_s": 0.0, "execute_s": 0.0,
-              "execute_cpu_s": 0.0, "cpu_s": 0.0, "startup_s": time.perf_counter() - t_open}
+              "execute_cpu_s": 0.0, "cpu_s": 0.0, "startup_s": time.perf_counter() - t_open,
+              "drawn_ahead": 0}
     # The runs the executor makes at once (the runner's executor says so); 0: unknown.
     width = int(getattr(execute, "n", 0) or 0)
+    # Whether the executor takes a growing queue and announces each outcome before the
+    # run's file is written (the local pool): then the next batch's first trials are
+    # drawn while the last runs of this one are written (see ``run``).
+    feeds = bool(getattr(execute, "feeds", False))
     drawing: _Draws | None = None
+    ahead: _Ahead | None = None  # the next batch's first trials, drawn ahead
     started = False  # whether the executor has run tasks
 
     def prepare(nums: Sequence[int]) -> tuple[dict[int, PlannedRun], dict[str, Outcome],
@@ -568,32 +604,98 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         # In trial order, each trial as soon as its run and those of the trials before it
         # are done, once every trial of the batch is asked (no draw depends on when a
         # tell comes).
+        # A run whose file is still being written is told from its early outcome (the
+        # same outcome, as the file will hold it): the journal holds that tell, and all
+        # that follows it, back until the file is written (``run``).
         order = sorted(b.runs)
-        while b.may_tell and b.told < len(order) and b.runs[order[b.told]].id in b.outcomes:
+        while b.may_tell and b.told < len(order):
             n = order[b.told]
-            out = b.outcomes[b.runs[n].id]
+            rid = b.runs[n].id
+            out = b.outcomes.get(rid)
+            if out is None:
+                out = None if b.rewind else b.early.get(rid)
+                if out is None:
+                    break
+                if not b.provisional:
+                    journal.hold()
+                    b.told_held = b.told
+                b.provisional.add(rid)
             trial = b.objs.get(n) or Trial(
                 ost, storage.get_trial_id_from_study_id_trial_number(study_id, n))
-            entries[n] = entry(b.runs[n], out["status"], out["error"], out["metrics"],
-                               out["timings"])
+            if rid not in b.provisional:  # the index never runs ahead of the files
+                entries[n] = entry(b.runs[n], out["status"], out["error"], out["metrics"],
+                                   out["timings"])
             _tell(ost, opt, trial, b.runs[n], out, TrialState)
             b.told += 1
 
-    def run(b: _Batch, tasks: list[RunTask]) -> int:
-        """Execute the tasks; the number executed."""
-        nonlocal started
+    def run(b: _Batch, tasks: list[RunTask], draws: _Draws | None = None) -> int:
+        """Execute the tasks; the number executed.
+
+        With an executor that ``feeds``: each run's outcome comes first early, when its
+        metrics are known, then when its file is written. Once every trial of the batch
+        is told (those still being written from their early outcomes, under the
+        journal's hold), the next batch's first trials are drawn and their tasks made
+        (``ahead``) while the last files are written; they start when those are, and
+        the journal is written. A run whose file then fails (its worker died, a fault
+        of the writer) sets ``b.rewind``: the held tells and the draws ahead are
+        forgotten and the batch is told again from what was written (:func:`rewind`)."""
+        nonlocal started, ahead
         t_exec = t_last = time.perf_counter()
         c_exec = c_last = time.thread_time()
         last = time.monotonic()
-        for out in execute(tasks) if tasks else ():
+        # run id -> when its early outcome came and its handling ended (wall, CPU)
+        handled: dict[str, tuple[float, float, float, float]] = {}
+        finals = 0
+        queue = deque(tasks) if feeds else tasks
+        for out in execute(queue) if tasks else ():
+            if draws is not None and draws.ident is None:  # the first runs are handed over
+                draws.start()
+            if out is not None and out.get("early"):
+                if not feeds:
+                    continue
+                t_e, c_e = time.perf_counter(), time.thread_time()
+                b.early[out["id"]] = out
+                tell_ready(b)
+                drew = False
+                if (ahead is None and width and not b.rewind and b.provisional
+                        and b.told == len(b.runs)):
+                    ahead = draw_ahead(b)
+                    driver["drawn_ahead"] += ahead is not None
+                    drew = True
+                # the index while a file is written, not between batches where the
+                # workers would wait for it; best while another run of the call follows
+                if (drawing is None or not drawing.is_alive()) and (
+                        finals + 1 < len(tasks) or not drew):
+                    index()
+                handled[out["id"]] = (t_e, time.perf_counter(), c_e, time.thread_time())
+                continue
             if out is not None:
+                finals += 1
                 t_last, c_last = time.perf_counter(), time.thread_time()
+                if finals == len(tasks) and out["id"] in handled and out["id"] in b.early:
+                    # The call's last run: what was done on its early outcome is time with
+                    # no run in flight where it outlasted the file's write (the worker's
+                    # own measure of it), as if done after it.
+                    t_e, t_d, c_e, c_d = handled[out["id"]]
+                    rest_s = (out["timings"].get("total_s", 0.0)
+                              - b.early[out["id"]]["timings"].get("run_s", 0.0))
+                    excess = min(t_d - t_e, max(0.0, t_d - (t_e + rest_s)))
+                    t_last -= excess
+                    c_last -= (c_d - c_e) * excess / max(t_d - t_e, 1e-9)
                 b.outcomes[out["id"]] = out
                 for n, pr in b.runs.items():
                     if pr.id == out["id"]:
                         entries[n] = entry(pr, out["status"], out["error"], out["metrics"],
                                            out["timings"])
                         progress.update(out["status"] == "ok")
+                if out["id"] in b.provisional:
+                    early = b.early[out["id"]]
+                    if _same_outcome(early, out):
+                        b.provisional.discard(out["id"])
+                    else:
+                        b.rewind = True
+                    if not b.provisional and not b.rewind:
+                        journal.release()  # every told trial's file is written
                 tell_ready(b)
             if time.monotonic() - last > 1.0 and (drawing is None or not drawing.is_alive()):
                 write_index(study, out_dir, [entries[k] for k in sorted(entries)],
@@ -603,6 +705,31 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         driver["execute_cpu_s"] += c_last - c_exec
         started = started or bool(tasks)
         return len(tasks)
+
+    def draw_ahead(b: _Batch) -> _Ahead | None:
+        """The next batch's first trials, one per worker, asked and prepared."""
+        numbers = [n for n in range(b.lo + opt.batch, b.lo + 2 * opt.batch) if n < opt.trials]
+        if not numbers:
+            return None
+        head = numbers[:min(width, len(numbers))]
+        return _Ahead(head, _ask_batch(ost, opt, head, storage, study_id, Trial), prepare(head))
+
+    def rewind(b: _Batch) -> None:
+        """Forget the tells held back and the draws ahead; tell the batch again from
+        its outcomes as written (a run whose file failed is a failed trial)."""
+        nonlocal ost, storage, ahead
+        import optuna
+        from optuna.storages import JournalStorage
+
+        journal.rollback()
+        storage = JournalStorage(journal)
+        ost = optuna.load_study(study_name=name, storage=storage,
+                                sampler=_replayable_sampler(opt))
+        ahead = None
+        b.objs, b.told, b.rewind = {}, b.told_held, False
+        b.provisional.clear()
+        b.early.clear()
+        tell_ready(b)
 
     t_driver, cpu_driver, main_driver = time.perf_counter(), time.process_time(), time.thread_time()
     clean = False
@@ -615,16 +742,30 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                 break
             lo = (min(running) if running else n_done) // opt.batch * opt.batch
             numbers = [n for n in range(lo, lo + opt.batch) if n < opt.trials or n in running]
-            # The first trials of a batch, one per worker, are drawn and started; the
-            # others are drawn while those run. Not before the executor has run a batch
-            # (its worker processes start then, and are forked only when the runner has
-            # no other thread; one that replaces a crashed worker runs nothing of
-            # Optuna's), nor in a batch resumed after a kill (serially, as it was).
-            k = min(width, len(numbers)) if started and width and not running else len(numbers)
+            # The first trials of a batch, one per worker, are drawn and started (drawn
+            # ahead, while the last files of the batch before were written, where the
+            # executor allows); the others are drawn while those run. Not before the
+            # executor has run a batch (its worker processes start then, and are forked
+            # only when the runner has no other thread; one that replaces a crashed
+            # worker runs nothing of Optuna's), nor in a batch resumed after a kill
+            # (serially, as it was).
+            pre, ahead = ahead, None
+            resumed = running - set(pre.numbers if pre is not None else ())
+            k = min(width, len(numbers)) if started and width and not resumed else len(numbers)
             head, rest = numbers[:k], numbers[k:]
-            b = _Batch(_ask_batch(ost, opt, head, storage, study_id, Trial), may_tell=not rest)
+            if pre is not None and pre.numbers == head:
+                b = _Batch(pre.objs, may_tell=not rest, lo=lo)
+                new, found, pre_tasks = pre.prepared
+                # (drawn before the batch before was known here: a run it made is not
+                # made again)
+                found.update({t.run.id: known[t.run.id] for t in pre_tasks if t.run.id in known})
+                prepared = (new, found, [t for t in pre_tasks if t.run.id not in found])
+            else:
+                b = _Batch(_ask_batch(ost, opt, head, storage, study_id, Trial),
+                           may_tell=not rest, lo=lo)
+                prepared = prepare(head)
             journal.flush()  # the trials are in the journal before their runs start
-            tasks = register(b, prepare(head))
+            tasks = register(b, prepared)
             if rest:
                 def draw(rest: list[int] = rest, of: tuple = view()) -> tuple:
                     objs = _ask_batch(ost, opt, rest, storage, study_id, Trial)
@@ -633,20 +774,25 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                     index(of=of)
                     return objs, prepared
 
-                drawing = _Draws(draw)
-                executed += run(b, tasks)
+                drawing = _Draws(draw, start=not (feeds and tasks))
+                executed += run(b, tasks, drawing)
+                if drawing.ident is None:
+                    drawing.start()
                 objs, prepared = drawing.join()  # (joined below on an interrupt or a fault)
                 drawing = None
                 b.objs.update(objs)
                 b.may_tell = True
                 tasks = register(b, prepared)
             executed += run(b, tasks)
+            if b.rewind:
+                rewind(b)
             known.update(b.outcomes)
             tell_ready(b)
-            assert b.told == len(b.runs)
+            assert b.told == len(b.runs) and not b.provisional
             # (the tells go to the file with the next batch's first asks, or the index)
             driver["trials"] += len(b.runs)
-            index()
+            if not feeds:  # (otherwise written while a file is, see ``run``)
+                index()
         clean = True
     finally:
         if drawing is not None:  # an interrupt or a fault while the draws went on
@@ -676,37 +822,61 @@ class _Batch:
 
     objs: dict[int, Any]
     may_tell: bool
+    lo: int = 0  # its first trial number
     runs: dict[int, PlannedRun] = field(default_factory=dict)
     outcomes: dict[str, Outcome] = field(default_factory=dict)
     told: int = 0
+    early: dict[str, Outcome] = field(default_factory=dict)  # outcomes before their files
+    provisional: set = field(default_factory=set)  # told early, files not yet written
+    told_held: int = 0  # trials told when the journal's hold began
+    rewind: bool = False  # a file told early was not written as announced
 
 
-#: How long the background draws let the driver hand the batch's first runs over.
+@dataclass
+class _Ahead:
+    """The next batch's first trials, drawn while the last files of a batch are written:
+    their numbers, the Trial objects, and ``prepare``'s planned runs, outcomes, tasks."""
+
+    numbers: list[int]
+    objs: dict[int, Any]
+    prepared: tuple
+
+
+#: How long the background draws let the driver hand the batch's first runs over, when
+#: the executor does not say it has (Dask).
 _HAND_OFF_S = 0.002
 
 
 class _Draws(threading.Thread):
     """The draws of a batch's later trials (and their tasks), made in the background
     while its first runs go on; the driver touches nothing of Optuna's until
-    :meth:`join` returned."""
+    :meth:`join` returned.
 
-    def __init__(self, draw: Callable[[], Any]) -> None:
+    Started at once (after :data:`_HAND_OFF_S`), or with ``start=False`` by the driver
+    once the executor has handed the first runs over (a new thread and the
+    interpreter's lock, which it passes on only every sys.getswitchinterval(), 5 ms,
+    would hold the hand-over back)."""
+
+    def __init__(self, draw: Callable[[], Any], start: bool = True) -> None:
         super().__init__(name="taylor-npc-draws", daemon=True)
         self._draw, self._error, self._result = draw, None, None
-        self.start()
+        self._wait = start
+        if start:
+            self.start()
 
     def run(self) -> None:
-        # The batch's first runs are handed to the workers first: the interpreter passes
-        # its lock to a waiting thread only every sys.getswitchinterval() (5 ms), so
-        # draws begun at once would hold the hand-off back by up to that much.
-        time.sleep(_HAND_OFF_S)
+        if self._wait:
+            time.sleep(_HAND_OFF_S)
         try:
             self._result = self._draw()
         except BaseException as exc:  # noqa: BLE001 - raised again by join
             self._error = exc
 
     def join(self, timeout: float | None = None, raise_error: bool = True) -> Any:
-        """Wait for the draws; what the draw returned (its error raised again)."""
+        """Wait for the draws; what the draw returned (its error raised again); None if
+        they never started (the executor stopped before handing a run over)."""
+        if self.ident is None:
+            return None
         super().join(timeout)
         if raise_error and self._error is not None:
             raise self._error
@@ -760,9 +930,11 @@ def _tell(ost: Any, opt: Optimization, trial: Any, pr: PlannedRun, out: Outcome,
         bad = [m for (m, _), v in zip(opt.objectives, values) if math.isnan(v)]
         error = f"objective {', '.join(bad)} is NaN (no sample in its window?)"
     # One journal entry for all of it (optuna-dashboard shows it among the user attributes).
+    # the timings its run file holds: those measured after the write (write_s, total_s)
+    # are not known when a trial is told early, and go to the index only
+    timings = {k: v for k, v in (out.get("timings") or {}).items() if k not in AFTER_WRITE}
     trial.set_user_attr("run", {"id": pr.id, "status": status, "error": error,
-                                "metrics": jsonable(metrics),
-                                "timings": jsonable(out.get("timings") or {})})
+                                "metrics": jsonable(metrics), "timings": jsonable(timings)})
     if status != "ok" or error:
         ost.tell(trial, state=TrialState.FAIL)
         return
@@ -771,6 +943,12 @@ def _tell(ost: Any, opt: Optimization, trial: Any, pr: PlannedRun, out: Outcome,
         if c.text not in given:
             trial.set_constraint(c.text, c.violation(metrics))
     ost.tell(trial, values)
+
+
+def _same_outcome(early: Outcome, final: Outcome) -> bool:
+    """Whether a run's file holds the outcome its early announcement gave."""
+    return (early["status"], early["error"], repr(sorted(early["metrics"].items()))) == \
+        (final["status"], final["error"], repr(sorted(final["metrics"].items())))
 
 
 def _decode(d: Mapping[str, Any]) -> dict[str, float]:

@@ -37,7 +37,7 @@ from .dask_executor import connect_dask, execute_run_limited, run_dask
 from .errors import ExecutorError, StorageError, StudyDirError
 from .execute import RunTask, execute_run, failed_metrics, seed_system
 from .index import (RUNS_SUBDIR, RunIndex, StudyOutcome, atomic_write_text, entry,
-                    previous_timings, scan_finished)
+                    kept_timings, previous_timings, scan_finished)
 from .local_executor import LocalPool, run_local
 from .lock import OutputLock
 from .metrics import compute_metrics
@@ -230,7 +230,7 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                 metrics = _metrics_from_file(study, runs_dir / f"{r.id}.mcap",
                                              rec["status"])
             entries[r.id] = entry(r, rec["status"], rec.get("error", ""),
-                                   metrics, _kept_timings(rec.get("timings") or {},
+                                   metrics, kept_timings(rec.get("timings") or {},
                                                           before.get(r.id, {})))
     ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
     index = RunIndex(study, out_dir, plan)
@@ -299,9 +299,15 @@ class _Batches:
         self.lock_fd = lock.fd
         self.local: LocalPool | None = None
 
+    @property
+    def feeds(self) -> bool:
+        """Whether a call takes a deque of tasks that grows while it runs, and announces
+        each outcome early (the local pool; not Dask)."""
+        return self.client is None
+
     def __call__(self, tasks: list[RunTask]) -> Iterator[Any]:
         if self.client is not None:
-            return run_dask(tasks, self.client, self.timeout)
+            return run_dask(list(tasks), self.client, self.timeout)
         if self.local is None:
             self.local = LocalPool(self.n, self.timeout, self.lock_fd)
         return self.local.run(tasks)
@@ -309,15 +315,6 @@ class _Batches:
     def close(self) -> None:
         if self.local is not None:
             self.local.close()
-
-
-def _kept_timings(in_file: dict[str, float], indexed: dict[str, float]) -> dict[str, float]:
-    """A finished run's timings: those its file holds, and the ones measured after it
-    was written (``write_s``, ``total_s``) from the previous index, when that index
-    describes this same file (its other timings agree)."""
-    same = bool(in_file) and all(indexed.get(k) == v for k, v in in_file.items())
-    return {**in_file, **({k: indexed[k] for k in ("write_s", "total_s") if k in indexed}
-                          if same else {})}
 
 
 def _other_studies(study: Study, runs_dir: Path, ids: list[str]) -> dict[str, str]:

@@ -91,9 +91,12 @@ def _read_task(msg: Any, shared: dict[int, Any], join: Callable[[Any, tuple], An
 
 
 def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
-                execute: Callable[[Any], dict[str, Any]], init: Callable[[], None],
-                join: Callable[[Any, tuple], Any] | None = None) -> None:
-    """Body of a worker process: run the tasks the pipe brings until it closes."""
+                execute: Callable[..., dict[str, Any]], init: Callable[[], None],
+                join: Callable[[Any, tuple], Any] | None = None, early: bool = False) -> None:
+    """Body of a worker process: run the tasks the pipe brings until it closes.
+
+    With ``early``, ``execute(task, notify)``: what it passes to ``notify`` goes to the
+    runner at once as an ``early`` message, ahead of the task's answer."""
     set_parent_death_signal(signal.SIGKILL)
     if os.getppid() != parent_pid:  # the runner died before the line above took effect
         os._exit(0)
@@ -106,6 +109,10 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
             pass
     init()
     shared: dict[int, Any] = {}
+
+    def notify(body: Any) -> None:
+        conn.send_bytes(_dumps(("early", body)))
+
     while True:
         try:
             task = _read_task(_loads(conn.recv_bytes()), shared, join)
@@ -114,7 +121,7 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
         if task is None:
             os._exit(0)
         try:
-            msg: tuple[str, Any] = ("ok", execute(task))
+            msg: tuple[str, Any] = ("ok", execute(task, notify) if early else execute(task))
         except OSError as exc:
             msg = ("storage", _storage_message(exc, getattr(task, "out_path", "?")))
         except BaseException as exc:  # noqa: BLE001 - reported to the runner as this run's
@@ -127,10 +134,10 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
 
 class _Worker:
     def __init__(self, ctx: Any, close_fds: tuple[int, ...], execute: Callable, init: Callable,
-                 join: Callable | None = None):
+                 join: Callable | None = None, early: bool = False):
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=worker_main, daemon=True,
-                                args=(child, os.getpid(), close_fds, execute, init, join))
+                                args=(child, os.getpid(), close_fds, execute, init, join, early))
         self.proc.start()
         child.close()
         self.tasks: deque = deque()  # given, not answered; the first is running
@@ -213,18 +220,22 @@ class WorkerPool:
     join : callable, optional
         ``join(rest, parts) -> task`` in the worker (module level, picklable); given
         with ``split``.
+    early : bool
+        ``execute(task, notify)``: each worker sends what ``execute`` passes to
+        ``notify`` at once, and :meth:`run` yields it as ``{**body, "early": True}``
+        before the task's outcome (which follows, as for every task).
     """
 
     def __init__(self, ctx: Any, workers: int, execute: Callable, init: Callable,
                  on_died: Callable[[Any, str], dict[str, Any]], timeout: float = 0.0,
                  close_fds: tuple[int, ...] = (), keep: bool = False,
                  split: Callable[[Any], tuple[tuple, Any]] | None = None,
-                 join: Callable[[Any, tuple], Any] | None = None) -> None:
+                 join: Callable[[Any, tuple], Any] | None = None, early: bool = False) -> None:
         if (split is None) != (join is None):
             raise ValueError("split and join go together")
         self.ctx, self.n, self.execute, self.init = ctx, workers, execute, init
         self.on_died, self.timeout, self.close_fds = on_died, float(timeout), close_fds
-        self.keep, self.split, self.join = keep, split, join
+        self.keep, self.split, self.join, self.early = keep, split, join, early
         self._idle: list[_Worker] = []
         self._generation = 0
 
@@ -235,10 +246,20 @@ class WorkerPool:
         self._idle = []
 
     def _new(self) -> _Worker:
-        return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join)
+        return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join,
+                       self.early)
 
-    def run(self, tasks: list[Any], heartbeat_s: float = 2.0) -> Iterator[dict[str, Any] | None]:
-        """Yield the outcome of every task, and None every ``heartbeat_s`` while waiting.
+    def run(self, tasks: list[Any] | deque, heartbeat_s: float = 2.0
+            ) -> Iterator[dict[str, Any] | None]:
+        """Yield the outcome of every task, and None every ``heartbeat_s`` while waiting
+        and once as soon as the first tasks are handed to the workers (the caller may
+        start work of its own then without holding the hand-over back).
+
+        ``tasks`` given as a :class:`collections.deque` is the queue itself: tasks the
+        caller appends to it between two outcomes run in this call too (an optimiser
+        adds the trials it drew while the first ran, and a worker that finishes one
+        starts the next without waiting for another call). The call ends when the queue
+        is empty and no task is in flight; its workers are those of its first tasks.
 
         Raises
         ------
@@ -246,8 +267,8 @@ class WorkerPool:
             A worker could not write a run's file; the other runs in flight are stopped
             (their workers killed) and stay unfinished.
         """
-        pending = deque(tasks)
-        want = min(self.n, len(tasks))
+        pending = tasks if isinstance(tasks, deque) else deque(tasks)
+        want = min(self.n, len(pending))
         pool, self._idle = self._idle[:want], self._idle[want:]
         pool += [self._new() for _ in range(want - len(pool))]
         # The shared objects of this call, by identity; ``keep_alive`` holds them so
@@ -290,6 +311,7 @@ class WorkerPool:
         for i in range(len(pool)):
             watch(i)
         ended = False
+        handed = False
         try:
             while pending or any(w.tasks for w in pool):
                 for w in pool:
@@ -301,6 +323,9 @@ class WorkerPool:
                 for w in pool:
                     if len(w.tasks) < DEPTH and len(pending) >= len(pool):
                         give(w)
+                if not handed:
+                    handed = True
+                    yield None
                 busy = [w for w in pool if w.tasks]
                 now = time.monotonic()
                 wait_s = heartbeat_s
@@ -328,6 +353,9 @@ class WorkerPool:
                             else:
                                 msg = None
                             progressed = True
+                            if msg is not None and msg[0] == "early":
+                                yield {**msg[1], "early": True}
+                                continue
                             if msg is None:  # the run killed its worker
                                 w.kill()
                                 code = w.proc.exitcode
