@@ -548,7 +548,7 @@ def test_the_next_batch_is_drawn_while_the_last_file_is_written(tmp_path, monkey
         assert rest[2] == list(range(first))
     rec = json.loads((tmp_path / "ahead" / "optimization.json").read_text())
     assert rec["driver"]["drawn_ahead"] == 2
-    monkeypatch.setattr(runner_mod._Batches, "feeds", property(lambda self: False))
+    monkeypatch.setattr(runner_mod._Batches, "early", property(lambda self: False))
     events.clear()
     run_study(s, tmp_path / "plain", workers=1, stream=None)
     # early outcomes ignored: trial 3 is asked once trial 2's file is written
@@ -594,6 +594,36 @@ def test_a_file_that_fails_after_its_early_outcome_rewinds_the_tells(tmp_path, m
         storage=JournalStorage(JournalFileBackend(str(out / "optuna.journal"))))
     assert [(t.number, t.state.name, t.params, t.values) for t in fresh.trials] == [
         (n, state, params, values) for n, state, params, values in trials]
-    monkeypatch.setattr(runner_mod._Batches, "feeds", property(lambda self: False))
+    monkeypatch.setattr(runner_mod._Batches, "early", property(lambda self: False))
     run_study(s, tmp_path / "plain", workers=1, stream=None)
     assert trials_of(tmp_path / "plain") == trials
+
+
+def test_a_rerun_keeps_the_timings_measured_after_each_file_was_written(tmp_path):
+    # The journal records of each trial's run the timings its run file holds (a trial
+    # told from its early outcome has no others yet); write_s and total_s stay in the
+    # index, and a rerun that runs nothing keeps them from it.
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    p = write_study(tmp_path, optimize("""\
+        parameters: {k: {low: 0.5, high: 8, scale: log}}
+        objectives: {e_rms: minimize}
+        sampler: random
+        trials: 4
+        batch: 2"""))
+    out = tmp_path / "out"
+    first = run_study(load_study(p), out, workers=1, stream=None)
+    assert all({"write_s", "total_s"} <= set(r["timings"]) for r in first.runs)
+    name = json.loads((out / "optimization.json").read_text())["optuna_study"]
+    st = optuna.load_study(study_name=name, storage=JournalStorage(
+        JournalFileBackend(str(out / "optuna.journal"))))
+    for t in st.trials:
+        kept = t.user_attrs["run"]["timings"]
+        assert "write_s" not in kept and "total_s" not in kept and kept["run_s"] > 0
+        rec = read_run(out / "runs" / f"{t.user_attrs['run']['id']}.mcap").metadata["run"]
+        assert json.loads(rec["timings"]) == kept
+    again = run_study(load_study(p), out, workers=1, stream=None)
+    assert again.executed == 0
+    assert [r["timings"] for r in again.runs] == [r["timings"] for r in first.runs]

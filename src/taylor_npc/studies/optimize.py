@@ -71,7 +71,6 @@ import threading
 import time
 import warnings
 import zlib
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterator, Mapping, Sequence
@@ -454,10 +453,9 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         outcomes (and None while waiting). Its attribute ``n``, when it has one, is the
         number of runs it makes at once: the first ``n`` trials of a batch are drawn
         and started, the batch's others drawn while those run (without it, every
-        batch is drawn whole before its runs). Its attribute ``feeds``, when true, says
-        that it takes a deque of tasks it runs while the deque grows, yields None once
-        the first are handed over, and yields each outcome early (``"early": True``)
-        before the run's file is written: then the next batch's first trials are drawn
+        batch is drawn whole before its runs). Its attribute ``early``, when true, says
+        that it yields None once the first tasks are handed over, and each outcome
+        early (``"early": True``) before the run's file is written: then the next batch's first trials are drawn
         while the last files of a batch are written (see ``run``).
     make_tasks : callable
         The runner's tasks of planned runs (attachments, provenance).
@@ -558,10 +556,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
               "drawn_ahead": 0}
     # The runs the executor makes at once (the runner's executor says so); 0: unknown.
     width = int(getattr(execute, "n", 0) or 0)
-    # Whether the executor takes a growing queue and announces each outcome before the
-    # run's file is written (the local pool): then the next batch's first trials are
-    # drawn while the last runs of this one are written (see ``run``).
-    feeds = bool(getattr(execute, "feeds", False))
+    # Whether the executor announces each outcome before the run's file is written (the
+    # local pool): then the next batch's first trials are drawn while the last runs of
+    # this one are written (see ``run``).
+    announced = bool(getattr(execute, "early", False))
     drawing: _Draws | None = None
     ahead: _Ahead | None = None  # the next batch's first trials, drawn ahead
     started = False  # whether the executor has run tasks
@@ -631,14 +629,16 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     def run(b: _Batch, tasks: list[RunTask], draws: _Draws | None = None) -> int:
         """Execute the tasks; the number executed.
 
-        With an executor that ``feeds``: each run's outcome comes first early, when its
+        With an ``early`` executor: each run's outcome comes first early, when its
         metrics are known, then when its file is written. Once every trial of the batch
         is told (those still being written from their early outcomes, under the
         journal's hold), the next batch's first trials are drawn and their tasks made
         (``ahead``) while the last files are written; they start when those are, and
         the journal is written. A run whose file then fails (its worker died, a fault
         of the writer) sets ``b.rewind``: the held tells and the draws ahead are
-        forgotten and the batch is told again from what was written (:func:`rewind`)."""
+        forgotten and the batch is told again from what was written (:func:`rewind`).
+        ``draws``, not started, is started once the executor has handed the first runs
+        over."""
         nonlocal started, ahead
         t_exec = t_last = time.perf_counter()
         c_exec = c_last = time.thread_time()
@@ -646,12 +646,11 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         # run id -> when its early outcome came and its handling ended (wall, CPU)
         handled: dict[str, tuple[float, float, float, float]] = {}
         finals = 0
-        queue = deque(tasks) if feeds else tasks
-        for out in execute(queue) if tasks else ():
+        for out in execute(tasks) if tasks else ():
             if draws is not None and draws.ident is None:  # the first runs are handed over
                 draws.start()
             if out is not None and out.get("early"):
-                if not feeds:
+                if not announced:
                     continue
                 t_e, c_e = time.perf_counter(), time.thread_time()
                 b.early[out["id"]] = out
@@ -774,7 +773,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                     index(of=of)
                     return objs, prepared
 
-                drawing = _Draws(draw, start=not (feeds and tasks))
+                drawing = _Draws(draw, start=not (announced and tasks))
                 executed += run(b, tasks, drawing)
                 if drawing.ident is None:
                     drawing.start()
@@ -791,7 +790,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             assert b.told == len(b.runs) and not b.provisional
             # (the tells go to the file with the next batch's first asks, or the index)
             driver["trials"] += len(b.runs)
-            if not feeds:  # (otherwise written while a file is, see ``run``)
+            if not announced:  # (otherwise written while a file is, see ``run``)
                 index()
         clean = True
     finally:

@@ -300,14 +300,15 @@ class _Batches:
         self.local: LocalPool | None = None
 
     @property
-    def feeds(self) -> bool:
-        """Whether a call takes a deque of tasks that grows while it runs, and announces
-        each outcome early (the local pool; not Dask)."""
+    def early(self) -> bool:
+        """Whether a call announces each outcome early, before the run's file is
+        written, and says when its first runs are handed over (the local pool; not
+        Dask)."""
         return self.client is None
 
     def __call__(self, tasks: list[RunTask]) -> Iterator[Any]:
         if self.client is not None:
-            return run_dask(list(tasks), self.client, self.timeout)
+            return run_dask(tasks, self.client, self.timeout)
         if self.local is None:
             self.local = LocalPool(self.n, self.timeout, self.lock_fd)
         return self.local.run(tasks)
