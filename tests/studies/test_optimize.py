@@ -388,9 +388,9 @@ def test_the_kept_sampler_draws_what_a_fresh_sampler_per_draw_draws(tmp_path, mo
 
 
 def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, monkeypatch):
-    # 1 worker, batch 3: after the first batch (drawn whole, before the worker starts),
-    # each batch's first trial is drawn and handed over, its other two are drawn by a
-    # background thread meanwhile and run next. The trials are those of the same
+    # 1 worker, batch 3: each batch's first trial is drawn and handed over, its other
+    # two are drawn by a background thread meanwhile (started once the pool has handed
+    # the first over: its worker is forked then, with no other thread) and run next. The trials are those of the same
     # optimisation drawn batch by batch before any of its runs (_Draws made synchronous).
     import threading
 
@@ -409,8 +409,9 @@ def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, 
         ("run", [t.run.labels["trial"] for t in tasks])) or call(self, tasks))
     outcome = run_study(s, tmp_path / "overlap", workers=1, stream=None)
     asks = [(e[1], e[2]) for e in events if e[0] == "ask"]
-    assert asks == [([0, 1, 2], True), ([3], True), ([4, 5], False), ([6], True), ([7, 8], False)]
-    assert [e[1] for e in events if e[0] == "run"] == [[0, 1, 2], [3], [4, 5], [6], [7, 8]]
+    assert asks == [([0], True), ([1, 2], False), ([3], True), ([4, 5], False), ([6], True),
+                    ([7, 8], False)]
+    assert [e[1] for e in events if e[0] == "run"] == [[0], [1, 2], [3], [4, 5], [6], [7, 8]]
     rec = json.loads((tmp_path / "overlap" / "optimization.json").read_text())
     drv = rec["driver"]
     assert drv["trials"] == 9 and drv["overhead_s"] > 0 and drv["cpu_s"] > 0
@@ -445,7 +446,7 @@ def test_a_fault_in_the_background_draws_stops_the_study_and_a_rerun_resumes_it(
     def failing(ost, o, numbers, *a):
         if threading.current_thread() is not threading.main_thread():
             calls.append(list(numbers))
-            if len(calls) == 2:  # the draws of trials 7 and 8
+            if len(calls) == 3:  # the draws of trials 7 and 8
                 raise RuntimeError("a fault in the background draws")
         return ask(ost, o, numbers, *a)
 
@@ -453,7 +454,7 @@ def test_a_fault_in_the_background_draws_stops_the_study_and_a_rerun_resumes_it(
     out = tmp_path / "out"
     with pytest.raises(RuntimeError, match="a fault in the background draws"):
         run_study(s, out, workers=1, stream=None)
-    assert calls == [[4, 5], [7, 8]]
+    assert calls == [[1, 2], [4, 5], [7, 8]]
     # Trials 0-5 told, 6 asked and run; the journal is whole and Optuna reads it.
     import optuna
     from optuna.storages import JournalStorage

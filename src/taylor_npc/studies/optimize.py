@@ -546,6 +546,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
     n_done0 = sum(t.state.is_finished() for t in ost.get_trials(deepcopy=False))
     progress = Progress(max(opt.trials, n_done0), min(n_done0, opt.trials), stream)
     executed = 0
+    # The system's FMUs for the study's own values resolved (the twins it selects, their
+    # hashes) as a sweep's planning does before its runs: part of opening the study
+    # (``startup_s``), not of the first trial (26 ms for the native twins of the arm).
+    planned_fmus(study.system, {**defaults, **study.parameters}, fmu_cache)
     # The driver's cost: ``overhead_s`` is its wall time with no run of the batch in
     # flight (the executor waits for it: the first draws of a batch, the last tells, the
     # index), ``overhead_cpu_s`` the CPU time of its main thread then (what a loaded
@@ -746,11 +750,13 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             # executor allows); the others are drawn while those run. Not before the
             # executor has run a batch (its worker processes start then, and are forked
             # only when the runner has no other thread; one that replaces a crashed
-            # worker runs nothing of Optuna's), nor in a batch resumed after a kill
-            # (serially, as it was).
+            # worker runs nothing of Optuna's) unless it says when it has handed its
+            # first runs over (the local pool: its workers exist then, and the draws
+            # start), nor in a batch resumed after a kill (serially, as it was).
             pre, ahead = ahead, None
             resumed = running - set(pre.numbers if pre is not None else ())
-            k = min(width, len(numbers)) if started and width and not resumed else len(numbers)
+            k = (min(width, len(numbers)) if (started or announced) and width and not resumed
+                 else len(numbers))
             head, rest = numbers[:k], numbers[k:]
             if pre is not None and pre.numbers == head:
                 b = _Batch(pre.objs, may_tell=not rest, lo=lo)
