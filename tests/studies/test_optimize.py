@@ -411,7 +411,11 @@ def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, 
     asks = [(e[1], e[2]) for e in events if e[0] == "ask"]
     assert asks == [([0], True), ([1, 2], False), ([3], True), ([4, 5], False), ([6], True),
                     ([7, 8], False)]
-    assert [e[1] for e in events if e[0] == "run"] == [[0], [1, 2], [3], [4, 5], [6], [7, 8]]
+    # each batch's first trial is handed over alone; the other two join its call once
+    # drawn (a worker free takes one at once) or, drawn after it ended, run in the next
+    calls = [e[1] for e in events if e[0] == "run"]
+    assert [c for c in calls if len(c) == 1] == [[0], [3], [6]]
+    assert all(c in ([0], [1, 2], [3], [4, 5], [6], [7, 8]) for c in calls)
     rec = json.loads((tmp_path / "overlap" / "optimization.json").read_text())
     drv = rec["driver"]
     assert drv["trials"] == 9 and drv["overhead_s"] > 0 and drv["cpu_s"] > 0
@@ -419,6 +423,8 @@ def test_a_batch_s_later_trials_are_drawn_while_its_first_run_goes_on(tmp_path, 
     assert drv["execute_s"] >= sum(r["timings"]["total_s"] for r in outcome.runs)
 
     class Now(threading.Thread):  # the background draws made at once, in this thread
+        failed = False
+
         def __init__(self, draw, start=True):
             super().__init__()
             self._result = draw()
@@ -515,9 +521,10 @@ def _logged(monkeypatch, events):
         def gen():
             for out in call(self, tasks):
                 if out is not None:
-                    trial.update({t.run.id: t.run.labels["trial"] for t in tasks})
                     events.append(("early" if out.get("early") else "final", trial[out["id"]]))
                 yield out
+                # (tasks the driver added to the queue meanwhile, before the pool takes them)
+                trial.update({t.run.id: t.run.labels["trial"] for t in tasks})
         return gen()
 
     monkeypatch.setattr(runner_mod._Batches, "__call__", calling)

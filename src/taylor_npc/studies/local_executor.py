@@ -7,6 +7,7 @@ and the record of a run whose worker died.
 
 from __future__ import annotations
 
+from collections import deque
 from multiprocessing import get_context
 from typing import Any, Iterator
 
@@ -59,14 +60,16 @@ class LocalPool:
     an optimisation), each call like :func:`run_local`; :meth:`close` ends them.
 
     Each run's outcome is announced ``early`` too, once its metrics are known and before
-    its file is written (:func:`~taylor_npc.studies.execute.execute_run`'s ``notify``)."""
+    its file is written (:func:`~taylor_npc.studies.execute.execute_run`'s ``notify``);
+    ``tasks`` given as a deque is a queue the caller may add to while the call goes on
+    (:meth:`~taylor_npc.studies.workers.WorkerPool.run`)."""
 
     def __init__(self, workers: int, timeout: float, lock_fd: int) -> None:
         self._pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread,
                                 record_died, timeout=timeout, close_fds=(lock_fd,), keep=True,
                                 split=split_task, join=join_task, early=True)
 
-    def run(self, tasks: list[RunTask]) -> Iterator[Outcome | None]:
+    def run(self, tasks: list[RunTask] | deque) -> Iterator[Outcome | None]:
         yield from self._pool.run(tasks)
 
     def close(self) -> None:

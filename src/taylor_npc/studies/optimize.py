@@ -71,6 +71,7 @@ import threading
 import time
 import warnings
 import zlib
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable, Iterator, Mapping, Sequence
@@ -454,8 +455,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         number of runs it makes at once: the first ``n`` trials of a batch are drawn
         and started, the batch's others drawn while those run (without it, every
         batch is drawn whole before its runs). Its attribute ``early``, when true, says
-        that it yields None once the first tasks are handed over, and each outcome
-        early (``"early": True``) before the run's file is written: then the next batch's first trials are drawn
+        that it yields None once the first tasks are handed over, yields each outcome
+        early (``"early": True``) before the run's file is written, and takes a deque
+        of tasks that may grow while it runs (the batch's later trials join the first
+        as soon as they are drawn): then the next batch's first trials are drawn
         while the last files of a batch are written (see ``run``).
     make_tasks : callable
         The runner's tasks of planned runs (attachments, provenance).
@@ -630,7 +633,8 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
             _tell(ost, opt, trial, b.runs[n], out, TrialState)
             b.told += 1
 
-    def run(b: _Batch, tasks: list[RunTask], draws: _Draws | None = None) -> int:
+    def run(b: _Batch, tasks: list[RunTask], draws: _Draws | None = None,
+            adopt: Callable[[], list[RunTask]] | None = None) -> int:
         """Execute the tasks; the number executed.
 
         With an ``early`` executor: each run's outcome comes first early, when its
@@ -642,7 +646,8 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         of the writer) sets ``b.rewind``: the held tells and the draws ahead are
         forgotten and the batch is told again from what was written (:func:`rewind`).
         ``draws``, not started, is started once the executor has handed the first runs
-        over."""
+        over; once they are done, ``adopt()`` gives the batch's later tasks, which join
+        this call's queue (a worker free starts one without waiting for the others)."""
         nonlocal started, ahead
         t_exec = t_last = time.perf_counter()
         c_exec = c_last = time.thread_time()
@@ -650,9 +655,17 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         # run id -> when its early outcome came and its handling ended (wall, CPU)
         handled: dict[str, tuple[float, float, float, float]] = {}
         finals = 0
-        for out in execute(tasks) if tasks else ():
+        expected = len(tasks)  # outcomes to come
+        queue = deque(tasks) if adopt is not None else tasks
+        for out in execute(queue) if tasks else ():
             if draws is not None and draws.ident is None:  # the first runs are handed over
                 draws.start()
+            if (adopt is not None and draws is not None and not draws.is_alive()
+                    and not draws.failed):  # (a fault is raised once the call's runs end)
+                more = adopt()
+                queue.extend(more)
+                expected += len(more)
+                adopt = draws = None
             if out is not None and out.get("early"):
                 if not announced:
                     continue
@@ -668,14 +681,14 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                 # the index while a file is written, not between batches where the
                 # workers would wait for it; best while another run of the call follows
                 if (drawing is None or not drawing.is_alive()) and (
-                        finals + 1 < len(tasks) or not drew):
+                        finals + 1 < expected or not drew):
                     index()
                 handled[out["id"]] = (t_e, time.perf_counter(), c_e, time.thread_time())
                 continue
             if out is not None:
                 finals += 1
                 t_last, c_last = time.perf_counter(), time.thread_time()
-                if finals == len(tasks) and out["id"] in handled and out["id"] in b.early:
+                if finals == expected and out["id"] in handled and out["id"] in b.early:
                     # The call's last run: what was done on its early outcome is time with
                     # no run in flight where it outlasted the file's write (the worker's
                     # own measure of it), as if done after it.
@@ -707,7 +720,7 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         driver["execute_s"] += t_last - t_exec
         driver["execute_cpu_s"] += c_last - c_exec
         started = started or bool(tasks)
-        return len(tasks)
+        return expected
 
     def draw_ahead(b: _Batch) -> _Ahead | None:
         """The next batch's first trials, one per worker, asked and prepared."""
@@ -779,15 +792,23 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                     index(of=of)
                     return objs, prepared
 
+                def adopt(b: _Batch = b) -> list[RunTask]:
+                    """The batch's later trials, drawn: their tasks."""
+                    nonlocal drawing
+                    objs, prepared = drawing.join()  # (joined below on an interrupt or a fault)
+                    drawing = None
+                    b.objs.update(objs)
+                    b.may_tell = True
+                    return register(b, prepared)
+
                 drawing = _Draws(draw, start=not (announced and tasks))
-                executed += run(b, tasks, drawing)
-                if drawing.ident is None:
-                    drawing.start()
-                objs, prepared = drawing.join()  # (joined below on an interrupt or a fault)
-                drawing = None
-                b.objs.update(objs)
-                b.may_tell = True
-                tasks = register(b, prepared)
+                executed += run(b, tasks, drawing, adopt if announced else None)
+                if drawing is not None:  # not adopted while the first runs went on
+                    if drawing.ident is None:
+                        drawing.start()
+                    tasks = adopt()
+                else:
+                    tasks = []
             executed += run(b, tasks)
             if b.rewind:
                 rewind(b)
@@ -876,6 +897,11 @@ class _Draws(threading.Thread):
             self._result = self._draw()
         except BaseException as exc:  # noqa: BLE001 - raised again by join
             self._error = exc
+
+    @property
+    def failed(self) -> bool:
+        """The draws ended with an error (which :meth:`join` raises)."""
+        return self._error is not None
 
     def join(self, timeout: float | None = None, raise_error: bool = True) -> Any:
         """Wait for the draws; what the draw returned (its error raised again); None if

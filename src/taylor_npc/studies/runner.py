@@ -302,8 +302,8 @@ class _Batches:
     @property
     def early(self) -> bool:
         """Whether a call announces each outcome early, before the run's file is
-        written, and says when its first runs are handed over (the local pool; not
-        Dask)."""
+        written, says when its first runs are handed over, and takes a deque of tasks
+        that grows while it runs (the local pool; not Dask)."""
         return self.client is None
 
     def __call__(self, tasks: list[RunTask]) -> Iterator[Any]:

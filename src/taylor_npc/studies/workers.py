@@ -249,10 +249,17 @@ class WorkerPool:
         return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join,
                        self.early)
 
-    def run(self, tasks: list[Any], heartbeat_s: float = 2.0) -> Iterator[dict[str, Any] | None]:
+    def run(self, tasks: list[Any] | deque, heartbeat_s: float = 2.0
+            ) -> Iterator[dict[str, Any] | None]:
         """Yield the outcome of every task, and None every ``heartbeat_s`` while waiting
         and once as soon as the first tasks are handed to the workers (the caller may
         start work of its own then without holding the hand-over back).
+
+        ``tasks`` given as a :class:`collections.deque` is the queue itself: tasks the
+        caller appends to it between two outcomes run in this call too (an optimiser
+        adds the trials it drew while the first ran: a worker that finishes one starts
+        the next without waiting for the others). The call ends when the queue is empty
+        and no task is in flight; its workers are those of its first tasks.
 
         Raises
         ------
@@ -260,8 +267,8 @@ class WorkerPool:
             A worker could not write a run's file; the other runs in flight are stopped
             (their workers killed) and stay unfinished.
         """
-        pending = deque(tasks)
-        want = min(self.n, len(tasks))
+        pending = tasks if isinstance(tasks, deque) else deque(tasks)
+        want = min(self.n, len(pending))
         pool, self._idle = self._idle[:want], self._idle[want:]
         pool += [self._new() for _ in range(want - len(pool))]
         # The shared objects of this call, by identity; ``keep_alive`` holds them so
