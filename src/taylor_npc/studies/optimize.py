@@ -78,6 +78,7 @@ from typing import IO, Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from ..common.collector import frozen_heap
 from ..common.files import file_kind, open_regular
 from ..common.records import canonical_json, jsonable
 from .designs import OPTIMIZE, Constraint, parse_constraint, trial_case
@@ -749,6 +750,10 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
 
     t_driver, cpu_driver, main_driver = time.perf_counter(), time.process_time(), time.thread_time()
     clean = False
+    # What the imports and the opening made is left out of the collector's passes (two
+    # full passes, about 35 ms each, fell between runs early in a study)
+    heap = frozen_heap()
+    heap.__enter__()
     try:
         while True:
             trials = ost.get_trials(deepcopy=False)
@@ -832,6 +837,8 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
         except OSError:
             if clean:
                 raise
+        finally:
+            heap.__exit__(None, None, None)
     if executed or n_done0 < opt.trials:
         progress.update(True, final=True)
     elif stream is not None:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import IO, Any, Iterator
 
 from ..archive import runs as archive
+from ..common.collector import frozen_heap
 from ..common.files import read_regular
 from ..common.limits import RUN_TIMEOUT_S
 from ..common.records import RunResult, canonical_json
@@ -137,8 +138,9 @@ def run_study(
                         retry_failed, stream, t_start)
                 finally:
                     execute.close()
-            return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
-                               retry_failed, stream, timeout, t_start, allow_other_studies)
+            with frozen_heap():  # the runner's collections walk only what the study makes
+                return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
+                                   retry_failed, stream, timeout, t_start, allow_other_studies)
         except OSError as exc:
             raise StorageError(_os_error_line(exc, out_dir)) from None
         except StorageFault as exc:

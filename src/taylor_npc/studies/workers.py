@@ -35,6 +35,8 @@ import time
 from collections import deque
 from typing import Any, Callable, Iterator
 
+from ..common.collector import frozen_heap
+
 __all__ = ["StorageFault", "WorkerPool", "set_parent_death_signal"]
 
 _PR_SET_PDEATHSIG = 1
@@ -246,8 +248,11 @@ class WorkerPool:
         self._idle = []
 
     def _new(self) -> _Worker:
-        return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join,
-                       self.early)
+        # forked with the runner's objects frozen: the worker's collections never walk
+        # them (nor write to the pages it shares with the runner)
+        with frozen_heap():
+            return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join,
+                           self.early)
 
     def run(self, tasks: list[Any] | deque, heartbeat_s: float = 2.0
             ) -> Iterator[dict[str, Any] | None]:
