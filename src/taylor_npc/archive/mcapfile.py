@@ -19,7 +19,6 @@ mcap computes them), read back by ``mcap.reader`` and the JavaScript reader alik
 from __future__ import annotations
 
 import struct
-import threading
 import zlib
 from itertools import chain
 from operator import itemgetter
@@ -163,19 +162,6 @@ def _metadata(name: str, rec: Mapping[str, str]) -> bytes:
 _DATA_END = _record(Opcode.DATA_END, struct.pack("<I", 0))
 
 
-_LOCAL = threading.local()
-
-
-def _compressor() -> zstandard.ZstdCompressor:
-    """This thread's zstd compressor, level 1 (JSON numbers: 3x faster than level 3, no
-    larger), made once: a new one per file allocated and cleared its tables for every
-    run (the same bytes either way: each ``compress`` starts a new frame)."""
-    c = getattr(_LOCAL, "zstd", None)
-    if c is None:
-        c = _LOCAL.zstd = zstandard.ZstdCompressor(level=1)
-    return c
-
-
 def _u64(*values: int) -> bytes:
     return struct.pack(f"<{len(values)}Q", *values)
 
@@ -225,7 +211,7 @@ def write_mcap(f: BinaryIO, schema: tuple[str, str, bytes] | None, topic: str, e
             stop = int(np.searchsorted(ends, base + room, side="right")) + 1
             bounds.append((start, min(max(stop, start + 1), n)))
             start = bounds[-1][1]
-        compressor = _compressor()
+        compressor = zstandard.ZstdCompressor(level=1)  # JSON numbers: 3x faster than level 3, no larger
         for i, (a, b) in enumerate(bounds):
             lead = first if i == 0 else b""
             base = int(ends[a - 1]) if a else 0
