@@ -115,6 +115,23 @@ class CosimSystem:
         """
         return {n: c.fmu for n, c in self._spec_for(parameters).components.items()}
 
+    def warm(self, parameters: Mapping[str, float]) -> None:
+        """Read in this process what a run with ``parameters`` needs first: the model
+        description of each FMU it loads, and the stepping kernel's module (forked
+        workers inherit them, :func:`~taylor_npc.studies.execute.seed_system`)."""
+        from ..cosim import kernel  # noqa: F401
+        from ..cosim.master import describe
+
+        try:
+            components = self._spec_for(parameters).components.values()
+        except RunFailure:
+            return  # (the run says why)
+        for c in components:
+            try:
+                describe(c.fmu)
+            except Exception:  # noqa: BLE001 - a file it cannot read: the run says so
+                pass
+
     def system_file(self) -> Path:
         """The system file, as the study's ``system`` entry resolved it."""
         return self.path

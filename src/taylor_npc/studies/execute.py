@@ -60,7 +60,8 @@ _SYSTEM_CACHE: dict[str, Any] = {}
 _LAST_SYSTEM: tuple[Any, str, Any] | None = None
 
 
-def seed_system(spec: Any, base_dir: str, system: Any) -> None:
+def seed_system(spec: Any, base_dir: str, system: Any,
+                parameters: Mapping[str, float] | None = None) -> None:
     """Make ``system`` the one :func:`execute_run` uses for tasks of ``spec`` and
     ``base_dir`` in this process and in the worker processes it forks from now on.
 
@@ -69,8 +70,17 @@ def seed_system(spec: Any, base_dir: str, system: Any) -> None:
     copy of the runner's memory instead of reading the system file and every model
     description again (about 40-80 ms per worker, a fifth of a short study's worker
     start). A spawned worker, or one on Dask, resolves the system itself as before.
+    The machine's part of the provenance is looked up here too, for the same reason (a
+    fork of the runner has its packages; 16-19 ms of a worker's first run), and a
+    system with a method ``warm(parameters)`` reads then what a run with
+    ``parameters`` needs first (the co-simulated systems: their model descriptions,
+    about 50 ms per worker for the arm's three).
     """
     _SYSTEM_CACHE[canonical_json({"spec": spec, "base": base_dir})] = system
+    machine_provenance()
+    warm = getattr(system, "warm", None)
+    if warm is not None and parameters is not None:
+        warm(parameters)
 
 
 def _system_for(spec: Any, base_dir: str) -> Any:

@@ -244,7 +244,8 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
     if tasks:
         reached("pool")
         if client is None:
-            seed_system(study.system_spec, tasks[0].base_dir, study.system)
+            seed_system(study.system_spec, tasks[0].base_dir, study.system,
+                        tasks[0].run.parameters)
         it = (run_dask(tasks, client, timeout) if client is not None
               else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
         # While the runs go on the index is at most INDEX_EVERY_S old (as often as the
@@ -296,7 +297,7 @@ class _Batches:
 
     def __init__(self, study: Study, client: Any, workers: int | None, timeout: float,
                  lock: OutputLock) -> None:
-        self.client, self.timeout = client, timeout
+        self.client, self.timeout, self.system = client, timeout, study.system
         self.n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
         self.lock_fd = lock.fd
         self.local: LocalPool | None = None
@@ -312,6 +313,9 @@ class _Batches:
         if self.client is not None:
             return run_dask(tasks, self.client, self.timeout)
         if self.local is None:
+            if tasks:  # the workers are forked now (see seed_system)
+                seed_system(tasks[0].system_spec, tasks[0].base_dir, self.system,
+                            tasks[0].run.parameters)
             self.local = LocalPool(self.n, self.timeout, self.lock_fd)
         return self.local.run(tasks)
 
