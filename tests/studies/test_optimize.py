@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -504,6 +505,12 @@ def _logged(monkeypatch, events):
         backend = ost._storage._backend
         if threading.current_thread() is threading.main_thread():
             backend.flush()  # as any flush would: what the journal holds back stays out
+        # the index on disk never says a trial is complete before its run file is
+        record = Path(backend._path).with_name("optimization.json")
+        if record.exists():
+            for t in json.loads(record.read_text())["trials"]:
+                if t["state"] == "COMPLETE":
+                    assert (record.parent / "runs" / f"{t['run_id']}.mcap").exists(), t
         done = set()
         for line in open(backend._path):
             d = json.loads(line)

@@ -361,6 +361,10 @@ def _journal_backend(path: Path) -> Any:
         def release(self) -> None:
             self._held = None
 
+        @property
+        def held(self) -> bool:
+            return self._held is not None
+
         def rollback(self) -> None:
             """Forget the entries held back (none of them is in the file)."""
             if self._held is not None:
@@ -672,18 +676,17 @@ def run_optimization(study: Study, out_dir: Path, runs_dir: Path,
                     continue
                 t_e, c_e = time.perf_counter(), time.thread_time()
                 b.early[out["id"]] = out
+                # the index while a file is written, not between batches where the
+                # workers would wait for it; before this run's tell, and not while the
+                # journal holds another's back (the record shows Optuna's trials as they
+                # are in memory: it never runs ahead of the files)
+                if (drawing is None or not drawing.is_alive()) and not journal.held:
+                    index()
                 tell_ready(b)
-                drew = False
                 if (ahead is None and width and not b.rewind and b.provisional
                         and b.told == len(b.runs)):
                     ahead = draw_ahead(b)
                     driver["drawn_ahead"] += ahead is not None
-                    drew = True
-                # the index while a file is written, not between batches where the
-                # workers would wait for it; best while another run of the call follows
-                if (drawing is None or not drawing.is_alive()) and (
-                        finals + 1 < expected or not drew):
-                    index()
                 handled[out["id"]] = (t_e, time.perf_counter(), c_e, time.thread_time())
                 continue
             if out is not None:
