@@ -491,6 +491,17 @@ def test_a_journal_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+def _journal_study(out):
+    """The optimisation of ``out`` as Optuna reads it afresh from the journal file."""
+    import optuna
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.load_study(
+        study_name=json.loads((out / "optimization.json").read_text())["optuna_study"],
+        storage=JournalStorage(JournalFileBackend(str(out / "optuna.journal"))))
+
+
 def _logged(monkeypatch, events):
     """Log the driver's asks (with the journal's completed trials at that moment) and
     the outcomes the local pool yields, early and final, by trial, as they come."""
@@ -582,10 +593,6 @@ def test_a_file_that_fails_after_its_early_outcome_rewinds_the_tells(tmp_path, m
     # ahead are forgotten, trial 5 is told FAIL as its file says, and trial 6 is drawn
     # again from that. The trials equal those of the same fault without early outcomes,
     # and the journal read afresh equals the record.
-    import optuna
-    from optuna.storages import JournalStorage
-    from optuna.storages.journal import JournalFileBackend
-
     from taylor_npc.studies import runner as runner_mod
 
     how_s, objectives = SAMPLERS["tpe"]
@@ -604,9 +611,7 @@ def test_a_file_that_fails_after_its_early_outcome_rewinds_the_tells(tmp_path, m
     assert ("runner error: RuntimeError: the writer failed on purpose" if how == "raise"
             else "worker process died") in failed["error"]
     assert read_run(out / failed["file"]).metadata["run"]["status"] == "failed"
-    fresh = optuna.load_study(
-        study_name=json.loads((out / "optimization.json").read_text())["optuna_study"],
-        storage=JournalStorage(JournalFileBackend(str(out / "optuna.journal"))))
+    fresh = _journal_study(out)
     assert [(t.number, t.state.name, t.params, t.values) for t in fresh.trials] == [
         (n, state, params, values) for n, state, params, values in trials]
     monkeypatch.setattr(runner_mod._Batches, "early", property(lambda self: False))
@@ -618,10 +623,6 @@ def test_a_rerun_keeps_the_timings_measured_after_each_file_was_written(tmp_path
     # The journal records of each trial's run the timings its run file holds (a trial
     # told from its early outcome has no others yet); write_s and total_s stay in the
     # index, and a rerun that runs nothing keeps them from it.
-    import optuna
-    from optuna.storages import JournalStorage
-    from optuna.storages.journal import JournalFileBackend
-
     p = write_study(tmp_path, optimize("""\
         parameters: {k: {low: 0.5, high: 8, scale: log}}
         objectives: {e_rms: minimize}
@@ -631,10 +632,7 @@ def test_a_rerun_keeps_the_timings_measured_after_each_file_was_written(tmp_path
     out = tmp_path / "out"
     first = run_study(load_study(p), out, workers=1, stream=None)
     assert all({"write_s", "total_s"} <= set(r["timings"]) for r in first.runs)
-    name = json.loads((out / "optimization.json").read_text())["optuna_study"]
-    st = optuna.load_study(study_name=name, storage=JournalStorage(
-        JournalFileBackend(str(out / "optuna.journal"))))
-    for t in st.trials:
+    for t in _journal_study(out).trials:
         kept = t.user_attrs["run"]["timings"]
         assert "write_s" not in kept and "total_s" not in kept and kept["run_s"] > 0
         rec = read_run(out / "runs" / f"{t.user_attrs['run']['id']}.mcap").metadata["run"]
