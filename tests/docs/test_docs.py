@@ -36,11 +36,14 @@ def built_fmus():
     return ROOT / "build" / "fmus"
 
 
-def _env(extra: str) -> dict[str, str]:
+def _env(extra: str, tmp: Path) -> dict[str, str]:
     env = dict(os.environ)
     env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
     env.pop("TAYLOR_NPC_FMU_DIR", None)
     env["MPLBACKEND"] = "Agg"
+    # the blocks' temporary files in the test's folder: libcosim and ecos, which the
+    # pages drive in-process, leave the FMUs they unzip in $TMPDIR
+    env["TMPDIR"] = str(tmp)
     for item in shlex.split(extra):
         key, _, value = item.partition("=")
         env[key] = value
@@ -71,7 +74,8 @@ def test_every_block_of_the_page_runs_and_prints_what_it_says(page, tmp_path, bu
             script = tmp_path / f"_block_{block.line}.py"
             script.write_text(block.text, encoding="utf-8")
             cmd = [sys.executable, str(script)]
-        proc = subprocess.run(cmd, cwd=tmp_path, env=_env(block.marks.get("env", "")),
+        (tmp_path / "tmp").mkdir(exist_ok=True)
+        proc = subprocess.run(cmd, cwd=tmp_path, env=_env(block.marks.get("env", ""), tmp_path / "tmp"),
                               capture_output=True, text=True, timeout=BLOCK_TIMEOUT)
         printed = proc.stdout + proc.stderr
         assert proc.returncode == 0, f"{where}: exit {proc.returncode}\n{printed[-3000:]}"
