@@ -24,7 +24,6 @@ our default Gauss-Seidel ordering differs from libcosim by about 1e-2 relative o
 arm and 0.05 to 0.8 on the unicycle (``test_gauss_seidel_differs_from_libcosim``).
 """
 import re
-import os
 import subprocess
 import sys
 import zipfile
@@ -76,12 +75,8 @@ def libcosim(ssp: Path, step: float, stop: float, names: list[str], tmp_path: Pa
              step_from_ssd: bool = False) -> dict:
     out = tmp_path / f"{ssp.stem}-libcosim{'-ssd-step' if step_from_ssd else ''}.npz"
     flag = ["--step-from-ssd"] if step_from_ssd else []
-    # libcosim unzips each FMU under $TMPDIR, read when it loads: the test's folder
-    tmp = out.with_name(out.stem + "-tmp")
-    tmp.mkdir(exist_ok=True)
     proc = subprocess.run([sys.executable, str(RUNNER), *flag, str(ssp), repr(step), repr(stop), str(out), *names],
-                          capture_output=True, text=True, timeout=HANG_GUARD,
-                          env={**os.environ, "TMPDIR": str(tmp)})
+                          capture_output=True, text=True, timeout=HANG_GUARD)
     assert proc.returncode == 0, f"libcosim runner exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     with np.load(out) as z:
         return {k: z[k] for k in z.files}

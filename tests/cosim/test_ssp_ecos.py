@@ -92,13 +92,8 @@ def load(data: dict, overrides: dict | None = None):
 def ecos(ssp: Path, step: float, stop: float, names: list[str], out: Path,
          parameter_set: str | None = None) -> dict:
     flag = [] if parameter_set is None else ["--parameter-set", parameter_set]
-    # ecos unzips each FMU under $TMPDIR as it loads, before the runner could set it: in
-    # the test's folder, not the machine's /tmp (190 MB per run otherwise left there)
-    tmp = out.with_name(out.stem + "-tmp")
-    tmp.mkdir(exist_ok=True)
     proc = subprocess.run([sys.executable, str(RUNNER), *flag, str(ssp), repr(step), repr(stop), str(out), *names],
-                          check=False, capture_output=True, text=True, timeout=HANG_GUARD,
-                          env={**os.environ, "TMPDIR": str(tmp)})
+                          check=False, capture_output=True, text=True, timeout=HANG_GUARD)
     assert proc.returncode == 0, f"ecos runner exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     with np.load(out) as z:
         return {k: z[k] for k in z.files}

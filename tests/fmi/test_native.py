@@ -128,11 +128,9 @@ def test_native_twins_in_libcosim_equal_python_twins_in_the_master(system, fmus,
     ssp = export_ssp(native, tmp_path / f"{system}-native.ssp")
     out = tmp_path / "libcosim.npz"
     runner = ROOT / "tests" / "libcosim_runner.py"
-    (tmp_path / "libcosim-tmp").mkdir()  # its FMUs unzipped here, not in /tmp
     proc = subprocess.run([sys.executable, str(runner), str(ssp), repr(native.step),
                            repr(native.stop), str(out), *names],
-                          capture_output=True, text=True, timeout=600,
-                          env={**os.environ, "TMPDIR": str(tmp_path / "libcosim-tmp")})
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     with np.load(out) as z:
         theirs = {k: z[k] for k in z.files}
