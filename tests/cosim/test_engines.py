@@ -202,6 +202,30 @@ def test_reused_instances_record_what_fresh_ones_do(system, twins):
                               fresh_b.signals["plant." + ("q1" if "arm" in system else "x")])
 
 
+@pytest.mark.parametrize("system, twins", SHIPPED)
+def test_primed_instances_are_taken_as_they_are_and_record_what_fresh_ones_do(system, twins):
+    """InstanceCache.prime (a study's worker, while its runner plans): the first run
+    takes the primed instances without fmi2Reset, the next one resets them."""
+    from taylor_npc.cosim.master import describe
+
+    first = load_system(SYSTEMS / system, FIRST_RUN[system], fmus=twins)
+    second = load_system(SYSTEMS / system, fmus=twins)
+    cache = InstanceCache()
+    try:
+        for name, c in first.components.items():
+            cache.prime(name, describe(c.fmu))
+        assert cache.created == 3 and cache.resets == 0
+        a = run_system(first, stop=STOP, instances=cache)
+        assert cache.created == 3 and cache.resets == 0  # taken as primed
+        b = run_system(second, stop=STOP, instances=cache)
+        assert cache.created == 3 and cache.resets == 3
+    finally:
+        cache.close()
+    assert a.error is None and b.error is None
+    assert_same_record(a, run_system(first, stop=STOP))
+    assert_same_record(b, run_system(second, stop=STOP))
+
+
 @pytest.mark.parametrize("engine", ["kernel", "reference"])
 def test_runs_of_the_same_instances_reuse_their_ports_and_loop_and_record_alike(engine):
     """The ports and kernel loop a cache keeps for its instances (InstanceCache.prepared)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.stats import qmc
 
 from taylor_npc.studies.backends import Group
-from taylor_npc.studies.designs import expand_design, range_values
+from taylor_npc.studies.designs import design_size, expand_design, range_values
 
 GROUPS = {"payload": Group(("dm", "dl", "dI"), {"nominal": (0, 0, 0), "paper": (5, 0.3, 1 / 6)})}
 
@@ -122,3 +122,25 @@ def test_the_study_runner_does_not_import_scipy_stats_until_a_design_samples():
             "print('scipy.stats' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True"], out.stderr
+
+
+SIZED = [
+    {"grid": {"a": [1, 2], "b": {"start": 0, "stop": 1, "num": 5}}},
+    {"grid": {}},
+    {"zip": {"a": [1, 2, 3], "b": [4, 5, 6]}},
+    {"list": [{"a": 1}, {"a": 2}, {"a": 3, "seed": 4}]},
+    {"lhs": {"n": 7, "parameters": {"a": {"low": 0, "high": 1}}}},
+    {"sobol": {"n": 8, "parameters": {"a": {"low": 0, "high": 1}}}},
+    {"product": [{"grid": {"payload": ["nominal", "paper"]}}, {"list": [{"i": 0}, {"i": 1}]},
+                 {"random": {"n": 3, "parameters": {"h": {"low": 0.01, "high": 0.02}}}}]},
+]
+
+
+@pytest.mark.parametrize("design", SIZED, ids=[next(iter(d)) + str(i) for i, d in enumerate(SIZED)])
+def test_design_size_is_the_number_of_cases_without_making_them(design):
+    assert design_size(design) == len(expand_design(design, GROUPS))
+
+
+def test_an_optimize_design_has_no_size():
+    with pytest.raises(ValueError, match="no fixed number"):
+        design_size({"optimize": {}})

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from study_helpers import write_study
@@ -106,3 +107,22 @@ def test_summary_rows_follow_new_columns(toy):
     assert "trial" in new_header and "trial" not in header
     assert all(len(r.split(",")) == len(new_header) for r in rows[1:])
     assert rows[3].split(",")[new_header.index("trial")] == "7"
+
+
+@pytest.mark.parametrize("change", [
+    {}, {"metrics": {"e_rms": math.nan}}, {"metrics": {"e_rms": math.inf, "j": 2.5e-300}},
+    {"metrics": {"e_rms": np.float64(0.125)}, "seed": np.int64(3)},
+    {"error": "diverged: plant.q1 is null at t = 0.5 s"}, {"error": "θ ≠ 0, “quoted”\nline"},
+    {"labels": {"trial": 7, "payload": None}}, {"timings": {"run_s": 1e-05, "total_s": 1e16}},
+], ids=["plain", "nan", "inf", "numpy", "null-text", "unicode", "none", "exponents"])
+def test_each_entry_line_reads_back_as_the_json_module_writes_it(toy, change):
+    """The manifest's lines (orjson where it writes what the json module would, the
+    json module where a value needs jsonable) read back as the same JSON."""
+    from taylor_npc.common.records import jsonable
+    from taylor_npc.studies.index import _entry_line
+
+    _study, _plan, entries, _out, _index = toy
+    r = {**entries[0], **change}
+    line = _entry_line(r)
+    assert "\n" not in line
+    assert json.loads(line) == json.loads(json.dumps(jsonable(r), allow_nan=False))

@@ -229,3 +229,19 @@ def test_an_fmu_rebuilt_after_planning_is_refused(tmp_path, fmus, native_fmus, m
     assert out["error"] == (f"plant: {plant.resolve()} changed after the study was planned "
                             "(rebuilt while it ran?); run the study again to plan with the "
                             "new file")
+
+
+def test_package_versions_are_what_importlib_metadata_says():
+    """Read from each metadata file's header (archive.runs._version), the same as
+    importlib.metadata.version; "not installed" for a package that is not."""
+    from importlib import metadata
+
+    from taylor_npc.archive import runs
+
+    found = runs.package_versions()
+    assert list(found) == list(runs._PACKAGES)
+    for name, version in found.items():
+        try:
+            assert version == metadata.version(name), name
+        except metadata.PackageNotFoundError:
+            assert version == "not installed", name

@@ -1,9 +1,11 @@
 """The local worker pool's protocol: shared parts sent once, a worker holding a
-second task, a dead worker's queued task run again (studies/workers.py)."""
+second task, a dead worker's queued task run again, workers started before their tasks
+priming themselves (studies/workers.py)."""
 
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
 
@@ -72,3 +74,87 @@ def test_a_dead_worker_takes_only_its_own_run_and_the_queued_one_runs():
     assert [o["name"] for o in dead] == ["die"]
     assert "exit code 3" in dead[0]["died"]
     assert len({o["pid"] for o in out if o["name"] in "bcd"}) == 1
+
+
+# ------------------------------------------------------------- workers started early
+_PRIMED: list = []  # in a worker: what its prime did
+
+
+def prime_ok() -> None:
+    _PRIMED.append(os.getpid())
+
+
+def prime_dies() -> None:
+    os._exit(5)
+
+
+def prime_hangs() -> None:
+    time.sleep(600)
+
+
+def prime_raises() -> None:
+    raise RuntimeError("no FMU here")
+
+
+def execute_primed(task: Task) -> dict:
+    return {"name": task.name, "pid": os.getpid(), "primed": list(_PRIMED)}
+
+
+def test_started_workers_prime_before_their_first_task():
+    pool = WorkerPool(get_context("fork"), 2, execute_primed, init, died, split=split,
+                      join=join, prime=prime_ok)
+    pool.start()
+    try:
+        out = [o for o in pool.run([Task(str(i), b"x") for i in range(8)]) if o is not None]
+    finally:
+        pool.close()
+    assert sorted(o["name"] for o in out) == [str(i) for i in range(8)]
+    assert len({o["pid"] for o in out}) == 2  # the two started workers ran them
+    assert all(o["primed"] == [o["pid"]] for o in out)  # each primed once, itself
+
+
+def test_a_prime_that_raises_leaves_the_worker_to_run_its_tasks():
+    pool = WorkerPool(get_context("fork"), 1, execute_primed, init, died, split=split,
+                      join=join, prime=prime_raises)
+    pool.start()
+    try:
+        out = [o for o in pool.run([Task(n, b"x") for n in "abc"]) if o is not None]
+    finally:
+        pool.close()
+    assert [o["name"] for o in out] == ["a", "b", "c"] and len({o["pid"] for o in out}) == 1
+
+
+@pytest.mark.parametrize("prime, timeout", [(prime_dies, 0.0), (prime_hangs, 2.0)],
+                         ids=["dies", "past-the-limit"])
+def test_a_worker_lost_while_priming_had_started_none_of_its_tasks(prime, timeout):
+    """Its tasks (given while it primed: they waited in its pipe) run on a worker that
+    replaces it, which does not prime; none is recorded as killed or timed out."""
+    pool = WorkerPool(get_context("fork"), 1, execute_primed, init, died, timeout=timeout,
+                      split=split, join=join, prime=prime)
+    pool.start()
+    (first,) = pool._idle
+    try:
+        out = [o for o in pool.run([Task(n, b"x") for n in "abcd"]) if o is not None]
+    finally:
+        pool.close()
+    assert [o["name"] for o in out] == ["a", "b", "c", "d"]
+    assert not any("died" in o for o in out)
+    assert all(o["primed"] == [] for o in out) and len({o["pid"] for o in out}) == 1
+    assert out[0]["pid"] != first.proc.pid and not first.proc.is_alive()
+
+
+def test_started_workers_a_call_does_not_need_end_with_close():
+    pool = WorkerPool(get_context("fork"), 3, execute_primed, init, died, split=split,
+                      join=join, prime=prime_ok)
+    pool.start()
+    procs = [w.proc for w in pool._idle]
+    out = [o for o in pool.run([Task("only", b"x")]) if o is not None]
+    assert [o["name"] for o in out] == ["only"]
+    (used,) = [p for p in procs if p.pid == out[0]["pid"]]
+    # the used one was killed as the call ended (close waits for it), two wait unused
+    assert [w.proc for w in pool._killed] == [used]
+    assert [w.proc for w in pool._idle] == [p for p in procs if p is not used]
+    assert all(p.is_alive() for p in procs if p is not used)
+    pool.close()
+    assert not any(p.is_alive() for p in procs) and pool._idle == pool._killed == []
+    assert all(p.exitcode is not None for p in procs)

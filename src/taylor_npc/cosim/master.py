@@ -248,10 +248,12 @@ class InstanceCache:
     def __init__(self) -> None:
         self._pid = os.getpid()
         self._idle: dict[tuple, list[Instance]] = {}
+        self._fresh: dict[tuple, list[Instance]] = {}  # made by prime(), not used yet
         self._prepared: dict[tuple, _Prepared] = {}
         self.resets = 0
         self.created = 0
-        self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
+        self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle,
+                                           self._fresh)
 
     @staticmethod
     def _key(name: str, desc: FmuDescription) -> tuple:
@@ -262,12 +264,26 @@ class InstanceCache:
     def _mine(self) -> None:
         if os.getpid() != self._pid:  # a forked child: the parent's instances are not ours
             self._finalizer.detach()
-            self._pid, self._idle, self._prepared = os.getpid(), {}, {}
-            self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle)
+            self._pid, self._idle, self._fresh, self._prepared = os.getpid(), {}, {}, {}
+            self._finalizer = weakref.finalize(self, InstanceCache._free_all, self._idle,
+                                               self._fresh)
+
+    def prime(self, name: str, desc: FmuDescription) -> None:
+        """Instantiate an instance of ``desc`` named ``name`` now, for the next
+        :meth:`take` (which hands it out as it is, without ``fmi2Reset``)."""
+        self._mine()
+        inst = Instance(name, desc)
+        inst.instantiate()
+        self.created += 1
+        self._fresh.setdefault(self._key(name, desc), []).append(inst)
 
     def take(self, name: str, desc: FmuDescription) -> Instance:
-        """An instantiated instance: a cached one after ``fmi2Reset``, or a new one."""
+        """An instantiated instance: a fresh one :meth:`prime` made, a cached one after
+        ``fmi2Reset``, or a new one."""
         self._mine()
+        fresh = self._fresh.get(self._key(name, desc))
+        if fresh:
+            return fresh.pop()
         idle = self._idle.get(self._key(name, desc), [])
         while idle:
             inst = idle.pop()
@@ -310,19 +326,20 @@ class InstanceCache:
         return found
 
     @staticmethod
-    def _free_all(idle: dict) -> None:
-        for insts in idle.values():
-            for inst in insts:
-                try:
-                    inst.free()
-                except Exception:  # noqa: BLE001 - at exit, an FMU that fails to free is moot
-                    pass
-        idle.clear()
+    def _free_all(*tables: dict) -> None:
+        for table in tables:
+            for insts in table.values():
+                for inst in insts:
+                    try:
+                        inst.free()
+                    except Exception:  # noqa: BLE001 - at exit, an FMU that fails to free is moot
+                        pass
+            table.clear()
 
     def close(self) -> None:
         """Free every cached instance."""
         self._mine()
-        InstanceCache._free_all(self._idle)
+        InstanceCache._free_all(self._idle, self._fresh)
 
 
 class _Prepared:

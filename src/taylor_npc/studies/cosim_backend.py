@@ -28,6 +28,7 @@ from typing import Any, Mapping
 
 from .system_api import Group
 from ..common.records import RunFailure, RunResult
+from ..cosim.system import TWINS, SystemFileError, load_system
 
 __all__ = ["CosimSystem", "TWINS_KEY"]
 
@@ -48,7 +49,6 @@ class CosimSystem:
 
     def __init__(self, path: Path):
         from ..fmi.description import describe_fmu
-        from ..cosim.system import load_system
 
         self.path = Path(path)
         self._instances = None  # the process's InstanceCache, made by the first run
@@ -82,8 +82,6 @@ class CosimSystem:
         return dict(self._defaults)
 
     def groups(self) -> dict[str, Group]:
-        from ..cosim.system import TWINS
-
         out = {"fmus": Group((TWINS_KEY,), {n: (float(i),) for i, n in enumerate(TWINS)})}
         for comp, desc in self.descs.items():
             if all(p in desc.variables for p in _GROUPS["mismatch"]):
@@ -131,6 +129,18 @@ class CosimSystem:
                 describe(c.fmu)
             except Exception:  # noqa: BLE001 - a file it cannot read: the run says so
                 pass
+
+    def prime(self, parameters: Mapping[str, float]) -> None:
+        """Load and instantiate in this process the FMUs a run with ``parameters``
+        loads, for the runs to take (:meth:`taylor_npc.cosim.master.InstanceCache.prime`):
+        a worker does it while its runner plans
+        (:func:`~taylor_npc.studies.execute.prime_seeded`)."""
+        from ..cosim.master import InstanceCache, describe
+
+        if self._instances is None:
+            self._instances = InstanceCache()
+        for name, c in self._spec_for(parameters).components.items():
+            self._instances.prime(name, describe(c.fmu))
 
     def system_file(self) -> Path:
         """The system file, as the study's ``system`` entry resolved it."""
@@ -189,14 +199,11 @@ class CosimSystem:
     def _spec_for(self, parameters: Mapping[str, float]):
         """The system spec a run with these parameters loads (one function for what runs
         and what is hashed, recorded and attached)."""
-        from ..cosim.system import TWINS
-
-        return self._twin(parameters.get(TWINS_KEY, TWINS.index(self.spec.fmus)))
+        index = parameters.get(TWINS_KEY)
+        return self.spec if index is None else self._twin(index)
 
     def _twin(self, index: float):
         """The system with the twins ``TWINS[index]`` (loaded once, validated like the file)."""
-        from ..cosim.system import TWINS, SystemFileError, load_system
-
         i = int(index)
         if i != index or not 0 <= i < len(TWINS):
             raise RunFailure(f"{TWINS_KEY} must be one of 0..{len(TWINS) - 1} "

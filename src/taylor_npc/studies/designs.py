@@ -40,7 +40,7 @@ import numpy as np
 
 from .backends import Group
 
-__all__ = ["Case", "expand_design", "range_values", "Constraint", "parse_constraint",
+__all__ = ["Case", "expand_design", "design_size", "range_values", "Constraint", "parse_constraint",
            "trial_case", "probe_cases", "OPTIMIZE"]
 
 #: The design kind whose cases an optimiser chooses while the study runs.
@@ -212,6 +212,30 @@ def expand_design(
         raise ValueError("an optimize design has no fixed cases: its trials are chosen while "
                          "the study runs (taylor_npc.studies.optimize)")
     raise ValueError(f"unknown design kind {kind!r}")
+
+
+def design_size(design: Mapping[str, Any]) -> int:
+    """The number of cases of a (validated) design, without making them: what
+    :func:`expand_design` returns, before a planner drops duplicates and finished runs
+    (so at least as many as the runs to do).
+
+    Raises
+    ------
+    ValueError
+        For an ``optimize`` design (its trials are chosen as the study runs).
+    """
+    (kind, body), = design.items()
+    if kind == "grid":
+        return math.prod(len(range_values(r)) for r in body.values())
+    if kind == "zip":
+        return min((len(range_values(r)) for r in body.values()), default=0)
+    if kind == "list":
+        return len(body)
+    if kind in ("random", "lhs", "sobol"):
+        return int(body["n"])
+    if kind == "product":
+        return math.prod(design_size(d) for d in body)
+    raise ValueError(f"design kind {kind!r} has no fixed number of cases")
 
 
 # --- optimize -----------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from .metrics import compute_metrics
 from .plan import PlannedRun, run_fmus
 
 __all__ = ["Outcome", "RunTask", "execute_run", "record_died", "failed_metrics", "check_fmus",
-           "machine_provenance", "seed_system"]
+           "machine_provenance", "seed_system", "prime_seeded"]
 
 Outcome = dict[str, Any]
 
@@ -61,7 +61,7 @@ _LAST_SYSTEM: tuple[Any, str, Any] | None = None
 
 
 def seed_system(spec: Any, base_dir: str, system: Any,
-                parameters: Mapping[str, float] | None = None) -> None:
+                parameters: Mapping[str, float] | None = None, warm: bool = True) -> None:
     """Make ``system`` the one :func:`execute_run` uses for tasks of ``spec`` and
     ``base_dir`` in this process and in the worker processes it forks from now on.
 
@@ -74,13 +74,38 @@ def seed_system(spec: Any, base_dir: str, system: Any,
     fork of the runner has its packages; 16-19 ms of a worker's first run), and a
     system with a method ``warm(parameters)`` reads then what a run with
     ``parameters`` needs first (the co-simulated systems: their model descriptions,
-    about 50 ms per worker for the arm's three).
+    about 50 ms per worker for the arm's three). With ``warm`` false neither is done
+    here: workers that prime themselves (:func:`prime_seeded`) do both while the runner
+    plans.
     """
+    global _SEEDED
     _SYSTEM_CACHE[canonical_json({"spec": spec, "base": base_dir})] = system
+    if warm:
+        machine_provenance()
+        read = getattr(system, "warm", None)
+        if read is not None and parameters is not None:
+            read(parameters)
+    _SEEDED = (system, parameters)
+
+
+#: (system, parameters) of the last :func:`seed_system`: what :func:`prime_seeded` prepares
+_SEEDED: tuple[Any, Mapping[str, float] | None] | None = None
+
+
+def prime_seeded() -> None:
+    """In a worker forked after :func:`seed_system`: make what a run with the seeded
+    parameters needs first and keeps (the machine's provenance; a system with a method
+    ``prime(parameters)``: the co-simulated ones read their model descriptions and load
+    and instantiate their FMUs, 20-50 ms of a worker's first short run), while the
+    runner still plans the runs (the pool's ``prime``). Whatever
+    fails here is met again, and reported, by the run itself."""
+    if _SEEDED is None or _SEEDED[1] is None:
+        return
     machine_provenance()
-    warm = getattr(system, "warm", None)
-    if warm is not None and parameters is not None:
-        warm(parameters)
+    system, parameters = _SEEDED
+    prime = getattr(system, "prime", None)
+    if prime is not None:
+        prime(parameters)
 
 
 def _system_for(spec: Any, base_dir: str) -> Any:

@@ -16,6 +16,7 @@ are rewritten from them and can always be rebuilt.
 
 from __future__ import annotations
 
+import collections
 import csv
 import hashlib
 import io
@@ -25,6 +26,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
+
+import orjson
 
 from ..archive import runs as archive
 from ..common.records import jsonable
@@ -120,15 +123,22 @@ class RunIndex:
         self._rows: dict[str, str] = {}  # run id -> its row of summary.csv
         self._columns: tuple | None = None  # the columns the rows were made for
         self._synced = False  # the manifest on disk is this index's (written or found so)
+        self._summary_text: str | None = None  # summary.csv as on disk, once read
+        self._buf = _Row()
         self._stale = True  # an entry changed since
 
     def update(self, entry: dict[str, Any], **fields: Any) -> None:
         """Change a run's entry (``status``, ``metrics``, ...): only through here, so that
-        its line and row are made again."""
+        its line and row are made again: here, as the run finishes (the last write of a
+        study then only joins them: it followed the last run, and encoded every entry
+        again, 15 ms for 1000 short runs)."""
         entry.update(fields)
         self._stale = True
-        self._lines.pop(entry["id"], None)
-        self._rows.pop(entry["id"], None)
+        self._lines[entry["id"]] = _entry_line(entry)
+        if self._columns is not None:
+            self._rows[entry["id"]] = self._row(entry, *self._columns)
+        else:
+            self._rows.pop(entry["id"], None)
 
     def write(self, runs: list[dict[str, Any]]) -> None:
         """Write both files for the entries ``runs`` (in design order).
@@ -142,10 +152,10 @@ class RunIndex:
         """
         if self._synced and not self._stale:
             return
+        statuses = collections.Counter(r["status"] for r in runs)
         head = {**self._head,
                 "updated": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "counts": {s: sum(r["status"] == s for r in runs)
-                           for s in ("ok", "failed", "pending")}}
+                "counts": {s: statuses[s] for s in ("ok", "failed", "pending")}}
         text = json.dumps(jsonable(head), indent=1, allow_nan=False)
         lines = [self._line(r) for r in runs]
         text = (text[:-2] + ',\n "runs": '
@@ -155,16 +165,18 @@ class RunIndex:
             atomic_write_text(path, text)
         self._synced, self._stale = True, False
         summary = self._summary(runs)
-        if _read(self.out_dir / SUMMARY) != summary:
+        # the file on disk is read once (a rerun finds it as it would write it), then
+        # known: the text this index last wrote
+        if self._summary_text is None:
+            self._summary_text = _read(self.out_dir / SUMMARY)
+        if self._summary_text != summary:
             atomic_write_text(self.out_dir / SUMMARY, summary)
+            self._summary_text = summary
 
     def _line(self, r: dict[str, Any]) -> str:
         line = self._lines.get(r["id"])
         if line is None:
-            try:  # most entries hold only what JSON holds as it is
-                line = json.dumps(r, allow_nan=False)
-            except (ValueError, TypeError):  # a NaN metric, a numpy integer: as jsonable says
-                line = json.dumps(jsonable(r), allow_nan=False)
+            line = _entry_line(r)
             self._lines[r["id"]] = line
         return line
 
@@ -172,23 +184,57 @@ class RunIndex:
         keys, metric_names = summary_columns(self.study, runs)
         if self._columns != (tuple(keys), tuple(metric_names)):
             self._columns, self._rows = (tuple(keys), tuple(metric_names)), {}
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["run_id", "status"] + keys + ["seed"] + metric_names
-                   + ["wall_s", "error", "file"])
-        rows = [buf.getvalue()]
+        rows = [self._buf.row(["run_id", "status"] + keys + ["seed"] + metric_names
+                         + ["wall_s", "error", "file"])]
         for r in runs:
             row = self._rows.get(r["id"])
             if row is None:
-                buf.seek(0)
-                buf.truncate()
-                vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
-                mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
-                w.writerow([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]]
-                           + mets + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
-                row = self._rows[r["id"]] = buf.getvalue()
+                row = self._rows[r["id"]] = self._row(r, self._columns[0], self._columns[1])
             rows.append(row)
         return "".join(rows)
+
+    def _row(self, r: dict[str, Any], keys: tuple, metric_names: tuple) -> str:
+        """A run's row of summary.csv for these columns."""
+        vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
+        mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
+        return self._buf.row([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]]
+                        + mets + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
+
+
+class _Row(io.StringIO):
+    """One csv row at a time: the writer's buffer, emptied for each."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.writer = csv.writer(self, lineterminator="\n")
+
+
+    def row(self, values: list[Any]) -> str:
+        """``values`` as one row of summary.csv (the csv module's quoting and escapes)."""
+        self.seek(0)
+        self.truncate()
+        self.writer.writerow(values)
+        return self.getvalue()
+
+
+def _entry_line(r: dict[str, Any]) -> str:
+    """One entry of the manifest's ``runs``, as one line of JSON.
+
+    orjson writes an entry that holds only what JSON holds as it is (nearly all) ten
+    times faster than the json module (a 1000-run study's index was written in 18 ms,
+    twice before its first run and after its last); it writes no spaces, and numbers
+    as their shortest round-trip form, as json does. It writes ``null`` for a
+    non-finite float and refuses numpy scalars, keys that are not text and integers
+    beyond 64 bits: such an entry (a NaN metric of a failed run; ``null`` in any text of
+    it) is written as :func:`~taylor_npc.common.records.jsonable` says instead.
+    """
+    try:
+        line = orjson.dumps(r)
+        if b"null" not in line:
+            return line.decode()
+    except TypeError:
+        pass
+    return json.dumps(jsonable(r), allow_nan=False)
 
 
 def write_index(study: Study, out_dir: Path, runs: list[dict[str, Any]],

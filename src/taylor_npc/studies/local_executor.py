@@ -11,11 +11,11 @@ from collections import deque
 from multiprocessing import get_context
 from typing import Any, Iterator
 
-from .execute import Outcome, RunTask, execute_run, record_died
+from .execute import Outcome, RunTask, execute_run, prime_seeded, record_died
 from .plan import PlannedRun
 from .workers import WorkerPool
 
-__all__ = ["run_local", "LocalPool", "one_blas_thread", "split_task", "join_task"]
+__all__ = ["run_local", "started_pool", "LocalPool", "one_blas_thread", "split_task", "join_task"]
 
 
 def run_local(tasks: list[RunTask], workers: int, timeout: float,
@@ -28,7 +28,27 @@ def run_local(tasks: list[RunTask], workers: int, timeout: float,
     pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread, record_died,
                       timeout=timeout, close_fds=(lock_fd,), split=split_task,
                       join=join_task)
-    yield from pool.run(tasks)
+    try:
+        yield from pool.run(tasks)
+    finally:
+        pool.close()
+
+
+def started_pool(workers: int, timeout: float) -> WorkerPool:
+    """:func:`run_local`'s pool, its workers forked now, before the runs are planned:
+    each loads and instantiates the FMUs of the system seeded last
+    (:func:`~taylor_npc.studies.execute.seed_system`,
+    :func:`~taylor_npc.studies.execute.prime_seeded`) while the runner plans, writes
+    the index and makes the tasks (a worker's first short run took 45-65 ms, 2-3 ms
+    the next). Forked before the runner takes the output folder's lock, they do not
+    hold it; a worker forked later to replace one is told to close it
+    (``close_fds``). The caller runs the tasks with ``run`` and ends the pool with
+    ``close``.
+    """
+    pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread, record_died,
+                      timeout=timeout, split=split_task, join=join_task, prime=prime_seeded)
+    pool.start()
+    return pool
 
 
 _SHARED = ("system_spec", "metrics", "study_record", "attachments", "provenance")

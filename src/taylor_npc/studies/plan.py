@@ -177,6 +177,9 @@ class PlannedRun:
         return {n: f.sha256 for n, f in self.fmus.items()}
 
 
+_PATH = type(Path())
+
+
 def run_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, Path]:
     """The FMU files a run of ``system`` with these complete parameters loads.
 
@@ -190,7 +193,9 @@ def run_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, Path]:
     """
     fmus_for = getattr(system, "fmus_for", None)
     found = fmus_for(parameters) if fmus_for is not None else system.fmus()
-    return {n: Path(p) for n, p in sorted(found.items())}
+    # the system's own Path objects as they are (they cache their text): a Path made
+    # again per run and FMU was half of what planning a short study cost
+    return {n: p if type(p) is _PATH else Path(p) for n, p in sorted(found.items())}
 
 
 def plan_runs(study: Study) -> list[PlannedRun]:

@@ -39,14 +39,15 @@ from .errors import ExecutorError, StorageError, StudyDirError
 from .execute import RunTask, execute_run, failed_metrics, seed_system
 from .index import (RUNS_SUBDIR, RunIndex, StudyOutcome, atomic_write_text, entry,
                     kept_timings, previous_timings, scan_finished)
-from .local_executor import LocalPool, run_local
+from .local_executor import LocalPool, started_pool
 from .lock import OutputLock
 from .metrics import compute_metrics
 from .optimize import is_optimization, run_optimization
+from .designs import design_size
 from .plan import PlannedRun, plan_runs, run_id
 from .progress import Progress, summary_table
 from .schema import Study
-from .workers import StorageFault
+from .workers import StorageFault, WorkerPool
 from ..common.interrupts import reached, restore_signals, stop_signals_interrupt
 
 __all__ = ["PlannedRun", "RunTask", "StudyOutcome", "plan_runs", "run_id", "run_study",
@@ -106,19 +107,38 @@ def run_study(
     KeyboardInterrupt
         On SIGINT, SIGTERM or SIGHUP: the runs in flight are stopped and stay pending.
     """
+    # The heap the imports made is out of the runner's collections for the whole call,
+    # planning included (a full pass over it fell due while a 1000-run study was
+    # planned: 20 of its 41 ms); the workers are forked with it frozen.
+    with frozen_heap():
+        return _run_study(study, out_dir, workers, scheduler, retry_failed, stream,
+                          run_timeout, allow_other_studies)
+
+
+def _run_study(study: Study, out_dir: str | Path, workers: int | None, scheduler: str | None,
+               retry_failed: bool, stream: IO[str] | None, run_timeout: float | None,
+               allow_other_studies: bool) -> StudyOutcome:
     t_start = time.monotonic()
     out_dir = Path(out_dir)
     timeout = float(run_timeout if run_timeout is not None
                     else study.executor.get("run_timeout", RUN_TIMEOUT_S))
     scheduler = scheduler or study.executor.get("scheduler")
     previous = stop_signals_interrupt()  # a library caller gets them as Ctrl-C too
+    pool = None
     try:
         reached("planning")
         optimizing = is_optimization(study)
+        if not optimizing and not scheduler:
+            # the local workers start now and load their FMUs while the runs are planned
+            pool = _started_pool(study, workers, timeout)
         plan = [] if optimizing else plan_runs(study)  # an optimisation plans as it goes
         client = connect_dask(scheduler) if scheduler else None  # before anything is written
     except BaseException:
-        restore_signals(previous)
+        try:
+            if pool is not None:
+                pool.close()
+        finally:
+            restore_signals(previous)
         raise
     lock = None
     try:
@@ -138,21 +158,38 @@ def run_study(
                         retry_failed, stream, t_start)
                 finally:
                     execute.close()
-            with frozen_heap():  # the runner's collections walk only what the study makes
-                return _run_locked(study, plan, out_dir, runs_dir, lock, client, workers,
-                                   retry_failed, stream, timeout, t_start, allow_other_studies)
+            return _run_locked(study, plan, out_dir, runs_dir, lock, client, pool,
+                               retry_failed, stream, timeout, t_start, allow_other_studies)
         except OSError as exc:
             raise StorageError(_os_error_line(exc, out_dir)) from None
         except StorageFault as exc:
             raise StorageError(str(exc)) from None
     finally:
         try:
+            if pool is not None:
+                pool.close()
             if lock is not None:
                 lock.release()
             if client is not None:
                 client.close()
         finally:
             restore_signals(previous)
+
+
+def _started_pool(study: Study, workers: int | None, timeout: float) -> WorkerPool:
+    """The study's local workers, forked before its runs are planned: as many as asked
+    (the study's ``executor.workers``, else one per CPU), and no more than its design
+    has cases. Each loads the FMUs of the study's first runs while the runner plans
+    (:func:`~.local_executor.started_pool`); the system and what its runs read first
+    are in the runner's memory before they fork (:func:`~.execute.seed_system`, with
+    the values every run starts from, as the planner makes them); the workers read the
+    model descriptions and the machine's provenance themselves, in parallel."""
+    n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
+    n = max(1, min(n, design_size(study.design)))
+    base = {**{k: float(v) for k, v in study.system.parameters().items()}, **study.parameters}
+    seed_system(study.system_spec, str(study.base_dir.resolve()), study.system, base,
+                warm=False)  # the workers read what the runs need while the runner plans
+    return started_pool(n, timeout)
 
 
 def _os_error_line(exc: OSError, fallback: Path) -> str:
@@ -195,7 +232,7 @@ def _prepare_dir(out_dir: Path) -> Path:
 
 
 def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: Path,
-                lock: OutputLock, client: Any, workers: int | None, retry_failed: bool,
+                lock: OutputLock, client: Any, pool: WorkerPool | None, retry_failed: bool,
                 stream: IO[str] | None, timeout: float, t_start: float,
                 allow_other_studies: bool) -> StudyOutcome:
     finished = scan_finished(runs_dir)
@@ -236,18 +273,19 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
                                                           before.get(r.id, {})))
     ordered = lambda: [entries[r.id] for r in plan]  # noqa: E731
     index = RunIndex(study, out_dir, plan)
-    index.write(ordered())
-
     tasks = _make_tasks(study, todo, runs_dir)
+    # The first index (every run to do pending) is written as soon as the local workers
+    # have their first runs, while they run them; before any run on Dask.
+    first_index = not tasks or client is not None
+    if first_index:
+        index.write(ordered())
+
     progress = Progress(len(plan), len(plan) - len(todo), stream)
-    workers = workers or study.executor.get("workers") or os.cpu_count() or 1
     if tasks:
         reached("pool")
         if client is None:
-            seed_system(study.system_spec, tasks[0].base_dir, study.system,
-                        tasks[0].run.parameters)
-        it = (run_dask(tasks, client, timeout) if client is not None
-              else run_local(tasks, max(1, min(int(workers), len(tasks))), timeout, lock.fd))
+            pool.close_fds = (lock.fd,)  # a worker forked from now on closes the lock
+        it = run_dask(tasks, client, timeout) if client is not None else pool.run(tasks)
         # While the runs go on the index is at most INDEX_EVERY_S old (as often as the
         # pool's heartbeat and a progress line), and takes at most 5 % of the runner's
         # time: it is written on a core the workers need, and the final write is the
@@ -256,6 +294,9 @@ def _run_locked(study: Study, plan: list[PlannedRun], out_dir: Path, runs_dir: P
         clean = False
         try:
             for out in it:
+                if not first_index:  # the pool's first word: its first runs are handed over
+                    first_index = True
+                    index.write(ordered())
                 if out is not None:
                     index.update(entries[out["id"]], status=out["status"], error=out["error"],
                                  metrics=out["metrics"], timings=out["timings"])

@@ -24,7 +24,12 @@ worker died. Here each worker is a process with a pipe of its own:
 - a worker is forked with the runner's objects frozen (:func:`gc.freeze`), and freezes
   what its first run left: its collections walk only what each run makes, and never
   write to the pages it shares with the runner (two workers' collections walking
-  their inherited heaps cost each 16 % more CPU per short run than one alone).
+  their inherited heaps cost each 16 % more CPU per short run than one alone);
+- workers can be started before their tasks exist (:meth:`WorkerPool.start`): each
+  runs ``prime`` (the study's FMUs loaded and instantiated) while the runner plans,
+  and says ``ready`` when done; a worker that dies before it said so had started none
+  of the tasks it was given, which go back to the queue, and its place is taken by a
+  worker that does not prime.
 """
 
 from __future__ import annotations
@@ -99,11 +104,14 @@ def _read_task(msg: Any, shared: dict[int, Any], join: Callable[[Any, tuple], An
 
 def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
                 execute: Callable[..., dict[str, Any]], init: Callable[[], None],
-                join: Callable[[Any, tuple], Any] | None = None, early: bool = False) -> None:
+                join: Callable[[Any, tuple], Any] | None = None, early: bool = False,
+                prime: Callable[[], None] | None = None) -> None:
     """Body of a worker process: run the tasks the pipe brings until it closes.
 
     With ``early``, ``execute(task, notify)``: what it passes to ``notify`` goes to the
-    runner at once as an ``early`` message, ahead of the task's answer."""
+    runner at once as an ``early`` message, ahead of the task's answer. With ``prime``,
+    that is called first (whatever it raises is left to the runs to meet) and a
+    ``ready`` message then goes ahead of every answer."""
     set_parent_death_signal(signal.SIGKILL)
     if os.getppid() != parent_pid:  # the runner died before the line above took effect
         os._exit(0)
@@ -115,6 +123,15 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
         except OSError:
             pass
     init()
+    if prime is not None:
+        try:
+            prime()
+        except BaseException:  # noqa: BLE001 - the runs meet it again and say what it is
+            pass
+        try:
+            conn.send_bytes(_dumps(("ready", None)))
+        except (OSError, EOFError):
+            os._exit(0)
     shared: dict[int, Any] = {}
 
     def notify(body: Any) -> None:
@@ -148,12 +165,17 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
 
 class _Worker:
     def __init__(self, ctx: Any, close_fds: tuple[int, ...], execute: Callable, init: Callable,
-                 join: Callable | None = None, early: bool = False):
+                 join: Callable | None = None, early: bool = False,
+                 prime: Callable | None = None):
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=worker_main, daemon=True,
-                                args=(child, os.getpid(), close_fds, execute, init, join, early))
+                                args=(child, os.getpid(), close_fds, execute, init, join, early,
+                                      prime))
         self.proc.start()
         child.close()
+        # a priming worker has started no task until it said ready (the tasks it is
+        # given meanwhile wait in its pipe)
+        self.ready = prime is None
         self.tasks: deque = deque()  # given, not answered; the first is running
         self.since = 0.0  # when the first started (as far as the runner can tell)
         self.sent: set[int] = set()  # tokens of the shared objects this worker holds
@@ -198,10 +220,23 @@ class _Worker:
         return task
 
     def kill(self) -> None:
-        if self.proc.is_alive():
-            self.proc.kill()
-        self.proc.join()
-        self.conn.close()
+        _kill_all([self])
+
+
+def _kill_all(workers: list[_Worker], wait: bool = True) -> None:
+    """Kill the workers, then (``wait``) wait for each: they end at the same time, not
+    one after the other (about 6 ms each)."""
+    for w in workers:
+        if w.proc.is_alive():
+            w.proc.kill()
+    if wait:
+        _reap(workers)
+
+
+def _reap(workers: list[_Worker]) -> None:
+    for w in workers:
+        w.proc.join()
+        w.conn.close()
 
 
 class WorkerPool:
@@ -238,33 +273,48 @@ class WorkerPool:
         ``execute(task, notify)``: each worker sends what ``execute`` passes to
         ``notify`` at once, and :meth:`run` yields it as ``{**body, "early": True}``
         before the task's outcome (which follows, as for every task).
+    prime : callable, optional
+        Run in each worker that :meth:`start` forks, after ``init``, before its first
+        task (module level, picklable): what every task needs first, made while the
+        caller still prepares the tasks. Not run in a worker that replaces one.
     """
 
     def __init__(self, ctx: Any, workers: int, execute: Callable, init: Callable,
                  on_died: Callable[[Any, str], dict[str, Any]], timeout: float = 0.0,
                  close_fds: tuple[int, ...] = (), keep: bool = False,
                  split: Callable[[Any], tuple[tuple, Any]] | None = None,
-                 join: Callable[[Any, tuple], Any] | None = None, early: bool = False) -> None:
+                 join: Callable[[Any, tuple], Any] | None = None, early: bool = False,
+                 prime: Callable[[], None] | None = None) -> None:
         if (split is None) != (join is None):
             raise ValueError("split and join go together")
         self.ctx, self.n, self.execute, self.init = ctx, workers, execute, init
         self.on_died, self.timeout, self.close_fds = on_died, float(timeout), close_fds
         self.keep, self.split, self.join, self.early = keep, split, join, early
+        self.prime = prime
         self._idle: list[_Worker] = []
+        self._killed: list[_Worker] = []  # killed as a call ended, not yet waited for
         self._generation = 0
 
     def close(self) -> None:
-        """End the workers kept by ``keep``."""
-        for w in self._idle:
-            w.kill()
-        self._idle = []
+        """End the workers kept by ``keep`` or started by :meth:`start` and not used, and
+        wait for those a call of :meth:`run` killed as it ended."""
+        _kill_all(self._idle)
+        _reap(self._killed)
+        self._idle, self._killed = [], []
 
-    def _new(self) -> _Worker:
+    def start(self, n: int | None = None) -> None:
+        """Fork ``n`` workers (default the pool's number) now, before the first call of
+        :meth:`run`, which takes them: each runs ``prime`` while the caller prepares the
+        tasks. Those :meth:`run` does not need wait for :meth:`close`."""
+        n = self.n if n is None else n
+        self._idle += [self._new(prime=True) for _ in range(n - len(self._idle))]
+
+    def _new(self, prime: bool = False) -> _Worker:
         # forked with the runner's objects frozen: the worker's collections never walk
         # them (nor write to the pages it shares with the runner)
         with frozen_heap():
             return _Worker(self.ctx, self.close_fds, self.execute, self.init, self.join,
-                           self.early)
+                           self.early, self.prime if prime else None)
 
     def run(self, tasks: list[Any] | deque, heartbeat_s: float = 2.0
             ) -> Iterator[dict[str, Any] | None]:
@@ -355,6 +405,18 @@ class WorkerPool:
                 for i in range(len(pool)):
                     w = pool[i]
                     if w.task is None:
+                        if i in ready:  # a worker without a task: its ready, or its end
+                            progressed = True
+                            msg = None
+                            if w.readable() and watched[i][1] not in ended_fds:
+                                try:
+                                    msg = _loads(w.conn.recv_bytes())
+                                except (EOFError, OSError):
+                                    pass
+                            if msg is not None and msg[0] == "ready":
+                                w.ready = True
+                            else:  # it ended without a task: nothing to record
+                                replace(i)
                         continue
                     if i in ready:
                         # every answer waiting in the pipe (a worker holds two tasks)
@@ -370,6 +432,16 @@ class WorkerPool:
                             else:
                                 msg = None
                             progressed = True
+                            if msg is not None and msg[0] == "ready":
+                                w.ready = True
+                                w.since = time.monotonic()  # its first task starts now
+                                continue
+                            if msg is None and not w.ready:
+                                # it died priming: none of its tasks started
+                                pending.extendleft(reversed(list(w.tasks)))
+                                w.tasks.clear()
+                                replace(i)
+                                break
                             if msg is not None and msg[0] == "early":
                                 yield {**msg[1], "early": True}
                                 continue
@@ -389,6 +461,12 @@ class WorkerPool:
                                 raise StorageFault(body)
                             yield body if kind == "ok" else self.on_died(task, f"runner error: {body}")
                     elif self.timeout > 0 and time.monotonic() - w.since >= self.timeout:
+                        if not w.ready:  # priming past the limit: none of its tasks started
+                            pending.extendleft(reversed(list(w.tasks)))
+                            w.tasks.clear()
+                            replace(i)
+                            progressed = True
+                            continue
                         task = w.task
                         pending.extendleft(reversed(list(w.tasks)[1:]))  # never started
                         replace(i)
@@ -402,5 +480,6 @@ class WorkerPool:
             if self.keep and ended:
                 self._idle += pool
             else:
-                for w in pool:
-                    w.kill()
+                # they end while the caller goes on (its last index); close() waits
+                _kill_all(pool, wait=False)
+                self._killed += pool
