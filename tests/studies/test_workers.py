@@ -158,3 +158,26 @@ def test_started_workers_a_call_does_not_need_end_with_close():
     pool.close()
     assert not any(p.is_alive() for p in procs) and pool._idle == pool._killed == []
     assert all(p.exitcode is not None for p in procs)
+
+
+def execute_short(task: Task) -> dict:
+    if task.name == "die":
+        os._exit(3)
+    return {"name": task.name, "pid": os.getpid()}
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_gathered_short_tasks_all_run_and_a_death_takes_only_its_own(workers):
+    """With gather, short tasks queue two deep behind the running one: every task runs
+    once, a worker's death takes only its own task (those queued behind it run on the
+    worker that replaces it), whatever the queue's depth was when it died."""
+    names = [f"t{i}" for i in range(40)]
+    names.insert(25, "die")
+    pool = WorkerPool(get_context("fork"), workers, execute_short, init, died, split=split,
+                      join=join, gather=True)
+    try:
+        out = [o for o in pool.run([Task(n, b"x") for n in names]) if o is not None]
+    finally:
+        pool.close()
+    assert sorted(o["name"] for o in out) == sorted(names)
+    assert [o["name"] for o in out if "died" in o] == ["die"]

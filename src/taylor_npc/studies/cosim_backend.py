@@ -48,7 +48,9 @@ class CosimSystem:
     """A system file as a study :class:`~taylor_npc.studies.backends.System`."""
 
     def __init__(self, path: Path):
-        from ..fmi.description import describe_fmu
+        # the master's cache of model descriptions: read here once, what the runs of
+        # this process and the workers it forks find (each worker parsed them again)
+        from ..cosim.master import describe as describe_fmu
 
         self.path = Path(path)
         self._instances = None  # the process's InstanceCache, made by the first run

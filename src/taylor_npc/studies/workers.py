@@ -10,7 +10,9 @@ worker died. Here each worker is a process with a pipe of its own:
   the runner knows what every worker is doing and since when; a worker holds at most
   one task more than the one it runs (:data:`DEPTH`), so it starts the next run the
   moment it answered, without waiting for the runner to wake up and send it (on a
-  short run that round trip was a third of the wall time);
+  short run that round trip was a third of the wall time); with ``gather``, short runs
+  are queued two deep and the runner wakes for several answers at once
+  (:data:`GATHER_BELOW_S`);
 - the parts a study's tasks share (``shared``: its system, metrics, attachments) are
   sent to each worker once, then referred to by a token (``split``, ``join``):
   a short run's task pickled 46 KB of attachments, per run, on both sides of the pipe;
@@ -53,6 +55,14 @@ _PR_SET_PDEATHSIG = 1
 
 #: Tasks a worker holds at once: the one it runs and the next.
 DEPTH = 2
+
+#: With ``gather``, runs shorter than this (the shortest of the last eight, as their
+#: workers timed them) are gathered: each worker holds two runs beyond the one it runs,
+#: and the runner, once every worker has them, waits about one run before it looks at
+#: the pipes again. It wakes about once for every two answers instead of once for each;
+#: each wake-up took a core from a worker (two workers on two cores were preempted 1150
+#: times in 1000 runs of 2 ms, 740 times gathered).
+GATHER_BELOW_S = 0.010
 
 
 def _dumps(obj: Any) -> bytes:
@@ -145,12 +155,14 @@ def worker_main(conn: Any, parent_pid: int, close_fds: tuple[int, ...],
             os._exit(0)
         if task is None:
             os._exit(0)
+        t0 = time.perf_counter()
         try:
-            msg: tuple[str, Any] = ("ok", execute(task, notify) if early else execute(task))
+            msg: tuple = ("ok", execute(task, notify) if early else execute(task))
         except OSError as exc:
             msg = ("storage", _storage_message(exc, getattr(task, "out_path", "?")))
         except BaseException as exc:  # noqa: BLE001 - reported to the runner as this run's
             msg = ("error", f"{type(exc).__name__}: {exc}")
+        msg += (time.perf_counter() - t0,)  # how long it took here
         try:
             conn.send_bytes(_dumps(msg))
         except (OSError, EOFError):
@@ -277,6 +289,9 @@ class WorkerPool:
         Run in each worker that :meth:`start` forks, after ``init``, before its first
         task (module level, picklable): what every task needs first, made while the
         caller still prepares the tasks. Not run in a worker that replaces one.
+    gather : bool
+        Gather the answers of short tasks (:data:`GATHER_BELOW_S`): a runner whose
+        every answer is acted on at once (an optimiser's early outcomes) leaves it off.
     """
 
     def __init__(self, ctx: Any, workers: int, execute: Callable, init: Callable,
@@ -284,13 +299,13 @@ class WorkerPool:
                  close_fds: tuple[int, ...] = (), keep: bool = False,
                  split: Callable[[Any], tuple[tuple, Any]] | None = None,
                  join: Callable[[Any, tuple], Any] | None = None, early: bool = False,
-                 prime: Callable[[], None] | None = None) -> None:
+                 prime: Callable[[], None] | None = None, gather: bool = False) -> None:
         if (split is None) != (join is None):
             raise ValueError("split and join go together")
         self.ctx, self.n, self.execute, self.init = ctx, workers, execute, init
         self.on_died, self.timeout, self.close_fds = on_died, float(timeout), close_fds
         self.keep, self.split, self.join, self.early = keep, split, join, early
-        self.prime = prime
+        self.prime, self.gather = prime, gather
         self._idle: list[_Worker] = []
         self._killed: list[_Worker] = []  # killed as a call ended, not yet waited for
         self._generation = 0
@@ -335,6 +350,7 @@ class WorkerPool:
             (their workers killed) and stay unfinished.
         """
         pending = tasks if isinstance(tasks, deque) else deque(tasks)
+        recent: deque = deque(maxlen=8)  # the last runs' times, as their workers took them
         want = min(self.n, len(pending))
         pool, self._idle = self._idle[:want], self._idle[want:]
         pool += [self._new() for _ in range(want - len(pool))]
@@ -387,8 +403,10 @@ class WorkerPool:
                 # a second task each, while there are more than enough for every worker
                 # (at the end of the study a run queued behind a long one would wait
                 # while another worker idles)
+                gather = min(recent, default=1.0) if self.gather else 1.0
+                depth = DEPTH + 1 if gather < GATHER_BELOW_S else DEPTH
                 for w in pool:
-                    if len(w.tasks) < DEPTH and len(pending) >= len(pool):
+                    while len(w.tasks) < depth and len(pending) >= len(pool):
                         give(w)
                 if not handed:
                     handed = True
@@ -398,6 +416,10 @@ class WorkerPool:
                 wait_s = heartbeat_s
                 if self.timeout > 0:
                     wait_s = min(wait_s, max(0.0, min(w.since + self.timeout for w in busy) - now))
+                if (depth > DEPTH and len(pending) >= len(pool)
+                        and all(len(w.tasks) == depth for w in pool)):
+                    # every worker has two runs queued behind its own: wait about one
+                    time.sleep(min(gather, wait_s))
                 events = poller.poll(math.ceil(wait_s * 1000))
                 ready = {where[fd] for fd, _ in events}
                 ended_fds = {fd for fd, _ in events if fd == watched[where[fd]][1]}
@@ -456,7 +478,8 @@ class WorkerPool:
                                                          f"this case ({how})")
                                 break
                             w.answered()
-                            kind, body = msg
+                            kind, body = msg[0], msg[1]
+                            recent.append(msg[2])
                             if kind == "storage":
                                 raise StorageFault(body)
                             yield body if kind == "ok" else self.on_died(task, f"runner error: {body}")
