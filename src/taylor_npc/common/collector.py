@@ -22,15 +22,33 @@ from typing import Iterator
 __all__ = ["frozen_heap"]
 
 
+#: How many :func:`frozen_heap` blocks are open in this process (a forked child inherits
+#: the count of the blocks it was forked in, and its heap frozen with them).
+_OPEN = 0
+
+
 @contextmanager
 def frozen_heap() -> Iterator[None]:
     """Leave the objects that exist now out of the collector's passes while the block
-    lasts; nothing is done when the caller froze some already (theirs to undo)."""
-    if gc.get_freeze_count():
-        yield
+    lasts; nothing is done inside another such block, nor when the caller froze some
+    already (theirs to undo).
+
+    Whether some are frozen is asked only outside these blocks: ``gc.get_freeze_count``
+    walks every frozen object (6 ms for the runner's 75,000), and the pool forks each
+    worker inside a block.
+    """
+    global _OPEN
+    if _OPEN or gc.get_freeze_count():
+        _OPEN += 1
+        try:
+            yield
+        finally:
+            _OPEN -= 1
         return
     gc.freeze()
+    _OPEN = 1
     try:
         yield
     finally:
+        _OPEN -= 1
         gc.unfreeze()
