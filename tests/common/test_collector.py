@@ -9,15 +9,21 @@ from taylor_npc.common import collector
 from taylor_npc.common.collector import frozen_heap
 
 
+def walked(obj: object) -> bool:
+    """The collector's passes reach ``obj`` (gc.get_objects lists every tracked object
+    outside the permanent generation, the frozen ones)."""
+    return any(o is obj for o in gc.get_objects())
+
+
 def test_the_heap_is_frozen_for_the_block_and_given_back():
-    assert gc.get_freeze_count() == 0
+    before = []
     with frozen_heap():
-        frozen = gc.get_freeze_count()
-        assert frozen > 0
-        with frozen_heap():  # nested: nothing more, nothing undone at its end
-            assert gc.get_freeze_count() == frozen
-        assert gc.get_freeze_count() == frozen
-    assert gc.get_freeze_count() == 0 and collector._OPEN == 0
+        assert not walked(before)
+        inside = []
+        with frozen_heap():  # nested: freezes nothing more, undoes nothing at its end
+            assert walked(inside)
+        assert not walked(before) and walked(inside)
+    assert walked(before) and gc.get_freeze_count() == 0 and collector._OPEN == 0
 
 
 def test_a_nested_block_does_not_count_the_frozen_objects(monkeypatch):
@@ -32,12 +38,13 @@ def test_a_nested_block_does_not_count_the_frozen_objects(monkeypatch):
 
 
 def test_a_callers_own_freeze_is_theirs_to_undo():
+    before = []
     gc.freeze()
     try:
-        frozen = gc.get_freeze_count()
         with frozen_heap():
-            assert gc.get_freeze_count() == frozen
-        assert gc.get_freeze_count() == frozen  # not unfrozen by the block
+            inside = []
+            assert walked(inside)  # the block froze nothing more
+        assert not walked(before)  # and gave nothing back
     finally:
         gc.unfreeze()
-    assert collector._OPEN == 0
+    assert walked(before) and collector._OPEN == 0
