@@ -45,3 +45,37 @@ def test_a_task_split_for_the_pool_comes_back_whole():
     back = join_task(pickle.loads(pickle.dumps(rest)), pickle.loads(pickle.dumps(parts)))
     assert back == task
     assert "study: s" not in repr(rest)  # no attachment travels with every task
+
+
+def test_parameters_text_is_the_json_modules_run_after_run():
+    """execute._FloatsText (a run's sixty parameters, few changing from run to run)
+    writes what json.dumps(sort_keys=True) writes, whatever changes between two calls:
+    values, zeros of either sign, the order of the keys; and declines (None) whatever it
+    does not write itself (a non-float, a non-finite value)."""
+    import json
+    import math
+    import random
+
+    from taylor_npc.studies.execute import _FloatsText
+
+    text = _FloatsText()
+    rng = random.Random(7)
+    keys = [f"c{i}.p{rng.randint(0, 99)}" for i in range(60)] + ["a", "Z", "é", 'q"x']
+    base = {k: rng.uniform(-10, 10) for k in keys}
+    specials = [0.0, -0.0, 5e-324, 1e16, 1.0, 2, True, math.nan, math.inf]
+    written = declined = 0
+    for _ in range(2000):
+        d = dict(base)
+        for k in rng.sample(keys, 3):
+            d[k] = rng.choice(specials) if rng.random() < 0.3 else rng.uniform(-1, 1)
+        if rng.random() < 0.05:
+            d = {k: d[k] for k in reversed(list(d))}
+        got = text(d)
+        plain = all(type(v) is float and math.isfinite(v) for v in d.values())
+        if got is None:
+            declined += 1
+            assert not plain
+        else:
+            written += 1
+            assert got == json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    assert written > 1000 and declined > 100

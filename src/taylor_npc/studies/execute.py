@@ -215,6 +215,55 @@ def _canonical(d: Mapping[str, Any]) -> str:
     return canonical_json(d)
 
 
+class _FloatsText:
+    """:func:`_canonical` of mappings of str to finite float with the keys of the one
+    before (a study's runs: sixty parameters, two or three of which change from run to
+    run): the text of each ``"key":value`` kept, and made again only for a value that
+    differs from the last one's. ``json.dumps`` sorted and formatted all sixty each run
+    (60 us, 3 % of a short run). The text is the one ``json.dumps(d, sort_keys=True,
+    separators=(",", ":"))`` writes: keys in sorted order, each as it quotes it, each
+    finite float by ``float.__repr__`` (both its encoders use it); None (for
+    :func:`_canonical` to write) for anything else.
+    """
+
+    def __init__(self) -> None:
+        self.keys: tuple | None = None
+
+    def __call__(self, d: Mapping[str, Any]) -> str | None:
+        keys = tuple(d)
+        if keys != self.keys:
+            if not all(type(k) is str for k in keys):
+                return None
+            self.keys = keys
+            self.order = sorted(range(len(keys)), key=keys.__getitem__)
+            self.heads = [json.dumps(keys[i]) + ":" for i in self.order]
+            self.last: list[Any] = [None] * len(keys)
+            self.frags: list[str] = [""] * len(keys)
+        values = list(d.values())
+        last, frags, heads = self.last, self.frags, self.heads
+        for j, i in enumerate(self.order):
+            v = values[i]
+            if type(v) is not float:
+                return None
+            w = last[j]
+            # equal, and the same sign for zeros (-0.0 == 0.0, written apart)
+            if v == w and (v or math.copysign(1.0, v) == math.copysign(1.0, w)):
+                continue
+            if not math.isfinite(v):
+                return None
+            last[j], frags[j] = v, heads[j] + repr(v)
+        return "{" + ",".join(frags) + "}"
+
+
+_PARAMETERS_TEXT = _FloatsText()
+
+
+def _parameters_text(parameters: Mapping[str, Any]) -> str:
+    """:func:`_canonical` of a run's complete parameters (:class:`_FloatsText`)."""
+    text = _PARAMETERS_TEXT(parameters)
+    return text if text is not None else _canonical(parameters)
+
+
 #: (the study's metric definitions, their canonical JSON): one object for all the runs
 #: of a study in a worker (its shared part, :func:`~.local_executor.split_task`)
 _SPECS: tuple[Any, str] | None = None
@@ -315,7 +364,7 @@ def execute_run(task: RunTask, notify: Callable[[Outcome], None] | None = None
         "status": status,
         "error": error,
         "seed": str(run.seed),
-        "parameters": _canonical(run.parameters),
+        "parameters": _parameters_text(run.parameters),
         "labels": _canonical(run.labels),
         "metrics": _canonical(metrics),
         "metric_specs": _metric_specs(task.metrics),
