@@ -201,11 +201,17 @@ metrics:
           references: [reference.q_ref1, reference.q_ref2]}}
 """
 
-#: a child interpreter runs one study with the runner on its sys.path; prints runs, wall,
+#: a child interpreter runs one study with the runner on its sys.path, as ``taylor-npc
+#: run`` does (one BLAS thread from the start where the runner has it); prints runs, wall,
 #: the runner's own CPU time and its workers' (those it waited for), s
 CHILD = """\
 import resource, sys, time
 from pathlib import Path
+try:
+    from taylor_npc.common.blas_threads import one_from_start
+    one_from_start()  # what cli/run.py does before it imports the runner
+except ImportError:  # a runner from before it
+    pass
 from taylor_npc.studies.runner import run_study
 from taylor_npc.studies.schema import load_study
 study = load_study(Path(sys.argv[1]))

@@ -85,6 +85,9 @@ def add_run_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Handler of ``run``; returns the exit status."""
+    from ..common.blas_threads import one_from_start
+
+    one_from_start()  # before numpy loads: its workers then inherit one BLAS thread
     from ..studies.runner import (ExecutorError, StorageError, StudyDirError, run_study,
                                   summary_table)
     from ..common.interrupts import reached

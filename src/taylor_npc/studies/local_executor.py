@@ -108,9 +108,15 @@ def one_blas_thread() -> None:
     per core, N workers on N cores oversubscribe the machine and a co-simulated run
     took 1.7 times as long with two workers as alone (benchmarks/study_throughput.py:
     speed-up 1.19x, 1.87x with this limit). Dask's nanny sets the same limit for its
-    workers through the environment.
+    workers through the environment; so does ``taylor-npc run`` for its own process
+    (:mod:`taylor_npc.common.blas_threads`), whose forked workers then have nothing to
+    set.
     """
     global _BLAS_LIMIT
+    from ..common.blas_threads import started_with_one
+
+    if started_with_one():  # forked from a runner whose libraries loaded with one thread
+        return
     from threadpoolctl import threadpool_limits
 
     _BLAS_LIMIT = threadpool_limits(limits=1)
