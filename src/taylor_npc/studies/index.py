@@ -185,7 +185,7 @@ class RunIndex:
         if self._columns != (tuple(keys), tuple(metric_names)):
             self._columns, self._rows = (tuple(keys), tuple(metric_names)), {}
         rows = [self._buf.row(["run_id", "status"] + keys + ["seed"] + metric_names
-                         + ["wall_s", "error", "file"])]
+                              + ["wall_s", "error", "file"])]
         for r in runs:
             row = self._rows.get(r["id"])
             if row is None:
@@ -198,7 +198,7 @@ class RunIndex:
         vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
         mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
         return self._buf.row([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]]
-                        + mets + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
+                             + mets + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
 
 
 class _Row(io.StringIO):
@@ -207,7 +207,6 @@ class _Row(io.StringIO):
     def __init__(self) -> None:
         super().__init__()
         self.writer = csv.writer(self, lineterminator="\n")
-
 
     def row(self, values: list[Any]) -> str:
         """``values`` as one row of summary.csv (the csv module's quoting and escapes)."""

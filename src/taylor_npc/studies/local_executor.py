@@ -41,10 +41,9 @@ def started_pool(workers: int, timeout: float) -> WorkerPool:
     :func:`~taylor_npc.studies.execute.prime_seeded`) while the runner plans, writes
     the index and makes the tasks (a worker's first short run took 45-65 ms, 2-3 ms
     the next); the answers of short runs are gathered (``gather``). Forked before the
-    runner takes the output folder's lock, they do not
-    hold it; a worker forked later to replace one is told to close it
-    (``close_fds``). The caller runs the tasks with ``run`` and ends the pool with
-    ``close``.
+    runner takes the output folder's lock, they do not hold it; a worker forked later
+    to replace one is told to close it (``close_fds``). The caller runs the tasks with
+    ``run`` and ends the pool with ``close``.
     """
     pool = WorkerPool(mp_context(), workers, execute_run, one_blas_thread, record_died,
                       timeout=timeout, split=split_task, join=join_task, prime=prime_seeded,
