@@ -50,14 +50,14 @@ class CosimSystem:
     def __init__(self, path: Path):
         # the master's cache of model descriptions: read here once, what the runs of
         # this process and the workers it forks find (each worker parsed them again)
-        from ..cosim.master import describe as describe_fmu
+        from ..cosim.master import describe
 
         self.path = Path(path)
         self._instances = None  # the process's InstanceCache, made by the first run
         self._conversions: dict[tuple, list] = {}  # parameter names -> _converters
         self.spec = load_system(self.path)
         self._specs = {self.spec.fmus: self.spec}
-        self.descs = {n: describe_fmu(c.fmu) for n, c in self.spec.components.items()}
+        self.descs = {n: describe(c.fmu) for n, c in self.spec.components.items()}
         self._defaults: dict[str, float] = {"experiment.stop": self.spec.stop}
         self._types: dict[str, str] = {"experiment.stop": "Real"}
         for name, desc in self.descs.items():

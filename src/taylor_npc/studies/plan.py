@@ -28,7 +28,7 @@ from ..fmi.description import fmu_sha256
 from .designs import expand_design
 from .schema import Study
 
-__all__ = ["PlannedFmu", "PlannedRun", "plan_runs", "run_id", "run_fmus", "planned_fmus",
+__all__ = ["PlannedFmu", "PlannedRun", "base_parameters", "plan_runs", "run_id", "run_fmus", "planned_fmus",
            "fmu_hashes"]
 
 
@@ -198,11 +198,16 @@ def run_fmus(system: Any, parameters: Mapping[str, float]) -> dict[str, Path]:
     return {n: p if type(p) is _PATH else Path(p) for n, p in sorted(found.items())}
 
 
+def base_parameters(study: Study) -> dict[str, float]:
+    """What every run of a study starts from: the system's defaults, then the study's
+    fixed values (a run's complete parameters are these with its case's over them)."""
+    return {**{k: float(v) for k, v in study.system.parameters().items()}, **study.parameters}
+
+
 def plan_runs(study: Study) -> list[PlannedRun]:
     """Every distinct run of a study, in design order (duplicates dropped)."""
     identity = study.system.identity()
-    # what every run starts from: the system's defaults, then the study's fixed values
-    base = {**{k: float(v) for k, v in study.system.parameters().items()}, **study.parameters}
+    base = base_parameters(study)
     files: dict[tuple, dict[str, PlannedFmu]] = {}
     ids: dict[tuple, Callable[..., str]] = {}  # per set of FMU files
     out, seen = [], set()

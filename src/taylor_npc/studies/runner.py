@@ -44,7 +44,7 @@ from .lock import OutputLock
 from .metrics import compute_metrics
 from .optimize import is_optimization, run_optimization
 from .designs import design_size
-from .plan import PlannedRun, plan_runs, run_id
+from .plan import PlannedRun, base_parameters, plan_runs, run_id
 from .progress import Progress, summary_table
 from .schema import Study
 from .workers import StorageFault, WorkerPool
@@ -184,12 +184,16 @@ def _started_pool(study: Study, workers: int | None, timeout: float) -> WorkerPo
     are in the runner's memory before they fork (:func:`~.execute.seed_system`, with
     the values every run starts from, as the planner makes them); the workers read the
     model descriptions and the machine's provenance themselves, in parallel."""
-    n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
-    n = max(1, min(n, design_size(study.design)))
-    base = {**{k: float(v) for k, v in study.system.parameters().items()}, **study.parameters}
-    seed_system(study.system_spec, str(study.base_dir.resolve()), study.system, base,
-                warm=False)  # the workers read what the runs need while the runner plans
+    n = max(1, min(_worker_count(study, workers), design_size(study.design)))
+    seed_system(study.system_spec, str(study.base_dir.resolve()), study.system,
+                base_parameters(study), warm=False)  # the workers read it while it plans
     return started_pool(n, timeout)
+
+
+def _worker_count(study: Study, workers: int | None) -> int:
+    """Local workers asked for: ``workers``, else the study's ``executor.workers``, else
+    one per CPU."""
+    return int(workers or study.executor.get("workers") or os.cpu_count() or 1)
 
 
 def _os_error_line(exc: OSError, fallback: Path) -> str:
@@ -339,7 +343,7 @@ class _Batches:
     def __init__(self, study: Study, client: Any, workers: int | None, timeout: float,
                  lock: OutputLock) -> None:
         self.client, self.timeout, self.system = client, timeout, study.system
-        self.n = int(workers or study.executor.get("workers") or os.cpu_count() or 1)
+        self.n = _worker_count(study, workers)
         self.lock_fd = lock.fd
         self.local: LocalPool | None = None
 

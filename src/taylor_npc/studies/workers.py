@@ -382,6 +382,13 @@ class WorkerPool:
                 poller.register(fd, select.POLLIN)
                 where[fd] = i
 
+        def requeue(i: int) -> None:
+            """Worker ``i`` is lost before it said ready: none of its tasks started; they
+            go back to the front of the queue, for the worker that takes its place."""
+            pending.extendleft(reversed(list(pool[i].tasks)))
+            pool[i].tasks.clear()
+            replace(i)
+
         def replace(i: int) -> None:
             """A new worker in place of worker ``i`` (killed here if alive)."""
             for fd in watched.pop(i):  # before its descriptors close and are reused
@@ -458,11 +465,8 @@ class WorkerPool:
                                 w.ready = True
                                 w.since = time.monotonic()  # its first task starts now
                                 continue
-                            if msg is None and not w.ready:
-                                # it died priming: none of its tasks started
-                                pending.extendleft(reversed(list(w.tasks)))
-                                w.tasks.clear()
-                                replace(i)
+                            if msg is None and not w.ready:  # it died priming
+                                requeue(i)
                                 break
                             if msg is not None and msg[0] == "early":
                                 yield {**msg[1], "early": True}
@@ -484,10 +488,8 @@ class WorkerPool:
                                 raise StorageFault(body)
                             yield body if kind == "ok" else self.on_died(task, f"runner error: {body}")
                     elif self.timeout > 0 and time.monotonic() - w.since >= self.timeout:
-                        if not w.ready:  # priming past the limit: none of its tasks started
-                            pending.extendleft(reversed(list(w.tasks)))
-                            w.tasks.clear()
-                            replace(i)
+                        if not w.ready:  # priming past the limit
+                            requeue(i)
                             progressed = True
                             continue
                         task = w.task
