@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/master.py [--t-final 10] [--repeat 5] [--runs 1000] [--run-stop 0.2]
-                                [--study-repeat 3] [--baseline REV] [--baseline-runs 200]
+                                [--study-repeat 5] [--baseline REV] [--baseline-runs 200]
                                 [--studies-only] [--light] [--json OUT]
 
 Everything is built first, into a temporary directory, by the real builds: the native
@@ -393,7 +393,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="runs per loop and engine (median)")
     ap.add_argument("--runs", type=int, default=1000, help="runs of the short-run study")
     ap.add_argument("--run-stop", type=float, default=0.2, help="simulated s per study run")
-    ap.add_argument("--study-repeat", type=int, default=3,
+    ap.add_argument("--study-repeat", type=int, default=5,
                     help="times the study runs on 1 and on 2 workers, alternated (median)")
     ap.add_argument("--baseline", default=BASELINE, help="git revision of 'today' ('' skips)")
     ap.add_argument("--baseline-runs", type=int, default=200, help="runs of the baseline study")

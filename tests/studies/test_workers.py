@@ -11,7 +11,8 @@ from multiprocessing import get_context
 
 import pytest
 
-from taylor_npc.studies.workers import WorkerPool
+from taylor_npc.studies.workers import (DEPTH, GATHER_BELOW_S, GATHER_EVERY_S, GATHER_MOST,
+                                         WorkerPool, gathered)
 
 
 @dataclass
@@ -166,11 +167,21 @@ def execute_short(task: Task) -> dict:
     return {"name": task.name, "pid": os.getpid()}
 
 
+def test_gathered_runs_take_about_the_gathering_interval():
+    """Runs of 2 ms: four gathered (8 ms); runs too short to count: the most; runs of 10
+    ms or more, none; always at least one below the limit."""
+    assert gathered(0.002) == round(GATHER_EVERY_S / 0.002) == 4
+    assert gathered(1e-7) == gathered(0.0) == GATHER_MOST
+    assert gathered(GATHER_BELOW_S) == gathered(1.0) == 0
+    assert gathered(0.0099) == 1 and DEPTH + gathered(0.0099) == DEPTH + 1
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_gathered_short_tasks_all_run_and_a_death_takes_only_its_own(workers):
-    """With gather, short tasks queue two deep behind the running one: every task runs
-    once, a worker's death takes only its own task (those queued behind it run on the
-    worker that replaces it), whatever the queue's depth was when it died."""
+    """With gather, short tasks queue up to GATHER_MOST deep behind the running one:
+    every task runs once, a worker's death takes only its own task (those queued behind
+    it run on the worker that replaces it), whatever the queue's depth was when it
+    died."""
     names = [f"t{i}" for i in range(40)]
     names.insert(25, "die")
     pool = WorkerPool(get_context("fork"), workers, execute_short, init, died, split=split,

@@ -11,8 +11,8 @@ worker died. Here each worker is a process with a pipe of its own:
   one task more than the one it runs (:data:`DEPTH`), so it starts the next run the
   moment it answered, without waiting for the runner to wake up and send it (on a
   short run that round trip was a third of the wall time); with ``gather``, short runs
-  are queued two deep and the runner wakes for several answers at once
-  (:data:`GATHER_BELOW_S`);
+  are queued deeper and the runner wakes for several answers at once, about every
+  :data:`GATHER_EVERY_S` (:func:`gathered`);
 - the parts a study's tasks share (``shared``: its system, metrics, attachments) are
   sent to each worker once, then referred to by a token (``split``, ``join``):
   a short run's task pickled 46 KB of attachments, per run, on both sides of the pipe;
@@ -57,12 +57,27 @@ _PR_SET_PDEATHSIG = 1
 DEPTH = 2
 
 #: With ``gather``, runs shorter than this (the shortest of the last eight, as their
-#: workers timed them) are gathered: each worker holds two runs beyond the one it runs,
-#: and the runner, once every worker has them, waits about one run before it looks at
-#: the pipes again. It wakes about once for every two answers instead of once for each;
-#: each wake-up took a core from a worker (two workers on two cores were preempted 1150
-#: times in 1000 runs of 2 ms, 740 times gathered).
+#: workers timed them) are gathered: each worker holds :func:`gathered` runs beyond the
+#: one it runs and the next, and the runner, once every worker has them, waits about
+#: that many runs before it looks at the pipes again, then reads every answer waiting.
+#: Each wake-up took a core from a worker, and cost the runner as much as the answers it
+#: read (two workers on two cores were preempted 1150 times in 1000 runs of 2 ms, 740
+#: times with one run gathered; the runner's CPU per answer halved from one to four).
 GATHER_BELOW_S = 0.010
+
+#: With ``gather``, the runner wakes about this often, for :data:`GATHER_MOST` runs per
+#: worker at most.
+GATHER_EVERY_S = 0.008
+GATHER_MOST = 8
+
+
+def gathered(run_s: float) -> int:
+    """The runs gathered beyond :data:`DEPTH` per worker, for runs of ``run_s``: as many as
+    take about :data:`GATHER_EVERY_S` (at least 1, at most :data:`GATHER_MOST`); 0 for runs
+    of :data:`GATHER_BELOW_S` or more."""
+    if run_s >= GATHER_BELOW_S:
+        return 0
+    return max(1, min(GATHER_MOST, int(GATHER_EVERY_S / max(run_s, 1e-9))))
 
 
 def _dumps(obj: Any) -> bytes:
@@ -410,8 +425,9 @@ class WorkerPool:
                 # a second task each, while there are more than enough for every worker
                 # (at the end of the study a run queued behind a long one would wait
                 # while another worker idles)
-                gather = min(recent, default=1.0) if self.gather else 1.0
-                depth = DEPTH + 1 if gather < GATHER_BELOW_S else DEPTH
+                run_s = min(recent, default=1.0) if self.gather else 1.0
+                extra = gathered(run_s)
+                depth = DEPTH + extra
                 for w in pool:
                     while len(w.tasks) < depth and len(pending) >= len(pool):
                         give(w)
@@ -423,10 +439,11 @@ class WorkerPool:
                 wait_s = heartbeat_s
                 if self.timeout > 0:
                     wait_s = min(wait_s, max(0.0, min(w.since + self.timeout for w in busy) - now))
-                if (depth > DEPTH and len(pending) >= len(pool)
+                if (extra and len(pending) >= len(pool)
                         and all(len(w.tasks) == depth for w in pool)):
-                    # every worker has two runs queued behind its own: wait about one
-                    time.sleep(min(gather, wait_s))
+                    # every worker has ``extra`` runs queued behind the next: wait about
+                    # as many
+                    time.sleep(min(extra * run_s, wait_s))
                 events = poller.poll(math.ceil(wait_s * 1000))
                 ready = {where[fd] for fd, _ in events}
                 ended_fds = {fd for fd, _ in events if fd == watched[where[fd]][1]}
