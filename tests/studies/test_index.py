@@ -126,3 +126,24 @@ def test_each_entry_line_reads_back_as_the_json_module_writes_it(toy, change):
     line = _entry_line(r)
     assert "\n" not in line
     assert json.loads(line) == json.loads(json.dumps(jsonable(r), allow_nan=False))
+
+
+def test_summary_rows_quote_what_csv_must_quote_and_read_back(toy):
+    """A row made as its run finishes is the csv module's row: an error with commas,
+    quotes and a line break, a label with a comma, a NaN metric read back by
+    csv.reader as the values they are (repr for floats)."""
+    import csv
+    import io
+
+    _study, _plan, entries, out, index = toy
+    error = 'metric: ValueError: "a, b"\nsecond line'
+    index.update(entries[0], status="failed", error=error, metrics={"e_rms": math.nan},
+                 labels={**entries[0]["labels"], "note": "x, y"}, timings={"run_s": 0.125})
+    index.write(entries)
+    rows = list(csv.reader(io.StringIO((out / SUMMARY).read_text(), newline="")))
+    head, first = rows[0], dict(zip(rows[0], rows[1]))
+    assert len(rows) == len(entries) + 1 and all(len(r) == len(head) for r in rows)
+    assert first["error"] == error and first["note"] == "x, y" and first["status"] == "failed"
+    assert first["e_rms"] == "nan" and first["wall_s"] == "0.125"
+    assert first["run_id"] == entries[0]["id"] and first["file"] == entries[0]["file"]
+    assert dict(zip(head, rows[2]))["note"] == ""  # a column other runs do not have

@@ -19,7 +19,6 @@ from __future__ import annotations
 import collections
 import csv
 import hashlib
-import io
 import json
 import os
 import time
@@ -194,26 +193,30 @@ class RunIndex:
         return "".join(rows)
 
     def _row(self, r: dict[str, Any], keys: tuple, metric_names: tuple) -> str:
-        """A run's row of summary.csv for these columns."""
-        vals = [r["labels"].get(k, r["parameters"].get(k, "")) for k in keys]
-        mets = [_fmt_csv(r["metrics"].get(m, "")) for m in metric_names]
-        return self._buf.row([r["id"], r["status"]] + [_fmt_csv(v) for v in vals] + [r["seed"]]
-                             + mets + [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]])
+        """A run's row of summary.csv for these columns (made as each run finishes, on
+        a core the workers need: one list, filled in place)."""
+        labels, parameters, metrics = r["labels"], r["parameters"], r["metrics"]
+        row = [r["id"], r["status"]]
+        row += [_fmt_csv(labels[k] if k in labels else parameters.get(k, "")) for k in keys]
+        row.append(r["seed"])
+        row += [_fmt_csv(metrics.get(m, "")) for m in metric_names]
+        row += [_fmt_csv(wall_s(r["timings"])), r["error"], r["file"]]
+        return self._buf.row(row)
 
 
-class _Row(io.StringIO):
-    """One csv row at a time: the writer's buffer, emptied for each."""
+class _Row:
+    """One csv row at a time: the csv module's writer, writing each row to a list it
+    is taken from (a StringIO emptied and read for each row cost as much again)."""
 
     def __init__(self) -> None:
-        super().__init__()
+        self._written: list[str] = []
+        self.write = self._written.append  # the writer's file: one call per row
         self.writer = csv.writer(self, lineterminator="\n")
 
     def row(self, values: list[Any]) -> str:
         """``values`` as one row of summary.csv (the csv module's quoting and escapes)."""
-        self.seek(0)
-        self.truncate()
         self.writer.writerow(values)
-        return self.getvalue()
+        return self._written.pop()
 
 
 def _entry_line(r: dict[str, Any]) -> str:
