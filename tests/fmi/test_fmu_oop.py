@@ -203,7 +203,10 @@ def fmpy_for(tmp_path_factory):
 def run_closed_loop(python: str, folder: Path, tmp_path: Path, pythonpath=None):
     script = tmp_path / "closed_loop.py"
     script.write_text(CLOSED_LOOP)
-    env = dict(HOST_ENV, **({"PYTHONPATH": str(pythonpath)} if pythonpath else {}))
+    # its own TMPDIR, under pytest's: the session's loop runs before the module's
+    # autouse TMPDIR is set (fixtures of a wider scope are made first)
+    env = dict(HOST_ENV, TMPDIR=str(tmp_path),
+               **({"PYTHONPATH": str(pythonpath)} if pythonpath else {}))
     proc = subprocess.run([python, str(script), str(folder), str(LOOP_STEPS), repr(DT)],
                           capture_output=True, text=True, env=env, cwd=str(tmp_path),
                           timeout=GUARD)

@@ -9,6 +9,7 @@ import math
 import re
 import shutil
 import sys
+import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -241,8 +242,13 @@ def test_documentation_example_runs(fmus, tmp_path, monkeypatch):
     shutil.copy(fmus["TwoLinkArm"], tmp_path / "TwoLinkArm.fmu")
     scope = {}
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # where fmpy's extract() unzips
+    monkeypatch.setattr(tempfile, "tempdir", None)  # so that tempfile reads TMPDIR again
     exec(compile(code, "index.html", "exec"), scope)  # noqa: S102
     assert len(scope["y"]) == len(scope["outputs"]) and scope["t"] > 0.09
+    # the example removes the FMU it unzipped: nothing of it is left in TMPDIR
+    assert not Path(scope["unzipdir"]).exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["TwoLinkArm.fmu"]
 
 
 # -------------------------------------------------------------- a second demo recomputes nothing

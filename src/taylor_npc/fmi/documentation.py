@@ -87,13 +87,16 @@ def _example(model_identifier: str, variables: List[dict]) -> str:
     inputs = [v["name"] for v in variables if v["causality"] == "input"]
     outputs = [v["name"] for v in variables if v["causality"] == "output"]
     lines = [
+        "import shutil",
+        "",
         "from fmpy import extract, read_model_description",
         "from fmpy.fmi2 import FMU2Slave",
         "",
         f'fmu = "{model_identifier}.fmu"',
         "md = read_model_description(fmu)",
         "vr = {v.name: v.valueReference for v in md.modelVariables}",
-        "slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),",
+        "unzipdir = extract(fmu)  # a new temporary folder, removed at the end",
+        "slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,",
         "                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName='x')",
         "slave.instantiate()",
         "slave.setupExperiment(startTime=0.0)",
@@ -111,7 +114,8 @@ def _example(model_identifier: str, variables: List[dict]) -> str:
               "    slave.doStep(currentCommunicationPoint=t, communicationStepSize=dt)",
               "    t += dt",
               "slave.terminate()",
-              "slave.freeInstance()"]
+              "slave.freeInstance()",
+              "shutil.rmtree(unzipdir, ignore_errors=True)"]
     return "\n".join(lines)
 
 
