@@ -84,10 +84,10 @@ toolchains:
 	fi
 
 # The import-linter contracts of pyproject.toml (the package's layers), the API reference
-# built with warnings as errors (into a temporary folder, removed after), then the whole suite, slow
-# tests included, on two pytest-xdist workers (`--dist loadgroup`: the tests of an
-# `xdist_group` share one worker and its module fixtures; the FMUs come from the build
-# cache, built once for both workers). A developer's fast set: pytest -m "not slow".
+# built with warnings as errors (into a temporary folder, removed after), then the whole
+# suite, slow tests included, on two pytest-xdist workers (`--dist loadgroup`: the tests
+# of an `xdist_group` share one worker and its module fixtures; the FMUs come from the
+# build cache, built once for both workers). A developer's fast set: pytest -m "not slow".
 TEST_WORKERS ?= 2
 test: venv toolchains
 	$(VENV)/bin/lint-imports

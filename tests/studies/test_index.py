@@ -8,6 +8,8 @@ with nothing changed leaves both files alone.
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 
@@ -132,9 +134,6 @@ def test_summary_rows_quote_what_csv_must_quote_and_read_back(toy):
     """A row made as its run finishes is the csv module's row: an error with commas,
     quotes and a line break, a label with a comma, a NaN metric read back by
     csv.reader as the values they are (repr for floats)."""
-    import csv
-    import io
-
     _study, _plan, entries, out, index = toy
     error = 'metric: ValueError: "a, b"\nsecond line'
     index.update(entries[0], status="failed", error=error, metrics={"e_rms": math.nan},

@@ -422,9 +422,9 @@ class WorkerPool:
                 for w in pool:
                     if not w.tasks and pending:
                         give(w)
-                # a second task each, while there are more than enough for every worker
-                # (at the end of the study a run queued behind a long one would wait
-                # while another worker idles)
+                # more tasks each (the next, and with gather those of ``gathered``) while
+                # there are more than enough for every worker (at the end of the study a
+                # run queued behind a long one would wait while another worker idles)
                 run_s = min(recent, default=1.0) if self.gather else 1.0
                 extra = gathered(run_s)
                 depth = DEPTH + extra
