@@ -333,7 +333,7 @@ def test_dask_and_the_local_pool_give_the_same_trials(tmp_path):
     s = load_study(p)
     local = run_study(s, tmp_path / "local", workers=2, stream=None)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+                                  dashboard_address=":0") as cluster:  # a free port
         dsk = run_study(s, tmp_path / "dask", scheduler=cluster.scheduler_address, stream=None)
         with distributed.Client(cluster) as client:
             worker_pids = {str(pid) for pid in client.run(os.getpid).values()}

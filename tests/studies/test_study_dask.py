@@ -40,8 +40,10 @@ def cluster():
     # that a dying worker takes no innocent task with it.
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                           "distributed.scheduler.worker-saturation": 1.0}):
+        # the scheduler serves HTTP even without a dashboard, on 8787 unless told: a
+        # free port, so that two clusters at once (xdist workers) do not warn
         with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as c:
+                                      dashboard_address=":0") as c:
             yield c
 
 
