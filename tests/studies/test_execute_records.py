@@ -7,12 +7,13 @@ from __future__ import annotations
 import json
 import math
 import pickle
+import random
 
 import numpy as np
 import pytest
 
 from taylor_npc.common.records import canonical_json, jsonable
-from taylor_npc.studies.execute import RunTask, _canonical, _info
+from taylor_npc.studies.execute import RunTask, _canonical, _FloatsText, _info
 from taylor_npc.studies.local_executor import join_task, split_task
 from taylor_npc.studies.plan import PlannedFmu, PlannedRun
 
@@ -52,12 +53,6 @@ def test_parameters_text_is_the_json_modules_run_after_run():
     writes what json.dumps(sort_keys=True) writes, whatever changes between two calls:
     values, zeros of either sign, the order of the keys; and declines (None) whatever it
     does not write itself (a non-float, a non-finite value)."""
-    import json
-    import math
-    import random
-
-    from taylor_npc.studies.execute import _FloatsText
-
     text = _FloatsText()
     rng = random.Random(7)
     keys = [f"c{i}.p{rng.randint(0, 99)}" for i in range(60)] + ["a", "Z", "é", 'q"x']

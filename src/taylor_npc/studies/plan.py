@@ -28,8 +28,8 @@ from ..fmi.description import fmu_sha256
 from .designs import expand_design
 from .schema import Study
 
-__all__ = ["PlannedFmu", "PlannedRun", "base_parameters", "plan_runs", "run_id", "run_fmus", "planned_fmus",
-           "fmu_hashes"]
+__all__ = ["PlannedFmu", "PlannedRun", "base_parameters", "plan_runs", "run_id", "run_fmus",
+           "planned_fmus", "fmu_hashes"]
 
 
 def run_id(identity: Mapping[str, Any], fmu_hashes: Mapping[str, str],
